@@ -1,0 +1,19 @@
+# cellvisor_warnings(target): the project's warning set, errors when CELLVISOR_WERROR is on.
+function(cellvisor_warnings target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow=local
+    -Wnon-virtual-dtor -Wcast-align -Woverloaded-virtual -Wimplicit-fallthrough)
+  if(CELLVISOR_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+endfunction()
+
+# cellvisor_add_plugin(name SOURCES...): a device plugin as a MODULE library against the SDK only.
+function(cellvisor_add_plugin name)
+  add_library(${name} MODULE ${ARGN})
+  target_link_libraries(${name} PRIVATE cellvisor::sdk)
+  set_target_properties(${name} PROPERTIES PREFIX "" OUTPUT_NAME "cellvisor_${name}"
+    LIBRARY_OUTPUT_DIRECTORY ${CELLVISOR_PLUGIN_OUTPUT_DIR}
+    CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+  cellvisor_warnings(${name})
+  install(TARGETS ${name} LIBRARY DESTINATION ${CELLVISOR_PLUGIN_INSTALL_DIR})
+endfunction()

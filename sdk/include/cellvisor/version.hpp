@@ -1,0 +1,5 @@
+#pragma once
+
+namespace cellvisor {
+inline constexpr const char* kSdkVersion = "0.1.0";
+}

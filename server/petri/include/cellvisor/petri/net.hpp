@@ -1,0 +1,119 @@
+// The Petri-net engine: pure (no I/O, no clock), a value type. The supervisor owns time and
+// devices and tells the engine what happened; the engine says what may happen next.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace cellvisor::petri {
+
+using PlaceId = std::uint32_t;
+using TransitionId = std::uint32_t;
+using Tokens = std::uint32_t;
+using Marking = std::vector<Tokens>;  // indexed by PlaceId
+
+struct Arc {
+  PlaceId place;
+  Tokens weight = 1;
+};
+
+struct Place {
+  std::string name;
+  Tokens initial = 0;
+  std::optional<Tokens> capacity;  // none: unbounded
+};
+
+struct Transition {
+  std::string name;
+  std::vector<Arc> in;       // consumed on fire (or on start, for a task)
+  std::vector<Arc> out;      // produced on fire (or on complete, for a task)
+  std::vector<Arc> inhibit;  // enabled only while tokens(place) < weight
+  std::vector<Arc> fail_out; // produced when a task fails, if any are declared
+  int priority = 0;          // higher first; ties go to declaration order
+  bool task = false;         // two-phase: start() then complete() or fail()
+};
+
+class NetError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The structure of a net, immutable once built (add_* validate their arguments and throw
+// NetError naming the offending place or transition).
+class Net {
+ public:
+  PlaceId add_place(Place p);
+  TransitionId add_transition(Transition t);
+
+  std::size_t place_count() const { return places_.size(); }
+  std::size_t transition_count() const { return transitions_.size(); }
+  const Place& place(PlaceId id) const { return places_.at(id); }
+  const Transition& transition(TransitionId id) const { return transitions_.at(id); }
+  std::optional<PlaceId> find_place(std::string_view name) const;
+  std::optional<TransitionId> find_transition(std::string_view name) const;
+  Marking initial_marking() const;
+
+  // Transitions whose enabling depends on a place: readers (in, inhibit) and, for capacity
+  // places, producers. Built lazily; used for incremental enabling.
+  const std::vector<TransitionId>& dependents(PlaceId p) const;
+
+ private:
+  std::vector<Place> places_;
+  std::vector<Transition> transitions_;
+  mutable std::vector<std::vector<TransitionId>> dependents_;
+  mutable bool dependents_built_ = false;
+};
+
+enum class FailRoute { fail_arcs, fault };
+
+// A net and its current marking. The enabled set is maintained incrementally: a firing
+// re-examines only the transitions that share a place with the fired one.
+class PetriNet {
+ public:
+  explicit PetriNet(const Net& net);  // the net must outlive this object
+  PetriNet(const Net& net, Marking marking);
+
+  const Net& net() const { return *net_; }
+  const Marking& marking() const { return marking_; }
+  Tokens tokens(PlaceId p) const { return marking_[p]; }
+
+  bool is_enabled(TransitionId t) const;
+  // Enabled transitions, in conflict-resolution order: priority (high first), then id.
+  std::vector<TransitionId> enabled() const;
+  // The first transition in that order, if any.
+  std::optional<TransitionId> next_enabled() const;
+  // The first enabled transition in that order with task == want_task.
+  std::optional<TransitionId> next_enabled(bool want_task) const;
+
+  // Atomic firing: consume in, produce out. Throws NetError if t is not enabled.
+  void fire(TransitionId t);
+  // Two-phase task transitions: start consumes the inputs (t must be enabled), complete
+  // produces the outputs, fail produces the fail arcs (fail_arcs) or nothing (fault).
+  void start(TransitionId t);
+  void complete(TransitionId t);
+  FailRoute fail(TransitionId t);
+  // Number of started, not yet completed or failed, occurrences of t.
+  std::uint32_t in_flight(TransitionId t) const { return in_flight_[t]; }
+  std::uint32_t total_in_flight() const { return total_in_flight_; }
+
+ private:
+  void consume(const Transition& t);
+  void produce(const std::vector<Arc>& arcs);
+  bool check_enabled(TransitionId t) const;
+  void refresh_around(TransitionId t);
+
+  const Net* net_;
+  Marking marking_;
+  std::vector<std::uint32_t> in_flight_;
+  std::uint32_t total_in_flight_ = 0;
+  std::vector<char> enabled_;
+  // Enabled ids kept in conflict-resolution order (see enabled()).
+  std::vector<TransitionId> order_;      // all transitions sorted by (priority desc, id)
+  std::vector<std::uint32_t> rank_;      // position of each transition in order_
+};
+
+}  // namespace cellvisor::petri
