@@ -25,6 +25,7 @@ struct Place {
   std::string name;
   Tokens initial = 0;
   std::optional<Tokens> capacity;  // none: unbounded
+  bool resource = false;           // a resource (a robot, the stage): must never hold > 1 token
 };
 
 struct Transition {
