@@ -3,6 +3,8 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
+#include <map>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -59,14 +61,27 @@ class Net {
   Marking initial_marking() const;
 
   // Transitions whose enabling depends on a place: readers (in, inhibit) and, for capacity
-  // places, producers. Built lazily; used for incremental enabling.
+  // places, producers. Kept up to date by add_*; used for incremental enabling.
   const std::vector<TransitionId>& dependents(PlaceId p) const;
 
  private:
+  friend class PetriNet;
+
+  // A bounded output place of a transition, with the arc weights that decide whether the
+  // transition may put its tokens there: M(p) - in + out <= cap.
+  struct CapacityCheck {
+    PlaceId place;
+    Tokens in;
+    Tokens out;
+    Tokens capacity;
+  };
+
   std::vector<Place> places_;
   std::vector<Transition> transitions_;
-  mutable std::vector<std::vector<TransitionId>> dependents_;
-  mutable bool dependents_built_ = false;
+  std::map<std::string, PlaceId, std::less<>> place_index_;
+  std::map<std::string, TransitionId, std::less<>> transition_index_;
+  std::vector<std::vector<CapacityCheck>> capacity_checks_;  // per transition
+  std::vector<std::vector<TransitionId>> dependents_;  // per place, kept up to date by add_*
 };
 
 enum class FailRoute { fail_arcs, fault };
@@ -102,19 +117,44 @@ class PetriNet {
   std::uint32_t total_in_flight() const { return total_in_flight_; }
 
  private:
+  // A set of ranks (positions in conflict-resolution order) with find-first in O(log64 n):
+  // each level keeps one bit per non-empty word of the level below.
+  class RankSet {
+   public:
+    void reset(std::size_t n);
+    void insert(std::uint32_t r);
+    void erase(std::uint32_t r);
+    // The smallest rank, or npos.
+    std::uint32_t first() const;
+    std::uint32_t next(std::uint32_t after) const;  // smallest rank > after, or npos
+    static constexpr std::uint32_t npos = 0xffffffffu;
+
+   private:
+    std::vector<std::vector<std::uint64_t>> levels_;  // levels_[0] holds the ranks themselves
+  };
+
   void consume(const Transition& t);
   void produce(const std::vector<Arc>& arcs);
   bool check_enabled(TransitionId t) const;
-  void refresh_around(TransitionId t);
+  void refresh_place(PlaceId p);
+  void refresh_arcs(const std::vector<Arc>& arcs);
+  void refresh_capacity_outputs(TransitionId t);
+  void set_enabled(TransitionId t, bool on);
+  void reserve_outputs(TransitionId t, bool take);
+  const char* name_of(TransitionId t) const;
 
   const Net* net_;
   Marking marking_;
+  // Tokens promised to bounded places by started tasks: counted against the capacity from
+  // start() on, so a completion can never overfill a place.
+  Marking reserved_;
   std::vector<std::uint32_t> in_flight_;
   std::uint32_t total_in_flight_ = 0;
   std::vector<char> enabled_;
-  // Enabled ids kept in conflict-resolution order (see enabled()).
   std::vector<TransitionId> order_;      // all transitions sorted by (priority desc, id)
   std::vector<std::uint32_t> rank_;      // position of each transition in order_
+  RankSet enabled_plain_;                // ranks of enabled non-task transitions
+  RankSet enabled_tasks_;                // ranks of enabled task transitions
 };
 
 }  // namespace cellvisor::petri
