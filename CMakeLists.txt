@@ -19,9 +19,12 @@ option(CELLVISOR_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSani
 include(GNUInstallDirs)
 include(cmake/CellvisorWarnings.cmake)
 
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 # Plugins built in this tree land next to each other so the daemon finds them without install.
-set(CELLVISOR_PLUGIN_OUTPUT_DIR ${CMAKE_BINARY_DIR}/plugins)
+# The build tree mirrors the install layout (bin/, <libdir>/cellvisor/plugins/), so cellvisord
+# finds its plugins relative to itself in both.
 set(CELLVISOR_PLUGIN_INSTALL_DIR ${CMAKE_INSTALL_LIBDIR}/cellvisor/plugins)
+set(CELLVISOR_PLUGIN_OUTPUT_DIR ${CMAKE_BINARY_DIR}/${CELLVISOR_PLUGIN_INSTALL_DIR})
 
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)

@@ -23,6 +23,9 @@ endfunction()
 # tests/integration, tests/vm; tests/bench holds the benchmarks.
 foreach(dir sdk/can sdk/canopen sdk/kinematics sdk/core server/petri server/cell server/plugin_host
             server/supervisor server/api server/journal plugins integration vm)
+  if(dir MATCHES "^sdk/(.*)$" AND NOT CMAKE_MATCH_1 STREQUAL "core" AND NOT CMAKE_MATCH_1 IN_LIST CELLVISOR_SDK_PARTS)
+    continue()
+  endif()
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/CMakeLists.txt)
     add_subdirectory(${dir})
   endif()

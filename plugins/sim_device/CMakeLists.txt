@@ -1,0 +1,1 @@
+cellvisor_add_plugin(sim_device sim_device.cpp)

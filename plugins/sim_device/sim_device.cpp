@@ -1,0 +1,250 @@
+// sim_device: the cheapest way to model any device. Its instructions, their durations and
+// failures, and the events it emits are all declared in its configuration:
+//
+//   "press": { "type": "sim_device", "seed": 7,
+//              "instructions": {
+//                "close": { "duration_s": 2.5 },
+//                "form":  { "duration_s": {"min": 8, "max": 12}, "failure_rate": 0.02,
+//                           "args": { "type": "object", "properties": {"force_kN": {"type": "number"}} } } },
+//              "events": { "part_seen": { "period_s": 30, "count": 4 } } }
+//
+// Durations run on the cell's clock, so in virtual time a cell of sim_devices is a simulation.
+#include <cellvisor/plugin.hpp>
+#include <map>
+#include <random>
+#include <set>
+
+namespace {
+
+using cellvisor::ConfigError;
+using cellvisor::Json;
+
+struct InstructionModel {
+  cellvisor::InstructionSpec spec;
+  double min_s = 0, max_s = 0;
+  double failure_rate = 0;
+  std::set<std::uint64_t> fail_on;   // 1-based call numbers that fail
+  std::set<std::uint64_t> fault_on;  // 1-based call numbers that raise a device fault
+  std::string emit;                  // event emitted when the instruction completes
+  std::uint64_t calls = 0;
+};
+
+struct EventModel {
+  std::string name;
+  std::string description;
+  double period_s = 0;
+  std::uint64_t count = 0;  // 0: unlimited
+  std::uint64_t emitted = 0;
+};
+
+double number_at(const Json& j, const std::string& ptr) {
+  if (!j.is_number()) throw ConfigError(ptr, "expected a number");
+  return j.get<double>();
+}
+
+std::set<std::uint64_t> calls_at(const Json& j, const std::string& ptr) {
+  std::set<std::uint64_t> out;
+  if (!j.is_array()) throw ConfigError(ptr, "expected an array of call numbers (1 = first call)");
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    if (!j[i].is_number_unsigned() || j[i].get<std::uint64_t>() == 0)
+      throw ConfigError(ptr + "/" + std::to_string(i), "expected a call number >= 1");
+    out.insert(j[i].get<std::uint64_t>());
+  }
+  return out;
+}
+
+class SimDevice final : public cellvisor::Device {
+ public:
+  void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
+    ctx_ = &ctx;
+    static const std::set<std::string> known = {"type", "on_fault", "description", "seed", "instructions", "events"};
+    for (auto& [k, v] : config.items())
+      if (!known.contains(k)) throw ConfigError("/" + k, "unknown sim_device setting \"" + k + "\"");
+    if (config.contains("seed")) {
+      if (!config["seed"].is_number_unsigned()) throw ConfigError("/seed", "expected a non-negative integer");
+      rng_.seed(config["seed"].get<std::uint64_t>());
+    } else {
+      rng_.seed(std::hash<std::string>{}(ctx.name()));
+    }
+    if (!config.contains("instructions") || !config["instructions"].is_object() || config["instructions"].empty())
+      throw ConfigError("/instructions", "a sim_device declares at least one instruction");
+    for (auto& [name, m] : config["instructions"].items()) {
+      const std::string ptr = "/instructions/" + name;
+      if (!m.is_object()) throw ConfigError(ptr, "expected an object");
+      InstructionModel im;
+      im.spec.name = name;
+      im.spec.description = m.value("description", "simulated " + name);
+      if (m.contains("args")) {
+        if (!m["args"].is_object()) throw ConfigError(ptr + "/args", "expected a JSON Schema object");
+        im.spec.args_schema = m["args"];
+      }
+      if (!m.contains("duration_s")) throw ConfigError(ptr + "/duration_s", "missing duration_s");
+      const Json& d = m["duration_s"];
+      if (d.is_object()) {
+        if (!d.contains("min") || !d.contains("max"))
+          throw ConfigError(ptr + "/duration_s", "a random duration needs min and max");
+        im.min_s = number_at(d["min"], ptr + "/duration_s/min");
+        im.max_s = number_at(d["max"], ptr + "/duration_s/max");
+      } else {
+        im.min_s = im.max_s = number_at(d, ptr + "/duration_s");
+      }
+      if (im.min_s < 0 || im.max_s < im.min_s)
+        throw ConfigError(ptr + "/duration_s", "durations must satisfy 0 <= min <= max");
+      if (m.contains("failure_rate")) {
+        im.failure_rate = number_at(m["failure_rate"], ptr + "/failure_rate");
+        if (im.failure_rate < 0 || im.failure_rate > 1)
+          throw ConfigError(ptr + "/failure_rate", "a failure rate is between 0 and 1");
+      }
+      if (m.contains("fail_on")) im.fail_on = calls_at(m["fail_on"], ptr + "/fail_on");
+      if (m.contains("fault_on")) im.fault_on = calls_at(m["fault_on"], ptr + "/fault_on");
+      if (m.contains("emit")) im.emit = m["emit"].get<std::string>();
+      for (auto& [k, v] : m.items())
+        if (k != "description" && k != "args" && k != "duration_s" && k != "failure_rate" && k != "fail_on" &&
+            k != "fault_on" && k != "emit")
+          throw ConfigError(ptr + "/" + k, "unknown instruction setting \"" + k + "\"");
+      instructions_.emplace(name, std::move(im));
+    }
+    if (config.contains("events")) {
+      if (!config["events"].is_object()) throw ConfigError("/events", "expected an object");
+      for (auto& [name, e] : config["events"].items()) {
+        EventModel em;
+        em.name = name;
+        em.description = e.value("description", "");
+        if (e.contains("period_s")) {
+          em.period_s = number_at(e["period_s"], "/events/" + name + "/period_s");
+          if (em.period_s <= 0) throw ConfigError("/events/" + name + "/period_s", "a period is positive");
+        }
+        em.count = e.value("count", 0u);
+        events_.push_back(std::move(em));
+      }
+    }
+    for (const auto& [name, im] : instructions_)
+      if (!im.emit.empty() && !declares(im.emit)) events_.push_back({im.emit, "emitted when " + name + " completes", 0, 0, 0});
+  }
+
+  cellvisor::DeviceDescription describe() const override {
+    cellvisor::DeviceDescription d;
+    d.type = "sim_device";
+    for (const auto& [name, im] : instructions_) d.instructions.push_back(im.spec);
+    for (const auto& e : events_) d.events.push_back({e.name, e.description});
+    return d;
+  }
+
+  void activate() override {
+    stopped_ = false;
+    for (std::size_t i = 0; i < events_.size(); ++i)
+      if (events_[i].period_s > 0) schedule_event(i);
+  }
+
+  void deactivate() override {
+    event_timers_.clear();
+    fail_all("cancelled", "device deactivated");
+  }
+
+  void execute(cellvisor::Instruction instruction, cellvisor::Completion done) override {
+    auto it = instructions_.find(instruction.name);
+    if (it == instructions_.end()) {
+      done(cellvisor::Outcome::failure("unknown_instruction", "sim_device has no instruction " + instruction.name));
+      return;
+    }
+    if (stopped_) {
+      done(cellvisor::Outcome::failure("emergency_stop", "device is emergency-stopped"));
+      return;
+    }
+    InstructionModel& im = it->second;
+    const std::uint64_t call = ++im.calls;
+    const double duration = im.min_s == im.max_s ? im.min_s : std::uniform_real_distribution<double>(im.min_s, im.max_s)(rng_);
+    bool fail = im.fail_on.contains(call);
+    if (im.failure_rate > 0 && std::uniform_real_distribution<double>(0, 1)(rng_) < im.failure_rate) fail = true;
+    const bool fault = im.fault_on.contains(call);
+
+    auto& run = running_[instruction.id];
+    run.name = instruction.name;
+    run.done = std::move(done);
+    run.timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
+    const auto id = instruction.id;
+    run.timer->start_after(cellvisor::from_seconds(duration), [this, id, duration, fail, fault, call, &im] {
+      auto node = running_.extract(id);
+      if (node.empty()) return;
+      auto& r = node.mapped();
+      if (fault) {
+        ctx_->fault("simulated_fault", im.spec.name + " call " + std::to_string(call) + " faulted");
+        r.done(cellvisor::Outcome::failure("device_fault", "simulated device fault"));
+      } else if (fail) {
+        r.done(cellvisor::Outcome::failure("simulated_failure",
+                                           im.spec.name + " call " + std::to_string(call) + " failed"));
+      } else {
+        ++completed_;
+        r.done(cellvisor::Outcome::success({{"duration_s", duration}, {"call", call}}));
+        if (!im.emit.empty()) ctx_->emit(im.emit, {{"instruction", im.spec.name}, {"call", call}});
+      }
+    });
+  }
+
+  void cancel(cellvisor::InstructionId id) override {
+    auto node = running_.extract(id);
+    if (!node.empty()) node.mapped().done(cellvisor::Outcome::failure("cancelled", "cancelled by the supervisor"));
+  }
+
+  void emergency_stop() override {
+    stopped_ = true;
+    event_timers_.clear();
+    fail_all("emergency_stop", "emergency stop");
+  }
+
+  bool reset_fault() override {
+    stopped_ = false;
+    return true;
+  }
+
+  Json status() const override {
+    Json running = Json::array();
+    for (const auto& [id, r] : running_) running.push_back({{"id", id}, {"instruction", r.name}});
+    Json calls = Json::object();
+    for (const auto& [name, im] : instructions_) calls[name] = im.calls;
+    return {{"running", running}, {"completed", completed_}, {"calls", calls}, {"emergency_stopped", stopped_}};
+  }
+
+ private:
+  struct Running {
+    std::string name;
+    cellvisor::Completion done;
+    std::unique_ptr<cellvisor::Timer> timer;
+  };
+
+  bool declares(const std::string& e) const {
+    for (const auto& x : events_)
+      if (x.name == e) return true;
+    return false;
+  }
+
+  void schedule_event(std::size_t i) {
+    auto& t = event_timers_[i];
+    t = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
+    t->start_after(cellvisor::from_seconds(events_[i].period_s), [this, i] {
+      auto& e = events_[i];
+      ++e.emitted;
+      ctx_->emit(e.name, {{"count", e.emitted}});
+      if (e.count == 0 || e.emitted < e.count) schedule_event(i);
+    });
+  }
+
+  void fail_all(const std::string& code, const std::string& message) {
+    auto running = std::move(running_);
+    running_.clear();
+    for (auto& [id, r] : running) r.done(cellvisor::Outcome::failure(code, message));
+  }
+
+  cellvisor::DeviceContext* ctx_ = nullptr;
+  std::map<std::string, InstructionModel> instructions_;
+  std::vector<EventModel> events_;
+  std::map<std::size_t, std::unique_ptr<cellvisor::Timer>> event_timers_;
+  std::map<cellvisor::InstructionId, Running> running_;
+  std::mt19937_64 rng_;
+  std::uint64_t completed_ = 0;
+  bool stopped_ = false;
+};
+
+}  // namespace
+
+CELLVISOR_PLUGIN("sim_device", "0.1.0", CELLVISOR_DEVICE_TYPE("sim_device", SimDevice))

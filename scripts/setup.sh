@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Installs what cellvisor needs from Debian's archive (only what is missing), then configures
+# and builds into build/ (or $CELLVISOR_BUILD_DIR). Safe to run again: it skips what is done.
+#   scripts/setup.sh [--build-dir DIR] [--sanitize] [--no-build] [-- extra cmake args]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+build_dir=${CELLVISOR_BUILD_DIR:-build}
+sanitize=OFF
+do_build=1
+extra=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --build-dir) build_dir=$2; shift 2 ;;
+    --sanitize) sanitize=ON; shift ;;
+    --no-build) do_build=0; shift ;;
+    --) shift; extra=("$@"); break ;;
+    *) echo "setup.sh: unknown option $1" >&2; exit 2 ;;
+  esac
+done
+
+# Build and runtime dependencies, then what the tests use (KDL as an independent reference,
+# python-can as an independent CAN peer, QEMU for the real-SocketCAN test in a VM).
+packages=(
+  build-essential cmake ninja-build ccache pkg-config
+  libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
+  libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
+  $sudo apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
+fi
+
+[ -x tests/vm/setup-kernel.sh ] && tests/vm/setup-kernel.sh
+
+[ "$do_build" = 1 ] || exit 0
+
+launcher=()
+command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+if [ ! -f "$build_dir/build.ninja" ]; then
+  cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DCELLVISOR_SANITIZE="$sanitize" "${launcher[@]}" "${extra[@]}"
+fi
+cmake --build "$build_dir" -j"$(nproc)"

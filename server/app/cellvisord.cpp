@@ -1,0 +1,164 @@
+// cellvisord: loads a cell, brings its devices up and runs its net under PackML.
+#include <boost/asio/signal_set.hpp>
+#include <CLI/CLI.hpp>
+#include <cellvisor/clocks.hpp>
+#include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/plugin_registry.hpp>
+#include <cellvisor/server/supervisor.hpp>
+#include <fstream>
+#include <iostream>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "progress.hpp"
+
+namespace {
+
+using namespace cellvisor;
+using namespace cellvisor::server;
+
+enum Exit { kOk = 0, kRunFailed = 1, kBadCell = 2, kBadUsage = 64, kStartup = 3 };
+
+void print_diagnostics(const std::vector<Diagnostic>& ds) {
+  for (const auto& d : ds) std::cerr << "error: " << d.to_string() << "\n";
+  std::cerr << ds.size() << (ds.size() == 1 ? " error" : " errors") << " in " << (ds.empty() ? "" : ds.front().file)
+            << "\n";
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"cellvisord: the supervisor of a reconfigurable robotic workcell.\n"
+               "Loads CELL.json, brings its devices up and runs its task net under PackML states."};
+  app.set_version_flag("--version", std::string("cellvisord ") + CELLVISOR_VERSION + " (plugin ABI " +
+                                        std::to_string(kPluginAbiVersion) + ")");
+  std::string cell_path;
+  bool check = false, virtual_time = false, autostart = false, exit_when_complete = false, progress = false;
+  std::vector<std::string> plugin_paths, params;
+  std::string log_level = "info", summary_json;
+  app.add_option("cell", cell_path, "The cell file (JSON)")->required();
+  app.add_flag("--check", check, "Validate the cell (schema, plugins, devices, bindings) and exit");
+  app.add_flag("--virtual-time", virtual_time,
+               "Run as a discrete-event simulation: simulated devices finish in virtual time");
+  app.add_flag("--autostart", autostart, "Issue Start once the devices are active");
+  app.add_flag("--exit-when-complete", exit_when_complete,
+               "Exit 0 when the cell reaches Complete, 1 if it ends Held or Aborted");
+  app.add_flag("--progress", progress, "Print one line per step and state change on stdout, and a summary");
+  app.add_option("--plugin-path", plugin_paths, "Another directory to load plugins from (repeatable)");
+  app.add_option("--param", params, "Set a cell parameter, NAME=VALUE (repeatable)");
+  app.add_option("--summary-json", summary_json, "Write the run's statistics as JSON to this file at exit");
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
+      ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kOk : kBadUsage;
+  }
+
+  auto logger = spdlog::stderr_color_mt("cellvisord");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("[%H:%M:%S.%e] [%^%l%$] %v");
+  spdlog::set_level(spdlog::level::from_str(log_level));
+
+  ParameterOverrides overrides;
+  for (const auto& p : params) {
+    auto eq = p.find('=');
+    try {
+      if (eq == std::string::npos) throw std::invalid_argument(p);
+      std::size_t used = 0;
+      const long long v = std::stoll(p.substr(eq + 1), &used);
+      if (used != p.size() - eq - 1) throw std::invalid_argument(p);
+      overrides[p.substr(0, eq)] = v;
+    } catch (const std::exception&) {
+      std::cerr << "cellvisord: --param " << p << ": expected NAME=INTEGER\n";
+      return kBadUsage;
+    }
+  }
+
+  std::optional<Cell> cell;
+  try {
+    cell = load_cell(cell_path, overrides);
+  } catch (const CellError& e) {
+    print_diagnostics(e.diagnostics());
+    return kBadCell;
+  }
+
+  PluginRegistry plugins;
+  auto dirs = PluginRegistry::default_directories();
+  for (const auto& p : plugin_paths) dirs.emplace_back(p);
+  for (const auto& err : plugins.load_directories(dirs)) spdlog::warn("plugin refused: {}", err);
+
+  boost::asio::io_context io;
+  std::unique_ptr<Clock> clock;
+  VirtualClock* vclock = nullptr;
+  if (virtual_time) {
+    auto v = std::make_unique<VirtualClock>();
+    vclock = v.get();
+    clock = std::move(v);
+  } else {
+    clock = std::make_unique<RealClock>();
+  }
+
+  Supervisor sup(io, *clock, plugins, std::move(*cell));
+  if (auto diags = sup.prepare(); !diags.empty()) {
+    print_diagnostics(diags);
+    return kBadCell;
+  }
+  if (check) {
+    const auto& c = sup.cell();
+    std::cout << c.file.string() << ": cell \"" << c.name << "\" is valid: " << c.devices.size() << " devices, "
+              << c.net.place_count() << " places, " << c.net.transition_count() << " transitions\n";
+    return kOk;
+  }
+
+  int exit_code = kOk;
+  bool started = false;
+  packml::State final_state = sup.state();
+  auto finish = [&](int code) {
+    exit_code = code;
+    final_state = sup.state();
+    sup.shut_down();
+    io.stop();
+  };
+  sup.subscribe([&](const Event& e) {
+    if (progress) {
+      if (auto line = progress_line(e); !line.empty()) std::cout << line << std::endl;
+    }
+    if (e.kind != "state") return;
+    const std::string s = e.data.value("state", "");
+    if (s == "Idle" && autostart && !started) {
+      started = true;
+      boost::asio::post(io, [&] { sup.command(packml::Command::Start); });
+    }
+    if (exit_when_complete) {
+      if (s == "Complete") boost::asio::post(io, [&] { finish(kOk); });
+      if (s == "Held" || s == "Aborted" || (s == "Stopped" && started))
+        boost::asio::post(io, [&, s, reason = e.data.value("reason", "")] {
+          std::cerr << "cellvisord: cell ended " << s << (reason.empty() ? "" : ": " + reason) << "\n";
+          finish(kRunFailed);
+        });
+    }
+  });
+
+  boost::asio::signal_set signals(io, SIGINT, SIGTERM);
+  signals.async_wait([&](const boost::system::error_code& ec, int sig) {
+    if (ec) return;
+    spdlog::info("signal {}: stopping", sig);
+    finish(kOk);
+  });
+
+  spdlog::info("cell \"{}\" from {}: {} devices, {} places, {} transitions, {} time", sup.cell().name,
+               sup.cell().file.string(), sup.cell().devices.size(), sup.cell().net.place_count(),
+               sup.cell().net.transition_count(), virtual_time ? "virtual" : "real");
+  sup.bring_up();
+  if (vclock) run_virtual(io, *vclock);
+  else io.run();
+
+  if (progress) print_summary(std::cout, sup, final_state);
+  if (!summary_json.empty()) {
+    Json j = sup.statistics().to_json();
+    j["state"] = packml::to_string(final_state);
+    std::ofstream(summary_json) << j.dump(2) << "\n";
+  }
+  return exit_code;
+}

@@ -1,0 +1,95 @@
+// A cell as cellvisord runs it: loaded from its JSON file, validated against
+// cells/cell.schema.json and checked for meaning; the net compiled into a petri::Net.
+#pragma once
+
+#include <cellvisor/device.hpp>
+#include <cellvisor/petri/net.hpp>
+#include <cellvisor/server/diagnostic.hpp>
+#include <filesystem>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace cellvisor::server {
+
+enum class PlaceKind { buffer, workpiece, resource };
+enum class FaultRule { hold, abort };
+
+struct DeviceSpec {
+  std::string name;
+  std::string type;
+  Json config;  // the device's whole object from the cell file, parameters substituted
+  FaultRule on_fault = FaultRule::hold;
+};
+
+// A task transition's instruction.
+struct StepBinding {
+  std::string device;
+  std::string instruction;
+  Json args = Json::object();
+  std::optional<double> timeout_s;
+};
+
+// An event transition fires when this device event arrives while it is enabled.
+struct EventBinding {
+  std::string device;
+  std::string event;
+};
+
+struct TransitionInfo {
+  std::optional<StepBinding> step;
+  std::optional<EventBinding> when;
+  std::string description;
+  std::optional<std::pair<double, double>> position;
+};
+
+struct PlaceInfo {
+  PlaceKind kind = PlaceKind::buffer;
+  std::string description;
+  std::optional<std::pair<double, double>> position;
+};
+
+// A final marking: these places hold exactly these counts; other places are free.
+using PartialMarking = std::vector<std::pair<petri::PlaceId, petri::Tokens>>;
+
+struct Cell {
+  std::filesystem::path file;
+  std::string name;
+  std::string description;
+  std::map<std::string, long long> parameters;  // resolved values
+  Json frames = Json::object();
+  std::vector<DeviceSpec> devices;  // declaration order
+  petri::Net net;
+  std::vector<PlaceInfo> places;            // by PlaceId
+  std::vector<TransitionInfo> transitions;  // by TransitionId
+  std::vector<PartialMarking> finals;
+
+  const DeviceSpec* find_device(std::string_view name) const;
+  bool is_final(const petri::Marking& m) const;
+  std::filesystem::path directory() const { return file.parent_path(); }
+};
+
+using ParameterOverrides = std::map<std::string, long long>;
+
+// Reads, validates and compiles a cell file; throws CellError with every problem found.
+Cell load_cell(const std::filesystem::path& file, const ParameterOverrides& overrides = {});
+// The same from text already in memory (file is used in messages and to resolve paths).
+Cell parse_cell(const std::string& text, const std::filesystem::path& file,
+                const ParameterOverrides& overrides = {});
+
+// What the devices of a cell turned out to be once created and configured.
+struct DeviceCheckInput {
+  std::map<std::string, DeviceDescription> described;  // devices that configured
+  std::vector<Diagnostic> device_errors;                // devices that did not
+};
+
+// Checks the net's bindings against the devices: every `do` names a device and an instruction
+// it declares, with args valid against the instruction's schema; every `when` an event the
+// device declares. Devices missing from `described` are skipped (their error is elsewhere).
+std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput& devices);
+
+// Pointer of a transition's member, for messages: /net/transitions/<name>/<member>.
+std::string transition_pointer(const Cell& cell, petri::TransitionId t, const std::string& member = "");
+
+}  // namespace cellvisor::server

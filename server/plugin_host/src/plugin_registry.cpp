@@ -1,0 +1,134 @@
+#include <cellvisor/server/plugin_registry.hpp>
+#include <dlfcn.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstring>
+#include <system_error>
+
+namespace cellvisor::server {
+
+namespace fs = std::filesystem;
+
+PluginRegistry::~PluginRegistry() {
+  // Devices must be gone before this point; unloading in reverse order keeps any
+  // inter-plugin references (there should be none) valid as long as possible.
+  for (auto it = handles_.rbegin(); it != handles_.rend(); ++it) dlclose(*it);
+}
+
+const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
+  const std::string where = file.string() + ": ";
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) throw PluginError(where + "no such plugin file");
+  for (const auto& p : plugins_)
+    if (fs::equivalent(p.file, file, ec)) return p;
+
+  void* handle = dlopen(file.c_str(), RTLD_NOW | RTLD_LOCAL);
+  if (!handle) throw PluginError(where + "cannot load: " + dlerror());
+  auto fail = [&](const std::string& why) -> PluginError {
+    dlclose(handle);
+    return PluginError(where + why);
+  };
+
+  dlerror();
+  auto entry = reinterpret_cast<PluginEntry>(dlsym(handle, kPluginEntrySymbol));
+  if (!entry)
+    throw fail(std::string("not a cellvisor plugin: no symbol ") + kPluginEntrySymbol +
+               " (declare it with CELLVISOR_PLUGIN)");
+  const PluginDescriptor* d = nullptr;
+  try {
+    d = entry();
+  } catch (const std::exception& e) {
+    throw fail(std::string("plugin entry threw: ") + e.what());
+  } catch (...) {
+    throw fail("plugin entry threw a non-standard exception");
+  }
+  if (!d) throw fail("plugin entry returned no descriptor");
+  if (d->abi_version != kPluginAbiVersion)
+    throw fail("ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
+               std::to_string(kPluginAbiVersion) + " (rebuild the plugin against this SDK)");
+  if (!d->name || !d->types || d->type_count == 0) throw fail("descriptor declares no device types");
+
+  LoadedPlugin info{fs::absolute(file), d->name, d->version ? d->version : "",
+                    d->sdk_version ? d->sdk_version : "", {}};
+  for (std::size_t i = 0; i < d->type_count; ++i) {
+    const DeviceType& t = d->types[i];
+    if (!t.type || !*t.type || !t.create || !t.destroy)
+      throw fail("device type entry " + std::to_string(i) + " is incomplete");
+    if (auto it = types_.find(t.type); it != types_.end())
+      throw fail(std::string("device type \"") + t.type + "\" is already provided by " +
+                 plugins_[it->second.plugin].file.string());
+    if (std::find(info.types.begin(), info.types.end(), t.type) != info.types.end())
+      throw fail(std::string("device type \"") + t.type + "\" is declared twice");
+    info.types.emplace_back(t.type);
+  }
+  const std::size_t index = plugins_.size();
+  for (std::size_t i = 0; i < d->type_count; ++i) types_[d->types[i].type] = Entry{&d->types[i], index};
+  plugins_.push_back(std::move(info));
+  handles_.push_back(handle);
+  return plugins_.back();
+}
+
+std::vector<std::string> PluginRegistry::load_directories(const std::vector<fs::path>& dirs) {
+  std::vector<std::string> errors;
+  for (const auto& dir : dirs) {
+    std::error_code ec;
+    if (!fs::is_directory(dir, ec)) continue;
+    std::vector<fs::path> files;
+    for (const auto& e : fs::directory_iterator(dir, ec)) {
+      const auto name = e.path().filename().string();
+      if (e.path().extension() == ".so" && name.rfind("cellvisor_", 0) == 0) files.push_back(e.path());
+    }
+    std::sort(files.begin(), files.end());
+    for (const auto& f : files) {
+      try {
+        load(f);
+      } catch (const PluginError& e) {
+        errors.emplace_back(e.what());
+      }
+    }
+  }
+  return errors;
+}
+
+std::vector<std::string> PluginRegistry::types() const {
+  std::vector<std::string> out;
+  for (const auto& [name, entry] : types_) out.push_back(name);
+  return out;
+}
+
+const LoadedPlugin& PluginRegistry::plugin_of(const std::string& type) const {
+  auto it = types_.find(type);
+  if (it == types_.end()) throw PluginError("no plugin provides device type \"" + type + "\"");
+  return plugins_[it->second.plugin];
+}
+
+DevicePtr PluginRegistry::create(const std::string& type) const {
+  auto it = types_.find(type);
+  if (it == types_.end()) throw PluginError("no plugin provides device type \"" + type + "\"");
+  const DeviceType& t = *it->second.type;
+  Device* device = nullptr;
+  try {
+    device = t.create();
+  } catch (const std::exception& e) {
+    throw PluginError(plugins_[it->second.plugin].file.string() + ": creating a \"" + type +
+                      "\" device threw: " + e.what());
+  } catch (...) {
+    throw PluginError(plugins_[it->second.plugin].file.string() + ": creating a \"" + type +
+                      "\" device threw a non-standard exception");
+  }
+  if (!device)
+    throw PluginError(plugins_[it->second.plugin].file.string() + ": factory of \"" + type +
+                      "\" returned no device");
+  return DevicePtr(device, t.destroy);
+}
+
+std::vector<fs::path> PluginRegistry::default_directories() {
+  std::error_code ec;
+  fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (ec) return {};
+  const fs::path prefix = exe.parent_path().parent_path();
+  return {prefix / CELLVISOR_PLUGIN_REL_DIR};
+}
+
+}  // namespace cellvisor::server

@@ -1,0 +1,159 @@
+// The supervisor: owns the cell's devices, its Petri net and its PackML state, dispatches task
+// transitions to devices, applies their completions, and tells subscribers everything that
+// happens. Everything runs on one io_context thread; devices are called on it and their
+// completions, events and faults are posted back to it, so no handler runs re-entrantly.
+#pragma once
+
+#include <boost/asio/io_context.hpp>
+#include <cellvisor/clock.hpp>
+#include <cellvisor/petri/net.hpp>
+#include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/packml.hpp>
+#include <cellvisor/server/plugin_registry.hpp>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace cellvisor::server {
+
+// Something that happened in the cell, numbered so a client can detect gaps.
+struct Event {
+  std::uint64_t seq = 0;
+  TimePoint time{};
+  std::string kind;  // state, mode, step.start, step.complete, step.fail, fire, device.event,
+                     // device.fault, device.state
+  Json data = Json::object();
+
+  Json to_json() const;
+};
+
+// The outcome of an operator command.
+struct CommandResult {
+  bool ok = true;
+  std::string error;  // why it was refused
+  packml::State state{};
+};
+
+struct DeviceStatistics {
+  std::string device;
+  std::uint64_t steps = 0;
+  Duration busy{};
+};
+
+struct RunStatistics {
+  std::uint64_t workpieces_done = 0;  // workpieces whose last step ended in a final place
+  Duration makespan{};                // from Starting to Complete (or now)
+  Duration mean_cycle{};              // mean of first-step-start to last-step-end per workpiece
+  std::vector<DeviceStatistics> devices;
+  std::uint64_t steps_completed = 0;
+  std::uint64_t steps_failed = 0;
+
+  Json to_json() const;
+};
+
+class Supervisor {
+ public:
+  using Subscriber = std::function<void(const Event&)>;
+
+  Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins, Cell cell);
+  ~Supervisor();
+  Supervisor(const Supervisor&) = delete;
+  Supervisor& operator=(const Supervisor&) = delete;
+
+  // Creates and configures every device, then checks the net's bindings against what the
+  // devices declare. Returns every problem found (empty: the cell is ready to run).
+  std::vector<Diagnostic> prepare();
+  // Activates the devices and resets the cell to Idle (Stopped -> Resetting -> Idle).
+  void bring_up();
+  // Cancels running steps and deactivates the devices; the cell ends Stopped.
+  void shut_down();
+
+  CommandResult command(packml::Command c);
+  CommandResult set_mode(packml::Mode m);
+  // Always accepted: every device gets emergency_stop() now and the cell aborts.
+  CommandResult estop(const std::string& reason);
+  // Manual mode only: fires (or, for a task, starts) one enabled transition by name.
+  CommandResult fire(const std::string& transition);
+  // Manual mode only, outside Execute: one instruction straight to a device.
+  CommandResult execute_manual(const std::string& device, const std::string& instruction, Json args,
+                               std::function<void(Outcome)> done);
+
+  packml::State state() const { return state_; }
+  packml::Mode mode() const { return mode_; }
+  const Cell& cell() const { return cell_; }
+  const petri::PetriNet& net() const { return *net_; }
+  Clock& clock() { return clock_; }
+  const std::string& state_reason() const { return reason_; }
+
+  Json state_json() const;
+  Json marking_json() const;
+  Json describe_json() const;
+  Json devices_json() const;
+  // Throws std::out_of_range for an unknown device.
+  Json device_status_json(const std::string& device) const;
+  RunStatistics statistics() const;
+
+  std::uint64_t subscribe(Subscriber s);
+  void unsubscribe(std::uint64_t id);
+  std::uint64_t last_seq() const { return seq_; }
+
+ private:
+  struct DeviceSlot;
+  class Context;
+  struct Step;
+
+  void publish(std::string kind, Json data);
+  void enter(packml::State s, std::string reason = {});
+  void schedule_pump();
+  void pump();
+  void check_state_complete();
+  void dispatch(petri::TransitionId t, std::vector<int> workpieces);
+  void on_step_done(InstructionId id, Outcome outcome);
+  void finish_step(Step& step, const Outcome& outcome);
+  void on_device_event(DeviceSlot& slot, const std::string& name, Json data);
+  void on_device_fault(DeviceSlot& slot, const std::string& code, const std::string& message);
+  void set_device_state(DeviceSlot& slot, LifecycleState s, const std::string& detail = {});
+  bool activate(DeviceSlot& slot);
+  template <class F>
+  bool guarded(DeviceSlot& slot, const char* what, F&& f);
+  std::vector<int> take_workpieces(const petri::Transition& t);
+  void put_workpieces(const petri::Transition& t, const std::vector<petri::Arc>& arcs,
+                      const std::vector<int>& workpieces);
+  void reset_net();
+  DeviceSlot* find_slot(const std::string& name);
+  const DeviceSlot* find_slot(const std::string& name) const;
+  Json step_json(const Step& s) const;
+
+  boost::asio::io_context& io_;
+  Clock& clock_;
+  const PluginRegistry& plugins_;
+  Cell cell_;
+  std::unique_ptr<petri::PetriNet> net_;
+  std::vector<std::unique_ptr<DeviceSlot>> devices_;
+  std::map<InstructionId, std::unique_ptr<Step>> steps_;  // dispatched, not yet finished
+  struct Retry {
+    petri::TransitionId transition;
+    std::vector<int> workpieces;  // carried ids; a negative id only labels the step (read arc)
+  };
+  std::deque<Retry> retries_;  // started steps whose instruction must be sent again
+  std::vector<std::deque<int>> place_workpieces_;
+  int next_workpiece_ = 1;
+  std::map<int, std::pair<TimePoint, TimePoint>> workpiece_times_;
+  std::uint64_t steps_completed_ = 0, steps_failed_ = 0;
+
+  packml::State state_ = packml::State::Stopped;
+  packml::Mode mode_ = packml::Mode::Production;
+  std::string reason_;
+  std::optional<TimePoint> run_started_, run_ended_;
+  InstructionId next_instruction_ = 1;
+  bool pump_scheduled_ = false;
+  std::uint64_t seq_ = 0;
+  std::map<std::uint64_t, Subscriber> subscribers_;
+  std::uint64_t next_subscriber_ = 1;
+  std::shared_ptr<bool> alive_;
+};
+
+}  // namespace cellvisor::server

@@ -1,0 +1,801 @@
+#include <boost/asio/post.hpp>
+#include <boost/asio/strand.hpp>
+#include <cellvisor/server/json_schema.hpp>
+#include <cellvisor/server/supervisor.hpp>
+#include <cstdlib>
+#include <spdlog/spdlog.h>
+
+namespace cellvisor::server {
+
+using packml::Command;
+using packml::Mode;
+using packml::State;
+
+// ---------------------------------------------------------------------------------------------
+struct Supervisor::DeviceSlot {
+  DeviceSpec spec;
+  DevicePtr device{nullptr, nullptr};
+  std::unique_ptr<Context> context;
+  LifecycleState state = LifecycleState::unconfigured;
+  DeviceDescription description;
+  std::string fault;
+  std::uint64_t steps = 0;
+  Duration busy{};
+  int running = 0;
+  TimePoint busy_since{};
+};
+
+struct Supervisor::Step {
+  InstructionId id = 0;
+  petri::TransitionId transition = 0;  // meaningless for manual instructions
+  bool manual = false;
+  DeviceSlot* device = nullptr;
+  std::string instruction;
+  TimePoint started{};
+  std::vector<int> workpieces;
+  std::unique_ptr<Timer> timeout;
+  std::function<void(Outcome)> manual_done;
+};
+
+class Supervisor::Context final : public DeviceContext, public Logger {
+ public:
+  Context(Supervisor& sup, DeviceSlot& slot)
+      : sup_(sup), slot_(slot), strand_(boost::asio::make_strand(sup.io_)), alive_(sup.alive_) {}
+
+  const std::string& name() const override { return slot_.spec.name; }
+  boost::asio::any_io_executor executor() override { return strand_; }
+  Clock& clock() override { return sup_.clock_; }
+  Logger& logger() override { return *this; }
+  void emit(std::string_view event, Json data) override {
+    std::weak_ptr<bool> alive = alive_;
+    boost::asio::post(sup_.io_, [this, alive, e = std::string(event), d = std::move(data)]() mutable {
+      if (alive.lock()) sup_.on_device_event(slot_, e, std::move(d));
+    });
+  }
+  void fault(std::string code, std::string message) override {
+    std::weak_ptr<bool> alive = alive_;
+    boost::asio::post(sup_.io_, [this, alive, code = std::move(code), message = std::move(message)] {
+      if (alive.lock()) sup_.on_device_fault(slot_, code, message);
+    });
+  }
+  std::filesystem::path resolve_path(std::string_view path) const override {
+    std::filesystem::path p(path);
+    return p.is_absolute() ? p : sup_.cell_.directory() / p;
+  }
+  std::optional<Json> frame(std::string_view name) const override {
+    auto it = sup_.cell_.frames.find(std::string(name));
+    if (it == sup_.cell_.frames.end()) return std::nullopt;
+    return *it;
+  }
+  void log(LogLevel level, std::string_view message) override {
+    static constexpr spdlog::level::level_enum map[] = {spdlog::level::trace, spdlog::level::debug,
+                                                        spdlog::level::info, spdlog::level::warn,
+                                                        spdlog::level::err};
+    spdlog::log(map[static_cast<int>(level)], "[{}] {}", slot_.spec.name, message);
+  }
+
+ private:
+  Supervisor& sup_;
+  DeviceSlot& slot_;
+  boost::asio::strand<boost::asio::io_context::executor_type> strand_;
+  std::shared_ptr<bool> alive_;
+};
+
+// ---------------------------------------------------------------------------------------------
+Json Event::to_json() const {
+  Json j = data;
+  j["seq"] = seq;
+  j["time"] = to_seconds(time);
+  j["kind"] = kind;
+  return j;
+}
+
+Json RunStatistics::to_json() const {
+  Json d = Json::array();
+  const double span = to_seconds(makespan);
+  for (const auto& s : devices)
+    d.push_back({{"device", s.device},
+                 {"steps", s.steps},
+                 {"busy_s", to_seconds(s.busy)},
+                 {"utilisation", span > 0 ? to_seconds(s.busy) / span : 0.0}});
+  return {{"workpieces_done", workpieces_done}, {"makespan_s", span},
+          {"mean_cycle_s", to_seconds(mean_cycle)}, {"steps_completed", steps_completed},
+          {"steps_failed", steps_failed}, {"devices", d}};
+}
+
+Supervisor::Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins, Cell cell)
+    : io_(io), clock_(clock), plugins_(plugins), cell_(std::move(cell)), alive_(std::make_shared<bool>(true)) {
+  reset_net();
+}
+
+Supervisor::~Supervisor() {
+  alive_.reset();
+  steps_.clear();
+  // Devices go before their contexts, while the plugin libraries are still loaded.
+  for (auto& d : devices_) d->device.reset();
+}
+
+template <class F>
+bool Supervisor::guarded(DeviceSlot& slot, const char* what, F&& f) {
+  try {
+    f();
+    return true;
+  } catch (const ConfigError& e) {
+    throw;
+  } catch (const std::exception& e) {
+    on_device_fault(slot, "exception", std::string(what) + " threw: " + e.what());
+  } catch (...) {
+    on_device_fault(slot, "exception", std::string(what) + " threw a non-standard exception");
+  }
+  return false;
+}
+
+std::vector<Diagnostic> Supervisor::prepare() {
+  DeviceCheckInput input;
+  const std::string file = cell_.file.string();
+  for (const auto& spec : cell_.devices) {
+    auto slot = std::make_unique<DeviceSlot>();
+    slot->spec = spec;
+    slot->context = std::make_unique<Context>(*this, *slot);
+    const std::string ptr = "/devices/" + pointer_token(spec.name);
+    if (!plugins_.has_type(spec.type)) {
+      std::string known;
+      for (const auto& t : plugins_.types()) known += (known.empty() ? "" : ", ") + t;
+      input.device_errors.push_back({file, ptr + "/type",
+                                     "no plugin provides device type \"" + spec.type +
+                                         "\" (loaded types: " + (known.empty() ? "none" : known) + ")"});
+      devices_.push_back(std::move(slot));
+      continue;
+    }
+    try {
+      slot->device = plugins_.create(spec.type);
+      slot->device->configure(spec.config, *slot->context);
+      slot->description = slot->device->describe();
+      slot->state = LifecycleState::inactive;
+      input.described.emplace(spec.name, slot->description);
+    } catch (const ConfigError& e) {
+      input.device_errors.push_back({file, ptr + e.pointer(), e.what()});
+      slot->state = LifecycleState::fault;
+    } catch (const std::exception& e) {
+      input.device_errors.push_back({file, ptr, "device \"" + spec.name + "\" (" + spec.type +
+                                                    ") could not be configured: " + e.what()});
+      slot->state = LifecycleState::fault;
+    }
+    devices_.push_back(std::move(slot));
+  }
+  auto out = std::move(input.device_errors);
+  for (auto& d : check_bindings(cell_, input)) out.push_back(std::move(d));
+  return out;
+}
+
+bool Supervisor::activate(DeviceSlot& slot) {
+  if (!slot.device) return false;
+  if (slot.state == LifecycleState::active) return true;
+  if (slot.state == LifecycleState::fault) {
+    bool cleared = false;
+    if (!guarded(slot, "reset_fault()", [&] { cleared = slot.device->reset_fault(); }) || !cleared) return false;
+    set_device_state(slot, LifecycleState::inactive);
+  }
+  if (guarded(slot, "activate()", [&] { slot.device->activate(); }) && slot.state != LifecycleState::fault) {
+    set_device_state(slot, LifecycleState::active);
+    return true;
+  }
+  return false;
+}
+
+void Supervisor::bring_up() {
+  enter(State::Resetting, "bring-up");
+}
+
+void Supervisor::shut_down() {
+  for (auto& [id, step] : steps_) {
+    if (step->device && step->device->device)
+      guarded(*step->device, "cancel()", [&] { step->device->device->cancel(id); });
+  }
+  steps_.clear();
+  for (auto& d : devices_) {
+    if (d->device && d->state == LifecycleState::active) {
+      guarded(*d, "deactivate()", [&] { d->device->deactivate(); });
+      if (d->state != LifecycleState::fault) set_device_state(*d, LifecycleState::inactive);
+    }
+  }
+  if (state_ != State::Stopped) enter(State::Stopped, "shutdown");
+}
+
+void Supervisor::set_device_state(DeviceSlot& slot, LifecycleState s, const std::string& detail) {
+  if (slot.state == s) return;
+  slot.state = s;
+  Json d = {{"device", slot.spec.name}, {"state", to_string(s)}};
+  if (!detail.empty()) d["detail"] = detail;
+  publish("device.state", std::move(d));
+}
+
+// ---------------------------------------------------------------------------------------------
+void Supervisor::publish(std::string kind, Json data) {
+  Event e{++seq_, clock_.now(), std::move(kind), std::move(data)};
+  // A subscriber may unsubscribe itself (or others) while we iterate.
+  for (auto it = subscribers_.begin(); it != subscribers_.end();) {
+    auto next = std::next(it);
+    auto fn = it->second;
+    fn(e);
+    it = next;
+  }
+}
+
+std::uint64_t Supervisor::subscribe(Subscriber s) {
+  const auto id = next_subscriber_++;
+  subscribers_.emplace(id, std::move(s));
+  return id;
+}
+void Supervisor::unsubscribe(std::uint64_t id) { subscribers_.erase(id); }
+
+void Supervisor::enter(State s, std::string reason) {
+  const State from = state_;
+  state_ = s;
+  reason_ = std::move(reason);
+  Json d = {{"state", packml::to_string(s)}, {"from", packml::to_string(from)}};
+  if (!reason_.empty()) d["reason"] = reason_;
+  Json avail = Json::array();
+  for (auto c : packml::available_commands(s)) avail.push_back(packml::to_string(c));
+  d["commands"] = avail;
+  publish("state", std::move(d));
+  if (reason_.empty()) spdlog::info("cell {} -> {}", packml::to_string(from), packml::to_string(s));
+  else spdlog::info("cell {} -> {} ({})", packml::to_string(from), packml::to_string(s), reason_);
+
+  switch (s) {
+    case State::Starting:
+      if (!run_started_) run_started_ = clock_.now();
+      break;
+    case State::Aborting:
+      for (auto& d2 : devices_)
+        if (d2->device) guarded(*d2, "emergency_stop()", [&] { d2->device->emergency_stop(); });
+      break;
+    case State::Stopping:
+      for (auto& [id, step] : steps_)
+        guarded(*step->device, "cancel()", [&] { step->device->device->cancel(id); });
+      break;
+    case State::Complete:
+      run_ended_ = clock_.now();
+      break;
+    default:
+      break;
+  }
+  schedule_pump();
+}
+
+void Supervisor::schedule_pump() {
+  if (pump_scheduled_) return;
+  pump_scheduled_ = true;
+  std::weak_ptr<bool> alive = alive_;
+  boost::asio::post(io_, [this, alive] {
+    if (!alive.lock()) return;
+    pump_scheduled_ = false;
+    pump();
+  });
+}
+
+// Moves an acting state on once its work is done.
+void Supervisor::check_state_complete() {
+  const bool idle_devices = steps_.empty();
+  switch (state_) {
+    case State::Starting: {
+      for (auto& d : devices_)
+        if (!activate(*d)) {
+          enter(State::Held, "device \"" + d->spec.name + "\" is not active" +
+                                 (d->fault.empty() ? "" : ": " + d->fault));
+          return;
+        }
+      enter(State::Execute);
+      return;
+    }
+    case State::Resetting: {
+      if (net_->total_in_flight() == 0 && cell_.is_final(net_->marking())) reset_net();
+      for (auto& d : devices_)
+        if (!activate(*d)) {
+          enter(State::Stopped, "device \"" + d->spec.name + "\" could not be activated" +
+                                    (d->fault.empty() ? "" : ": " + d->fault));
+          return;
+        }
+      enter(State::Idle);
+      return;
+    }
+    case State::Clearing:
+      for (auto& d : devices_)
+        if (d->state == LifecycleState::fault) activate(*d);
+      enter(State::Stopped);
+      return;
+    case State::Completing:
+      enter(State::Complete);
+      return;
+    case State::Unholding:
+    case State::Unsuspending:
+      enter(State::Execute);
+      return;
+    case State::Holding:
+      if (idle_devices) enter(State::Held, reason_);
+      return;
+    case State::Suspending:
+      if (idle_devices) enter(State::Suspended, reason_);
+      return;
+    case State::Stopping:
+      if (idle_devices) enter(State::Stopped, reason_);
+      return;
+    case State::Aborting:
+      if (idle_devices) enter(State::Aborted, reason_);
+      return;
+    default:
+      return;
+  }
+}
+
+void Supervisor::pump() {
+  if (state_ != State::Execute) {
+    check_state_complete();
+    return;
+  }
+  if (mode_ == Mode::Production) {
+    // Steps interrupted earlier go first, in the order they were interrupted.
+    while (!retries_.empty() && state_ == State::Execute) {
+      auto r = std::move(retries_.front());
+      retries_.pop_front();
+      dispatch(r.transition, std::move(r.workpieces));
+    }
+    // A net of plain transitions can cycle forever; bound one pass so the loop stays responsive.
+    for (int budget = 100000; budget > 0 && state_ == State::Execute; --budget) {
+      std::optional<petri::TransitionId> pick;
+      for (auto t : net_->enabled())
+        if (!cell_.transitions[t].when) {
+          pick = t;
+          break;
+        }
+      if (!pick) break;
+      const auto& tr = cell_.net.transition(*pick);
+      auto wp = take_workpieces(tr);
+      if (tr.task) {
+        net_->start(*pick);
+        dispatch(*pick, std::move(wp));
+      } else {
+        net_->fire(*pick);
+        put_workpieces(tr, tr.out, wp);
+        publish("fire", {{"transition", tr.name}});
+      }
+      if (budget == 1) schedule_pump();
+    }
+  }
+  if (state_ != State::Execute) return;
+  if (net_->total_in_flight() == 0 && retries_.empty()) {
+    if (cell_.is_final(net_->marking())) {
+      enter(State::Completing, "final marking reached");
+      return;
+    }
+    bool waiting_for_event = false;
+    for (auto t : net_->enabled())
+      if (cell_.transitions[t].when) waiting_for_event = true;
+    if (!waiting_for_event && mode_ == Mode::Production)
+      enter(State::Holding, "deadlock: no transition is enabled and the marking is not final");
+  }
+}
+
+// Workpiece identities ride on the tokens of workpiece places, first in first out. A place that
+// is both input and output of a transition (a read arc) keeps its tokens where they are; the
+// step is labelled with the workpiece at its front.
+static bool is_read_arc(const petri::Transition& t, petri::PlaceId p) {
+  auto has = [p](const std::vector<petri::Arc>& arcs) {
+    for (const auto& a : arcs)
+      if (a.place == p) return true;
+    return false;
+  };
+  return has(t.in) && has(t.out);
+}
+
+std::vector<int> Supervisor::take_workpieces(const petri::Transition& t) {
+  std::vector<int> moved, read;
+  for (const auto& a : t.in) {
+    if (cell_.places[a.place].kind != PlaceKind::workpiece) continue;
+    auto& q = place_workpieces_[a.place];
+    if (is_read_arc(t, a.place)) {
+      if (!q.empty()) read.push_back(q.front());
+      continue;
+    }
+    for (petri::Tokens i = 0; i < a.weight && !q.empty(); ++i) {
+      moved.push_back(q.front());
+      q.pop_front();
+    }
+  }
+  // Read workpieces label the step but are not carried to the outputs.
+  if (moved.empty() && !read.empty()) moved.push_back(-read.front());
+  return moved;
+}
+
+void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<petri::Arc>& arcs,
+                                const std::vector<int>& workpieces) {
+  std::size_t next = 0;
+  for (const auto& a : arcs) {
+    if (cell_.places[a.place].kind != PlaceKind::workpiece) continue;
+    if (&arcs == &t.out && is_read_arc(t, a.place)) continue;
+    for (petri::Tokens i = 0; i < a.weight; ++i) {
+      int wp = next < workpieces.size() && workpieces[next] > 0 ? workpieces[next++] : next_workpiece_++;
+      place_workpieces_[a.place].push_back(wp);
+    }
+  }
+}
+
+void Supervisor::reset_net() {
+  net_ = std::make_unique<petri::PetriNet>(cell_.net);
+  place_workpieces_.assign(cell_.net.place_count(), {});
+  next_workpiece_ = 1;
+  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p)
+    if (cell_.places[p].kind == PlaceKind::workpiece)
+      for (petri::Tokens i = 0; i < cell_.net.place(p).initial; ++i) place_workpieces_[p].push_back(next_workpiece_++);
+  retries_.clear();
+  workpiece_times_.clear();
+  steps_completed_ = steps_failed_ = 0;
+  run_started_.reset();
+  run_ended_.reset();
+  for (auto& d : devices_) {
+    d->steps = 0;
+    d->busy = {};
+  }
+}
+
+Json Supervisor::step_json(const Step& s) const {
+  Json j = {{"device", s.device->spec.name}, {"instruction", s.instruction}, {"id", s.id}};
+  if (!s.manual) j["transition"] = cell_.net.transition(s.transition).name;
+  if (!s.workpieces.empty()) j["workpiece"] = std::abs(s.workpieces.front());
+  return j;
+}
+
+void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces) {
+  const StepBinding& b = *cell_.transitions[t].step;
+  DeviceSlot* slot = find_slot(b.device);
+  auto step = std::make_unique<Step>();
+  step->id = next_instruction_++;
+  step->transition = t;
+  step->device = slot;
+  step->instruction = b.instruction;
+  step->started = clock_.now();
+  step->workpieces = std::move(workpieces);
+  for (int wp : step->workpieces)
+    if (wp > 0) workpiece_times_.try_emplace(wp, step->started, step->started);
+  Step& s = *step;
+  steps_.emplace(s.id, std::move(step));
+  publish("step.start", step_json(s));
+
+  if (slot->running++ == 0) slot->busy_since = s.started;
+  if (!slot->device || slot->state != LifecycleState::active) {
+    on_step_done(s.id, Outcome::failure("device_unavailable", "device \"" + b.device + "\" is " +
+                                                                  to_string(slot->state)));
+    return;
+  }
+  if (b.timeout_s) {
+    s.timeout = std::make_unique<Timer>(clock_, io_.get_executor());
+    const InstructionId id = s.id;
+    s.timeout->start_after(from_seconds(*b.timeout_s), [this, id] {
+      auto it = steps_.find(id);
+      if (it == steps_.end()) return;
+      DeviceSlot& dev = *it->second->device;
+      guarded(dev, "cancel()", [&] { dev.device->cancel(id); });
+      on_step_done(id, Outcome::failure("timeout", "no completion within " +
+                                                       Json(*cell_.transitions[it->second->transition].step->timeout_s).dump() + " s"));
+    });
+  }
+  const InstructionId id = s.id;
+  std::weak_ptr<bool> alive = alive_;
+  auto done_once = std::make_shared<bool>(false);
+  Completion done = [this, alive, id, done_once, name = slot->spec.name](Outcome o) {
+    if (*done_once) {
+      spdlog::warn("[{}] completion of instruction {} called twice; ignored", name, id);
+      return;
+    }
+    *done_once = true;
+    boost::asio::post(io_, [this, alive, id, o = std::move(o)]() mutable {
+      if (alive.lock()) on_step_done(id, std::move(o));
+    });
+  };
+  if (!guarded(*slot, "execute()", [&] { slot->device->execute(Instruction{id, b.instruction, b.args}, done); }))
+    on_step_done(id, Outcome::failure("exception", "execute() threw"));
+}
+
+void Supervisor::on_step_done(InstructionId id, Outcome outcome) {
+  auto it = steps_.find(id);
+  if (it == steps_.end()) return;  // already ended (timed out, or cancelled at shutdown)
+  auto step = std::move(it->second);
+  steps_.erase(it);
+  finish_step(*step, outcome);
+}
+
+void Supervisor::finish_step(Step& s, const Outcome& outcome) {
+  const TimePoint now = clock_.now();
+  DeviceSlot& dev = *s.device;
+  if (dev.running > 0 && --dev.running == 0) dev.busy += now - dev.busy_since;
+  ++dev.steps;
+  Json d = step_json(s);
+  d["duration"] = to_seconds(now - s.started);
+
+  if (s.manual) {
+    if (outcome.ok) d["result"] = outcome.result;
+    else d["error"] = {{"code", outcome.code}, {"message", outcome.message}};
+    publish(outcome.ok ? "step.complete" : "step.fail", d);
+    if (s.manual_done) s.manual_done(outcome);
+    schedule_pump();
+    return;
+  }
+  const auto& tr = cell_.net.transition(s.transition);
+  for (int wp : s.workpieces)
+    if (wp > 0) workpiece_times_[wp].second = now;
+  if (outcome.ok) {
+    ++steps_completed_;
+    net_->complete(s.transition);
+    put_workpieces(tr, tr.out, s.workpieces);
+    d["result"] = outcome.result;
+    publish("step.complete", std::move(d));
+  } else {
+    ++steps_failed_;
+    d["error"] = {{"code", outcome.code}, {"message", outcome.message}};
+    const bool interrupted = (outcome.code == "cancelled" || outcome.code == "emergency_stop") &&
+                             (state_ == State::Stopping || state_ == State::Aborting);
+    if (!interrupted && !tr.fail_out.empty()) {
+      net_->fail(s.transition);
+      put_workpieces(tr, tr.fail_out, s.workpieces);
+      d["routed"] = "fail";
+      publish("step.fail", std::move(d));
+    } else {
+      // The inputs stay consumed and the step is sent again on Unhold / Start: nothing is
+      // lost, and nothing the device did finish is done twice.
+      retries_.push_back({s.transition, s.workpieces});
+      d["routed"] = "retry";
+      publish("step.fail", std::move(d));
+      if (!interrupted && (state_ == State::Execute || state_ == State::Unholding || state_ == State::Unsuspending))
+        enter(State::Holding, "step " + tr.name + " on " + dev.spec.name + " failed: " + outcome.code +
+                                  (outcome.message.empty() ? "" : " (" + outcome.message + ")"));
+    }
+  }
+  schedule_pump();
+}
+
+void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json data) {
+  publish("device.event", {{"device", slot.spec.name}, {"event", name}, {"data", data}});
+  if (state_ != State::Execute || mode_ != Mode::Production) return;
+  for (petri::TransitionId t : net_->enabled()) {
+    const auto& w = cell_.transitions[t].when;
+    if (w && w->device == slot.spec.name && w->event == name) {
+      const auto& tr = cell_.net.transition(t);
+      auto wp = take_workpieces(tr);
+      net_->fire(t);
+      put_workpieces(tr, tr.out, wp);
+      publish("fire", {{"transition", tr.name}, {"event", name}, {"device", slot.spec.name}});
+      schedule_pump();
+      return;  // one event fires one transition
+    }
+  }
+}
+
+void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code, const std::string& message) {
+  slot.fault = code + ": " + message;
+  spdlog::error("[{}] fault {}", slot.spec.name, slot.fault);
+  publish("device.fault", {{"device", slot.spec.name}, {"code", code}, {"message", message}});
+  set_device_state(slot, LifecycleState::fault, slot.fault);
+  const std::string why = "device " + slot.spec.name + " fault: " + slot.fault;
+  if (slot.spec.on_fault == FaultRule::abort) {
+    if (packml::on_command(state_, Command::Abort)) enter(State::Aborting, why);
+  } else if (packml::on_command(state_, Command::Hold)) {
+    enter(State::Holding, why);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+CommandResult Supervisor::command(Command c) {
+  auto to = packml::on_command(state_, c);
+  if (!to)
+    return {false, std::string("command ") + packml::to_string(c) + " is not valid in state " + packml::to_string(state_),
+            state_};
+  enter(*to, std::string("command ") + packml::to_string(c));
+  return {true, {}, state_};
+}
+
+CommandResult Supervisor::set_mode(Mode m) {
+  if (m == mode_) return {true, {}, state_};
+  if (!packml::mode_change_allowed(state_))
+    return {false, std::string("mode change to ") + packml::to_string(m) + " is not allowed in state " +
+                       packml::to_string(state_),
+            state_};
+  mode_ = m;
+  publish("mode", {{"mode", packml::to_string(m)}});
+  schedule_pump();
+  return {true, {}, state_};
+}
+
+CommandResult Supervisor::estop(const std::string& reason) {
+  spdlog::warn("emergency stop: {}", reason);
+  publish("estop", {{"reason", reason}});
+  if (packml::on_command(state_, Command::Abort)) {
+    enter(State::Aborting, "emergency stop: " + reason);  // stops every device
+  } else {
+    for (auto& d : devices_)
+      if (d->device) guarded(*d, "emergency_stop()", [&] { d->device->emergency_stop(); });
+  }
+  return {true, {}, state_};
+}
+
+CommandResult Supervisor::fire(const std::string& name) {
+  if (mode_ != Mode::Manual) return {false, "net.fire needs Manual mode", state_};
+  auto t = cell_.net.find_transition(name);
+  if (!t) return {false, "no transition \"" + name + "\"", state_};
+  if (!net_->is_enabled(*t)) return {false, "transition \"" + name + "\" is not enabled", state_};
+  const auto& tr = cell_.net.transition(*t);
+  auto wp = take_workpieces(tr);
+  if (tr.task) {
+    net_->start(*t);
+    dispatch(*t, std::move(wp));
+  } else {
+    net_->fire(*t);
+    put_workpieces(tr, tr.out, wp);
+    publish("fire", {{"transition", tr.name}, {"manual", true}});
+  }
+  return {true, {}, state_};
+}
+
+CommandResult Supervisor::execute_manual(const std::string& device, const std::string& instruction, Json args,
+                                         std::function<void(Outcome)> done) {
+  if (mode_ != Mode::Manual) return {false, "device.execute needs Manual mode", state_};
+  if (state_ == State::Execute) return {false, "device.execute is not allowed while the cell is in Execute", state_};
+  DeviceSlot* slot = find_slot(device);
+  if (!slot) return {false, "no device \"" + device + "\"", state_};
+  if (slot->state != LifecycleState::active)
+    return {false, "device \"" + device + "\" is " + to_string(slot->state), state_};
+  const InstructionSpec* spec = slot->description.find_instruction(instruction);
+  if (!spec) return {false, "device \"" + device + "\" has no instruction \"" + instruction + "\"", state_};
+  auto violations = JsonSchema(spec->args_schema).validate(args);
+  if (!violations.empty())
+    return {false, "invalid args at " + (violations[0].pointer.empty() ? "/" : violations[0].pointer) + ": " +
+                       violations[0].message,
+            state_};
+  auto step = std::make_unique<Step>();
+  step->id = next_instruction_++;
+  step->manual = true;
+  step->device = slot;
+  step->instruction = instruction;
+  step->started = clock_.now();
+  step->manual_done = std::move(done);
+  const InstructionId id = step->id;
+  publish("step.start", step_json(*step));
+  steps_.emplace(id, std::move(step));
+  if (slot->running++ == 0) slot->busy_since = clock_.now();
+  std::weak_ptr<bool> alive = alive_;
+  auto once = std::make_shared<bool>(false);
+  Completion c = [this, alive, id, once](Outcome o) {
+    if (std::exchange(*once, true)) return;
+    boost::asio::post(io_, [this, alive, id, o = std::move(o)]() mutable {
+      if (alive.lock()) on_step_done(id, std::move(o));
+    });
+  };
+  if (!guarded(*slot, "execute()", [&] { slot->device->execute(Instruction{id, instruction, std::move(args)}, c); }))
+    on_step_done(id, Outcome::failure("exception", "execute() threw"));
+  return {true, {}, state_};
+}
+
+// ---------------------------------------------------------------------------------------------
+Supervisor::DeviceSlot* Supervisor::find_slot(const std::string& name) {
+  for (auto& d : devices_)
+    if (d->spec.name == name) return d.get();
+  return nullptr;
+}
+const Supervisor::DeviceSlot* Supervisor::find_slot(const std::string& name) const {
+  for (auto& d : devices_)
+    if (d->spec.name == name) return d.get();
+  return nullptr;
+}
+
+Json Supervisor::state_json() const {
+  Json avail = Json::array();
+  for (auto c : packml::available_commands(state_)) avail.push_back(packml::to_string(c));
+  Json j = {{"state", packml::to_string(state_)}, {"mode", packml::to_string(mode_)},
+            {"commands", avail}, {"time", to_seconds(clock_.now())},
+            {"virtual_time", clock_.is_virtual()}, {"steps_running", steps_.size()},
+            {"steps_to_retry", retries_.size()}};
+  if (!reason_.empty()) j["reason"] = reason_;
+  return j;
+}
+
+Json Supervisor::marking_json() const {
+  Json places = Json::object();
+  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p) places[cell_.net.place(p).name] = net_->tokens(p);
+  Json enabled = Json::array();
+  for (auto t : net_->enabled()) enabled.push_back(cell_.net.transition(t).name);
+  Json running = Json::array();
+  for (const auto& [id, s] : steps_) running.push_back(step_json(*s));
+  return {{"places", places}, {"enabled", enabled}, {"running", running}, {"final", cell_.is_final(net_->marking())}};
+}
+
+Json Supervisor::describe_json() const {
+  Json places = Json::array();
+  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p) {
+    const auto& pl = cell_.net.place(p);
+    static const char* kinds[] = {"buffer", "workpiece", "resource"};
+    Json j = {{"name", pl.name}, {"initial", pl.initial}, {"kind", kinds[static_cast<int>(cell_.places[p].kind)]}};
+    if (pl.capacity) j["capacity"] = *pl.capacity;
+    places.push_back(std::move(j));
+  }
+  Json transitions = Json::array();
+  auto arcs = [&](const std::vector<petri::Arc>& a) {
+    Json o = Json::object();
+    for (const auto& x : a) o[cell_.net.place(x.place).name] = x.weight;
+    return o;
+  };
+  for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t) {
+    const auto& tr = cell_.net.transition(t);
+    const auto& info = cell_.transitions[t];
+    Json j = {{"name", tr.name}, {"in", arcs(tr.in)}, {"out", arcs(tr.out)}, {"priority", tr.priority}};
+    if (!tr.inhibit.empty()) j["inhibit"] = arcs(tr.inhibit);
+    if (!tr.fail_out.empty()) j["fail"] = arcs(tr.fail_out);
+    if (info.step) {
+      j["do"] = {{"device", info.step->device}, {"instruction", info.step->instruction}, {"args", info.step->args}};
+      if (info.step->timeout_s) j["timeout_s"] = *info.step->timeout_s;
+    }
+    if (info.when) j["when"] = {{"device", info.when->device}, {"event", info.when->event}};
+    transitions.push_back(std::move(j));
+  }
+  return {{"cell", cell_.name}, {"description", cell_.description}, {"file", cell_.file.string()},
+          {"parameters", cell_.parameters}, {"frames", cell_.frames}, {"devices", devices_json()},
+          {"net", {{"places", places}, {"transitions", transitions}}}};
+}
+
+Json Supervisor::devices_json() const {
+  Json out = Json::array();
+  for (const auto& d : devices_) {
+    Json instr = Json::array();
+    for (const auto& i : d->description.instructions)
+      instr.push_back({{"name", i.name}, {"description", i.description}, {"args_schema", i.args_schema}});
+    Json events = Json::array();
+    for (const auto& e : d->description.events) events.push_back({{"name", e.name}, {"description", e.description}});
+    Json j = {{"name", d->spec.name}, {"type", d->spec.type}, {"state", to_string(d->state)},
+              {"instructions", instr}, {"events", events}};
+    if (!d->fault.empty()) j["fault"] = d->fault;
+    out.push_back(std::move(j));
+  }
+  return out;
+}
+
+Json Supervisor::device_status_json(const std::string& name) const {
+  const DeviceSlot* d = find_slot(name);
+  if (!d) throw std::out_of_range("no device \"" + name + "\"");
+  Json status = Json::object();
+  if (d->device) {
+    try {
+      status = d->device->status();
+    } catch (const std::exception& e) {
+      status = {{"error", std::string("status() threw: ") + e.what()}};
+    }
+  }
+  Json j = {{"name", d->spec.name}, {"type", d->spec.type}, {"state", to_string(d->state)},
+            {"steps", d->steps}, {"running", d->running}, {"status", status}};
+  if (!d->fault.empty()) j["fault"] = d->fault;
+  return j;
+}
+
+RunStatistics Supervisor::statistics() const {
+  RunStatistics r;
+  const TimePoint now = clock_.now();
+  if (run_started_) r.makespan = (run_ended_ ? *run_ended_ : now) - *run_started_;
+  // A workpiece is done when it rests in a workpiece place named by a final marking.
+  std::vector<bool> counted(cell_.net.place_count(), false);
+  for (const auto& f : cell_.finals)
+    for (const auto& [p, n] : f)
+      if (cell_.places[p].kind == PlaceKind::workpiece && !counted[p]) {
+        counted[p] = true;
+        r.workpieces_done += net_->tokens(p);
+      }
+  r.steps_completed = steps_completed_;
+  r.steps_failed = steps_failed_;
+  Duration total{};
+  for (const auto& [wp, span] : workpiece_times_) total += span.second - span.first;
+  if (!workpiece_times_.empty()) r.mean_cycle = total / static_cast<long>(workpiece_times_.size());
+  for (const auto& d : devices_) {
+    Duration busy = d->busy;
+    if (d->running > 0) busy += now - d->busy_since;
+    r.devices.push_back({d->spec.name, d->steps, busy});
+  }
+  return r;
+}
+
+}  // namespace cellvisor::server
