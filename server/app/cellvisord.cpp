@@ -35,7 +35,7 @@ int main(int argc, char** argv) {
   std::string cell_path;
   bool check = false, virtual_time = false, autostart = false, exit_when_complete = false, progress = false;
   std::vector<std::string> plugin_paths, params;
-  std::string log_level = "info", summary_json;
+  std::string log_level = "info", summary_json, event_log;
   app.add_option("cell", cell_path, "The cell file (JSON)")->required();
   app.add_flag("--check", check, "Validate the cell (schema, plugins, devices, bindings) and exit");
   app.add_flag("--virtual-time", virtual_time,
@@ -47,6 +47,7 @@ int main(int argc, char** argv) {
   app.add_option("--plugin-path", plugin_paths, "Another directory to load plugins from (repeatable)");
   app.add_option("--param", params, "Set a cell parameter, NAME=VALUE (repeatable)");
   app.add_option("--summary-json", summary_json, "Write the run's statistics as JSON to this file at exit");
+  app.add_option("--event-log", event_log, "Append every event as one JSON line to this file");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   try {
@@ -120,7 +121,16 @@ int main(int argc, char** argv) {
     sup.shut_down();
     io.stop();
   };
+  std::ofstream event_out;
+  if (!event_log.empty()) {
+    event_out.open(event_log, std::ios::app);
+    if (!event_out) {
+      std::cerr << "cellvisord: cannot open event log " << event_log << "\n";
+      return kStartup;
+    }
+  }
   sup.subscribe([&](const Event& e) {
+    if (event_out.is_open()) event_out << e.to_json().dump() << "\n" << std::flush;
     if (progress) {
       if (auto line = progress_line(e); !line.empty()) std::cout << line << std::endl;
     }
