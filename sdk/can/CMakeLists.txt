@@ -23,3 +23,9 @@ add_executable(cellvisor-canhub tools/canhub.cpp)
 target_link_libraries(cellvisor-canhub PRIVATE cellvisor::can CLI11::CLI11)
 cellvisor_warnings(cellvisor-canhub)
 install(TARGETS cellvisor-canhub RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+
+# Coverage instrumentation for the libFuzzer targets in tests/fuzz/can (clang only).
+option(CELLVISOR_FUZZ "Build libFuzzer targets (needs clang)" OFF)
+if(CELLVISOR_FUZZ AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  target_compile_options(cellvisor_can PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
+endif()
