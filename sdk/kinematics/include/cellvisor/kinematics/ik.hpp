@@ -1,0 +1,92 @@
+// Inverse kinematics: a robust numerical solver for any number of joints, and closed-form
+// solutions (Paden-Kahan subproblems) for structures that allow them.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <array>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "cellvisor/kinematics/model.hpp"
+
+namespace cellvisor::kinematics {
+
+struct IkOptions {
+  enum class Pick { first_found, nearest_to_seed };
+  double position_tolerance = 1e-6;     // m
+  double orientation_tolerance = 1e-6;  // rad
+  int max_iterations = 80;              // per attempt
+  int max_attempts = 200;               // the seed first, then random restarts
+  std::chrono::microseconds time_budget{5000};
+  Pick pick = Pick::first_found;
+  int max_solutions = 8;                // nearest_to_seed stops after this many distinct solutions
+  std::uint64_t random_seed = 0x5eed;   // restarts are reproducible
+  bool use_closed_form = true;          // when the structure allows it
+};
+
+struct IkResult {
+  bool converged = false;
+  JointVector q;                 // best found (within limits), the seed if nothing better
+  double position_error = 0.0;   // m
+  double orientation_error = 0.0;  // rad
+  int iterations = 0;            // over all attempts
+  int attempts = 0;
+  bool closed_form = false;
+};
+
+// Errors between two poses: |p - p_target| and the rotation angle of R^T R_target.
+double position_error(const Pose& a, const Pose& b);
+double orientation_error(const Pose& a, const Pose& b);
+
+class ClosedFormIk;
+
+class IkSolver {
+ public:
+  explicit IkSolver(const RobotModel& model, IkOptions options = {});
+  ~IkSolver();
+  IkSolver(IkSolver&&) noexcept;
+  IkSolver& operator=(IkSolver&&) noexcept;
+
+  IkResult solve(const Pose& target, const JointVector& seed);
+  // One damped Newton attempt from `seed`, no restarts (trajectory tracking).
+  IkResult refine(const Pose& target, const JointVector& seed, int max_iterations);
+
+  const RobotModel& model() const { return *model_; }
+  IkOptions& options() { return options_; }
+  bool has_closed_form() const { return closed_form_ != nullptr; }
+
+ private:
+  bool attempt(const Pose& target, JointVector& q, int max_iterations, int& iterations, double& pos_err,
+               double& rot_err) const;
+  JointVector random_configuration();
+
+  const RobotModel* model_;
+  IkOptions options_;
+  std::uint64_t rng_state_;
+  std::unique_ptr<ClosedFormIk> closed_form_;
+};
+
+// Closed-form IK for a 6-joint serial revolute arm whose last three axes meet in a point (a
+// spherical wrist) and whose first two axes meet; built only when the model has that shape.
+class ClosedFormIk {
+ public:
+  // nullopt when the structure does not allow closed-form solutions; `why` says what is missing.
+  static std::unique_ptr<ClosedFormIk> detect(const RobotModel& model, std::string* why = nullptr);
+  // All solutions within the joint limits (revolute angles shifted by 2 pi into the limits when
+  // possible), each checked by forward kinematics to `tolerance`.
+  std::vector<JointVector> solve(const Pose& target, double tolerance = 1e-9) const;
+
+  ClosedFormIk(const RobotModel& model);
+
+ private:
+  const RobotModel* model_;
+  std::array<Twist, 6> screws_;  // space-frame screws at q = 0
+  Pose home_;                    // T_{0,tool}(0)
+  Vector3 shoulder_;             // intersection of axes 1 and 2
+  Vector3 wrist_;                // intersection of axes 4, 5, 6
+};
+
+}  // namespace cellvisor::kinematics

@@ -1,0 +1,103 @@
+// The Local POE model of a serial or tree-shaped robot:
+//   T_{parent(i),i}(q_i) = T_{parent(i),i}(0) * exp([s_i] q_i),
+// with the twist s_i in frame i: revolute (axis; 0), prismatic (0; axis), the axis through the
+// origin of frame i. Link i moves with joint i; its inertia is given in frame i. Joints are
+// ordered parents first. JSON format (SI units, exact):
+//   {"name", "gravity": [gx,gy,gz], "joints": [{"name", "type": "revolute"|"prismatic",
+//    "origin": {"xyz", "rpy"}, "axis", "limits": [lo,hi], "mass", "com",
+//    "inertia": [ixx,iyy,izz,ixy,ixz,iyz]}, ...], "tool": {"xyz", "rpy"}}
+// A joint whose parent is not the joint listed before it carries "parent": name (or null for
+// the base); a tool not on the last joint carries "parent" likewise.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+#include "cellvisor/kinematics/catalog.hpp"
+#include "cellvisor/kinematics/pose.hpp"
+
+namespace cellvisor::kinematics {
+
+class AssemblyIncidenceMatrix;
+
+struct Joint {
+  std::string name;
+  JointType type = JointType::revolute;
+  int parent = -1;       // index of the parent joint, -1 = base
+  Pose origin;           // T_{parent,i}(0)
+  Vector3 axis = Vector3::UnitZ();
+  double lower = 0.0;
+  double upper = 0.0;
+  Inertia link;          // of link i, in frame i
+
+  Twist screw() const {  // s_i in frame i
+    return type == JointType::revolute ? Twist{axis, Vector3::Zero()} : Twist{Vector3::Zero(), axis};
+  }
+  bool within_limits(double q, double tolerance = 0.0) const {
+    return q >= lower - tolerance && q <= upper + tolerance;
+  }
+};
+
+// Drawing data kept from the assembly for URDF export (not part of the model JSON).
+struct Visual {
+  int link = -1;  // -1 = base
+  Geometry geometry;  // origin in the link frame
+};
+
+class RobotModel {
+ public:
+  RobotModel() = default;
+  RobotModel(std::string name, std::vector<Joint> joints, Pose tool,
+             Vector3 gravity = Vector3(0, 0, -9.81), int tool_parent = -2);
+
+  static RobotModel from_json(const nlohmann::json& doc, const std::string& source);
+  static RobotModel load_file(const std::filesystem::path& path);
+  nlohmann::json to_json() const;
+  void save_file(const std::filesystem::path& path) const;
+
+  const std::string& name() const { return name_; }
+  int dof() const { return static_cast<int>(joints_.size()); }
+  const std::vector<Joint>& joints() const { return joints_; }
+  const Joint& joint(int i) const { return joints_[static_cast<std::size_t>(i)]; }
+  int find_joint(const std::string& name) const;  // -1 when absent
+  const Pose& tool() const { return tool_; }
+  int tool_parent() const { return tool_parent_; }  // joint carrying the tool, -1 = base
+  const Vector3& gravity() const { return gravity_; }
+  void set_gravity(const Vector3& g) { gravity_ = g; }
+  bool is_serial() const { return serial_; }
+
+  JointVector lower_limits() const;
+  JointVector upper_limits() const;
+  // Index of the first joint outside its limits (by more than `tolerance`), -1 if none.
+  int first_violation(const JointVector& q, double tolerance = 1e-9) const;
+
+  // Replaces T_{parent,i}(0) (calibration writes the corrected model this way).
+  void set_origin(int joint, const Pose& origin) { joints_[static_cast<std::size_t>(joint)].origin = origin; }
+  void set_tool(const Pose& tool) { tool_ = tool; }
+
+  std::vector<Visual>& visuals() { return visuals_; }
+  const std::vector<Visual>& visuals() const { return visuals_; }
+
+ private:
+  void check(const std::string& where) const;
+
+  std::string name_;
+  std::vector<Joint> joints_;
+  Pose tool_;
+  int tool_parent_ = -1;
+  Vector3 gravity_ = Vector3(0, 0, -9.81);
+  bool serial_ = true;
+  std::vector<Visual> visuals_;
+};
+
+// Model generation from catalog + AIM (the assembly's base pose becomes part of the first
+// joints' origins, so the model's base frame is the cell's robot-mount frame).
+RobotModel generate_model(const AssemblyIncidenceMatrix& assembly);
+
+// URDF text of the model (links link_0 = base ... , joints as in the model, a fixed tool joint).
+std::string to_urdf(const RobotModel& model);
+
+}  // namespace cellvisor::kinematics

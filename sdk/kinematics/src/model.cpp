@@ -1,0 +1,165 @@
+#include "cellvisor/kinematics/model.hpp"
+
+#include <fstream>
+#include <set>
+
+#include "json_util.hpp"
+
+namespace cellvisor::kinematics {
+
+using namespace detail;
+
+RobotModel::RobotModel(std::string name, std::vector<Joint> joints, Pose tool, Vector3 gravity, int tool_parent)
+    : name_(std::move(name)), joints_(std::move(joints)), tool_(tool), gravity_(gravity) {
+  tool_parent_ = tool_parent == -2 ? dof() - 1 : tool_parent;
+  for (int i = 0; i < dof(); ++i)
+    if (joint(i).parent != i - 1) serial_ = false;
+  if (tool_parent_ != dof() - 1) serial_ = false;
+  check(name_);
+}
+
+void RobotModel::check(const std::string& where) const {
+  if (joints_.size() > static_cast<std::size_t>(kMaxJoints))
+    throw KinematicsError(where, "more than " + std::to_string(kMaxJoints) + " joints");
+  std::set<std::string> names;
+  for (int i = 0; i < dof(); ++i) {
+    const Joint& j = joint(i);
+    std::string w = where + ": joint " + std::to_string(i) + " \"" + j.name + "\"";
+    if (!names.insert(j.name).second) throw KinematicsError(w, "duplicate joint name");
+    if (j.parent >= i || j.parent < -1) throw KinematicsError(w, "parent must come before the joint");
+    if (std::abs(j.axis.norm() - 1.0) > 1e-9) throw KinematicsError(w, "axis is not a unit vector");
+    if (!(j.lower < j.upper)) throw KinematicsError(w, "lower limit must be below the upper limit");
+    if (j.link.mass < 0) throw KinematicsError(w, "negative mass");
+  }
+  if (tool_parent_ < -1 || tool_parent_ >= dof()) throw KinematicsError(where, "tool parent out of range");
+}
+
+int RobotModel::find_joint(const std::string& name) const {
+  for (int i = 0; i < dof(); ++i)
+    if (joint(i).name == name) return i;
+  return -1;
+}
+
+JointVector RobotModel::lower_limits() const {
+  JointVector v(dof());
+  for (int i = 0; i < dof(); ++i) v[i] = joint(i).lower;
+  return v;
+}
+
+JointVector RobotModel::upper_limits() const {
+  JointVector v(dof());
+  for (int i = 0; i < dof(); ++i) v[i] = joint(i).upper;
+  return v;
+}
+
+int RobotModel::first_violation(const JointVector& q, double tolerance) const {
+  for (int i = 0; i < dof(); ++i)
+    if (!joint(i).within_limits(q[i], tolerance)) return i;
+  return -1;
+}
+
+RobotModel RobotModel::from_json(const json& doc, const std::string& src) {
+  require_object(doc, src, "");
+  std::string name = string(member(doc, "name", src, ""), src, "/name");
+  Vector3 gravity(0, 0, -9.81);
+  if (auto* g = optional_member(doc, "gravity")) gravity = vec3(*g, src, "/gravity");
+  const json& js = member(doc, "joints", src, "");
+  if (!js.is_array()) throw KinematicsError(at(src, "/joints"), "expected an array");
+  if (js.size() > static_cast<std::size_t>(kMaxJoints))
+    throw KinematicsError(at(src, "/joints"), "more than " + std::to_string(kMaxJoints) + " joints");
+  std::vector<Joint> joints;
+  std::set<std::string> names;
+  for (std::size_t k = 0; k < js.size(); ++k) {
+    auto p = child("/joints", k);
+    const json& j = js[k];
+    Joint jt;
+    jt.name = string(member(j, "name", src, p), src, child(p, "name"));
+    if (!names.insert(jt.name).second) throw KinematicsError(at(src, child(p, "name")), "duplicate joint name \"" + jt.name + "\"");
+    std::string type = string(member(j, "type", src, p), src, child(p, "type"));
+    if (type == "revolute") jt.type = JointType::revolute;
+    else if (type == "prismatic") jt.type = JointType::prismatic;
+    else throw KinematicsError(at(src, child(p, "type")), "joint type must be \"revolute\" or \"prismatic\"");
+    jt.parent = static_cast<int>(k) - 1;
+    if (auto* par = optional_member(j, "parent")) {
+      if (par->is_null()) {
+        jt.parent = -1;
+      } else {
+        std::string pn = string(*par, src, child(p, "parent"));
+        jt.parent = -2;
+        for (std::size_t m = 0; m < joints.size(); ++m)
+          if (joints[m].name == pn) jt.parent = static_cast<int>(m);
+        if (jt.parent == -2) throw KinematicsError(at(src, child(p, "parent")), "no earlier joint \"" + pn + "\"");
+      }
+    }
+    jt.origin = pose(member(j, "origin", src, p), src, child(p, "origin"));
+    jt.axis = unit_vec3(member(j, "axis", src, p), src, child(p, "axis"));
+    std::tie(jt.lower, jt.upper) = limits(member(j, "limits", src, p), src, child(p, "limits"));
+    jt.link.mass = number(member(j, "mass", src, p), src, child(p, "mass"));
+    if (jt.link.mass < 0) throw KinematicsError(at(src, child(p, "mass")), "mass must not be negative");
+    jt.link.com = vec3(member(j, "com", src, p), src, child(p, "com"));
+    jt.link.about_com = inertia6(member(j, "inertia", src, p), src, child(p, "inertia"));
+    joints.push_back(std::move(jt));
+  }
+  Pose tool;
+  int tool_parent = static_cast<int>(joints.size()) - 1;
+  if (auto* t = optional_member(doc, "tool")) {
+    tool = pose(*t, src, "/tool");
+    if (auto* par = optional_member(*t, "parent")) {
+      if (par->is_null()) {
+        tool_parent = -1;
+      } else {
+        std::string pn = string(*par, src, "/tool/parent");
+        tool_parent = -2;
+        for (std::size_t m = 0; m < joints.size(); ++m)
+          if (joints[m].name == pn) tool_parent = static_cast<int>(m);
+        if (tool_parent == -2) throw KinematicsError(at(src, "/tool/parent"), "no joint \"" + pn + "\"");
+      }
+    }
+  }
+  RobotModel model;
+  model.name_ = std::move(name);
+  model.joints_ = std::move(joints);
+  model.tool_ = tool;
+  model.tool_parent_ = tool_parent;
+  model.gravity_ = gravity;
+  model.serial_ = true;
+  for (int i = 0; i < model.dof(); ++i)
+    if (model.joint(i).parent != i - 1) model.serial_ = false;
+  if (tool_parent != model.dof() - 1) model.serial_ = false;
+  model.check(src);
+  return model;
+}
+
+RobotModel RobotModel::load_file(const std::filesystem::path& path) {
+  return from_json(read_file(path.string()), path.string());
+}
+
+json RobotModel::to_json() const {
+  json joints = json::array();
+  for (int i = 0; i < dof(); ++i) {
+    const Joint& j = joint(i);
+    json o = json::object();
+    o["name"] = j.name;
+    o["type"] = j.type == JointType::revolute ? "revolute" : "prismatic";
+    if (j.parent != i - 1) o["parent"] = j.parent < 0 ? json(nullptr) : json(joint(j.parent).name);
+    o["origin"] = pose_json(j.origin);
+    o["axis"] = detail::to_json(j.axis);
+    o["limits"] = json::array({j.lower, j.upper});
+    o["mass"] = j.link.mass;
+    o["com"] = detail::to_json(j.link.com);
+    o["inertia"] = inertia_json(j.link.about_com);
+    joints.push_back(std::move(o));
+  }
+  json tool = pose_json(tool_);
+  if (tool_parent_ != dof() - 1) tool["parent"] = tool_parent_ < 0 ? json(nullptr) : json(joint(tool_parent_).name);
+  return json{{"name", name_}, {"gravity", detail::to_json(gravity_)}, {"joints", joints}, {"tool", tool}};
+}
+
+void RobotModel::save_file(const std::filesystem::path& path) const {
+  std::ofstream out(path);
+  if (!out) throw KinematicsError(path.string(), "cannot write file");
+  out << to_json().dump(2) << "\n";
+  if (!out) throw KinematicsError(path.string(), "write failed");
+}
+
+}  // namespace cellvisor::kinematics
