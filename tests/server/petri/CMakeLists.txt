@@ -3,3 +3,9 @@ cellvisor_gtest(test_petri_net
   LIBS cellvisor::petri
   TIMEOUT 60
   LABELS petri)
+
+cellvisor_gtest(test_petri_analysis
+  SOURCES test_analysis.cpp
+  LIBS cellvisor::petri
+  TIMEOUT 120
+  LABELS petri)

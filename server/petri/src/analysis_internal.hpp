@@ -1,0 +1,153 @@
+// Shared pieces of the analysis: the net compiled into atomic actions, the search budget and
+// the stored reachability graph.
+#pragma once
+
+#include <cellvisor/petri/analysis.hpp>
+#include <cellvisor/petri/net.hpp>
+#include <chrono>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace cellvisor::petri::detail {
+
+// Stands for "as many as wanted" in a coverability marking.
+constexpr Tokens kOmega = 0xffffffffu;
+
+struct CapCheck {
+  PlaceId place;
+  Tokens in;
+  Tokens out;
+  Tokens capacity;
+};
+
+// One atomic firing of the analysed net: a plain transition, a task's start-and-complete, or
+// a task's start-and-fail.
+struct Action {
+  TransitionId transition = 0;
+  bool fail = false;
+  std::string name;
+  std::vector<Arc> in;
+  std::vector<Arc> out;
+  std::vector<Arc> inhibit;
+  std::vector<CapCheck> caps;
+  std::vector<std::pair<PlaceId, std::int64_t>> delta;  // non-zero effects, by place
+};
+
+struct CompiledNet {
+  const Net* net = nullptr;
+  std::size_t places = 0;
+  std::vector<Action> actions;
+  std::vector<std::vector<std::uint32_t>> consumers;  // per place: actions with an input arc
+  std::vector<std::vector<std::uint32_t>> producers;  // per place: actions with an output arc
+  std::vector<std::vector<std::uint32_t>> inhibited;  // per place: actions it inhibits
+  std::vector<std::vector<std::uint32_t>> capped;     // per place: actions checking its capacity
+  // Places that an inhibitor arc or a capacity reads: more tokens there can disable an action,
+  // so the coverability tree must never accelerate them to omega.
+  std::vector<char> upper_read;
+  bool has_inhibitors = false;
+  bool has_capacities = false;
+  bool ordinary = true;  // all weights 1
+
+  bool enabled(const Action& a, const Tokens* m) const {
+    for (const Arc& x : a.in) {
+      if (m[x.place] < x.weight) return false;
+    }
+    for (const Arc& x : a.inhibit) {
+      if (m[x.place] >= x.weight) return false;
+    }
+    for (const CapCheck& c : a.caps) {
+      if (std::uint64_t{m[c.place]} + c.out > std::uint64_t{c.capacity} + c.in) return false;
+    }
+    return true;
+  }
+  // Applies the action in place; omega stays omega. Returns false if a count would overflow.
+  bool fire(const Action& a, Tokens* m) const {
+    for (const auto& [p, d] : a.delta) {
+      if (m[p] == kOmega) continue;
+      const std::int64_t v = std::int64_t{m[p]} + d;
+      if (v >= std::int64_t{kOmega}) return false;
+      m[p] = static_cast<Tokens>(v);
+    }
+    return true;
+  }
+};
+
+CompiledNet compile(const Net& net);
+
+// The limits shared by all phases of one analyze() call.
+class Budget {
+ public:
+  explicit Budget(const AnalysisOptions& o) : options_(o), start_(std::chrono::steady_clock::now()) {}
+  double elapsed() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+  // Call every step of a search; returns the limit reached, if any.
+  Limit step(std::string_view phase, std::size_t states, std::size_t edges, std::size_t bytes);
+  // For searches that are not over states (invariants, siphons): time and cancellation only.
+  Limit tick(std::string_view phase, std::size_t work, std::size_t edges = 0);
+  const AnalysisOptions& options() const { return options_; }
+  bool cancelled() const { return cancelled_; }
+
+ private:
+  const AnalysisOptions& options_;
+  std::chrono::steady_clock::time_point start_;
+  std::size_t calls_ = 0;
+  bool cancelled_ = false;
+  bool out_of_time_ = false;
+  std::string_view phase_;
+  std::size_t reported_ = 0;
+};
+
+// A reachability graph with markings stored compactly (LEB128 per place) and its edges in
+// compressed rows, since states are expanded in the order they are numbered (BFS).
+struct StateGraph {
+  std::size_t places = 0;
+  std::vector<std::uint8_t> bytes;
+  std::vector<std::uint64_t> offset{0};  // state i is bytes[offset[i], offset[i+1])
+  std::vector<std::uint32_t> parent;     // BFS tree, for shortest firing sequences
+  std::vector<std::uint32_t> parent_action;
+  std::vector<std::uint64_t> edge_begin{0};  // edges of state i: [edge_begin[i], edge_begin[i+1])
+  std::vector<std::uint32_t> edge_to;
+  std::vector<std::uint32_t> edge_action;
+  std::vector<Tokens> max_tokens;
+  std::size_t expanded = 0;  // states whose successors are all recorded
+  bool complete = false;
+  bool reduced = false;
+  Limit limit = Limit::none;
+  std::size_t peak_bytes = 0;
+  std::optional<std::uint32_t> target;  // the state searched for, when one was given
+
+  std::size_t size() const { return offset.size() - 1; }
+  std::size_t edges() const { return edge_to.size(); }
+  void decode(std::uint32_t s, Tokens* out) const;
+  Marking marking(std::uint32_t s) const;
+  std::vector<std::uint32_t> path_to(std::uint32_t s) const;  // actions from the initial state
+  std::size_t memory() const;
+};
+
+// Breadth-first exploration from the initial marking. With `reduced`, only a stubborn set of
+// the enabled actions is followed in each state. With `stop_at`, the search ends as soon as
+// that marking is found (graph.target then holds its state).
+StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced,
+                   const Marking* stop_at = nullptr);
+
+struct CoverabilityResult {
+  std::size_t nodes = 0;
+  bool complete = false;
+  Limit limit = Limit::none;
+  std::vector<Tokens> max_finite;   // per place, the most tokens in a node where it is finite
+  std::vector<char> omega;          // per place, omega in some node: unbounded
+  std::vector<char> enabled_somewhere;  // per action
+  // The first acceleration found: the firing sequence to the node that was pumped, and the
+  // sequence that, repeated, grows the places in `omega`.
+  std::vector<std::uint32_t> prefix;
+  std::vector<std::uint32_t> pump;
+  std::vector<PlaceId> pumped_places;
+};
+
+CoverabilityResult coverability(const CompiledNet& net, Budget& budget);
+
+void structure(const CompiledNet& net, Budget& budget, StructureReport& out);
+
+}  // namespace cellvisor::petri::detail

@@ -1,0 +1,351 @@
+// Structural analysis: semi-positive P- and T-invariants by the Farkas algorithm with
+// Martinez-Silva minimal-support pruning, minimal siphons and traps by a bounded branching
+// search, free choice and Commoner's condition. Inhibitor arcs move no tokens, so they take
+// no part in invariants, siphons or traps.
+#include <algorithm>
+#include <numeric>
+#include <set>
+
+#include "analysis_internal.hpp"
+
+namespace cellvisor::petri::detail {
+
+namespace {
+
+using Bits = std::vector<std::uint64_t>;
+
+Bits make_bits(std::size_t n) { return Bits((n + 63) / 64, 0); }
+void set_bit(Bits& b, std::size_t i) { b[i >> 6] |= std::uint64_t{1} << (i & 63); }
+bool test_bit(const Bits& b, std::size_t i) { return (b[i >> 6] >> (i & 63)) & 1; }
+bool subset_of(const Bits& a, const Bits& b) {
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    if ((a[i] & ~b[i]) != 0) return false;
+  }
+  return true;
+}
+
+struct Row {
+  std::vector<std::int64_t> value;  // the remaining columns of the matrix
+  std::vector<std::int64_t> combo;  // the combination of original rows: the invariant
+  Bits support;
+};
+
+std::int64_t gcd64(std::int64_t a, std::int64_t b) {
+  a = a < 0 ? -a : a;
+  b = b < 0 ? -b : b;
+  while (b != 0) {
+    const std::int64_t t = a % b;
+    a = b;
+    b = t;
+  }
+  return a;
+}
+
+// Minimal-support semi-positive solutions y >= 0 of y^T A = 0, with A given as rows x cols.
+// Returns false if cut short (too many rows, or a coefficient too large for 64 bits).
+bool farkas(const std::vector<std::vector<std::int64_t>>& a, std::size_t cols,
+            std::size_t max_rows, Budget& budget, std::vector<std::vector<std::int64_t>>& out,
+            Limit& limit) {
+  const std::size_t n = a.size();
+  std::vector<Row> rows;
+  rows.reserve(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    Row r;
+    r.value = a[i];
+    r.combo.assign(n, 0);
+    r.combo[i] = 1;
+    r.support = make_bits(n);
+    set_bit(r.support, i);
+    rows.push_back(std::move(r));
+  }
+  for (std::size_t j = 0; j < cols; ++j) {
+    std::vector<Row> next;
+    std::vector<std::size_t> pos;
+    std::vector<std::size_t> neg;
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      if (rows[i].value[j] > 0) {
+        pos.push_back(i);
+      } else if (rows[i].value[j] < 0) {
+        neg.push_back(i);
+      } else {
+        next.push_back(rows[i]);
+      }
+    }
+    for (std::size_t pi : pos) {
+      for (std::size_t ni : neg) {
+        const Row& rp = rows[pi];
+        const Row& rn = rows[ni];
+        Bits sup = rp.support;
+        for (std::size_t k = 0; k < sup.size(); ++k) sup[k] |= rn.support[k];
+        // A combination whose support holds another kept row's support is not minimal.
+        bool dominated = false;
+        for (const Row& kept : next) {
+          if (subset_of(kept.support, sup)) {
+            dominated = true;
+            break;
+          }
+        }
+        if (dominated) continue;
+        const std::int64_t cp = -rn.value[j];
+        const std::int64_t cn = rp.value[j];
+        Row r;
+        r.value.resize(cols);
+        r.combo.resize(n);
+        bool overflow = false;
+        auto mix = [&](std::int64_t x, std::int64_t y) {
+          std::int64_t u = 0;
+          std::int64_t v = 0;
+          std::int64_t w = 0;
+          overflow = overflow || __builtin_mul_overflow(cp, x, &u) ||
+                     __builtin_mul_overflow(cn, y, &v) || __builtin_add_overflow(u, v, &w);
+          return w;
+        };
+        for (std::size_t k = 0; k < cols; ++k) r.value[k] = mix(rp.value[k], rn.value[k]);
+        for (std::size_t k = 0; k < n; ++k) r.combo[k] = mix(rp.combo[k], rn.combo[k]);
+        if (overflow) {
+          limit = Limit::invariants;
+          return false;
+        }
+        std::int64_t g = 0;
+        for (std::int64_t x : r.value) g = gcd64(g, x);
+        for (std::int64_t x : r.combo) g = gcd64(g, x);
+        if (g > 1) {
+          for (auto& x : r.value) x /= g;
+          for (auto& x : r.combo) x /= g;
+        }
+        r.support = std::move(sup);
+        // Drop kept rows that this one makes non-minimal.
+        std::erase_if(next, [&](const Row& kept) {
+          return subset_of(r.support, kept.support) && kept.support != r.support;
+        });
+        next.push_back(std::move(r));
+        if (next.size() > max_rows) {
+          limit = Limit::invariants;
+          return false;
+        }
+      }
+      const Limit lim = budget.tick("invariants", next.size());
+      if (lim != Limit::none) {
+        limit = lim;
+        return false;
+      }
+    }
+    rows = std::move(next);
+  }
+  for (Row& r : rows) out.push_back(std::move(r.combo));
+  return true;
+}
+
+// Enumerates the minimal sets S with: for every place q in S and every action in `need`[q],
+// that action's `pick` places meet S. Siphons: need = producers, pick = inputs. Traps: need =
+// consumers, pick = outputs.
+class MinimalSets {
+ public:
+  MinimalSets(std::size_t places, const std::vector<std::vector<std::uint32_t>>& need,
+              const std::vector<std::vector<PlaceId>>& pick, std::size_t max_steps, Budget& b)
+      : n_(places), need_(need), pick_(pick), max_steps_(max_steps), budget_(b) {}
+
+  bool run(std::vector<Bits>& out, Limit& limit) {
+    for (std::size_t p = 0; p < n_ && ok_; ++p) {
+      Bits s = make_bits(n_);
+      set_bit(s, p);
+      search(s);
+    }
+    if (!ok_) {
+      limit = limit_;
+      return false;
+    }
+    // Keep the minimal ones only.
+    for (std::size_t i = 0; i < found_.size(); ++i) {
+      bool minimal = true;
+      for (std::size_t j = 0; j < found_.size() && minimal; ++j) {
+        if (i != j && subset_of(found_[j], found_[i]) && found_[j] != found_[i]) minimal = false;
+      }
+      if (minimal) out.push_back(found_[i]);
+    }
+    return true;
+  }
+
+ private:
+  void search(const Bits& s) {
+    if (!ok_) return;
+    if (++steps_ > max_steps_) {
+      ok_ = false;
+      limit_ = Limit::siphons;
+      return;
+    }
+    if ((steps_ & 1023) == 0) {
+      const Limit lim = budget_.tick("siphons", steps_);
+      if (lim != Limit::none) {
+        ok_ = false;
+        limit_ = lim;
+        return;
+      }
+    }
+    if (!seen_.insert(s).second) return;
+    for (const Bits& f : found_) {
+      if (subset_of(f, s)) return;  // anything grown from here contains f: not minimal
+    }
+    for (std::size_t q = 0; q < n_; ++q) {
+      if (!test_bit(s, q)) continue;
+      for (std::uint32_t a : need_[q]) {
+        const auto& choices = pick_[a];
+        const bool met = std::any_of(choices.begin(), choices.end(),
+                                     [&](PlaceId p) { return test_bit(s, p); });
+        if (met) continue;
+        for (PlaceId p : choices) {
+          Bits t = s;
+          set_bit(t, p);
+          search(t);
+        }
+        return;  // every set containing s must take one of the choices
+      }
+    }
+    found_.push_back(s);
+  }
+
+  std::size_t n_;
+  const std::vector<std::vector<std::uint32_t>>& need_;
+  const std::vector<std::vector<PlaceId>>& pick_;
+  std::size_t max_steps_;
+  Budget& budget_;
+  std::size_t steps_ = 0;
+  bool ok_ = true;
+  Limit limit_ = Limit::none;
+  std::set<Bits> seen_;
+  std::vector<Bits> found_;
+};
+
+std::vector<std::string> place_names(const Net& net, const Bits& s) {
+  std::vector<std::string> v;
+  for (PlaceId p = 0; p < net.place_count(); ++p) {
+    if (test_bit(s, p)) v.push_back(net.place(p).name);
+  }
+  return v;
+}
+
+}  // namespace
+
+void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
+  const Net& n = *net.net;
+  const std::size_t np = net.places;
+  const std::size_t na = net.actions.size();
+  std::vector<std::vector<std::int64_t>> c(np, std::vector<std::int64_t>(na, 0));
+  for (std::size_t a = 0; a < na; ++a) {
+    for (const auto& [p, d] : net.actions[a].delta) c[p][a] = d;
+  }
+  const Marking m0 = n.initial_marking();
+
+  // P-invariants: y^T C = 0.
+  {
+    std::vector<std::vector<std::int64_t>> ys;
+    Limit lim = Limit::none;
+    out.p_invariants_complete =
+        farkas(c, na, budget.options().max_invariant_rows, budget, ys, lim);
+    std::vector<char> covered(np, 0);
+    for (const auto& y : ys) {
+      Invariant inv;
+      for (PlaceId p = 0; p < np; ++p) {
+        if (y[p] == 0) continue;
+        inv.weights.emplace_back(n.place(p).name, y[p]);
+        inv.tokens += y[p] * std::int64_t{m0[p]};
+        covered[p] = 1;
+      }
+      out.p_invariants.push_back(std::move(inv));
+    }
+    out.covered_by_p_invariants =
+        std::all_of(covered.begin(), covered.end(), [](char x) { return x != 0; });
+  }
+  // T-invariants: C x = 0, i.e. x^T C^T = 0.
+  {
+    std::vector<std::vector<std::int64_t>> ct(na, std::vector<std::int64_t>(np, 0));
+    for (std::size_t p = 0; p < np; ++p) {
+      for (std::size_t a = 0; a < na; ++a) ct[a][p] = c[p][a];
+    }
+    std::vector<std::vector<std::int64_t>> xs;
+    Limit lim = Limit::none;
+    out.t_invariants_complete =
+        farkas(ct, np, budget.options().max_invariant_rows, budget, xs, lim);
+    for (const auto& x : xs) {
+      Invariant inv;
+      for (std::size_t a = 0; a < na; ++a) {
+        if (x[a] != 0) inv.weights.emplace_back(net.actions[a].name, x[a]);
+      }
+      out.t_invariants.push_back(std::move(inv));
+    }
+  }
+
+  // Free choice (extended): actions sharing an input place have the same preset.
+  out.ordinary = net.ordinary && !net.has_inhibitors && !net.has_capacities;
+  {
+    bool fc = true;
+    std::vector<std::vector<PlaceId>> pre(na);
+    for (std::size_t a = 0; a < na; ++a) {
+      for (const Arc& x : net.actions[a].in) pre[a].push_back(x.place);
+      std::sort(pre[a].begin(), pre[a].end());
+    }
+    for (std::size_t p = 0; p < np && fc; ++p) {
+      const auto& cs = net.consumers[p];
+      for (std::size_t i = 1; i < cs.size() && fc; ++i) fc = pre[cs[i]] == pre[cs[0]];
+    }
+    out.free_choice = fc;
+  }
+
+  // Siphons and traps.
+  std::vector<std::vector<PlaceId>> inputs(na);
+  std::vector<std::vector<PlaceId>> outputs(na);
+  for (std::size_t a = 0; a < na; ++a) {
+    for (const Arc& x : net.actions[a].in) inputs[a].push_back(x.place);
+    for (const Arc& x : net.actions[a].out) outputs[a].push_back(x.place);
+  }
+  std::vector<Bits> siphons;
+  std::vector<Bits> traps;
+  {
+    Limit lim = Limit::none;
+    MinimalSets ms(np, net.producers, inputs, budget.options().max_siphon_steps, budget);
+    out.siphons_complete = ms.run(siphons, lim);
+  }
+  {
+    Limit lim = Limit::none;
+    MinimalSets mt(np, net.consumers, outputs, budget.options().max_siphon_steps, budget);
+    out.traps_complete = mt.run(traps, lim);
+  }
+  for (const Bits& s : siphons) out.siphons.push_back(place_names(n, s));
+  for (const Bits& t : traps) out.traps.push_back(place_names(n, t));
+
+  // Commoner: the largest trap inside each minimal siphon is initially marked.
+  bool all_marked = true;
+  for (const Bits& s : siphons) {
+    Bits trap = s;
+    for (bool changed = true; changed;) {
+      changed = false;
+      for (std::size_t q = 0; q < np; ++q) {
+        if (!test_bit(trap, q)) continue;
+        for (std::uint32_t a : net.consumers[q]) {
+          const bool back = std::any_of(outputs[a].begin(), outputs[a].end(),
+                                        [&](PlaceId p) { return test_bit(trap, p); });
+          if (!back) {
+            trap[q >> 6] &= ~(std::uint64_t{1} << (q & 63));
+            changed = true;
+            break;
+          }
+        }
+      }
+    }
+    bool marked = false;
+    for (std::size_t q = 0; q < np; ++q) marked = marked || (test_bit(trap, q) && m0[q] > 0);
+    if (!marked) {
+      all_marked = false;
+      out.siphons_without_marked_trap.push_back(place_names(n, s));
+    }
+  }
+  if (!all_marked) {
+    out.commoner = Verdict::violated;
+  } else if (out.siphons_complete) {
+    out.commoner = Verdict::holds;
+  } else {
+    out.commoner = Verdict::unknown;
+  }
+}
+
+}  // namespace cellvisor::petri::detail

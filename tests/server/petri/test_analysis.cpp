@@ -1,0 +1,401 @@
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cellvisor/petri/analysis.hpp>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <string>
+
+using namespace cellvisor::petri;
+
+namespace {
+
+PlaceId place(Net& n, const std::string& name, Tokens initial = 0, bool resource = false) {
+  Place p;
+  p.name = name;
+  p.initial = initial;
+  p.resource = resource;
+  return n.add_place(std::move(p));
+}
+
+TransitionId trans(Net& n, const std::string& name, std::vector<Arc> in, std::vector<Arc> out) {
+  Transition t;
+  t.name = name;
+  t.in = std::move(in);
+  t.out = std::move(out);
+  return n.add_transition(std::move(t));
+}
+
+std::string s(int i) { return std::to_string(i); }
+
+// Dijkstra's philosophers: each takes the left fork, then the right one, eats and puts both
+// back. With `fixed`, the last philosopher reaches for the right fork first, which breaks the
+// circular wait.
+Net philosophers(int n, bool fixed) {
+  Net net;
+  for (int i = 0; i < n; ++i) {
+    place(net, "think" + s(i), 1);
+    place(net, "fork" + s(i), 1, true);
+    place(net, "one" + s(i));
+    place(net, "eat" + s(i));
+  }
+  auto think = [&](int i) { return *net.find_place("think" + s(i)); };
+  auto fork = [&](int i) { return *net.find_place("fork" + s((i + n) % n)); };
+  auto one = [&](int i) { return *net.find_place("one" + s(i)); };
+  auto eat = [&](int i) { return *net.find_place("eat" + s(i)); };
+  for (int i = 0; i < n; ++i) {
+    const bool swap = fixed && i == n - 1;
+    const PlaceId first = swap ? fork(i + 1) : fork(i);
+    trans(net, "take_first" + s(i), {{think(i), 1}, {first, 1}}, {{one(i), 1}});
+  }
+  for (int i = 0; i < n; ++i) {
+    const bool swap = fixed && i == n - 1;
+    const PlaceId second = swap ? fork(i) : fork(i + 1);
+    trans(net, "take_second" + s(i), {{one(i), 1}, {second, 1}}, {{eat(i), 1}});
+    trans(net, "release" + s(i), {{eat(i), 1}},
+          {{think(i), 1}, {fork(i), 1}, {fork(i + 1), 1}});
+  }
+  return net;
+}
+
+bool has_invariant(const std::vector<Invariant>& v,
+                   std::vector<std::pair<std::string, std::int64_t>> want) {
+  std::sort(want.begin(), want.end());
+  return std::any_of(v.begin(), v.end(), [&](const Invariant& inv) {
+    auto w = inv.weights;
+    std::sort(w.begin(), w.end());
+    return w == want;
+  });
+}
+
+}  // namespace
+
+TEST(Analysis, PhilosophersDeadlockWithTheShortestCounterexample) {
+  const Net net = philosophers(5, false);
+  const AnalysisReport r = analyze(net);
+  EXPECT_TRUE(r.state_space.complete);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(r.deadlock_free.method, "reachability graph");
+  // All five take their first fork: five firings, one per philosopher, and nothing shorter.
+  ASSERT_EQ(r.deadlock_free.counterexample.size(), 5u);
+  std::set<std::string> fired(r.deadlock_free.counterexample.begin(),
+                              r.deadlock_free.counterexample.end());
+  EXPECT_EQ(fired, (std::set<std::string>{"take_first0", "take_first1", "take_first2",
+                                          "take_first3", "take_first4"}));
+  std::vector<std::pair<std::string, Tokens>> everyone_holds_one;
+  for (int i = 0; i < 5; ++i) everyone_holds_one.emplace_back("one" + s(i), 1);
+  EXPECT_EQ(r.deadlock_free.reached, everyone_holds_one);
+  // The deadlock makes every transition non-live, yet none is dead.
+  EXPECT_EQ(r.live.verdict, Verdict::violated);
+  EXPECT_EQ(r.no_dead_transitions.verdict, Verdict::holds);
+  EXPECT_TRUE(r.dead_transitions.empty());
+  // Forks are resources, and each is guarded by a P-invariant.
+  EXPECT_EQ(r.resources_safe.verdict, Verdict::holds);
+  EXPECT_TRUE(has_invariant(r.structure.p_invariants,
+                            {{"fork1", 1}, {"one1", 1}, {"eat1", 1}, {"eat0", 1}}));
+  EXPECT_TRUE(r.structure.covered_by_p_invariants);
+  EXPECT_EQ(r.bounded.verdict, Verdict::holds);
+  for (const PlaceBound& b : r.bounds) {
+    EXPECT_EQ(b.bound, Tokens{1}) << b.place;
+    EXPECT_TRUE(b.exact);
+  }
+  // The circular wait shows as a siphon (the forks and the eating states) whose traps are
+  // not marked once emptied.
+  EXPECT_FALSE(r.structure.siphons.empty());
+}
+
+TEST(Analysis, FixedPhilosophersAreDeadlockFreeAndLive) {
+  const Net net = philosophers(5, true);
+  const AnalysisReport r = analyze(net);
+  EXPECT_TRUE(r.state_space.complete);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+  EXPECT_TRUE(r.deadlock_free.counterexample.empty());
+  EXPECT_EQ(r.live.verdict, Verdict::holds);
+  for (const TransitionStatus& t : r.transitions) {
+    EXPECT_EQ(t.live, Verdict::holds) << t.name;
+    EXPECT_EQ(t.dead, Verdict::violated) << t.name;
+  }
+  EXPECT_EQ(r.resources_safe.verdict, Verdict::holds);
+  EXPECT_EQ(r.final_reachable.verdict, Verdict::not_applicable);
+}
+
+TEST(Analysis, ReductionKeepsTheDeadlockAndExploresFewerStates) {
+  const Net net = philosophers(6, false);
+  AnalysisOptions full;
+  full.coverability = false;
+  AnalysisOptions reduced = full;
+  reduced.reduction = true;
+  const AnalysisReport a = analyze(net, full);
+  const AnalysisReport b = analyze(net, reduced);
+  EXPECT_TRUE(b.state_space.reduced);
+  EXPECT_TRUE(b.state_space.complete);
+  EXPECT_LT(b.state_space.states, a.state_space.states);
+  EXPECT_EQ(b.deadlock_free.verdict, Verdict::violated);
+  // The sequence found in the reduced graph is replaced by the shortest one.
+  EXPECT_EQ(b.deadlock_free.counterexample.size(), 6u);
+  EXPECT_EQ(b.deadlock_free.reached, a.deadlock_free.reached);
+  // What the reduction does not preserve is left open rather than guessed.
+  EXPECT_EQ(b.live.verdict, Verdict::unknown);
+
+  const AnalysisReport c = analyze(philosophers(6, true), reduced);
+  EXPECT_EQ(c.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(c.deadlock_free.method, "reachability graph (stubborn-set reduced)");
+}
+
+TEST(Analysis, UnboundedProducerIsRefutedByKarpMiller) {
+  Net net;
+  const PlaceId idle = place(net, "producer", 1);
+  const PlaceId buf = place(net, "buffer");
+  const PlaceId used = place(net, "consumed");
+  trans(net, "produce", {{idle, 1}}, {{idle, 1}, {buf, 1}});
+  trans(net, "consume", {{buf, 2}}, {{used, 1}});
+  AnalysisOptions opt;
+  opt.max_states = 500;
+  const AnalysisReport r = analyze(net, opt);
+  EXPECT_FALSE(r.state_space.complete);
+  EXPECT_EQ(r.state_space.limit, Limit::states);
+  EXPECT_TRUE(r.coverability.built);
+  EXPECT_TRUE(r.coverability.complete);
+  EXPECT_EQ(r.bounded.verdict, Verdict::violated);
+  EXPECT_EQ(r.bounded.method, "coverability tree");
+  EXPECT_EQ(r.bounded.counterexample, std::vector<std::string>{"produce"});
+  EXPECT_NE(r.bounded.detail.find("\"buffer\""), std::string::npos);
+  EXPECT_TRUE(r.bounds[buf].unbounded);
+  EXPECT_TRUE(r.bounds[used].unbounded);
+  EXPECT_EQ(r.bounds[idle].bound, Tokens{1});
+  EXPECT_TRUE(r.bounds[idle].exact);
+  // No transition dies (the tree sees both enabled), the producer never stops.
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::unknown);
+  EXPECT_EQ(r.deadlock_free.limit, Limit::states);
+  EXPECT_TRUE(r.dead_transitions.empty());
+}
+
+TEST(Analysis, MutualExclusionIsProvedByAPInvariantWithoutTheStateSpace) {
+  Net net;
+  const PlaceId mutex = place(net, "mutex", 1, true);
+  for (int i = 0; i < 2; ++i) {
+    const PlaceId idle = place(net, "idle" + s(i), 1);
+    const PlaceId cs = place(net, "critical" + s(i));
+    trans(net, "enter" + s(i), {{idle, 1}, {mutex, 1}}, {{cs, 1}});
+    trans(net, "leave" + s(i), {{cs, 1}}, {{idle, 1}, {mutex, 1}});
+  }
+  AnalysisOptions opt;
+  opt.max_states = 1;  // the search stops at once
+  opt.coverability = false;
+  const AnalysisReport r = analyze(net, opt);
+  EXPECT_FALSE(r.state_space.complete);
+  ASSERT_TRUE(has_invariant(r.structure.p_invariants,
+                            {{"mutex", 1}, {"critical0", 1}, {"critical1", 1}}));
+  for (const Invariant& inv : r.structure.p_invariants) {
+    if (inv.weights.size() == 3) {
+      EXPECT_EQ(inv.tokens, 1);
+    }
+  }
+  EXPECT_EQ(r.resources_safe.verdict, Verdict::holds);
+  EXPECT_EQ(r.resources_safe.method, "P-invariant");
+  // mutex + critical0 + critical1 = 1 also bounds each critical section by one.
+  EXPECT_EQ(r.bounds[*net.find_place("critical0")].bound, Tokens{1});
+  EXPECT_EQ(r.bounded.verdict, Verdict::holds);
+  EXPECT_TRUE(has_invariant(r.structure.t_invariants, {{"enter0", 1}, {"leave0", 1}}));
+
+  // And with the full graph: both critical sections are never occupied together.
+  const AnalysisReport full = analyze(net);
+  EXPECT_TRUE(full.state_space.complete);
+  EXPECT_EQ(full.state_space.states, 3u);
+  EXPECT_EQ(full.live.verdict, Verdict::holds);
+}
+
+TEST(Analysis, ADoubleTokenOnAResourceIsShownWithItsSequence) {
+  Net net;
+  const PlaceId robot = place(net, "robot.idle", 1, true);
+  const PlaceId a = place(net, "a", 1);
+  trans(net, "return_twice", {{a, 1}}, {{robot, 1}});
+  const AnalysisReport r = analyze(net);
+  EXPECT_EQ(r.resources_safe.verdict, Verdict::violated);
+  EXPECT_EQ(r.resources_safe.counterexample, std::vector<std::string>{"return_twice"});
+  EXPECT_EQ(r.resources_safe.reached,
+            (std::vector<std::pair<std::string, Tokens>>{{"robot.idle", 2}}));
+}
+
+TEST(Analysis, DeadTransitionIsListed) {
+  Net net;
+  const PlaceId a = place(net, "a", 1);
+  const PlaceId b = place(net, "b");
+  const PlaceId never = place(net, "never_marked");
+  trans(net, "go", {{a, 1}}, {{b, 1}});
+  trans(net, "back", {{b, 1}}, {{a, 1}});
+  trans(net, "ghost", {{never, 1}, {a, 1}}, {{b, 1}});
+  const AnalysisReport r = analyze(net);
+  EXPECT_EQ(r.dead_transitions, std::vector<std::string>{"ghost"});
+  EXPECT_EQ(r.no_dead_transitions.verdict, Verdict::violated);
+  EXPECT_EQ(r.transitions[2].dead, Verdict::holds);
+  EXPECT_EQ(r.transitions[2].live, Verdict::violated);
+  EXPECT_EQ(r.transitions[0].live, Verdict::holds);
+  EXPECT_EQ(r.live.verdict, Verdict::violated);
+  EXPECT_NE(r.live.detail.find("\"ghost\""), std::string::npos);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+
+  // When the graph cannot close (a counter grows forever) the coverability tree still proves
+  // it dead, as the net has no inhibitor arcs or capacities.
+  Net grow;
+  const PlaceId ga = place(grow, "a", 1);
+  const PlaceId gb = place(grow, "b");
+  const PlaceId count = place(grow, "count");
+  const PlaceId gnever = place(grow, "never_marked");
+  trans(grow, "go", {{ga, 1}}, {{gb, 1}, {count, 1}});
+  trans(grow, "back", {{gb, 1}}, {{ga, 1}});
+  trans(grow, "ghost", {{gnever, 1}, {ga, 1}}, {{gb, 1}});
+  AnalysisOptions opt;
+  opt.max_states = 50;
+  const AnalysisReport k = analyze(grow, opt);
+  EXPECT_FALSE(k.state_space.complete);
+  EXPECT_TRUE(k.coverability.complete);
+  EXPECT_EQ(k.dead_transitions, std::vector<std::string>{"ghost"});
+  EXPECT_EQ(k.no_dead_transitions.verdict, Verdict::violated);
+  EXPECT_EQ(k.no_dead_transitions.method, "coverability tree");
+  EXPECT_EQ(k.transitions[0].dead, Verdict::violated);  // seen firing
+  EXPECT_TRUE(k.bounds[count].unbounded);
+  EXPECT_EQ(k.bounds[gb].bound, Tokens{1});
+}
+
+TEST(Analysis, FinalMarkingsAllowTheCellToStop) {
+  // Two parts go raw -> done through a robot; stopping with both done is the goal.
+  Net net;
+  const PlaceId raw = place(net, "raw", 2);
+  const PlaceId robot = place(net, "robot", 1, true);
+  const PlaceId held = place(net, "held");
+  const PlaceId done = place(net, "done");
+  const PlaceId scrap = place(net, "scrap");
+  trans(net, "pick", {{raw, 1}, {robot, 1}}, {{held, 1}});
+  Transition place_t;
+  place_t.name = "place";
+  place_t.task = true;
+  place_t.in = {{held, 1}};
+  place_t.out = {{done, 1}, {robot, 1}};
+  place_t.fail_out = {{scrap, 1}};  // a failed placement drops the part and loses the robot
+  net.add_transition(place_t);
+
+  AnalysisOptions opt;
+  opt.final_markings.push_back(PartialMarking::by_name(net, {{"done", 2}}));
+  const AnalysisReport r = analyze(net, opt);
+  EXPECT_TRUE(r.state_space.complete);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(r.deadlock_free.counterexample, (std::vector<std::string>{"pick", "place (fail)"}));
+  EXPECT_EQ(r.final_reachable.verdict, Verdict::violated);
+  EXPECT_EQ(r.final_reachable.counterexample, (std::vector<std::string>{"pick", "place (fail)"}));
+
+  // Without the failure route the only dead marking is the final one.
+  Net ok;
+  const PlaceId raw2 = place(ok, "raw", 2);
+  const PlaceId robot2 = place(ok, "robot", 1, true);
+  const PlaceId held2 = place(ok, "held");
+  const PlaceId done2 = place(ok, "done");
+  trans(ok, "pick", {{raw2, 1}, {robot2, 1}}, {{held2, 1}});
+  trans(ok, "place", {{held2, 1}}, {{done2, 1}, {robot2, 1}});
+  AnalysisOptions opt2;
+  opt2.final_markings.push_back(PartialMarking::by_name(ok, {{"done", 2}, {"robot", 1}}));
+  const AnalysisReport q = analyze(ok, opt2);
+  EXPECT_EQ(q.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(q.final_reachable.verdict, Verdict::holds);
+  EXPECT_EQ(q.state_space.states, 5u);
+  EXPECT_EQ(q.bounds[done2].bound, Tokens{2});
+  EXPECT_THROW(PartialMarking::by_name(ok, {{"nowhere", 1}}), NetError);
+}
+
+TEST(Analysis, InhibitorsAndCapacitiesShapeTheStateSpace) {
+  Net net;
+  const PlaceId src = place(net, "src", 1);
+  Place buf;
+  buf.name = "buf";
+  buf.capacity = 3;
+  const PlaceId b = net.add_place(buf);
+  const PlaceId out = place(net, "out");
+  trans(net, "fill", {{src, 1}}, {{src, 1}, {b, 1}});  // unbounded but for the capacity
+  Transition drain;
+  drain.name = "drain";
+  drain.in = {{b, 1}};
+  drain.out = {{out, 1}};
+  drain.inhibit = {{out, 2}};
+  net.add_transition(drain);
+  const AnalysisReport r = analyze(net);
+  EXPECT_TRUE(r.state_space.complete);
+  EXPECT_EQ(r.bounds[b].bound, Tokens{3});
+  EXPECT_EQ(r.bounds[out].bound, Tokens{2});
+  EXPECT_EQ(r.bounded.verdict, Verdict::holds);
+  // fill stays enabled until the buffer is full; then with out = 2 nothing can drain.
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(r.deadlock_free.reached,
+            (std::vector<std::pair<std::string, Tokens>>{{"src", 1}, {"buf", 3}, {"out", 2}}));
+}
+
+TEST(Analysis, CommonerDecidesAFreeChoiceNetWithoutTheGraph) {
+  // A free-choice cycle with a choice: a -> (left | right) -> b -> a.
+  Net net;
+  const PlaceId a = place(net, "a", 1);
+  const PlaceId b = place(net, "b");
+  trans(net, "left", {{a, 1}}, {{b, 1}});
+  trans(net, "right", {{a, 1}}, {{b, 1}});
+  trans(net, "back", {{b, 1}}, {{a, 1}});
+  AnalysisOptions opt;
+  opt.max_states = 1;
+  opt.coverability = false;
+  const AnalysisReport r = analyze(net, opt);
+  EXPECT_TRUE(r.structure.free_choice);
+  EXPECT_TRUE(r.structure.ordinary);
+  EXPECT_EQ(r.structure.commoner, Verdict::holds);
+  EXPECT_EQ(r.live.verdict, Verdict::holds);
+  EXPECT_EQ(r.live.method, "Commoner's theorem (free-choice net)");
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(r.structure.siphons, (std::vector<std::vector<std::string>>{{"a", "b"}}));
+  EXPECT_EQ(r.structure.traps, (std::vector<std::vector<std::string>>{{"a", "b"}}));
+}
+
+TEST(Analysis, LimitsAndCancellationAreReported) {
+  const Net net = philosophers(8, true);
+  AnalysisOptions opt;
+  opt.max_states = 100;
+  opt.coverability = false;
+  const AnalysisReport r = analyze(net, opt);
+  EXPECT_FALSE(r.state_space.complete);
+  EXPECT_EQ(r.state_space.limit, Limit::states);
+  EXPECT_EQ(r.live.verdict, Verdict::unknown);
+  EXPECT_EQ(r.live.limit, Limit::states);
+  EXPECT_FALSE(r.live.proved());
+
+  AnalysisOptions cancel;
+  int calls = 0;
+  cancel.progress_every = 50;
+  cancel.progress = [&](const AnalysisProgress& p) {
+    if (p.phase != "reachability") return true;
+    ++calls;
+    return p.states < 200;
+  };
+  const AnalysisReport c = analyze(net, cancel);
+  EXPECT_GE(calls, 2);
+  EXPECT_EQ(c.state_space.limit, Limit::cancelled);
+  EXPECT_EQ(c.live.limit, Limit::cancelled);
+  // Deadlock freedom needs no graph here: the net is ordinary and its siphons keep marked traps.
+  EXPECT_EQ(c.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(c.deadlock_free.method, "siphon-trap condition (ordinary net)");
+  EXPECT_FALSE(c.coverability.built);
+}
+
+TEST(Analysis, ReportsAsJsonAndText) {
+  const Net net = philosophers(3, false);
+  const AnalysisReport r = analyze(net);
+  const nlohmann::json j = r.to_json();
+  EXPECT_EQ(j["properties"]["deadlock_free"]["verdict"], "violated");
+  EXPECT_EQ(j["properties"]["deadlock_free"]["proved"], true);
+  EXPECT_EQ(j["properties"]["deadlock_free"]["counterexample"]["firing_sequence"].size(), 3u);
+  EXPECT_EQ(j["properties"]["deadlock_free"]["counterexample"]["marking"]["one0"], 1);
+  EXPECT_EQ(j["state_space"]["states"], r.state_space.states);
+  EXPECT_EQ(j["bounds"].size(), net.place_count());
+  EXPECT_EQ(j["transitions"].size(), net.transition_count());
+  const std::string text = r.to_text();
+  EXPECT_NE(text.find("Deadlock-free: violated (proved by reachability graph)"), std::string::npos)
+      << text;
+  EXPECT_NE(text.find("counterexample: take_first0 -> take_first1 -> take_first2"),
+            std::string::npos)
+      << text;
+  EXPECT_NE(text.find("fork0 + one0 + eat0 + eat2 = 1"), std::string::npos) << text;
+}
