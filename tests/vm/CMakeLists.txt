@@ -1,0 +1,19 @@
+# Tests that need real SocketCAN run in a QEMU guest (run-in-vm.sh); ctest reports them as
+# skipped (exit 77) where QEMU or the kernel cannot be had.
+add_executable(can_socketcan_vm_tests socketcan_vm_tests.cpp)
+target_link_libraries(can_socketcan_vm_tests PRIVATE cellvisor::can GTest::gtest GTest::gtest_main)
+cellvisor_warnings(can_socketcan_vm_tests)
+
+# cellvisor_vm_test(name TARGET program [ARGS ...]): runs a test program inside the VM.
+function(cellvisor_vm_test name)
+  cmake_parse_arguments(A "" "TARGET;TIMEOUT" "ARGS" ${ARGN})
+  if(NOT A_TIMEOUT)
+    set(A_TIMEOUT 180)
+  endif()
+  add_test(NAME ${name} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run-in-vm.sh --timeout ${A_TIMEOUT}
+           $<TARGET_FILE:${A_TARGET}> ${A_ARGS})
+  set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${A_TIMEOUT} LABELS vm
+                       ENVIRONMENT "CELLVISOR_VM_TIMEOUT=${A_TIMEOUT}")
+endfunction()
+
+cellvisor_vm_test(vm_can_socketcan TARGET can_socketcan_vm_tests ARGS --gtest_brief=1 --gtest_color=no)
