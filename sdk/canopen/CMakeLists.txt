@@ -5,7 +5,9 @@ add_library(cellvisor_canopen STATIC
   src/pdo.cpp
   src/cia402.cpp
   src/object_dictionary.cpp
-  src/simulated_drive.cpp)
+  src/simulated_drive.cpp
+  src/master.cpp
+  src/cia402_drive.cpp)
 add_library(cellvisor::canopen ALIAS cellvisor_canopen)
 set_target_properties(cellvisor_canopen PROPERTIES EXPORT_NAME canopen)
 target_include_directories(cellvisor_canopen PUBLIC

@@ -539,7 +539,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
     mirror();
     check_event_tpdos();
     const bool active = state == State::operation_enabled || state == State::quick_stop_active ||
-                        state == State::fault_reaction_active || actual != demand;
+                        state == State::fault_reaction_active || actual != demand || actual_v != 0.0;
     if (active && powered) ticker.start_after(opt.tick, [this] { tick(); });
   }
 

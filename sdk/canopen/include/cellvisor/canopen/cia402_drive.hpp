@@ -1,0 +1,84 @@
+// A CiA 402 drive seen from the master: configure (heartbeats both ways, PDOs, NMT start),
+// walk the power state machine, set the mode, move in Profile Position, stream Cyclic
+// Synchronous Position set-points, and report state, position, velocity, following error and
+// faults. Every refusal or timeout is a Status naming the drive, its state and the object.
+//
+// PDO layout written by configure():
+//   TPDO1 statusword 0x6041                              on change (event timer as a keep-alive)
+//   TPDO2 position actual 0x6064, velocity actual 0x606C  every SYNC if sync_tpdo, else timed
+//   TPDO3 following error actual 0x60F4, mode display 0x6061   timed
+//   RPDO1 target position 0x607A                          latched at each SYNC (CSP)
+// Controlword writes go by SDO: each one is confirmed and never repeated.
+#pragma once
+
+#include <cellvisor/canopen/cia402.hpp>
+#include <cellvisor/canopen/master.hpp>
+#include <memory>
+#include <optional>
+#include <string>
+
+namespace cellvisor::canopen {
+
+struct Cia402Options {
+  std::string name;  // how errors name the drive ("robotA.joint3"); empty: "drive <node>"
+  Duration state_timeout = std::chrono::milliseconds(1000);  // for each power-state transition
+  Duration move_timeout = std::chrono::seconds(60);          // for a PP move to reach its target
+  std::uint16_t heartbeat_ms = 100;         // the drive's heartbeat (0x1017)
+  std::uint16_t heartbeat_timeout_ms = 350; // master's consumer timeout for it
+  // The drive's consumer time for the master's heartbeat (0x1016:1); 0 leaves it off. The
+  // master must produce its heartbeat (Master::produce_heartbeat) at a shorter period.
+  std::uint16_t master_heartbeat_timeout_ms = 500;
+  std::uint16_t feedback_ms = 10;           // TPDO2/3 period when not tied to SYNC
+  bool sync_tpdo = false;                   // TPDO2 every SYNC (for CSP at a fixed cycle)
+  std::optional<Duration> sdo_timeout;      // per-node SDO timeout; unset keeps the master's
+};
+
+class Cia402Drive {
+ public:
+  Cia402Drive(Master& master, NodeId node, Cia402Options options = {});
+  ~Cia402Drive();
+  Cia402Drive(const Cia402Drive&) = delete;
+  Cia402Drive& operator=(const Cia402Drive&) = delete;
+
+  // Pre-operational, heartbeats, PDOs, operational; then waits for the first statusword.
+  void configure(DoneHandler done);
+  // Walks to operation enabled from wherever the drive is (a fault must be reset first).
+  void enable(DoneHandler done);
+  // Shutdown: to ready to switch on (power stage off).
+  void disable(DoneHandler done);
+  void quick_stop(DoneHandler done);
+  void fault_reset(DoneHandler done);
+  // Writes 0x6060 and waits for 0x6061 to confirm it.
+  void set_mode(cia402::Mode mode, DoneHandler done);
+  // Profile Position to an absolute target; velocity 0 keeps the drive's 0x6081. Completes at
+  // "target reached", or fails on a fault, a refusal or move_timeout.
+  void move_pp(std::int32_t target, std::uint32_t velocity, DoneHandler done);
+  // Cyclic Synchronous Position: sets mode 8 and starts sending the set-point before every SYNC
+  // of the master (which must run SYNC). The set-point starts at the actual position.
+  void start_csp(DoneHandler done);
+  void set_target(std::int32_t position);
+  void stop_csp();
+  bool csp_active() const;
+
+  NodeId node() const;
+  const std::string& name() const;
+  cia402::State state() const;
+  std::uint16_t statusword() const;
+  cia402::Mode mode() const;
+  std::int32_t position() const;
+  std::int32_t velocity() const;
+  std::int32_t following_error() const;
+  std::int32_t target() const;  // the CSP set-point last sent
+  bool heartbeat_lost() const;
+  std::optional<Emergency> last_emergency() const;
+  // Called when the drive faults (EMCY with an error, fault state, heartbeat lost), in words.
+  void on_fault(std::function<void(const Status&)> handler);
+  // Called after every statusword or feedback update.
+  void on_update(std::function<void()> handler);
+
+ private:
+  struct Impl;
+  std::shared_ptr<Impl> impl_;
+};
+
+}  // namespace cellvisor::canopen

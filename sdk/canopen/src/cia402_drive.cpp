@@ -1,0 +1,519 @@
+#include <cellvisor/canopen/cia402_drive.hpp>
+
+#include "sequence.hpp"
+
+#include <cstdio>
+#include <map>
+
+namespace cellvisor::canopen {
+
+using cia402::Mode;
+using cia402::State;
+namespace obj = cia402::obj;
+namespace cw = cia402::cw;
+namespace swb = cia402::sw;
+
+namespace {
+std::string hex4(std::uint32_t v) {
+  char buf[12];
+  std::snprintf(buf, sizeof buf, "0x%04X", v);
+  return buf;
+}
+std::string ms_text(Duration d) {
+  return std::to_string(std::chrono::duration_cast<std::chrono::milliseconds>(d).count()) + " ms";
+}
+const char* command_name(std::uint16_t c) {
+  switch (c) {
+    case cw::shutdown: return "shutdown";
+    case cw::switch_on: return "switch on";
+    case cw::enable_operation: return "enable operation";
+    case cw::disable_voltage: return "disable voltage";
+    case cw::quick_stop: return "quick stop";
+    case cw::fault_reset: return "fault reset";
+    case cw::enable_operation | cw::new_setpoint: return "new set-point";
+    default: return "controlword";
+  }
+}
+}  // namespace
+
+struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
+  using Check = std::function<std::optional<Status>()>;
+  struct Waiter {
+    Check check;
+    std::unique_ptr<Timer> timer;
+    DoneHandler done;
+  };
+
+  Impl(Master& m, NodeId n, Cia402Options o) : master(m), node(n), opt(std::move(o)) {
+    label = opt.name.empty() ? "drive " + std::to_string(node) : "drive " + opt.name;
+    label += " (node " + std::to_string(node) + ")";
+    display_name = opt.name.empty() ? "drive " + std::to_string(node) : opt.name;
+  }
+
+  Master& master;
+  NodeId node;
+  Cia402Options opt;
+  std::string label;
+  std::string display_name;
+
+  std::optional<std::uint16_t> sw;
+  std::int32_t position = 0, velocity = 0, following_error = 0;
+  Mode mode_display = Mode::none;
+  std::optional<Emergency> emcy;
+  bool hb_lost = false;
+  bool tpdo1_seen = false;
+  bool csp = false;
+  std::int32_t csp_target = 0;
+
+  std::vector<SubscriptionId> pdo_subs;
+  SubscriptionId event_sub = 0, sync_sub = 0;
+  std::vector<std::function<void(const Status&)>> fault_handlers;
+  std::vector<std::function<void()>> update_handlers;
+  std::map<std::uint64_t, Waiter> waiters;
+  std::uint64_t next_waiter = 0;
+
+  State state() const { return sw ? cia402::decode_statusword(*sw) : State::not_ready_to_switch_on; }
+
+  std::string where() const {
+    std::string s = "state " + std::string(cia402::to_string(state()));
+    if (sw) s += ", statusword " + hex4(*sw);
+    return s;
+  }
+
+  std::string fault_detail() const {
+    std::string s;
+    if (emcy && emcy->code) s = "last EMCY " + hex4(emcy->code) + " " + emcy_text(emcy->code);
+    if (emcy && !emcy->code) s = "the drive reported its errors reset";
+    if (hb_lost) s += std::string(s.empty() ? "" : ", ") + "heartbeat lost";
+    return s.empty() ? "no EMCY received" : s;
+  }
+
+  Status fail(std::string code, const std::string& what, const std::string& object) const {
+    return Status::failure(std::move(code), label + ": " + what + " (" + where() + "; object " + object + ")");
+  }
+
+  void attach(const std::shared_ptr<Impl>& self) {
+    std::weak_ptr<Impl> weak = self;
+    pdo_subs.push_back(master.on_pdo(cob::tpdo(1, node), [weak](const can::Frame& f) {
+      if (auto s = weak.lock(); s && f.len >= 2) s->on_statusword(std::uint16_t(f.data[0] | f.data[1] << 8));
+    }));
+    pdo_subs.push_back(master.on_pdo(cob::tpdo(2, node), [weak](const can::Frame& f) {
+      auto s = weak.lock();
+      if (!s || f.len < 8) return;
+      s->position = std::int32_t(from_le(std::span<const std::uint8_t>(f.data.data(), 4)));
+      s->velocity = std::int32_t(from_le(std::span<const std::uint8_t>(f.data.data() + 4, 4)));
+      s->updated();
+    }));
+    pdo_subs.push_back(master.on_pdo(cob::tpdo(3, node), [weak](const can::Frame& f) {
+      auto s = weak.lock();
+      if (!s || f.len < 5) return;
+      s->following_error = std::int32_t(from_le(std::span<const std::uint8_t>(f.data.data(), 4)));
+      s->mode_display = Mode(std::int8_t(f.data[4]));
+      s->updated();
+    }));
+    event_sub = master.on_event([weak](const NodeEvent& e) {
+      if (auto s = weak.lock()) s->on_event(e);
+    });
+    sync_sub = master.on_sync([weak](std::uint64_t) {
+      if (auto s = weak.lock(); s && s->csp) {
+        const auto bytes = le_bytes(std::uint32_t(s->csp_target), 4);
+        s->master.send_pdo(cob::rpdo(1, s->node), bytes);
+      }
+    });
+  }
+
+  void detach() {
+    for (auto id : pdo_subs) master.remove_pdo_handler(id);
+    master.remove_event_handler(event_sub);
+    master.remove_sync_handler(sync_sub);
+  }
+
+  void report_fault(const Status& s) {
+    auto handlers = fault_handlers;
+    for (auto& h : handlers) h(s);
+  }
+
+  void on_statusword(std::uint16_t value) {
+    const State before = state();
+    const bool had = sw.has_value();
+    sw = value;
+    tpdo1_seen = true;
+    const State now = state();
+    if (had && now != before && (now == State::fault || now == State::fault_reaction_active) &&
+        before != State::fault && before != State::fault_reaction_active)
+      report_fault(Status::failure("fault", label + ": " + cia402::to_string(now) + " (" + fault_detail() +
+                                                "; statusword " + hex4(value) + ")"));
+    updated();
+  }
+
+  void on_event(const NodeEvent& e) {
+    if (e.node != node) return;
+    switch (e.kind) {
+      case NodeEvent::Kind::emergency:
+        emcy = e.emergency;
+        if (e.emergency.code != 0)
+          report_fault(Status::failure("emergency", label + ": EMCY " + hex4(e.emergency.code) + " " +
+                                                        emcy_text(e.emergency.code)));
+        break;
+      case NodeEvent::Kind::heartbeat_lost:
+        hb_lost = true;
+        report_fault(Status::failure("heartbeat_lost", label + ": heartbeat lost (none within " +
+                                                           std::to_string(opt.heartbeat_timeout_ms) + " ms)"));
+        break;
+      case NodeEvent::Kind::heartbeat_resumed: hb_lost = false; break;
+      default: break;
+    }
+    updated();
+  }
+
+  void updated() {
+    auto handlers = update_handlers;
+    for (auto& h : handlers) h();
+    check_waiters();
+  }
+
+  void check_waiters() {
+    std::vector<std::pair<DoneHandler, Status>> finished;
+    for (auto it = waiters.begin(); it != waiters.end();) {
+      if (auto r = it->second.check()) {
+        finished.emplace_back(std::move(it->second.done), std::move(*r));
+        it = waiters.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    for (auto& [d, s] : finished) d(s);
+  }
+
+  // Completes when check() gives a Status; timeout_status() after timeout.
+  void wait(Check check, Duration timeout, std::function<Status()> timeout_status, DoneHandler done) {
+    if (auto r = check()) return done(*r);
+    const auto id = ++next_waiter;
+    auto timer = std::make_unique<Timer>(master.clock(), master.executor());
+    std::weak_ptr<Impl> weak = shared_from_this();
+    timer->start_after(timeout, [weak, id, timeout_status] {
+      auto s = weak.lock();
+      if (!s) return;
+      auto it = s->waiters.find(id);
+      if (it == s->waiters.end()) return;
+      auto d = std::move(it->second.done);
+      s->waiters.erase(it);
+      d(timeout_status());
+    });
+    waiters.emplace(id, Waiter{std::move(check), std::move(timer), std::move(done)});
+  }
+
+  // Guards a handler so it is dropped if the drive object is gone.
+  DoneHandler guard(std::function<void(Impl&, const Status&)> fn) {
+    std::weak_ptr<Impl> weak = shared_from_this();
+    return [weak, fn = std::move(fn)](const Status& s) {
+      if (auto self = weak.lock()) fn(*self, s);
+    };
+  }
+
+  void write_controlword(std::uint16_t value, DoneHandler done) {
+    master.sdo_write(node, obj::controlword, 0, value, 2, guard([value, done](Impl& self, const Status& s) {
+      if (s) return done(s);
+      done(Status::failure(s.code, self.label + ": controlword " + hex4(value) + " (" + command_name(value) +
+                                       ") refused in " + self.where() + ": " + s.message,
+                           s.abort_code));
+    }));
+  }
+
+  // Sends a controlword and waits for the power state it leads to.
+  void command(std::uint16_t value, State expected, DoneHandler done, bool fail_on_fault = true) {
+    write_controlword(value, guard([value, expected, done, fail_on_fault](Impl& self, const Status& s) {
+      if (!s) return done(s);
+      self.wait(
+          [&self, expected, value, fail_on_fault]() -> std::optional<Status> {
+            const State now = self.state();
+            if (now == expected) return Status::success();
+            if (self.hb_lost)
+              return self.fail("heartbeat_lost", std::string("heartbeat lost while waiting for '") +
+                                                     cia402::to_string(expected) + "'", "0x1017");
+            if (fail_on_fault && (now == State::fault || now == State::fault_reaction_active))
+              return self.fail("fault", std::string("faulted while waiting for '") + cia402::to_string(expected) +
+                                            "' after controlword " + hex4(value) + " (" + self.fault_detail() + ")",
+                               "0x6041");
+            return std::nullopt;
+          },
+          self.opt.state_timeout,
+          [&self, expected, value] {
+            return self.fail("timeout", std::string("no '") + cia402::to_string(expected) + "' within " +
+                                            ms_text(self.opt.state_timeout) + " after controlword " +
+                                            hex4(value) + " (" + command_name(value) + ")",
+                             "0x6040/0x6041");
+          },
+          done);
+    }));
+  }
+
+  void enable_step(int budget, DoneHandler done) {
+    if (budget == 0) return done(fail("refused", "could not reach 'operation enabled'", "0x6041"));
+    auto next = guard([budget, done](Impl& self, const Status& s) {
+      if (!s) return done(s);
+      self.enable_step(budget - 1, done);
+    });
+    switch (state()) {
+      case State::operation_enabled: return done(Status::success());
+      case State::fault:
+      case State::fault_reaction_active:
+        return done(fail("fault", "is in fault (" + fault_detail() + "); reset the fault first", "0x6041"));
+      case State::not_ready_to_switch_on:
+      case State::switch_on_disabled: return command(cw::shutdown, State::ready_to_switch_on, next);
+      case State::ready_to_switch_on: return command(cw::switch_on, State::switched_on, next);
+      case State::switched_on:
+        csp_target = position;  // a CSP stream restarts from where the axis stands
+        return command(cw::enable_operation, State::operation_enabled, next);
+      case State::quick_stop_active: return command(cw::disable_voltage, State::switch_on_disabled, next);
+    }
+  }
+
+  void set_mode(Mode m, DoneHandler done) {
+    const std::string what = std::string("mode ") + std::to_string(int(m)) + " (" + cia402::to_string(m) + ")";
+    master.sdo_write(node, obj::modes_of_operation, 0, std::uint8_t(std::int8_t(m)), 1,
+                     guard([m, what, done](Impl& self, const Status& s) {
+                       if (!s)
+                         return done(Status::failure(s.code, self.label + ": " + what + " refused in " +
+                                                                 self.where() + ": " + s.message,
+                                                     s.abort_code));
+                       self.confirm_mode(m, what, 10, done);
+                     }));
+  }
+
+  void confirm_mode(Mode m, std::string what, int tries, DoneHandler done) {
+    std::weak_ptr<Impl> weak = shared_from_this();
+    master.sdo_read(node, obj::modes_display, 0, [weak, m, what, tries, done](const Status& s, std::uint64_t v) {
+      auto self = weak.lock();
+      if (!self) return;
+      if (!s) return done(Status::failure(s.code, self->label + ": reading the mode display: " + s.message, s.abort_code));
+      self->mode_display = Mode(std::int8_t(v));
+      if (self->mode_display == m) return done(Status::success());
+      if (tries <= 1)
+        return done(self->fail("refused", what + " not confirmed: the drive shows mode " +
+                                              std::to_string(int(self->mode_display)),
+                               "0x6060/0x6061"));
+      auto timer = std::make_shared<Timer>(self->master.clock(), self->master.executor());
+      timer->start_after(self->opt.state_timeout / 10, [weak, m, what, tries, done, timer] {
+        if (auto s2 = weak.lock()) s2->confirm_mode(m, what, tries - 1, done);
+      });
+    });
+  }
+
+  void move_pp(std::int32_t target, std::uint32_t velocity_limit, DoneHandler done) {
+    if (state() != State::operation_enabled)
+      return done(fail("refused", "cannot move: not in 'operation enabled'", "0x6041"));
+    std::vector<detail::Step> steps;
+    std::weak_ptr<Impl> weak = shared_from_this();
+    auto self_step = [weak](std::function<void(Impl&, DoneHandler)> fn) -> detail::Step {
+      return [weak, fn](DoneHandler d) {
+        if (auto s = weak.lock()) fn(*s, std::move(d));
+      };
+    };
+    if (mode_display != Mode::profile_position)
+      steps.push_back(self_step([](Impl& s, DoneHandler d) { s.set_mode(Mode::profile_position, d); }));
+    if (velocity_limit)
+      steps.push_back(self_step([velocity_limit](Impl& s, DoneHandler d) {
+        s.master.sdo_write(s.node, obj::profile_velocity, 0, velocity_limit, 4, s.guard([d](Impl& me, const Status& st) {
+          if (st) return d(st);
+          d(Status::failure(st.code, me.label + ": profile velocity refused: " + st.message, st.abort_code));
+        }));
+      }));
+    steps.push_back(self_step([target](Impl& s, DoneHandler d) {
+      s.master.sdo_write(s.node, obj::target_position, 0, std::uint32_t(target), 4, s.guard([d](Impl& me, const Status& st) {
+        if (st) return d(st);
+        d(Status::failure(st.code, me.label + ": target position refused: " + st.message, st.abort_code));
+      }));
+    }));
+    steps.push_back(self_step([](Impl& s, DoneHandler d) { s.write_controlword(cw::enable_operation, d); }));
+    steps.push_back(self_step([](Impl& s, DoneHandler d) {
+      s.write_controlword(cw::enable_operation | cw::new_setpoint, s.guard([d](Impl& me, const Status& st) {
+        if (!st) return d(st);
+        me.wait([&me] { return me.moving_check(swb::setpoint_acknowledge, false); }, me.opt.state_timeout,
+                [&me] {
+                  return me.fail("timeout", "set-point not acknowledged within " + ms_text(me.opt.state_timeout),
+                                 "0x6040/0x6041 bit 12");
+                },
+                d);
+      }));
+    }));
+    steps.push_back(self_step([](Impl& s, DoneHandler d) { s.write_controlword(cw::enable_operation, d); }));
+    steps.push_back(self_step([target](Impl& s, DoneHandler d) {
+      s.wait([&s] { return s.moving_check(swb::target_reached, true); }, s.opt.move_timeout,
+             [&s, target] {
+               return s.fail("timeout", "target " + std::to_string(target) + " not reached within " +
+                                            ms_text(s.opt.move_timeout) + " (at " + std::to_string(s.position) + ")",
+                             "0x607A/0x6041 bit 10");
+             },
+             d);
+    }));
+    detail::run_steps(std::move(steps), std::move(done));
+  }
+
+  // While a PP move runs: done when the statusword bit is set (and, for target reached, the
+  // acknowledge is gone, so an old "reached" is not taken for the new one); fails on a fault.
+  std::optional<Status> moving_check(std::uint16_t bit, bool need_ack_clear) {
+    const State now = state();
+    if (hb_lost) return fail("heartbeat_lost", "heartbeat lost during the move", "0x1017");
+    if (now != State::operation_enabled) {
+      const bool fe = sw && (*sw & swb::following_error);
+      return fail(fe ? "following_error" : "fault",
+                  std::string("left 'operation enabled' during the move (") + fault_detail() + ")", "0x6041");
+    }
+    if (!sw) return std::nullopt;
+    if ((*sw & bit) && (!need_ack_clear || !(*sw & swb::setpoint_acknowledge))) return Status::success();
+    return std::nullopt;
+  }
+};
+
+Cia402Drive::Cia402Drive(Master& master, NodeId node, Cia402Options options) {
+  check_node(node, "CiA 402 drive node");
+  impl_ = std::make_shared<Impl>(master, node, std::move(options));
+  impl_->attach(impl_);
+}
+
+Cia402Drive::~Cia402Drive() { impl_->detach(); }
+
+void Cia402Drive::configure(DoneHandler done) {
+  auto& m = impl_->master;
+  const NodeId n = impl_->node;
+  const auto& o = impl_->opt;
+  if (o.sdo_timeout) m.set_sdo_timeout(n, *o.sdo_timeout);
+  std::weak_ptr<Impl> weak = impl_;
+  auto write = [&m, n](std::uint16_t i, std::uint8_t s, std::uint64_t v, std::size_t size) -> detail::Step {
+    return [&m, n, i, s, v, size](DoneHandler d) { m.sdo_write(n, i, s, v, size, std::move(d)); };
+  };
+  std::vector<detail::Step> steps;
+  steps.push_back([&m, n](DoneHandler d) {
+    m.nmt(NmtCommand::enter_preoperational, n);
+    d(Status::success());
+  });
+  steps.push_back(write(0x1017, 0, o.heartbeat_ms, 2));
+  if (o.master_heartbeat_timeout_ms)
+    steps.push_back(write(0x1016, 1, heartbeat_consumer_entry(m.options().node_id, o.master_heartbeat_timeout_ms), 4));
+  const std::uint8_t fb_type = o.sync_tpdo ? transmission::every_sync : transmission::event_profile;
+  const auto fb_inhibit = std::uint16_t(o.feedback_ms * 10);
+  std::vector<PdoConfig> pdos;
+  pdos.push_back(PdoConfig{true, 1, 0, transmission::event_profile, 0, std::uint16_t(o.feedback_ms * 10),
+                           PdoMapping{{{obj::statusword, 0, 16}}}, true});
+  pdos.push_back(PdoConfig{true, 2, 0, fb_type, o.sync_tpdo ? std::uint16_t(0) : fb_inhibit,
+                           o.sync_tpdo ? std::uint16_t(0) : o.feedback_ms,
+                           PdoMapping{{{obj::position_actual, 0, 32}, {obj::velocity_actual, 0, 32}}}, true});
+  pdos.push_back(PdoConfig{true, 3, 0, transmission::event_profile, fb_inhibit, std::uint16_t(o.feedback_ms * 5),
+                           PdoMapping{{{obj::following_error_actual, 0, 32}, {obj::modes_display, 0, 8}}}, true});
+  pdos.push_back(PdoConfig{false, 1, 0, transmission::every_sync, 0, 0, PdoMapping{{{obj::target_position, 0, 32}}},
+                           true});
+  for (auto& p : pdos) steps.push_back([&m, n, p](DoneHandler d) { m.configure_pdo(n, p, std::move(d)); });
+  auto read = [weak, &m, n](std::uint16_t index, std::function<void(Impl&, std::uint64_t)> store) -> detail::Step {
+    return [weak, &m, n, index, store](DoneHandler d) {
+      m.sdo_read(n, index, 0, [weak, store, d](const Status& s, std::uint64_t v) {
+        auto self = weak.lock();
+        if (!self) return;
+        if (s) store(*self, v);
+        d(s);
+      });
+    };
+  };
+  steps.push_back(read(obj::position_actual, [](Impl& s, std::uint64_t v) {
+    s.position = std::int32_t(std::uint32_t(v));
+    s.csp_target = s.position;
+  }));
+  steps.push_back(read(obj::modes_display, [](Impl& s, std::uint64_t v) { s.mode_display = Mode(std::int8_t(v)); }));
+  steps.push_back(read(obj::statusword, [](Impl& s, std::uint64_t v) { s.sw = std::uint16_t(v); }));
+  steps.push_back([&m, n, weak](DoneHandler d) {
+    auto self = weak.lock();
+    if (!self) return;
+    self->tpdo1_seen = false;
+    m.nmt(NmtCommand::start, n);
+    if (self->opt.heartbeat_ms && self->opt.heartbeat_timeout_ms)
+      m.monitor_heartbeat(n, std::chrono::milliseconds(self->opt.heartbeat_timeout_ms));
+    self->hb_lost = false;
+    // The statusword PDO proves the node is operational and its PDOs reach the master.
+    self->wait([s = self.get()]() -> std::optional<Status> {
+      if (s->tpdo1_seen) return Status::success();
+      return std::nullopt;
+    }, self->opt.state_timeout, [s = self.get()] {
+      return s->fail("timeout", "no statusword PDO within " + ms_text(s->opt.state_timeout) + " after NMT start",
+                     "0x1800/0x6041");
+    }, d);
+  });
+  detail::run_steps(std::move(steps), [weak, done = std::move(done)](const Status& s) {
+    auto self = weak.lock();
+    if (!self) return;
+    if (s) return done(s);
+    done(Status::failure(s.code, self->label + ": configuration failed: " + s.message, s.abort_code));
+  });
+}
+
+void Cia402Drive::enable(DoneHandler done) { impl_->enable_step(6, std::move(done)); }
+
+void Cia402Drive::disable(DoneHandler done) {
+  const State s = impl_->state();
+  if (s == State::ready_to_switch_on) return done(Status::success());
+  if (s == State::fault || s == State::fault_reaction_active)
+    return done(impl_->fail("fault", "is in fault (" + impl_->fault_detail() + ")", "0x6041"));
+  impl_->csp = false;
+  impl_->command(cw::shutdown, State::ready_to_switch_on, std::move(done));
+}
+
+void Cia402Drive::quick_stop(DoneHandler done) {
+  impl_->csp = false;
+  impl_->command(cw::quick_stop, State::switch_on_disabled, std::move(done));
+}
+
+void Cia402Drive::fault_reset(DoneHandler done) {
+  const State s = impl_->state();
+  if (s != State::fault && s != State::fault_reaction_active) return done(Status::success());
+  impl_->csp = false;
+  // Bit 7 acts on its rising edge: clear it first in case it was left set.
+  impl_->write_controlword(cw::disable_voltage, impl_->guard([done](Impl& self, const Status& st) {
+    if (!st) return done(st);
+    self.command(cw::fault_reset, State::switch_on_disabled, self.guard([done](Impl& me, const Status& r) {
+      if (r) {
+        me.emcy.reset();
+        return done(r);
+      }
+      done(Status::failure(r.code, r.message + "; the fault persists (" + me.fault_detail() + ")", r.abort_code));
+    }), false);
+  }));
+}
+
+void Cia402Drive::set_mode(cia402::Mode mode, DoneHandler done) { impl_->set_mode(mode, std::move(done)); }
+
+void Cia402Drive::move_pp(std::int32_t target, std::uint32_t velocity, DoneHandler done) {
+  impl_->csp = false;
+  impl_->move_pp(target, velocity, std::move(done));
+}
+
+void Cia402Drive::start_csp(DoneHandler done) {
+  impl_->csp_target = impl_->position;
+  impl_->set_mode(Mode::cyclic_sync_position, impl_->guard([done](Impl& self, const Status& s) {
+    if (s) {
+      self.csp_target = self.position;
+      self.csp = true;
+    }
+    done(s);
+  }));
+}
+
+void Cia402Drive::set_target(std::int32_t position) { impl_->csp_target = position; }
+void Cia402Drive::stop_csp() { impl_->csp = false; }
+bool Cia402Drive::csp_active() const { return impl_->csp; }
+
+NodeId Cia402Drive::node() const { return impl_->node; }
+const std::string& Cia402Drive::name() const { return impl_->display_name; }
+cia402::State Cia402Drive::state() const { return impl_->state(); }
+std::uint16_t Cia402Drive::statusword() const { return impl_->sw.value_or(0); }
+cia402::Mode Cia402Drive::mode() const { return impl_->mode_display; }
+std::int32_t Cia402Drive::position() const { return impl_->position; }
+std::int32_t Cia402Drive::velocity() const { return impl_->velocity; }
+std::int32_t Cia402Drive::following_error() const { return impl_->following_error; }
+std::int32_t Cia402Drive::target() const { return impl_->csp_target; }
+bool Cia402Drive::heartbeat_lost() const { return impl_->hb_lost; }
+std::optional<Emergency> Cia402Drive::last_emergency() const { return impl_->emcy; }
+void Cia402Drive::on_fault(std::function<void(const Status&)> handler) {
+  impl_->fault_handlers.push_back(std::move(handler));
+}
+void Cia402Drive::on_update(std::function<void()> handler) { impl_->update_handlers.push_back(std::move(handler)); }
+
+}  // namespace cellvisor::canopen
