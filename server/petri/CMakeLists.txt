@@ -7,7 +7,8 @@ add_library(cellvisor_petri STATIC
   src/coverability.cpp
   src/structure.cpp
   src/analysis.cpp
-  src/report.cpp)
+  src/report.cpp
+  src/pnml.cpp)
 add_library(cellvisor::petri ALIAS cellvisor_petri)
 set_target_properties(cellvisor_petri PROPERTIES EXPORT_NAME petri)
 target_include_directories(cellvisor_petri PUBLIC

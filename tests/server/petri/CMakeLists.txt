@@ -9,3 +9,9 @@ cellvisor_gtest(test_petri_analysis
   LIBS cellvisor::petri
   TIMEOUT 120
   LABELS petri)
+
+cellvisor_gtest(test_petri_pnml
+  SOURCES test_pnml.cpp
+  LIBS cellvisor::petri
+  TIMEOUT 60
+  LABELS petri)
