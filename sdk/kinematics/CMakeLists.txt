@@ -9,6 +9,8 @@ add_library(cellvisor_kinematics STATIC
   src/urdf.cpp
   src/kinematics.cpp
   src/dynamics.cpp
+  src/ik.cpp
+  src/closed_form_ik.cpp
   src/json_util.cpp)
 add_library(cellvisor::kinematics ALIAS cellvisor_kinematics)
 set_target_properties(cellvisor_kinematics PROPERTIES EXPORT_NAME kinematics)

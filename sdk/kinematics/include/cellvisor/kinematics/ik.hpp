@@ -20,7 +20,7 @@ struct IkOptions {
   double orientation_tolerance = 1e-6;  // rad
   int max_iterations = 80;              // per attempt
   int max_attempts = 200;               // the seed first, then random restarts
-  std::chrono::microseconds time_budget{5000};
+  std::chrono::microseconds time_budget{5000};  // CPU time of the calling thread
   Pick pick = Pick::first_found;
   int max_solutions = 8;                // nearest_to_seed stops after this many distinct solutions
   std::uint64_t random_seed = 0x5eed;   // restarts are reproducible
