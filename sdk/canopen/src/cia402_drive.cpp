@@ -389,8 +389,12 @@ void Cia402Drive::configure(DoneHandler done) {
     d(Status::success());
   });
   steps.push_back(write(0x1017, 0, o.heartbeat_ms, 2));
-  if (o.master_heartbeat_timeout_ms)
-    steps.push_back(write(0x1016, 1, heartbeat_consumer_entry(m.options().node_id, o.master_heartbeat_timeout_ms), 4));
+  // Written even when off, so a consumer time left by an earlier master does not linger.
+  steps.push_back(write(0x1016, 1,
+                        o.master_heartbeat_timeout_ms
+                            ? heartbeat_consumer_entry(m.options().node_id, o.master_heartbeat_timeout_ms)
+                            : 0,
+                        4));
   const std::uint8_t fb_type = o.sync_tpdo ? transmission::every_sync : transmission::event_profile;
   const auto fb_inhibit = std::uint16_t(o.feedback_ms * 10);
   std::vector<PdoConfig> pdos;

@@ -436,3 +436,98 @@ SdoClientTransfer::Action SdoClientTransfer::on_response(std::span<const std::ui
 }
 
 }  // namespace cellvisor::canopen
+
+namespace cellvisor::canopen {
+
+namespace {
+std::string obj_text(std::span<const std::uint8_t> d) {
+  char buf[16];
+  std::snprintf(buf, sizeof buf, "0x%04X:%02X", unsigned(d[1] | d[2] << 8), unsigned(d[3]));
+  return buf;
+}
+std::string bytes_text(std::span<const std::uint8_t> d) {
+  std::string s;
+  char buf[4];
+  for (auto b : d) {
+    std::snprintf(buf, sizeof buf, "%s%02X", s.empty() ? "" : " ", b);
+    s += buf;
+  }
+  return s.empty() ? "(no data)" : s;
+}
+std::string value_text(std::span<const std::uint8_t> d) {
+  char buf[24];
+  std::snprintf(buf, sizeof buf, "0x%0*llX", int(d.size() * 2), static_cast<unsigned long long>(from_le(d)));
+  return std::string(buf) + " (" + std::to_string(d.size()) + (d.size() == 1 ? " byte)" : " bytes)");
+}
+std::string sdo_text(const can::Frame& f, bool request) {
+  if (f.len != 8) return "malformed SDO (" + std::to_string(f.len) + " bytes)";
+  std::span<const std::uint8_t> d(f.data.data(), 8);
+  const std::uint8_t cmd = d[0];
+  const int cs = cmd >> 5;
+  if (cs == 4) return "abort " + obj_text(d) + ": " + abort_text(std::uint32_t(from_le(d.subspan(4, 4))));
+  const bool e = cmd & 2, sz = cmd & 1;
+  const std::size_t n_exp = sz ? 4 - ((cmd >> 2) & 3) : 4;
+  const std::size_t n_seg = 7 - ((cmd >> 1) & 7);
+  const std::string toggle = (cmd & 0x10) ? " toggle 1" : " toggle 0";
+  if (request) {
+    switch (cs) {
+      case 0: return "download segment" + toggle + ": " + bytes_text(d.subspan(1, n_seg)) + ((cmd & 1) ? " (last)" : "");
+      case 1:
+        if (e) return "download " + obj_text(d) + " = " + value_text(d.subspan(4, n_exp));
+        return "download " + obj_text(d) + " segmented, " + std::to_string(from_le(d.subspan(4, 4))) + " bytes";
+      case 2: return "upload " + obj_text(d);
+      case 3: return "upload segment" + toggle;
+      default: return "SDO command " + std::to_string(cs) + " (block transfer, not supported)";
+    }
+  }
+  switch (cs) {
+    case 0: return "upload segment" + toggle + ": " + bytes_text(d.subspan(1, n_seg)) + ((cmd & 1) ? " (last)" : "");
+    case 1: return "download segment acknowledged" + toggle;
+    case 2:
+      if (e) return "upload " + obj_text(d) + " = " + value_text(d.subspan(4, n_exp));
+      return "upload " + obj_text(d) + " segmented, " + std::to_string(from_le(d.subspan(4, 4))) + " bytes";
+    case 3: return "download " + obj_text(d) + " done";
+    default: return "SDO command " + std::to_string(cs);
+  }
+}
+}  // namespace
+
+std::string describe(const can::Frame& f) {
+  if (f.error) return "error frame";
+  const auto c = classify(f);
+  const std::string node = "node " + std::to_string(c.node);
+  std::span<const std::uint8_t> d(f.data.data(), f.len);
+  switch (c.kind) {
+    case FrameKind::nmt: {
+      auto m = decode_nmt(f);
+      if (!m) return "NMT malformed: " + bytes_text(d);
+      return std::string("NMT ") + to_string(m->command) + (m->node ? " node " + std::to_string(m->node) : " all nodes");
+    }
+    case FrameKind::sync: return f.len ? "SYNC counter " + std::to_string(f.data[0]) : "SYNC";
+    case FrameKind::emcy: {
+      auto e = decode_emcy(f);
+      if (!e) return "EMCY " + node + ": malformed: " + bytes_text(d);
+      char buf[64];
+      std::snprintf(buf, sizeof buf, "0x%04X ", e->code);
+      char reg[32];
+      std::snprintf(reg, sizeof reg, " (error register 0x%02X)", e->error_register);
+      return "EMCY " + node + ": " + buf + emcy_text(e->code) + reg;
+    }
+    case FrameKind::tpdo: return "TPDO" + std::to_string(c.pdo) + " " + node + ": " + bytes_text(d);
+    case FrameKind::rpdo: return "RPDO" + std::to_string(c.pdo) + " " + node + ": " + bytes_text(d);
+    case FrameKind::sdo_request: return "SDO request " + node + ": " + sdo_text(f, true);
+    case FrameKind::sdo_response: return "SDO response " + node + ": " + sdo_text(f, false);
+    case FrameKind::heartbeat: {
+      auto s = decode_heartbeat(f);
+      if (!s) return "heartbeat " + node + ": malformed: " + bytes_text(d);
+      if (*s == NmtState::boot_up) return "boot-up " + node;
+      return "heartbeat " + node + ": " + to_string(*s);
+    }
+    case FrameKind::other: break;
+  }
+  char buf[16];
+  std::snprintf(buf, sizeof buf, f.extended ? "%08X" : "%03X", f.id);
+  return std::string("frame ") + buf + ": " + bytes_text(d);
+}
+
+}  // namespace cellvisor::canopen

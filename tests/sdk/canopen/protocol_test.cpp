@@ -252,3 +252,22 @@ TEST(Cia402, ControlwordCommands) {
   EXPECT_EQ(cia402::decode_controlword(0x80, 0x00), Command::fault_reset);
   EXPECT_EQ(cia402::decode_controlword(0x80, 0x80), Command::none);  // no new edge
 }
+
+TEST(CanopenDescribe, FramesInWords) {
+  using wire::frame;
+  EXPECT_EQ(describe(frame(0x000, "0103")), "NMT start node 3");
+  EXPECT_EQ(describe(frame(0x000, "8100")), "NMT reset node all nodes");
+  EXPECT_EQ(describe(frame(0x080, "")), "SYNC");
+  EXPECT_EQ(describe(frame(0x703, "00")), "boot-up node 3");
+  EXPECT_EQ(describe(frame(0x703, "05")), "heartbeat node 3: operational");
+  EXPECT_EQ(describe(frame(0x083, "1023030000000000")), "EMCY node 3: 0x2310 over-current (error register 0x03)");
+  EXPECT_EQ(describe(frame(0x603, "4041600000000000")), "SDO request node 3: upload 0x6041:00");
+  EXPECT_EQ(describe(frame(0x583, "4B41600037020000")), "SDO response node 3: upload 0x6041:00 = 0x0237 (2 bytes)");
+  EXPECT_EQ(describe(frame(0x603, "2B4060000F000000")), "SDO request node 3: download 0x6040:00 = 0x000F (2 bytes)");
+  EXPECT_EQ(describe(frame(0x583, "6040600000000000")), "SDO response node 3: download 0x6040:00 done");
+  EXPECT_EQ(describe(frame(0x583, "8041600002000106")),
+            "SDO response node 3: abort 0x6041:00: attempt to write a read only object (0x06010002)");
+  EXPECT_EQ(describe(frame(0x183, "3702")), "TPDO1 node 3: 37 02");
+  EXPECT_EQ(describe(frame(0x203, "10270000")), "RPDO1 node 3: 10 27 00 00");
+  EXPECT_EQ(describe(frame(0x7E5, "01")), "frame 7E5: 01");
+}

@@ -40,6 +40,9 @@ struct FrameClass {
 };
 FrameClass classify(const can::Frame& f);
 const char* to_string(FrameKind k);
+// One frame in words, as a CANopen trace shows it: "SDO request node 3: upload 0x6041:00",
+// "EMCY node 2: 0x2310 over-current (error register 0x03)", "heartbeat node 4: operational".
+std::string describe(const can::Frame& f);
 
 // ---- NMT and heartbeat ----
 enum class NmtCommand : std::uint8_t {
