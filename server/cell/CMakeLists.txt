@@ -3,7 +3,7 @@ add_library(cellvisor::cell ALIAS cellvisor_cell)
 target_include_directories(cellvisor_cell PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(cellvisor_cell PUBLIC cellvisor::sdk cellvisor::petri)
 target_compile_definitions(cellvisor_cell PRIVATE
-  CELLVISOR_CELL_SCHEMA_SOURCE="${PROJECT_SOURCE_DIR}/cells/cell.schema.json")
+  VALIJSON_USE_EXCEPTIONS=1)
 cellvisor_warnings(cellvisor_cell)
 # The cell schema is compiled in, so an installed cellvisord needs no data file to validate.
 file(READ ${PROJECT_SOURCE_DIR}/cells/cell.schema.json CELL_SCHEMA_TEXT)

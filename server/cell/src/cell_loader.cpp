@@ -106,15 +106,16 @@ std::string transition_pointer(const Cell& cell, petri::TransitionId t, const st
   return p;
 }
 
-Cell load_cell(const fs::path& file, const ParameterOverrides& overrides) {
+Cell load_cell(const fs::path& file, const ParameterOverrides& overrides, const CellPatches& patches) {
   std::ifstream in(file, std::ios::binary);
   if (!in) throw CellError({{file.string(), "", "cannot read the cell file"}});
   std::stringstream ss;
   ss << in.rdbuf();
-  return parse_cell(ss.str(), file, overrides);
+  return parse_cell(ss.str(), file, overrides, patches);
 }
 
-Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOverrides& overrides) {
+Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOverrides& overrides,
+                const CellPatches& patches) {
   Collector out(file.string());
   OJson doc;
   try {
@@ -129,6 +130,17 @@ Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOv
     out.add("", "a cell file holds one JSON object");
     out.throw_if_any();
   }
+  for (const auto& [pointer, value] : patches) {
+    try {
+      const OJson::json_pointer ptr(pointer);
+      if (!ptr.empty() && !doc.contains(ptr.parent_pointer()))
+        throw std::invalid_argument("its parent does not exist");
+      doc[ptr] = OJson::parse(value.dump());
+    } catch (const std::exception& e) {
+      out.add(pointer, std::string("cannot set this value: ") + e.what());
+    }
+  }
+  out.throw_if_any();
 
   // Parameters first: they are substituted before the schema sees the document.
   Cell cell;

@@ -300,8 +300,17 @@ void Supervisor::check_state_complete() {
       return;
     }
     case State::Clearing:
-      for (auto& d : devices_)
-        if (d->state == LifecycleState::fault) activate(*d);
+      // Clear is the operator's reset of an abort: latched e-stops and faults are released.
+      for (auto& d : devices_) {
+        if (!d->device) continue;
+        if (d->state == LifecycleState::fault) {
+          activate(*d);
+        } else {
+          bool cleared = true;
+          guarded(*d, "reset_fault()", [&] { cleared = d->device->reset_fault(); });
+          if (!cleared) spdlog::warn("[{}] still reports a fault after clear", d->spec.name);
+        }
+      }
       enter(State::Stopped);
       return;
     case State::Completing:

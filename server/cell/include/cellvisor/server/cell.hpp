@@ -71,12 +71,16 @@ struct Cell {
 };
 
 using ParameterOverrides = std::map<std::string, long long>;
+// Values set at JSON pointers before validation ("/devices/robotB/instructions/mill/fail_on"),
+// for what-if runs without editing the cell file.
+using CellPatches = std::vector<std::pair<std::string, Json>>;
 
 // Reads, validates and compiles a cell file; throws CellError with every problem found.
-Cell load_cell(const std::filesystem::path& file, const ParameterOverrides& overrides = {});
+Cell load_cell(const std::filesystem::path& file, const ParameterOverrides& overrides = {},
+               const CellPatches& patches = {});
 // The same from text already in memory (file is used in messages and to resolve paths).
 Cell parse_cell(const std::string& text, const std::filesystem::path& file,
-                const ParameterOverrides& overrides = {});
+                const ParameterOverrides& overrides = {}, const CellPatches& patches = {});
 
 // What the devices of a cell turned out to be once created and configured.
 struct DeviceCheckInput {

@@ -1,0 +1,187 @@
+// The cell loader: one test per class of error, each checking the located message, plus what a
+// valid cell compiles to.
+#include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/json_schema.hpp>
+#include <gtest/gtest.h>
+
+using namespace cellvisor;
+using namespace cellvisor::server;
+
+namespace {
+
+std::vector<Diagnostic> errors_of(const std::string& text, const ParameterOverrides& p = {}) {
+  try {
+    parse_cell(text, "cells/test.json", p);
+  } catch (const CellError& e) {
+    return e.diagnostics();
+  }
+  return {};
+}
+
+// A small valid cell with a hole where a test puts its own transitions.
+std::string cell_with(const std::string& transitions, const std::string& extra = "") {
+  return R"({"cell": "t", "devices": {"robotA": {"type": "sim_device"}}, )" + extra + R"(
+    "net": {"places": {"a": {"tokens": 1}, "b": {}}, "transitions": )" + transitions + "}}";
+}
+
+::testing::AssertionResult has(const std::vector<Diagnostic>& ds, const std::string& pointer, const std::string& words) {
+  for (const auto& d : ds)
+    if (d.pointer == pointer && d.message.find(words) != std::string::npos) return ::testing::AssertionSuccess();
+  auto r = ::testing::AssertionFailure() << "no diagnostic at " << pointer << " containing \"" << words << "\"; got:";
+  for (const auto& d : ds) r << "\n  " << d.to_string();
+  return r;
+}
+
+}  // namespace
+
+TEST(CellLoader, CompilesAValidCellInDeclarationOrder) {
+  const Cell c = parse_cell(cell_with(R"({"z_first": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "go"}, "timeout_s": 2},
+                                           "a_second": {"in": {"b": 1}, "out": {"a": 1}, "priority": 3}})"),
+                            "/srv/cells/t.json");
+  ASSERT_EQ(c.net.transition_count(), 2u);
+  EXPECT_EQ(c.net.transition(0).name, "z_first");  // file order, not alphabetical
+  EXPECT_EQ(c.net.transition(1).name, "a_second");
+  EXPECT_TRUE(c.net.transition(0).task);
+  EXPECT_FALSE(c.net.transition(1).task);
+  EXPECT_EQ(c.net.transition(1).priority, 3);
+  ASSERT_TRUE(c.transitions[0].step);
+  EXPECT_EQ(c.transitions[0].step->device, "robotA");
+  EXPECT_DOUBLE_EQ(*c.transitions[0].step->timeout_s, 2.0);
+  EXPECT_EQ(c.directory(), "/srv/cells");
+  EXPECT_EQ(c.net.place(0).initial, 1u);
+}
+
+TEST(CellLoader, ReportsInvalidJsonWithLineAndColumn) {
+  auto ds = errors_of("{\n  \"cell\": \"x\",\n  oops\n}");
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].file, "cells/test.json");
+  EXPECT_NE(ds[0].message.find("line 3, column"), std::string::npos) << ds[0].message;
+}
+
+TEST(CellLoader, ReportsAMissingFile) {
+  try {
+    load_cell("/nonexistent/cell.json");
+    FAIL();
+  } catch (const CellError& e) {
+    EXPECT_EQ(e.diagnostics().at(0).to_string(), "/nonexistent/cell.json: /: cannot read the cell file");
+  }
+}
+
+TEST(CellLoader, SchemaViolationsAreLocated) {
+  auto ds = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x"}}, "net": {"places": {"a": {"tokens": -1}}, "transitions": {"t": {"in": {"a": 0}}}}, "colour": 1})");
+  EXPECT_TRUE(has(ds, "/net/places/a/tokens", "")) ;
+  EXPECT_TRUE(has(ds, "/net/transitions/t/in/a", ""));
+  EXPECT_TRUE(has(ds, "", "colour"));
+}
+
+TEST(CellLoader, ReportsAMissingRequiredMember) {
+  auto ds = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x"}}})");
+  EXPECT_TRUE(has(ds, "", "net"));
+}
+
+TEST(CellLoader, ArcsMustNamePlaces) {
+  auto ds = errors_of(cell_with(R"({"t": {"in": {"a": 1, "nowhere": 1}, "out": {"elsewhere": 2}}})"));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/in/nowhere", "no place \"nowhere\""));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/out/elsewhere", "no place \"elsewhere\""));
+  EXPECT_EQ(ds.size(), 2u);  // every error, not just the first
+}
+
+TEST(CellLoader, TasksMustNameADevice) {
+  auto ds = errors_of(cell_with(R"({"pick_raw": {"in": {"a": 1}, "do": {"device": "robotC", "instruction": "pick"}}})"));
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].to_string(), "cells/test.json: /net/transitions/pick_raw/do/device: no device \"robotC\"");
+}
+
+TEST(CellLoader, EventTransitionsMustNameADeviceAndCannotAlsoBeTasks) {
+  auto ds = errors_of(cell_with(R"({"t": {"in": {"a": 1}, "when": {"device": "eye", "event": "seen"}},
+                                    "u": {"in": {"a": 1}, "do": {"device": "robotA", "instruction": "go"}, "when": {"device": "robotA", "event": "x"}}})"));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/when/device", "no device \"eye\""));
+  EXPECT_TRUE(has(ds, "/net/transitions/u/when", "not both"));
+}
+
+TEST(CellLoader, TimeoutsAndFailArcsNeedATask) {
+  auto ds = errors_of(cell_with(R"({"t": {"in": {"a": 1}, "timeout_s": 3, "fail": {"b": 1}}})"));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/timeout_s", "needs a task"));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/fail", "need a task"));
+}
+
+TEST(CellLoader, TransitionsWithoutInputsAreRefused) {
+  auto ds = errors_of(cell_with(R"({"source": {"out": {"a": 1}}})"));
+  EXPECT_TRUE(has(ds, "/net/transitions/source/in", "fire forever"));
+}
+
+TEST(CellLoader, FinalMarkingsMustNamePlaces) {
+  auto ds = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x"}}, "net": {"places": {"a": {}}, "transitions": {"t": {"in": {"a": 1}}}, "final": [{"a": 0, "zz": 1}]}})");
+  EXPECT_TRUE(has(ds, "/net/final/0/zz", "no place \"zz\""));
+}
+
+TEST(CellLoader, NetErrorsFromTheEngineAreLocated) {
+  auto ds = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x"}}, "net": {"places": {"a": {"tokens": 5, "capacity": 2}}, "transitions": {"t": {"in": {"a": 1}}}}})");
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].pointer, "/net/places/a");
+}
+
+TEST(CellLoader, ParametersAreSubstitutedAndChecked) {
+  const std::string text = R"({"cell": "t", "parameters": {"n": {"default": 4, "minimum": 1, "maximum": 10}},
+     "devices": {"d": {"type": "x", "count": "${n}"}},
+     "net": {"places": {"a": {"tokens": "${n}"}, "b": {}}, "transitions": {"t": {"in": {"a": 1}, "out": {"b": 1}}},
+             "final": [{"b": "${n}"}]}})";
+  Cell c = parse_cell(text, "t.json");
+  EXPECT_EQ(c.net.place(0).initial, 4u);
+  EXPECT_EQ(c.devices[0].config["count"], 4);
+  EXPECT_EQ(c.finals.at(0).at(0).second, 4u);
+  Cell c7 = parse_cell(text, "t.json", {{"n", 7}});
+  EXPECT_EQ(c7.net.place(0).initial, 7u);
+
+  auto below = errors_of(text, {{"n", 0}});
+  EXPECT_TRUE(has(below, "/parameters/n", "below the minimum 1"));
+  auto unknown = errors_of(text, {{"m", 3}});
+  EXPECT_TRUE(has(unknown, "/parameters", "no parameter \"m\""));
+  auto ref = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x"}}, "net": {"places": {"a": {"tokens": "${missing}"}}, "transitions": {"t": {"in": {"a": 1}}}}})");
+  EXPECT_TRUE(has(ref, "/net/places/a/tokens", "no parameter \"missing\""));
+  auto partial = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x", "n": "pre${x}"}}, "net": {"places": {"a": {}}, "transitions": {"t": {"in": {"a": 1}}}}})");
+  EXPECT_TRUE(has(partial, "/devices/d/n", "must be the whole string"));
+}
+
+TEST(CellLoader, TheBundledCellsLoad) {
+  for (const char* name : {"light-machining.json"}) {
+    const Cell c = load_cell(std::string(CELLVISOR_SOURCE_DIR) + "/cells/" + name);
+    EXPECT_FALSE(c.finals.empty()) << name;
+    EXPECT_GT(c.net.transition_count(), 0u) << name;
+  }
+}
+
+TEST(JsonSchema, ReportsLeafViolationsWithPointers) {
+  JsonSchema schema(Json::parse(R"({"type": "object", "required": ["at"], "additionalProperties": false,
+                                    "properties": {"at": {"type": "string"}, "speed": {"type": "number", "maximum": 1}}})"));
+  EXPECT_TRUE(schema.validate(Json::parse(R"({"at": "slot1"})")).empty());
+  auto v = schema.validate(Json::parse(R"({"at": 3, "speed": 2})"));
+  ASSERT_GE(v.size(), 2u);
+  bool at = false, speed = false;
+  for (const auto& x : v) {
+    at |= x.pointer == "/at";
+    speed |= x.pointer == "/speed";
+  }
+  EXPECT_TRUE(at && speed);
+  EXPECT_THROW(JsonSchema(Json::parse(R"({"type": 12})")), std::invalid_argument);
+}
+
+TEST(CellLoader, PatchesSetValuesAtPointersBeforeValidation) {
+  const std::string text = cell_with(R"({"t": {"in": {"a": 1}, "out": {"b": 1}}})");
+  Cell c = parse_cell(text, "t.json", {}, {{"/net/places/a/tokens", 5}, {"/devices/robotA/speed", 0.5}});
+  EXPECT_EQ(c.net.place(0).initial, 5u);
+  EXPECT_EQ(c.devices[0].config["speed"], 0.5);
+  try {
+    parse_cell(text, "t.json", {}, {{"/net/nothing/here", 1}, {"/net/places/a/tokens", "many"}});
+    FAIL();
+  } catch (const CellError& e) {
+    ASSERT_EQ(e.diagnostics().size(), 1u);
+    EXPECT_EQ(e.diagnostics()[0].pointer, "/net/nothing/here");
+  }
+  try {
+    parse_cell(text, "t.json", {}, {{"/net/places/a/tokens", "many"}});
+    FAIL();
+  } catch (const CellError& e) {
+    EXPECT_EQ(e.diagnostics().at(0).pointer, "/net/places/a/tokens");  // the schema sees the patch
+  }
+}

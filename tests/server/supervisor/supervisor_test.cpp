@@ -1,0 +1,295 @@
+// The supervisor in process, in virtual time, with the real sim_device plugin loaded from its
+// shared library: runs to Complete, holds on failures and timeouts, routes fail arcs, aborts on
+// e-stop and faults, retries interrupted steps, and refuses commands that are not valid.
+#include <cellvisor/clocks.hpp>
+#include <cellvisor/server/supervisor.hpp>
+#include <gtest/gtest.h>
+
+#include <map>
+#include <set>
+
+using namespace cellvisor;
+using namespace cellvisor::server;
+using packml::Command;
+using packml::State;
+
+namespace {
+
+const std::string kPlugin = std::string(CELLVISOR_PLUGIN_DIR) + "/cellvisor_sim_device.so";
+
+class Harness {
+ public:
+  explicit Harness(const std::string& text, ParameterOverrides params = {},
+                   const std::string& file = std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/supervisor/cell.json") {
+    plugins.load(kPlugin);
+    sup = std::make_unique<Supervisor>(io, clock, plugins, parse_cell(text, file, params));
+    diagnostics = sup->prepare();
+    sup->subscribe([this](const Event& e) { events.push_back(e); });
+  }
+
+  // Runs ready handlers and advances virtual time until pred holds or nothing is left to do.
+  bool run_until(const std::function<bool()>& pred) {
+    for (;;) {
+      if (io.stopped()) io.restart();  // poll() stops the context whenever it runs out of work
+      while (io.poll() > 0) {
+        if (pred()) return true;
+      }
+      if (pred()) return true;
+      if (!clock.advance()) return pred();
+    }
+  }
+  bool run_until_state(State s) {
+    return run_until([&] { return sup->state() == s; });
+  }
+  std::vector<Event> of_kind(const std::string& kind) const {
+    std::vector<Event> out;
+    for (const auto& e : events)
+      if (e.kind == kind) out.push_back(e);
+    return out;
+  }
+  int count(const std::string& kind, const std::string& transition) const {
+    int n = 0;
+    for (const auto& e : events)
+      if (e.kind == kind && e.data.value("transition", "") == transition) ++n;
+    return n;
+  }
+
+  boost::asio::io_context io;
+  VirtualClock clock;
+  PluginRegistry plugins;
+  std::unique_ptr<Supervisor> sup;
+  std::vector<Diagnostic> diagnostics;
+  std::vector<Event> events;
+};
+
+// A two-step line: press then inspect, N parts, both on sim_devices.
+std::string line_cell(const std::string& press_extra = "", const std::string& transition_extra = "",
+                      const std::string& extra_places = "",
+                      const std::string& finals = R"([{"good": "${parts}"}])") {
+  return R"({
+    "cell": "line",
+    "parameters": {"parts": {"default": 3}},
+    "devices": {
+      "press": {"type": "sim_device", "on_fault": "abort",
+                "instructions": {"press": {"duration_s": 2.0 )" + press_extra + R"(}}},
+      "camera": {"type": "sim_device", "instructions": {"inspect": {"duration_s": 1.0}}}
+    },
+    "net": {
+      "places": {
+        "raw": {"tokens": "${parts}", "kind": "workpiece"},
+        "pressed": {"kind": "workpiece"},
+        "good": {"kind": "workpiece"},
+        "press.idle": {"tokens": 1, "kind": "resource"},
+        "camera.idle": {"tokens": 1, "kind": "resource"} )" + extra_places + R"(
+      },
+      "transitions": {
+        "press": {"in": {"raw": 1, "press.idle": 1}, "out": {"pressed": 1, "press.idle": 1},
+                  "do": {"device": "press", "instruction": "press"} )" + transition_extra + R"(},
+        "inspect": {"in": {"pressed": 1, "camera.idle": 1}, "out": {"good": 1, "camera.idle": 1},
+                    "do": {"device": "camera", "instruction": "inspect"}}
+      },
+      "final": )" + finals + R"(
+    }
+  })";
+}
+
+void start(Harness& h) {
+  h.sup->bring_up();
+  ASSERT_TRUE(h.run_until_state(State::Idle));
+  ASSERT_TRUE(h.sup->command(Command::Start).ok);
+}
+
+}  // namespace
+
+TEST(Supervisor, RunsALineToCompleteInVirtualTime) {
+  Harness h(line_cell());
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_EQ(h.count("step.complete", "press"), 3);
+  EXPECT_EQ(h.count("step.complete", "inspect"), 3);
+  // Pressing is the bottleneck: 3 presses of 2 s, then the last inspection of 1 s.
+  EXPECT_DOUBLE_EQ(to_seconds(h.sup->clock().now()), 7.0);
+  const auto stats = h.sup->statistics();
+  EXPECT_EQ(stats.workpieces_done, 3u);
+  EXPECT_DOUBLE_EQ(to_seconds(stats.makespan), 7.0);
+  EXPECT_DOUBLE_EQ(to_seconds(stats.mean_cycle), 3.0);
+  // Sequence numbers have no gaps.
+  for (std::size_t i = 0; i < h.events.size(); ++i) EXPECT_EQ(h.events[i].seq, h.events.front().seq + i);
+}
+
+TEST(Supervisor, WorkpiecesKeepTheirIdentityThroughTheNet) {
+  Harness h(line_cell());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete));
+  std::vector<int> pressed, inspected;
+  for (const auto& e : h.of_kind("step.complete")) {
+    auto& v = e.data["transition"] == "press" ? pressed : inspected;
+    v.push_back(e.data["workpiece"].get<int>());
+  }
+  EXPECT_EQ(pressed, (std::vector<int>{1, 2, 3}));
+  EXPECT_EQ(inspected, (std::vector<int>{1, 2, 3}));
+}
+
+TEST(Supervisor, AFailedStepHoldsTheCellAndIsRetriedOnUnhold) {
+  Harness h(line_cell(R"(, "fail_on": [2])"));
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  EXPECT_NE(h.sup->state_reason().find("step press on press failed: simulated_failure"), std::string::npos)
+      << h.sup->state_reason();
+  EXPECT_EQ(h.sup->state_json()["steps_to_retry"], 1);
+  // The refused command names both the command and the state.
+  auto r = h.sup->command(Command::Start);
+  EXPECT_FALSE(r.ok);
+  EXPECT_EQ(r.error, "command Start is not valid in state Held");
+  ASSERT_TRUE(h.sup->command(Command::Unhold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_EQ(h.count("step.fail", "press"), 1);
+  EXPECT_EQ(h.count("step.complete", "press"), 3);  // nothing lost, nothing done twice
+  EXPECT_EQ(h.sup->device_status_json("press")["status"]["calls"]["press"], 4);
+}
+
+TEST(Supervisor, ATimedOutStepHoldsTheCellNamingTheStep) {
+  Harness slow(R"({"cell": "slow", "devices": {"d": {"type": "sim_device", "instructions": {"go": {"duration_s": 10}}}},
+    "net": {"places": {"a": {"tokens": 1}, "b": {}},
+            "transitions": {"t": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "d", "instruction": "go"}, "timeout_s": 1.5}},
+            "final": [{"b": 1}]}})");
+  ASSERT_TRUE(slow.diagnostics.empty());
+  start(slow);
+  ASSERT_TRUE(slow.run_until_state(State::Held));
+  EXPECT_DOUBLE_EQ(to_seconds(slow.sup->clock().now()), 1.5);
+  EXPECT_NE(slow.sup->state_reason().find("step t on d failed: timeout"), std::string::npos) << slow.sup->state_reason();
+  // The device was told to cancel: nothing of it is still running.
+  EXPECT_TRUE(slow.sup->device_status_json("d")["status"]["running"].empty());
+}
+
+TEST(Supervisor, FailArcsRouteTheWorkpieceWithoutHolding) {
+  Harness h(line_cell(R"(, "fail_on": [1])", R"(, "fail": {"scrap": 1, "press.idle": 1})",
+                      R"(, "scrap": {"kind": "workpiece"})", R"([{"good": 2, "scrap": 1}])"));
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  for (const auto& e : h.of_kind("state")) EXPECT_NE(e.data["state"], "Held");
+  auto fails = h.of_kind("step.fail");
+  ASSERT_EQ(fails.size(), 1u);
+  EXPECT_EQ(fails[0].data["routed"], "fail");
+  EXPECT_EQ(fails[0].data["workpiece"], 1);
+  EXPECT_EQ(h.sup->marking_json()["places"]["scrap"], 1);
+}
+
+TEST(Supervisor, EmergencyStopAbortsAndInterruptedStepsResumeAfterReset) {
+  Harness h(line_cell());
+  start(h);
+  ASSERT_TRUE(h.run_until([&] { return to_seconds(h.sup->clock().now()) >= 3.0; }));
+  ASSERT_TRUE(h.sup->estop("operator pressed the mushroom").ok);
+  ASSERT_TRUE(h.run_until_state(State::Aborted));
+  EXPECT_TRUE(h.sup->device_status_json("press")["status"]["emergency_stopped"].get<bool>());
+  // E-stop is accepted again even when already Aborted.
+  EXPECT_TRUE(h.sup->estop("again").ok);
+  ASSERT_TRUE(h.sup->command(Command::Clear).ok);
+  ASSERT_TRUE(h.run_until_state(State::Stopped));
+  ASSERT_TRUE(h.sup->command(Command::Reset).ok);
+  ASSERT_TRUE(h.run_until_state(State::Idle));
+  ASSERT_TRUE(h.sup->command(Command::Start).ok);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_EQ(h.count("step.complete", "press"), 3);
+  EXPECT_EQ(h.count("step.complete", "inspect"), 3);
+  EXPECT_GE(h.of_kind("step.fail").size(), 1u);
+}
+
+TEST(Supervisor, ADeviceFaultAbortsByRuleAndClearRecoversIt) {
+  Harness h(line_cell(R"(, "fault_on": [2])"));
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Aborted));
+  EXPECT_NE(h.sup->state_reason().find("device press fault"), std::string::npos) << h.sup->state_reason();
+  EXPECT_EQ(h.sup->device_status_json("press")["state"], "fault");
+  ASSERT_TRUE(h.sup->command(Command::Clear).ok);
+  ASSERT_TRUE(h.run_until_state(State::Stopped));
+  EXPECT_EQ(h.sup->device_status_json("press")["state"], "active");
+  ASSERT_TRUE(h.sup->command(Command::Reset).ok);
+  ASSERT_TRUE(h.run_until_state(State::Idle));
+  ASSERT_TRUE(h.sup->command(Command::Start).ok);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << packml::to_string(h.sup->state()) << " " << h.sup->state_reason();
+  EXPECT_EQ(h.count("step.complete", "press"), 3);
+}
+
+TEST(Supervisor, HoldLetsRunningStepsFinishThenWaits) {
+  Harness h(line_cell());
+  start(h);
+  ASSERT_TRUE(h.run_until([&] { return h.count("step.start", "press") == 1; }));
+  ASSERT_TRUE(h.sup->command(Command::Hold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  EXPECT_EQ(h.count("step.complete", "press"), 1);  // the running press finished
+  EXPECT_EQ(h.count("step.start", "press"), 1);     // and no new one started
+  EXPECT_FALSE(h.run_until([&] { return h.count("step.start", "press") > 1; }));
+  ASSERT_TRUE(h.sup->command(Command::Unhold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Complete));
+}
+
+TEST(Supervisor, DeadlockHoldsTheCell) {
+  Harness h(R"({"cell": "stuck", "devices": {"d": {"type": "sim_device", "instructions": {"go": {"duration_s": 1}}}},
+    "net": {"places": {"a": {"tokens": 1}, "b": {}, "never": {}},
+            "transitions": {"t": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "d", "instruction": "go"}},
+                            "u": {"in": {"b": 1, "never": 1}, "out": {"a": 1}}},
+            "final": [{"a": 1, "b": 0, "never": 1}]}})");
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  EXPECT_NE(h.sup->state_reason().find("deadlock"), std::string::npos);
+}
+
+TEST(Supervisor, EventTransitionsFireOnDeviceEvents) {
+  Harness h(R"({"cell": "sensor", "devices": {
+      "eye": {"type": "sim_device", "instructions": {"noop": {"duration_s": 0}},
+              "events": {"part_seen": {"period_s": 5, "count": 3}}},
+      "arm": {"type": "sim_device", "instructions": {"pick": {"duration_s": 1}}}},
+    "net": {"places": {"waiting": {"tokens": 3}, "seen": {}, "done": {}},
+            "transitions": {"see": {"in": {"waiting": 1}, "out": {"seen": 1}, "when": {"device": "eye", "event": "part_seen"}},
+                            "pick": {"in": {"seen": 1}, "out": {"done": 1}, "do": {"device": "arm", "instruction": "pick"}}},
+            "final": [{"done": 3}]}})");
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete));
+  EXPECT_DOUBLE_EQ(to_seconds(h.sup->clock().now()), 16.0);
+  EXPECT_EQ(h.of_kind("device.event").size(), 3u);
+}
+
+TEST(Supervisor, ManualModeFiresTransitionsAndExecutesInstructions) {
+  Harness h(line_cell());
+  h.sup->bring_up();
+  ASSERT_TRUE(h.run_until_state(State::Idle));
+  EXPECT_FALSE(h.sup->fire("press").ok);  // production mode
+  ASSERT_TRUE(h.sup->set_mode(packml::Mode::Manual).ok);
+  auto bad = h.sup->execute_manual("camera", "inspect", {{"unexpected", 1}}, {});
+  EXPECT_TRUE(bad.ok);  // sim_device's inspect declares no schema: any object
+  std::optional<Outcome> got;
+  ASSERT_TRUE(h.sup->execute_manual("camera", "inspect", Json::object(), [&](Outcome o) { got = o; }).ok);
+  EXPECT_FALSE(h.sup->execute_manual("camera", "zoom", Json::object(), {}).ok);
+  EXPECT_FALSE(h.sup->execute_manual("nobody", "inspect", Json::object(), {}).ok);
+  ASSERT_TRUE(h.sup->fire("press").ok);
+  EXPECT_FALSE(h.sup->fire("inspect").ok);  // not enabled yet
+  ASSERT_TRUE(h.run_until([&] { return h.sup->net().total_in_flight() == 0 && got.has_value(); }));
+  EXPECT_TRUE(got->ok);
+  EXPECT_EQ(h.sup->marking_json()["places"]["pressed"], 1);
+}
+
+TEST(Supervisor, RefusesCellsWhoseBindingsDoNotMatchTheDevices) {
+  Harness h(R"({"cell": "bad", "devices": {
+      "arm": {"type": "sim_device", "instructions": {"pick": {"duration_s": 1,
+              "args": {"type": "object", "required": ["at"], "properties": {"at": {"type": "string"}}}}}},
+      "ghost": {"type": "no_such_type"}},
+    "net": {"places": {"a": {"tokens": 1}, "b": {}},
+            "transitions": {"t1": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "arm", "instruction": "place"}},
+                            "t2": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "arm", "instruction": "pick", "args": {"at": 3}}},
+                            "t3": {"in": {"b": 1}, "out": {"a": 1}, "when": {"device": "arm", "event": "bang"}}}}})",
+            {}, "cells/bad.json");
+  std::map<std::string, std::string> by_pointer;
+  for (const auto& d : h.diagnostics) by_pointer[d.pointer] = d.message;
+  ASSERT_EQ(h.diagnostics.size(), 4u);
+  EXPECT_NE(by_pointer["/devices/ghost/type"].find("no plugin provides device type \"no_such_type\""), std::string::npos);
+  EXPECT_NE(by_pointer["/net/transitions/t1/do/instruction"].find("has no instruction \"place\"; it accepts: pick"),
+            std::string::npos);
+  EXPECT_TRUE(by_pointer.contains("/net/transitions/t2/do/args/at")) << h.diagnostics[1].to_string();
+  EXPECT_NE(by_pointer["/net/transitions/t3/when/event"].find("emits no event \"bang\""), std::string::npos);
+  EXPECT_EQ(h.diagnostics[0].file, "cells/bad.json");
+}
