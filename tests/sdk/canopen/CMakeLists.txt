@@ -7,3 +7,17 @@ cellvisor_gtest(canopen_master_test
   SOURCES master_test.cpp drive_test.cpp
   LIBS cellvisor::canopen
   TIMEOUT 120)
+
+# Real processes on a real TCP hub: cellvisor-canhub (from sdk/can), cellvisor-drive-sim,
+# cellvisor-co and python-can's socketcand client.
+if(TARGET cellvisor-canhub)
+  cellvisor_gtest(canopen_hub_test
+    SOURCES hub_test.cpp
+    LIBS cellvisor::canopen
+    TIMEOUT 60)
+  target_compile_definitions(canopen_hub_test PRIVATE
+    CELLVISOR_CANHUB="$<TARGET_FILE:cellvisor-canhub>"
+    CELLVISOR_DRIVE_SIM="$<TARGET_FILE:cellvisor-drive-sim>"
+    CELLVISOR_CO="$<TARGET_FILE:cellvisor-co>")
+  add_dependencies(canopen_hub_test cellvisor-canhub cellvisor-drive-sim cellvisor-co)
+endif()
