@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Builds cellvisor and runs every benchmark in tests/bench, printing their figures.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+build=${CELLVISOR_BUILD_DIR:-build}
+for b in "$build"/bin/bench_*; do
+  echo "== $(basename "$b")"
+  "$b"
+done

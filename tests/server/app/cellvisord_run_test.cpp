@@ -1,0 +1,153 @@
+// cellvisord as a separate process on cells/light-machining.json in virtual time: it runs to
+// Complete with the precedence of the paper's Table 2, holds on an injected failure with the
+// step named, validates with --check, and refuses bad cells and arguments with one clear line.
+#include <gtest/gtest.h>
+
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "support/run.hpp"
+
+using nlohmann::json;
+using cellvisor::test::run;
+
+namespace {
+
+const std::string kDaemon = std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord";
+const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining.json";
+
+std::string scratch(const std::string& name) { return ::testing::TempDir() + "/cellvisord_" + name; }
+
+std::vector<json> read_events(const std::string& path) {
+  std::vector<json> out;
+  std::istringstream in(cellvisor::test::read_file(path));
+  for (std::string line; std::getline(in, line);)
+    if (!line.empty()) out.push_back(json::parse(line));
+  return out;
+}
+
+struct Span {
+  double start = -1, end = -1;
+};
+
+// Per workpiece and transition, when its step started and completed.
+std::map<int, std::map<std::string, Span>> spans_of(const std::vector<json>& events) {
+  std::map<int, std::map<std::string, Span>> by_wp;
+  for (const auto& e : events) {
+    if (!e.contains("workpiece") || !e.contains("transition")) continue;
+    auto& s = by_wp[e["workpiece"].get<int>()][e["transition"].get<std::string>()];
+    if (e["kind"] == "step.start") s.start = e["time"].get<double>();
+    if (e["kind"] == "step.complete") s.end = e["time"].get<double>();
+  }
+  return by_wp;
+}
+
+}  // namespace
+
+TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
+  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
+  std::remove(log.c_str());
+  auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --param workpieces=3" +
+                   " --event-log " + log + " --summary-json " + summary,
+               scratch("run"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto events = read_events(log);
+  ASSERT_FALSE(events.empty());
+  for (std::size_t i = 1; i < events.size(); ++i) ASSERT_EQ(events[i]["seq"], events[i - 1]["seq"].get<int>() + 1);
+
+  // Table 2: steps 1-4 and 6-9 of a workpiece follow each other; step 5 (Robot A shifting the
+  // unprocessed workpieces) starts after step 2 and runs while Robot B mills (steps 4 to 6).
+  const std::vector<std::string> order = {"A_pick_raw", "A_place_stage", "S_to_B", "B_mill",
+                                          "B_finish", "S_to_A", "A_pick_done", "A_place_fixture"};
+  const auto spans = spans_of(events);
+  ASSERT_EQ(spans.size(), 3u);
+  bool shift_overlaps_milling = false;
+  for (const auto& [wp, s] : spans) {
+    for (std::size_t i = 0; i < order.size(); ++i) {
+      ASSERT_TRUE(s.contains(order[i])) << "workpiece " << wp << " missing " << order[i];
+      const Span& cur = s.at(order[i]);
+      EXPECT_GE(cur.end, cur.start) << order[i];
+      if (i > 0) EXPECT_GE(cur.start, s.at(order[i - 1]).end) << "workpiece " << wp << ": " << order[i];
+    }
+  }
+  // The shift after placing workpiece k on the stage is labelled with the next workpiece.
+  const auto& first = spans.at(1);
+  for (const auto& [wp, s] : spans) {
+    if (!s.contains("A_shift")) continue;
+    const Span& shift = s.at("A_shift");
+    for (const auto& [wp2, s2] : spans)
+      if (s2.contains("B_mill") && shift.start < s2.at("B_finish").end && shift.end > s2.at("B_mill").start)
+        shift_overlaps_milling = true;
+  }
+  EXPECT_TRUE(shift_overlaps_milling);
+  EXPECT_GE(spans.at(2).at("A_pick_raw").start, first.at("A_place_fixture").end);
+
+  // Resources: Robot A, Robot B and the stage never run two steps at once.
+  std::map<std::string, int> running;
+  for (const auto& e : events) {
+    if (!e.contains("device")) continue;
+    const std::string d = e["device"];
+    if (e["kind"] == "step.start") EXPECT_LE(++running[d], 1) << d << " at " << e["time"];
+    if (e["kind"] == "step.complete" || e["kind"] == "step.fail") --running[d];
+  }
+  EXPECT_EQ(events.back()["kind"], "state");
+  const json sum = json::parse(cellvisor::test::read_file(summary));
+  EXPECT_EQ(sum["state"], "Complete");
+  EXPECT_EQ(sum["workpieces_done"], 3);
+  EXPECT_GT(sum["makespan_s"].get<double>(), 3 * 80.0);  // milling alone is ~80 s a workpiece
+}
+
+TEST(Cellvisord, AnInjectedFailureEndsHeldNamingTheStep) {
+  auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --progress" +
+                   " --set '/devices/robotB/instructions/mill/fail_on=[2]'",
+               scratch("fail"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("cell ended Held: step B_finish on robotB failed: simulated_failure"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find("FAILED"), std::string::npos);
+}
+
+TEST(Cellvisord, ProgressShowsStepsAndASummary) {
+  auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --progress --log-level warn",
+               scratch("progress"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("start    A_pick_raw        robotA.pick         workpiece 1"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("workpieces done     4"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("utilisation"), std::string::npos);
+  EXPECT_NE(r.out.find("robotB"), std::string::npos);
+}
+
+TEST(Cellvisord, CheckValidatesAndExits) {
+  auto ok = run(kDaemon + " --check " + kCell, scratch("check"));
+  EXPECT_EQ(ok.exit_code, 0) << ok.err;
+  EXPECT_NE(ok.out.find("cell \"light-machining\" is valid"), std::string::npos) << ok.out;
+
+  auto bad = run(kDaemon + " --check " + kCell + " --set '/net/transitions/A_pick_raw/do/device=\"robotC\"'" +
+                     " --set '/net/transitions/S_to_B/do/instruction=\"teleport\"'",
+                 scratch("check_bad"));
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("/net/transitions/A_pick_raw/do/device: no device \"robotC\""), std::string::npos) << bad.err;
+}
+
+TEST(Cellvisord, ReportsEveryBindingErrorAtOnce) {
+  auto bad = run(kDaemon + " --check " + kCell + " --set '/net/transitions/S_to_B/do/instruction=\"teleport\"'" +
+                     " --set '/net/transitions/B_mill/do/args={\"program\": 7}'",
+                 scratch("bindings"));
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("/net/transitions/S_to_B/do/instruction: device \"stage\" (sim_device) has no instruction \"teleport\""),
+            std::string::npos)
+      << bad.err;
+  EXPECT_NE(bad.err.find("/net/transitions/B_mill/do/args/program"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("2 errors"), std::string::npos) << bad.err;
+}
+
+TEST(Cellvisord, RefusesUsageErrorsAndMissingFiles) {
+  auto missing = run(kDaemon + " /no/such/cell.json", scratch("missing"));
+  EXPECT_EQ(missing.exit_code, 2);
+  EXPECT_NE(missing.err.find("/no/such/cell.json: /: cannot read the cell file"), std::string::npos) << missing.err;
+  auto usage = run(kDaemon + " " + kCell + " --param workpieces=many", scratch("usage"));
+  EXPECT_EQ(usage.exit_code, 64);
+  auto version = run(kDaemon + " --version", scratch("version"));
+  EXPECT_EQ(version.exit_code, 0);
+  EXPECT_NE(version.out.find("cellvisord "), std::string::npos);
+}

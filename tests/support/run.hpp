@@ -1,0 +1,37 @@
+// Runs a program to completion for a test and hands back its exit code and output.
+#pragma once
+
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+namespace cellvisor::test {
+
+struct RunResult {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+inline std::string read_file(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// command is passed to /bin/sh; stdout and stderr go to files beside `scratch`.
+inline RunResult run(const std::string& command, const std::string& scratch) {
+  const std::string out = scratch + ".out", err = scratch + ".err";
+  const int status = std::system((command + " >" + out + " 2>" + err + " </dev/null").c_str());
+  RunResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.out = read_file(out);
+  r.err = read_file(err);
+  return r;
+}
+
+}  // namespace cellvisor::test
