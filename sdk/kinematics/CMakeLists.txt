@@ -12,6 +12,7 @@ add_library(cellvisor_kinematics STATIC
   src/ik.cpp
   src/closed_form_ik.cpp
   src/trajectory.cpp
+  src/calibration.cpp
   src/json_util.cpp)
 add_library(cellvisor::kinematics ALIAS cellvisor_kinematics)
 set_target_properties(cellvisor_kinematics PROPERTIES EXPORT_NAME kinematics)
