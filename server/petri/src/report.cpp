@@ -136,6 +136,9 @@ nlohmann::json AnalysisReport::to_json() const {
                     {"traps_complete", structure.traps_complete},
                     {"siphons_without_marked_trap", structure.siphons_without_marked_trap},
                     {"commoner", std::string(to_string(structure.commoner))}};
+  if (structure.limit != Limit::none) {
+    j["structure"]["cut_short_by"] = std::string(to_string(structure.limit));
+  }
   j["seconds"] = seconds;
   return j;
 }

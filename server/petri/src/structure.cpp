@@ -4,7 +4,7 @@
 // no part in invariants, siphons or traps.
 #include <algorithm>
 #include <numeric>
-#include <set>
+#include <unordered_set>
 
 #include "analysis_internal.hpp"
 
@@ -58,7 +58,27 @@ bool farkas(const std::vector<std::vector<std::int64_t>>& a, std::size_t cols,
     set_bit(r.support, i);
     rows.push_back(std::move(r));
   }
-  for (std::size_t j = 0; j < cols; ++j) {
+  // Columns are eliminated cheapest first (fewest new rows): on real nets this keeps the
+  // working set orders of magnitude smaller than the natural order.
+  std::vector<char> done(cols, 0);
+  for (std::size_t step = 0; step < cols; ++step) {
+    std::size_t j = cols;
+    std::int64_t best = 0;
+    for (std::size_t k = 0; k < cols; ++k) {
+      if (done[k]) continue;
+      std::int64_t np = 0;
+      std::int64_t nn = 0;
+      for (const Row& r : rows) {
+        np += r.value[k] > 0;
+        nn += r.value[k] < 0;
+      }
+      const std::int64_t growth = np * nn - np - nn;
+      if (j == cols || growth < best) {
+        j = k;
+        best = growth;
+      }
+    }
+    done[j] = 1;
     std::vector<Row> next;
     std::vector<std::size_t> pos;
     std::vector<std::size_t> neg;
@@ -139,6 +159,14 @@ bool farkas(const std::vector<std::vector<std::int64_t>>& a, std::size_t cols,
 // Enumerates the minimal sets S with: for every place q in S and every action in `need`[q],
 // that action's `pick` places meet S. Siphons: need = producers, pick = inputs. Traps: need =
 // consumers, pick = outputs.
+struct BitsHash {
+  std::size_t operator()(const Bits& b) const {
+    std::uint64_t h = 0x9e3779b97f4a7c15ull;
+    for (std::uint64_t w : b) h = (h ^ w) * 0x100000001b3ull ^ (h >> 31);
+    return static_cast<std::size_t>(h);
+  }
+};
+
 class MinimalSets {
  public:
   MinimalSets(std::size_t places, const std::vector<std::vector<std::uint32_t>>& need,
@@ -146,9 +174,12 @@ class MinimalSets {
       : n_(places), need_(need), pick_(pick), max_steps_(max_steps), budget_(b) {}
 
   bool run(std::vector<Bits>& out, Limit& limit) {
+    // Each minimal set is searched for from its smallest place only, so a branch never adds
+    // a place below its seed.
     for (std::size_t p = 0; p < n_ && ok_; ++p) {
       Bits s = make_bits(n_);
       set_bit(s, p);
+      seed_ = static_cast<PlaceId>(p);
       search(s);
     }
     if (!ok_) {
@@ -194,6 +225,7 @@ class MinimalSets {
                                      [&](PlaceId p) { return test_bit(s, p); });
         if (met) continue;
         for (PlaceId p : choices) {
+          if (p < seed_) continue;
           Bits t = s;
           set_bit(t, p);
           search(t);
@@ -212,7 +244,8 @@ class MinimalSets {
   std::size_t steps_ = 0;
   bool ok_ = true;
   Limit limit_ = Limit::none;
-  std::set<Bits> seen_;
+  PlaceId seed_ = 0;
+  std::unordered_set<Bits, BitsHash> seen_;
   std::vector<Bits> found_;
 };
 
@@ -230,18 +263,25 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
   const Net& n = *net.net;
   const std::size_t np = net.places;
   const std::size_t na = net.actions.size();
-  std::vector<std::vector<std::int64_t>> c(np, std::vector<std::int64_t>(na, 0));
-  for (std::size_t a = 0; a < na; ++a) {
+  const Marking m0 = n.initial_marking();
+  // The Farkas rows are dense; past this size their memory, not their arithmetic, would
+  // decide, so large nets are left to the state-space search.
+  constexpr std::size_t kMaxDenseEntries = std::size_t{1} << 22;
+  const bool dense_ok = (np + na) * (np + na) <= kMaxDenseEntries;
+  std::vector<std::vector<std::int64_t>> c;
+  if (dense_ok) c.assign(np, std::vector<std::int64_t>(na, 0));
+  for (std::size_t a = 0; a < na && dense_ok; ++a) {
     for (const auto& [p, d] : net.actions[a].delta) c[p][a] = d;
   }
-  const Marking m0 = n.initial_marking();
+  if (!dense_ok) out.limit = Limit::memory;
 
   // P-invariants: y^T C = 0.
-  {
+  if (dense_ok) {
     std::vector<std::vector<std::int64_t>> ys;
     Limit lim = Limit::none;
     out.p_invariants_complete =
         farkas(c, na, budget.options().max_invariant_rows, budget, ys, lim);
+    if (lim != Limit::none) out.limit = lim;
     std::vector<char> covered(np, 0);
     for (const auto& y : ys) {
       Invariant inv;
@@ -257,7 +297,7 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
         std::all_of(covered.begin(), covered.end(), [](char x) { return x != 0; });
   }
   // T-invariants: C x = 0, i.e. x^T C^T = 0.
-  {
+  if (dense_ok) {
     std::vector<std::vector<std::int64_t>> ct(na, std::vector<std::int64_t>(np, 0));
     for (std::size_t p = 0; p < np; ++p) {
       for (std::size_t a = 0; a < na; ++a) ct[a][p] = c[p][a];
@@ -266,6 +306,7 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
     Limit lim = Limit::none;
     out.t_invariants_complete =
         farkas(ct, np, budget.options().max_invariant_rows, budget, xs, lim);
+    if (lim != Limit::none) out.limit = lim;
     for (const auto& x : xs) {
       Invariant inv;
       for (std::size_t a = 0; a < na; ++a) {
@@ -300,15 +341,23 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
   }
   std::vector<Bits> siphons;
   std::vector<Bits> traps;
-  {
+  // The search remembers every set it visits and recurses once per added place: bound both.
+  constexpr std::size_t kMaxSiphonPlaces = 4096;
+  constexpr std::size_t kMaxSiphonBytes = std::size_t{64} << 20;
+  const std::size_t per_step = ((np + 63) / 64) * 8 + 64;
+  const std::size_t steps =
+      std::min(budget.options().max_siphon_steps, kMaxSiphonBytes / per_step);
+  if (np <= kMaxSiphonPlaces) {
     Limit lim = Limit::none;
-    MinimalSets ms(np, net.producers, inputs, budget.options().max_siphon_steps, budget);
+    MinimalSets ms(np, net.producers, inputs, steps, budget);
     out.siphons_complete = ms.run(siphons, lim);
-  }
-  {
-    Limit lim = Limit::none;
-    MinimalSets mt(np, net.consumers, outputs, budget.options().max_siphon_steps, budget);
+    if (lim != Limit::none) out.limit = lim;
+    MinimalSets mt(np, net.consumers, outputs, steps, budget);
+    lim = Limit::none;
     out.traps_complete = mt.run(traps, lim);
+    if (lim != Limit::none) out.limit = lim;
+  } else {
+    out.limit = Limit::siphons;
   }
   for (const Bits& s : siphons) out.siphons.push_back(place_names(n, s));
   for (const Bits& t : traps) out.traps.push_back(place_names(n, t));

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cellvisor/petri/analysis.hpp>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <set>
 #include <string>
 
@@ -398,4 +399,119 @@ TEST(Analysis, ReportsAsJsonAndText) {
             std::string::npos)
       << text;
   EXPECT_NE(text.find("fork0 + one0 + eat0 + eat2 = 1"), std::string::npos) << text;
+}
+
+namespace {
+
+// Small random nets with weights, inhibitor arcs, capacities and failing tasks, kept small
+// enough that the full reachability graph closes quickly.
+Net random_net(std::mt19937& rng) {
+  Net n;
+  const std::uint32_t np = 2 + rng() % 6;
+  const std::uint32_t nt = 1 + rng() % 7;
+  for (std::uint32_t p = 0; p < np; ++p) {
+    Place pl;
+    pl.name = "p" + s(static_cast<int>(p));
+    pl.initial = rng() % 3;
+    pl.capacity = 1 + rng() % 4;  // keeps every net bounded
+    pl.initial = std::min(pl.initial, *pl.capacity);
+    n.add_place(pl);
+  }
+  auto arcs = [&](std::uint32_t k) {
+    std::vector<Arc> v;
+    for (std::uint32_t i = rng() % (k + 1); i > 0; --i) {
+      const PlaceId p = rng() % np;
+      if (std::none_of(v.begin(), v.end(), [&](const Arc& a) { return a.place == p; })) {
+        v.push_back({p, 1 + static_cast<Tokens>(rng() % 2)});
+      }
+    }
+    return v;
+  };
+  for (std::uint32_t t = 0; t < nt; ++t) {
+    Transition tr;
+    tr.name = "t" + s(static_cast<int>(t));
+    tr.in = arcs(2);
+    tr.out = arcs(2);
+    if (rng() % 4 == 0) tr.inhibit = arcs(1);
+    tr.task = rng() % 4 == 0;
+    // A failure hands the inputs back (fail arcs are not held back by capacities, so other
+    // targets could overfill a place and the graph would not close).
+    if (tr.task && !tr.in.empty() && rng() % 2 == 0) tr.fail_out = tr.in;
+    n.add_transition(tr);
+  }
+  return n;
+}
+
+}  // namespace
+
+TEST(AnalysisProperty, ReductionFindsExactlyTheDeadlocksOfTheFullGraph) {
+  std::mt19937 rng(7);
+  int with_deadlock = 0;
+  for (int round = 0; round < 400; ++round) {
+    const Net net = random_net(rng);
+    AnalysisOptions full;
+    full.coverability = false;
+    full.max_states = 50000;
+    AnalysisOptions red = full;
+    red.reduction = true;
+    const AnalysisReport a = analyze(net, full);
+    const AnalysisReport b = analyze(net, red);
+    ASSERT_TRUE(a.state_space.complete);
+    ASSERT_TRUE(b.state_space.complete);
+    ASSERT_LE(b.state_space.states, a.state_space.states);
+    ASSERT_EQ(a.deadlock_free.verdict, b.deadlock_free.verdict) << "round " << round;
+    if (a.deadlock_free.verdict == Verdict::violated) {
+      ++with_deadlock;
+      // Both give a shortest sequence, so both have the same length.
+      ASSERT_EQ(a.deadlock_free.counterexample.size(), b.deadlock_free.counterexample.size())
+          << "round " << round;
+    }
+  }
+  EXPECT_GT(with_deadlock, 50);  // the generator does produce both kinds
+  EXPECT_LT(with_deadlock, 390);
+}
+
+TEST(AnalysisProperty, InvariantsAnnihilateTheIncidenceMatrix) {
+  std::mt19937 rng(11);
+  std::size_t seen_p = 0;
+  std::size_t seen_t = 0;
+  for (int round = 0; round < 200; ++round) {
+    const Net net = random_net(rng);
+    AnalysisOptions o;
+    o.max_states = 10;
+    const AnalysisReport r = analyze(net, o);
+    // The effect of one firing on a place, by transition name ("(fail)" for the fail route).
+    auto effect = [&](const std::string& tname, PlaceId p) {
+      const bool fail = tname.size() > 7 && tname.substr(tname.size() - 7) == " (fail)";
+      const Transition& t =
+          net.transition(*net.find_transition(fail ? tname.substr(0, tname.size() - 7) : tname));
+      std::int64_t d = 0;
+      for (const Arc& a : t.in) d -= a.place == p ? a.weight : 0;
+      for (const Arc& a : fail ? t.fail_out : t.out) d += a.place == p ? a.weight : 0;
+      return d;
+    };
+    for (const Invariant& inv : r.structure.p_invariants) {
+      ++seen_p;
+      for (TransitionId t = 0; t < net.transition_count(); ++t) {
+        std::vector<std::string> routes{net.transition(t).name};
+        if (!net.transition(t).fail_out.empty()) routes.push_back(net.transition(t).name + " (fail)");
+        for (const auto& route : routes) {
+          std::int64_t sum = 0;
+          for (const auto& [pname, w] : inv.weights) sum += w * effect(route, *net.find_place(pname));
+          ASSERT_EQ(sum, 0) << "round " << round << " " << route;
+        }
+      }
+      for (const auto& [pname, w] : inv.weights) ASSERT_GT(w, 0);
+    }
+    for (const Invariant& inv : r.structure.t_invariants) {
+      ++seen_t;
+      for (PlaceId p = 0; p < net.place_count(); ++p) {
+        std::int64_t sum = 0;
+        for (const auto& [tname, w] : inv.weights) sum += w * effect(tname, p);
+        ASSERT_EQ(sum, 0) << "round " << round << " place " << p;
+      }
+    }
+  }
+  EXPECT_GT(seen_p, 20u);
+  EXPECT_GT(seen_t, 20u);
 }

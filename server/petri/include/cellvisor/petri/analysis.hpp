@@ -139,6 +139,7 @@ struct StructureReport {
   std::vector<std::vector<std::string>> siphons_without_marked_trap;
   // Every siphon contains an initially marked trap (Commoner's condition).
   Verdict commoner = Verdict::unknown;
+  Limit limit = Limit::none;  // what cut a structural computation short
 };
 
 struct AnalysisReport {
