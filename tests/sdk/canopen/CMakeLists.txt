@@ -21,3 +21,7 @@ if(TARGET cellvisor-canhub)
     CELLVISOR_CO="$<TARGET_FILE:cellvisor-co>")
   add_dependencies(canopen_hub_test cellvisor-canhub cellvisor-drive-sim cellvisor-co)
 endif()
+
+# tests/CMakeLists.txt does not descend into tests/fuzz; the SDO fuzz target's replay test
+# is added from here so every build runs it.
+add_subdirectory(${PROJECT_SOURCE_DIR}/tests/fuzz/canopen ${PROJECT_BINARY_DIR}/tests/fuzz/canopen)
