@@ -58,7 +58,12 @@ int main(int argc, char** argv) {
       }
       std::string target = b.substr(eq + 1);
       if (target.find(':') == std::string::npos) target = "socketcan:" + target;
-      hub.bridge(b.substr(0, eq), target);
+      try {
+        hub.bridge(b.substr(0, eq), target);
+      } catch (const std::exception& e) {
+        std::cerr << "cellvisor-canhub: --bridge \"" << b << "\": " << e.what() << "\n";
+        return 1;
+      }
       options.report("bridged hub bus " + b.substr(0, eq) + " to " + target);
     }
     const auto ep = hub.local_endpoint();

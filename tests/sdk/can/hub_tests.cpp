@@ -9,7 +9,7 @@
 #include <cellvisor/can/bus.hpp>
 #include <cellvisor/clocks.hpp>
 #include <filesystem>
-#include <regex>
+#include <fstream>
 
 #include "child_process.hpp"
 
@@ -20,16 +20,43 @@ using cellvisor::test::ChildProcess;
 
 namespace {
 
+// "(SECONDS.MICROS)" or "SECONDS.MICROS": digits, a dot and exactly six digits.
+bool is_timestamp(std::string_view t) {
+  const auto dot = t.find('.');
+  if (dot == std::string_view::npos || dot == 0 || t.size() - dot - 1 != 6) return false;
+  for (std::size_t i = 0; i < t.size(); ++i)
+    if (i != dot && (t[i] < '0' || t[i] > '9')) return false;
+  return true;
+}
+
+// Whether text holds "< frame ID TIME DATA >" exactly, with any time stamp.
+bool has_frame_element(const std::string& text, const std::string& id, const std::string& data) {
+  const std::string head = "< frame " + id + " ";
+  const std::string tail = " " + data + " >";
+  for (auto pos = text.find(head); pos != std::string::npos; pos = text.find(head, pos + 1)) {
+    const auto start = pos + head.size();
+    const auto end = text.find(tail, start);
+    if (end != std::string::npos && is_timestamp(std::string_view(text).substr(start, end - start))) return true;
+  }
+  return false;
+}
+
+bool is_log_line(const std::string& line, const std::string& rest) {
+  const auto close = line.find(") ");
+  return !line.empty() && line[0] == '(' && close != std::string::npos &&
+         is_timestamp(std::string_view(line).substr(1, close - 1)) && line.substr(close + 2) == rest;
+}
+
 class HubProcess {
  public:
-  explicit HubProcess(const std::string& listen = "127.0.0.1:0")
-      : proc_({CELLVISOR_CANHUB, "--listen", listen, "--quiet"}) {
+  explicit HubProcess(const std::string& listen = "127.0.0.1:0", std::vector<std::string> extra = {})
+      : proc_(args(listen, std::move(extra))) {
     const auto line = proc_.read_line(10s);
     if (!line) throw std::runtime_error("cellvisor-canhub did not report its address");
-    std::smatch m;
-    static const std::regex re(R"(listening on ([0-9.]+):([0-9]+))");
-    if (!std::regex_search(*line, m, re)) throw std::runtime_error("unexpected hub output: " + *line);
-    port_ = std::stoi(m[2]);
+    const auto colon = line->rfind(':');
+    if (line->find("listening on 127.0.0.1:") == std::string::npos || colon == std::string::npos)
+      throw std::runtime_error("unexpected hub output: " + *line);
+    port_ = std::stoi(line->substr(colon + 1));
   }
   int port() const { return port_; }
   std::string uri(const std::string& bus) const {
@@ -38,6 +65,12 @@ class HubProcess {
   void stop() { proc_.terminate(); }
 
  private:
+  static std::vector<std::string> args(const std::string& listen, std::vector<std::string> extra) {
+    std::vector<std::string> a{CELLVISOR_CANHUB, "--listen", listen, "--quiet"};
+    a.insert(a.end(), extra.begin(), extra.end());
+    return a;
+  }
+
   ChildProcess proc_;
   int port_ = 0;
 };
@@ -125,10 +158,9 @@ TEST_F(HubTest, ProtocolAsTheDaemonSpeaksIt) {
   run_until([] { return false; }, 100ms);
   std::string got;
   while (got.find("080") == std::string::npos) got += recv_once();
-  static const std::regex frame_re(R"(< frame 123 [0-9]+\.[0-9]{6} 1122 >)");
-  static const std::regex sync_re(R"(< frame 080 [0-9]+\.[0-9]{6}  >)");
-  EXPECT_TRUE(std::regex_search(got, frame_re)) << got;
-  EXPECT_TRUE(std::regex_search(got, sync_re)) << got;
+  EXPECT_TRUE(has_frame_element(got, "123", "1122")) << got;
+  EXPECT_TRUE(has_frame_element(got, "080", "")) << got;  // two spaces before '>'
+  EXPECT_FALSE(has_frame_element(got, "123", "112")) << got;
   boost::asio::write(s, boost::asio::buffer(std::string("< send 7E5 2 AB CD >")));
   ASSERT_TRUE(run_until([&] { return !rx.empty(); }));
   EXPECT_EQ(rx[0], parse_frame("7E5#ABCD"));
@@ -196,6 +228,39 @@ TEST_F(HubTest, PythonCanPeerOnTheSameHub) {
   EXPECT_EQ(ra[0], parse_frame("181#01020304"));
   EXPECT_EQ(ra[1], parse_frame("1ABCDEF0#CAFE"));
   EXPECT_EQ(py.wait(10s), 0);
+}
+
+TEST_F(HubTest, HubLogsEveryFrameOnce) {
+  const std::string path = (std::filesystem::temp_directory_path() /
+                            ("cellvisor-canhub-" + std::to_string(::getpid()) + ".log")).string();
+  {
+    HubProcess hub("127.0.0.1:0", {"--can-log", path});
+    std::vector<Frame> rb;
+    auto a = client(hub.uri("robotA"), nullptr);
+    auto b = client(hub.uri("robotA"), &rb);
+    ASSERT_TRUE(run_until([&] { return a->state() == BusState::active && b->state() == BusState::active; }));
+    run_for(30ms);
+    a->send(parse_frame("601#4041600000000000"));
+    ASSERT_TRUE(run_until([&] { return rb.size() == 1; }));
+    b->send(parse_frame("581#4B41600037020000"));
+    run_for(100ms);
+  }
+  std::ifstream in(path);
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  ASSERT_EQ(lines.size(), 2U);
+  EXPECT_TRUE(is_log_line(lines[0], "robotA 601#4041600000000000")) << lines[0];
+  EXPECT_TRUE(is_log_line(lines[1], "robotA 581#4B41600037020000")) << lines[1];
+  std::filesystem::remove(path);
+}
+
+TEST_F(HubTest, BadCommandLinesFailClearly) {
+  ChildProcess bad_listen({CELLVISOR_CANHUB, "--listen", "127.0.0.1"});
+  EXPECT_EQ(bad_listen.wait(10s), 2);
+  // No SocketCAN here (or no such interface in the VM): the bridge cannot open and the hub exits.
+  ChildProcess bad_bridge({CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--bridge", "vcan0=nosuch0"});
+  EXPECT_EQ(bad_bridge.read_line(10s), std::nullopt) << "the hub must not report ready";
+  EXPECT_EQ(bad_bridge.wait(10s), 1);
 }
 
 }  // namespace
