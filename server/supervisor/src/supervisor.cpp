@@ -188,11 +188,12 @@ void Supervisor::bring_up() {
 }
 
 void Supervisor::shut_down() {
-  for (auto& [id, step] : steps_) {
-    if (step->device && step->device->device)
-      guarded(*step->device, "cancel()", [&] { step->device->device->cancel(id); });
-  }
+  // Stopping cancels the running steps; their completions would only arrive after the loop
+  // ends, so they are recorded as cancelled here (and kept to be sent again).
+  if (packml::on_command(state_, Command::Stop)) enter(State::Stopping, "shutdown");
+  auto running = std::move(steps_);
   steps_.clear();
+  for (auto& [id, step] : running) finish_step(*step, Outcome::failure("cancelled", "cellvisord is shutting down"));
   for (auto& d : devices_) {
     if (d->device && d->state == LifecycleState::active) {
       guarded(*d, "deactivate()", [&] { d->device->deactivate(); });

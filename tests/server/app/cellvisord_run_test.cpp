@@ -68,7 +68,9 @@ TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
       ASSERT_TRUE(s.contains(order[i])) << "workpiece " << wp << " missing " << order[i];
       const Span& cur = s.at(order[i]);
       EXPECT_GE(cur.end, cur.start) << order[i];
-      if (i > 0) EXPECT_GE(cur.start, s.at(order[i - 1]).end) << "workpiece " << wp << ": " << order[i];
+      if (i > 0) {
+        EXPECT_GE(cur.start, s.at(order[i - 1]).end) << "workpiece " << wp << ": " << order[i];
+      }
     }
   }
   // The shift after placing workpiece k on the stage is labelled with the next workpiece.
@@ -88,7 +90,9 @@ TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
   for (const auto& e : events) {
     if (!e.contains("device")) continue;
     const std::string d = e["device"];
-    if (e["kind"] == "step.start") EXPECT_LE(++running[d], 1) << d << " at " << e["time"];
+    if (e["kind"] == "step.start") {
+      EXPECT_LE(++running[d], 1) << d << " at " << e["time"];
+    }
     if (e["kind"] == "step.complete" || e["kind"] == "step.fail") --running[d];
   }
   EXPECT_EQ(events.back()["kind"], "state");
@@ -150,4 +154,26 @@ TEST(Cellvisord, RefusesUsageErrorsAndMissingFiles) {
   auto version = run(kDaemon + " --version", scratch("version"));
   EXPECT_EQ(version.exit_code, 0);
   EXPECT_NE(version.out.find("cellvisord "), std::string::npos);
+}
+
+TEST(Cellvisord, SigtermStopsARunningCellCleanly) {
+  // Real time, so the run is still going when the signal arrives.
+  const std::string log = scratch("sigterm.jsonl");
+  std::remove(log.c_str());
+  auto r = run("sh -c '" + kDaemon + " " + kCell + " --autostart --event-log " + log +
+                   " & pid=$!; sleep 1.5; kill -TERM $pid; wait $pid'",
+               scratch("sigterm"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("signal 15: stopping"), std::string::npos) << r.err;
+  const auto events = read_events(log);
+  ASSERT_FALSE(events.empty());
+  // The running step was cancelled and the devices deactivated before the exit.
+  bool cancelled = false, deactivated = false;
+  for (const auto& e : events) {
+    if (e["kind"] == "step.fail" && e["error"]["code"] == "cancelled") cancelled = true;
+    if (e["kind"] == "device.state" && e["state"] == "inactive") deactivated = true;
+  }
+  EXPECT_TRUE(cancelled);
+  EXPECT_TRUE(deactivated);
+  EXPECT_EQ(events.back()["state"], "Stopped");
 }
