@@ -4,16 +4,26 @@ add_executable(can_socketcan_vm_tests socketcan_vm_tests.cpp)
 target_link_libraries(can_socketcan_vm_tests PRIVATE cellvisor::can GTest::gtest GTest::gtest_main)
 cellvisor_warnings(can_socketcan_vm_tests)
 
-# cellvisor_vm_test(name TARGET program [ARGS ...]): runs a test program inside the VM.
+# cellvisor_vm_test(name TARGET program [COPY target-or-file ...] [ARGS ...]): runs a test
+# program inside the VM; COPY puts more programs (built targets or files) next to it in /test.
 function(cellvisor_vm_test name)
-  cmake_parse_arguments(A "" "TARGET;TIMEOUT" "ARGS" ${ARGN})
+  cmake_parse_arguments(A "" "TARGET;TIMEOUT" "ARGS;COPY" ${ARGN})
   if(NOT A_TIMEOUT)
     set(A_TIMEOUT 180)
   endif()
+  set(copies)
+  foreach(c IN LISTS A_COPY)
+    if(TARGET ${c})
+      list(APPEND copies --copy $<TARGET_FILE:${c}>)
+      add_dependencies(${A_TARGET} ${c})
+    else()
+      list(APPEND copies --copy ${c})
+    endif()
+  endforeach()
   add_test(NAME ${name} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run-in-vm.sh --timeout ${A_TIMEOUT}
-           $<TARGET_FILE:${A_TARGET}> ${A_ARGS})
+           ${copies} $<TARGET_FILE:${A_TARGET}> ${A_ARGS})
   set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${A_TIMEOUT} LABELS vm
                        ENVIRONMENT "CELLVISOR_VM_TIMEOUT=${A_TIMEOUT}")
 endfunction()
 
-cellvisor_vm_test(vm_can_socketcan TARGET can_socketcan_vm_tests ARGS --gtest_brief=1 --gtest_color=no)
+cellvisor_vm_test(vm_can_socketcan TARGET can_socketcan_vm_tests COPY cellvisor-canhub ARGS --gtest_brief=1 --gtest_color=no)

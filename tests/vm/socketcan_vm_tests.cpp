@@ -15,7 +15,10 @@
 #include <cellvisor/clocks.hpp>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
+
+#include "../sdk/can/child_process.hpp"
 
 using namespace cellvisor;
 using namespace cellvisor::can;
@@ -207,6 +210,26 @@ TEST_F(SocketcanVm, HubBridgeJoinsSocketcandClientsAndTheInterface) {
   EXPECT_EQ(records[0].interface, "vcan0");
   EXPECT_EQ(records[0].frame, parse_frame("601#4041600000000000"));
   EXPECT_EQ(records[1].frame, parse_frame("581#4B41600037020000"));
+}
+
+TEST_F(SocketcanVm, CanhubProgramBridgesToTheInterface) {
+  const std::string tool = "/test/cellvisor-canhub";
+  if (!std::filesystem::exists(tool)) GTEST_SKIP() << "cellvisor-canhub was not copied into the VM";
+  cellvisor::test::ChildProcess hub({tool, "--listen", "127.0.0.1:0", "--bridge", "vcan1=vcan1", "--quiet"});
+  const auto line = hub.read_line(10s);
+  ASSERT_TRUE(line.has_value()) << "the hub did not start";
+  const std::string port = line->substr(line->rfind(':') + 1);
+  std::vector<Frame> from_hub, from_kernel;
+  auto client = open("socketcand:127.0.0.1:" + port + "/vcan1", &from_hub);
+  auto native = open("socketcan:vcan1", &from_kernel);
+  ASSERT_TRUE(run_until([&] { return client->state() == BusState::active; }));
+  run_for(30ms);
+  client->send(parse_frame("1ABCDEF0#0102030405060708"));
+  ASSERT_TRUE(run_until([&] { return from_kernel.size() == 1; }));
+  EXPECT_EQ(from_kernel[0], parse_frame("1ABCDEF0#0102030405060708"));
+  native->send(parse_frame("080#"));
+  ASSERT_TRUE(run_until([&] { return from_hub.size() == 1; }));
+  EXPECT_EQ(from_hub[0], parse_frame("080#"));
 }
 
 }  // namespace
