@@ -24,3 +24,9 @@ cellvisor_warnings(cellvisor_kinematics)
 install(TARGETS cellvisor_kinematics EXPORT cellvisorTargets)
 install(DIRECTORY include/ DESTINATION include)
 
+
+find_package(CLI11 CONFIG REQUIRED)
+add_executable(cellvisor-kin tools/cellvisor_kin.cpp)
+target_link_libraries(cellvisor-kin PRIVATE cellvisor::kinematics CLI11::CLI11)
+cellvisor_warnings(cellvisor-kin)
+install(TARGETS cellvisor-kin RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

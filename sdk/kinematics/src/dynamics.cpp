@@ -17,7 +17,7 @@ struct Local {
 };
 
 void local_transforms(const RobotModel& model, const JointVector& q, Local& L) {
-  for (int i = 0; i < model.dof(); ++i) L.T[static_cast<std::size_t>(i)] = joint_transform(model.joint(i), q[i]);
+  for (int i = 0; i < model.dof(); ++i) L.T[static_cast<std::size_t>(i)] = joint_transform(model, i, q[i]);
 }
 
 // One Newton-Euler pass. qd == nullptr means zero velocity; `base_acc` is the linear

@@ -14,7 +14,7 @@ Pose forward_kinematics(const RobotModel& model, const JointVector& q, LinkFrame
   frames.count = n;
   for (int i = 0; i < n; ++i) {
     const Joint& j = model.joint(i);
-    Pose local = joint_transform(j, q[i]);
+    Pose local = joint_transform(model, i, q[i]);
     frames.link[static_cast<std::size_t>(i)] = j.parent < 0 ? local : frames[j.parent] * local;
   }
   return model.tool_parent() < 0 ? model.tool() : frames[model.tool_parent()] * model.tool();
@@ -23,7 +23,7 @@ Pose forward_kinematics(const RobotModel& model, const JointVector& q, LinkFrame
 Pose forward_kinematics(const RobotModel& model, const JointVector& q) {
   if (model.is_serial()) {
     Pose T;
-    for (int i = 0; i < model.dof(); ++i) T = T * joint_transform(model.joint(i), q[i]);
+    for (int i = 0; i < model.dof(); ++i) T = T * joint_transform(model, i, q[i]);
     return T * model.tool();
   }
   LinkFrames frames;

@@ -16,6 +16,27 @@ RobotModel::RobotModel(std::string name, std::vector<Joint> joints, Pose tool, V
     if (joint(i).parent != i - 1) serial_ = false;
   if (tool_parent_ != dof() - 1) serial_ = false;
   check(name_);
+  refresh();
+}
+
+void RobotModel::refresh() {
+  kernels_.resize(joints_.size());
+  for (std::size_t i = 0; i < joints_.size(); ++i) {
+    const Joint& j = joints_[i];
+    JointKernel& k = kernels_[i];
+    Matrix3 K = skew(j.axis);
+    k.R0 = j.origin.R;
+    k.A = j.origin.R * K;
+    k.B = j.origin.R * K * K;
+    k.p0 = j.origin.p;
+    k.d = j.origin.R * j.axis;
+    k.revolute = j.type == JointType::revolute;
+  }
+}
+
+void RobotModel::set_origin(int joint, const Pose& origin) {
+  joints_[static_cast<std::size_t>(joint)].origin = origin;
+  refresh();
 }
 
 void RobotModel::check(const std::string& where) const {
@@ -127,6 +148,7 @@ RobotModel RobotModel::from_json(const json& doc, const std::string& src) {
     if (model.joint(i).parent != i - 1) model.serial_ = false;
   if (tool_parent != model.dof() - 1) model.serial_ = false;
   model.check(src);
+  model.refresh();
   return model;
 }
 

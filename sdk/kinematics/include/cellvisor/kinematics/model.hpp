@@ -41,6 +41,15 @@ struct Joint {
   }
 };
 
+// Terms of T_{parent,i}(q) precomputed from the origin and axis, so the hot loops pay one
+// sincos and two scaled matrix sums per joint: R(q) = R0 + sin q A + (1 - cos q) B, with
+// A = R0 [axis] and B = R0 [axis]^2 (revolute); p(q) = p0 + q d with d = R0 axis (prismatic).
+struct JointKernel {
+  Matrix3 R0, A, B;
+  Vector3 p0, d;
+  bool revolute = true;
+};
+
 // Drawing data kept from the assembly for URDF export (not part of the model JSON).
 struct Visual {
   int link = -1;  // -1 = base
@@ -75,14 +84,17 @@ class RobotModel {
   int first_violation(const JointVector& q, double tolerance = 1e-9) const;
 
   // Replaces T_{parent,i}(0) (calibration writes the corrected model this way).
-  void set_origin(int joint, const Pose& origin) { joints_[static_cast<std::size_t>(joint)].origin = origin; }
+  void set_origin(int joint, const Pose& origin);
   void set_tool(const Pose& tool) { tool_ = tool; }
+
+  const JointKernel& kernel(int i) const { return kernels_[static_cast<std::size_t>(i)]; }
 
   std::vector<Visual>& visuals() { return visuals_; }
   const std::vector<Visual>& visuals() const { return visuals_; }
 
  private:
   void check(const std::string& where) const;
+  void refresh();
 
   std::string name_;
   std::vector<Joint> joints_;
@@ -91,6 +103,7 @@ class RobotModel {
   Vector3 gravity_ = Vector3(0, 0, -9.81);
   bool serial_ = true;
   std::vector<Visual> visuals_;
+  std::vector<JointKernel> kernels_;
 };
 
 // Model generation from catalog + AIM (the assembly's base pose becomes part of the first
