@@ -98,6 +98,7 @@ void witness(Context& x, Answer& a, std::uint32_t s) {
   }
   a.counterexample = names_of(x.c, path);
   a.reached = nonzero(x.net, m);
+  a.has_counterexample = true;
 }
 
 std::string seq_text(const std::vector<std::string>& v) {
@@ -168,6 +169,7 @@ void decide_bounds(Context& x) {
     Marking m = net.initial_marking();
     for (std::uint32_t act : seq) x.c.fire(x.c.actions[act], m.data());
     a.reached = nonzero(net, m);
+    a.has_counterexample = true;
     return;
   }
   if (std::all_of(x.rep.bounds.begin(), x.rep.bounds.end(),

@@ -15,7 +15,7 @@ json answer_json(const Answer& a) {
             {"method", a.method},
             {"detail", a.detail}};
   if (a.limit != Limit::none) j["cut_short_by"] = std::string(to_string(a.limit));
-  if (a.verdict == Verdict::violated && (!a.counterexample.empty() || !a.reached.empty())) {
+  if (a.has_counterexample) {
     json m = json::object();
     for (const auto& [p, k] : a.reached) m[p] = k;
     j["counterexample"] = {{"firing_sequence", a.counterexample}, {"marking", m}};
@@ -50,7 +50,7 @@ std::string line_for(const char* title, const Answer& a) {
   }
   s += "\n";
   if (!a.detail.empty()) s += "    " + a.detail + "\n";
-  if (a.verdict == Verdict::violated && (!a.counterexample.empty() || !a.reached.empty())) {
+  if (a.has_counterexample) {
     s += "    counterexample: ";
     if (a.counterexample.empty()) {
       s += "(the initial marking)";

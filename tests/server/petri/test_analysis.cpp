@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <cellvisor/petri/analysis.hpp>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -405,7 +406,7 @@ namespace {
 
 // Small random nets with weights, inhibitor arcs, capacities and failing tasks, kept small
 // enough that the full reachability graph closes quickly.
-Net random_net(std::mt19937& rng) {
+Net random_net(std::mt19937& rng, bool bounded_by_capacities = true) {
   Net n;
   const std::uint32_t np = 2 + rng() % 6;
   const std::uint32_t nt = 1 + rng() % 7;
@@ -413,8 +414,10 @@ Net random_net(std::mt19937& rng) {
     Place pl;
     pl.name = "p" + s(static_cast<int>(p));
     pl.initial = rng() % 3;
-    pl.capacity = 1 + rng() % 4;  // keeps every net bounded
-    pl.initial = std::min(pl.initial, *pl.capacity);
+    if (bounded_by_capacities) {
+      pl.capacity = 1 + rng() % 4;  // keeps every net bounded
+      pl.initial = std::min(pl.initial, *pl.capacity);
+    }
     n.add_place(pl);
   }
   auto arcs = [&](std::uint32_t k) {
@@ -432,7 +435,7 @@ Net random_net(std::mt19937& rng) {
     tr.name = "t" + s(static_cast<int>(t));
     tr.in = arcs(2);
     tr.out = arcs(2);
-    if (rng() % 4 == 0) tr.inhibit = arcs(1);
+    if (bounded_by_capacities && rng() % 4 == 0) tr.inhibit = arcs(1);
     tr.task = rng() % 4 == 0;
     // A failure hands the inputs back (fail arcs are not held back by capacities, so other
     // targets could overfill a place and the graph would not close).
@@ -440,6 +443,23 @@ Net random_net(std::mt19937& rng) {
     n.add_transition(tr);
   }
   return n;
+}
+
+// Plays one firing of an analysis counterexample on the engine: a task is started and then
+// completed, or failed for "<task> (fail)".
+void replay(const Net& net, PetriNet& engine, const std::string& name) {
+  const bool fail = name.size() > 7 && name.substr(name.size() - 7) == " (fail)";
+  const TransitionId t = *net.find_transition(fail ? name.substr(0, name.size() - 7) : name);
+  if (!net.transition(t).task) {
+    engine.fire(t);
+    return;
+  }
+  engine.start(t);
+  if (fail) {
+    engine.fail(t);
+  } else {
+    engine.complete(t);
+  }
 }
 
 }  // namespace
@@ -465,6 +485,17 @@ TEST(AnalysisProperty, ReductionFindsExactlyTheDeadlocksOfTheFullGraph) {
       // Both give a shortest sequence, so both have the same length.
       ASSERT_EQ(a.deadlock_free.counterexample.size(), b.deadlock_free.counterexample.size())
           << "round " << round;
+      // And the sequence leads the engine into that dead marking.
+      PetriNet engine(net);
+      for (const auto& name : b.deadlock_free.counterexample) {
+        ASSERT_NO_THROW(replay(net, engine, name)) << "round " << round << " " << name;
+      }
+      EXPECT_TRUE(engine.enabled().empty()) << "round " << round;
+      std::vector<std::pair<std::string, Tokens>> reached;
+      for (PlaceId p = 0; p < net.place_count(); ++p) {
+        if (engine.tokens(p) != 0) reached.emplace_back(net.place(p).name, engine.tokens(p));
+      }
+      EXPECT_EQ(reached, b.deadlock_free.reached) << "round " << round;
     }
   }
   EXPECT_GT(with_deadlock, 50);  // the generator does produce both kinds
@@ -514,4 +545,115 @@ TEST(AnalysisProperty, InvariantsAnnihilateTheIncidenceMatrix) {
   }
   EXPECT_GT(seen_p, 20u);
   EXPECT_GT(seen_t, 20u);
+}
+
+TEST(Analysis, EdgeCasesOfTinyNets) {
+  // No places, no transitions: one marking, dead at once.
+  const Net empty;
+  const AnalysisReport e = analyze(empty);
+  EXPECT_EQ(e.state_space.states, 1u);
+  EXPECT_TRUE(e.state_space.complete);
+  EXPECT_EQ(e.deadlock_free.verdict, Verdict::violated);
+  EXPECT_TRUE(e.deadlock_free.has_counterexample);
+  EXPECT_TRUE(e.deadlock_free.counterexample.empty());  // the initial marking itself
+  EXPECT_EQ(e.bounded.verdict, Verdict::holds);
+  EXPECT_TRUE(e.to_json()["properties"]["deadlock_free"].contains("counterexample"));
+  EXPECT_NE(e.to_text().find("counterexample: (the initial marking)"), std::string::npos);
+
+  // A source transition fills its place forever.
+  Net source;
+  const PlaceId p = place(source, "bin");
+  trans(source, "arrive", {}, {{p, 1}});
+  AnalysisOptions o;
+  o.max_states = 100;
+  const AnalysisReport s1 = analyze(source, o);
+  EXPECT_EQ(s1.bounded.verdict, Verdict::violated);
+  EXPECT_EQ(s1.bounded.counterexample, std::vector<std::string>{"arrive"});
+  EXPECT_TRUE(s1.bounds[p].unbounded);
+  EXPECT_EQ(s1.deadlock_free.verdict, Verdict::holds);  // ordinary, no siphon at all
+
+  // A final marking that is the initial one: stopping at once is allowed.
+  Net idle;
+  place(idle, "ready", 1);
+  AnalysisOptions f;
+  f.final_markings.push_back(PartialMarking::by_name(idle, {{"ready", 1}}));
+  const AnalysisReport i = analyze(idle, f);
+  EXPECT_EQ(i.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(i.final_reachable.verdict, Verdict::holds);
+  EXPECT_EQ(i.resources_safe.verdict, Verdict::not_applicable);
+}
+
+TEST(AnalysisProperty, CoverabilityBoundsMatchTheFullGraph) {
+  // With the reduction on, bounds come from the Karp-Miller tree; without it, from the full
+  // graph. On bounded nets both must agree exactly.
+  std::mt19937 rng(23);
+  int compared = 0;
+  for (int round = 0; round < 300; ++round) {
+    const Net net = random_net(rng);
+    AnalysisOptions full;
+    full.max_states = 50000;
+    AnalysisOptions red = full;
+    red.reduction = true;
+    const AnalysisReport a = analyze(net, full);
+    const AnalysisReport b = analyze(net, red);
+    ASSERT_TRUE(a.state_space.complete);
+    ASSERT_TRUE(b.coverability.built);
+    if (!b.coverability.complete) continue;
+    ++compared;
+    ASSERT_EQ(b.bounded.verdict, Verdict::holds) << "round " << round;
+    for (PlaceId p = 0; p < net.place_count(); ++p) {
+      ASSERT_EQ(b.bounds[p].bound, a.bounds[p].bound) << "round " << round << " place " << p;
+      ASSERT_EQ(b.bounds[p].method, "coverability tree");
+    }
+    ASSERT_EQ(a.resources_safe.verdict, b.resources_safe.verdict);
+  }
+  EXPECT_GT(compared, 250);
+}
+
+TEST(AnalysisProperty, KarpMillerAgreesWithTheGraphOnPlainNets) {
+  // Without capacities and inhibitors many random nets are unbounded: the tree must call
+  // exactly those unbounded whose graph cannot close, and give exact bounds for the others.
+  std::mt19937 rng(29);
+  int unbounded = 0;
+  int bounded = 0;
+  for (int round = 0; round < 300; ++round) {
+    const Net net = random_net(rng, false);
+    AnalysisOptions full;
+    full.max_states = 1000;
+    const AnalysisReport a = analyze(net, full);
+    AnalysisOptions red = full;
+    red.reduction = true;
+    const AnalysisReport b = analyze(net, red);  // bounds from the tree
+    ASSERT_TRUE(b.coverability.complete) << "round " << round;
+    if (b.bounded.verdict == Verdict::violated) {
+      ++unbounded;
+      ASSERT_FALSE(a.state_space.complete) << "round " << round;
+      // The sequence really runs on the engine, and repeating its pumping tail grows tokens.
+      ASSERT_TRUE(b.bounded.has_counterexample);
+      const auto& seq = b.bounded.counterexample;
+      std::size_t tail = 0;
+      ASSERT_EQ(std::sscanf(b.bounded.detail.c_str(), "repeating the last %zu", &tail), 1);
+      ASSERT_GE(seq.size(), tail);
+      PetriNet engine(net);
+      auto run = [&](const std::string& name) { replay(net, engine, name); };
+      for (const auto& name : seq) ASSERT_NO_THROW(run(name)) << "round " << round << " " << name;
+      const Marking before = engine.marking();
+      for (std::size_t k = seq.size() - tail; k < seq.size(); ++k) ASSERT_NO_THROW(run(seq[k]));
+      bool grew = false;
+      for (PlaceId p = 0; p < net.place_count(); ++p) {
+        ASSERT_GE(engine.tokens(p), before[p]);
+        grew = grew || engine.tokens(p) > before[p];
+      }
+      ASSERT_TRUE(grew) << "round " << round;
+      continue;
+    }
+    ++bounded;
+    ASSERT_EQ(b.bounded.verdict, Verdict::holds) << "round " << round;
+    if (!a.state_space.complete) continue;  // bounded, but more states than the limit
+    for (PlaceId p = 0; p < net.place_count(); ++p) {
+      ASSERT_EQ(b.bounds[p].bound, a.bounds[p].bound) << "round " << round << " place " << p;
+    }
+  }
+  EXPECT_GT(unbounded, 30);
+  EXPECT_GT(bounded, 30);
 }

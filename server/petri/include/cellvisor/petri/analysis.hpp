@@ -80,6 +80,7 @@ struct Answer {
   // marking (transition names) and the marking it reaches (places with tokens).
   std::vector<std::string> counterexample;
   std::vector<std::pair<std::string, Tokens>> reached;
+  bool has_counterexample = false;  // the two above are set (the sequence may be empty)
 
   bool proved() const { return verdict == Verdict::holds || verdict == Verdict::violated; }
 };
