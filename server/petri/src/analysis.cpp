@@ -36,6 +36,7 @@ std::string_view to_string(Limit l) {
     case Limit::cancelled: return "cancelled";
     case Limit::invariants: return "max invariant rows";
     case Limit::siphons: return "max siphon steps";
+    case Limit::reduction: return "the reduction (not preserved by it)";
   }
   return "?";
 }
@@ -65,7 +66,11 @@ struct Context {
   StateGraph& g;
   std::optional<CoverabilityResult> km;
   std::vector<std::optional<Tokens>> invariant_bound;
-  Limit graph_limit() const { return g.limit != Limit::none ? g.limit : Limit::states; }
+  // Why the graph could not decide: the limit it hit, or else the reduction it was built with.
+  Limit graph_limit() const {
+    if (g.limit != Limit::none) return g.limit;
+    return g.reduced ? Limit::reduction : Limit::states;
+  }
 };
 
 std::vector<std::string> names_of(const CompiledNet& c, const std::vector<std::uint32_t>& acts) {
@@ -445,7 +450,7 @@ void decide_liveness(Context& x) {
       return;
     }
     a.verdict = Verdict::unknown;
-    a.limit = g.reduced ? Limit::none : x.graph_limit();
+    a.limit = x.graph_limit();
     a.detail = g.reduced ? "liveness is not preserved by the reduction; analyse without it"
                          : "liveness needs the complete reachability graph";
   }
@@ -461,7 +466,7 @@ void decide_final(Context& x, const std::vector<char>& is_final) {
   }
   if (!g.complete || g.reduced) {
     a.verdict = Verdict::unknown;
-    a.limit = g.reduced ? Limit::none : x.graph_limit();
+    a.limit = x.graph_limit();
     a.detail = g.reduced ? "not preserved by the reduction; analyse without it"
                          : "needs the complete reachability graph";
     return;

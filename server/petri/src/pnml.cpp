@@ -466,15 +466,24 @@ std::string write_pnml(const Net& net, const PnmlOptions& options) {
   decl.append_attribute("encoding").set_value("UTF-8");
   pugi::xml_node root = doc.append_child("pnml");
   root.append_attribute("xmlns").set_value(kPnmlNs);
+  // The net id must be an XML id; a cell name such as "cell 2" is adapted rather than refused.
+  std::string net_id = options.net_id.empty() ? std::string("net") : options.net_id;
+  if (!is_ncname(net_id)) {
+    for (char& ch : net_id) {
+      const auto u = static_cast<unsigned char>(ch);
+      if (!(std::isalnum(u) || ch == '_' || ch == '-' || ch == '.' || u >= 0x80)) ch = '_';
+    }
+    if (!is_ncname(net_id)) net_id = "_" + net_id;
+  }
   pugi::xml_node n = root.append_child("net");
-  n.append_attribute("id").set_value(options.net_id.c_str());
+  n.append_attribute("id").set_value(net_id.c_str());
   n.append_attribute("type").set_value(kPtNet);
   if (!options.name.empty()) text_label(n, "name", options.name);
   pugi::xml_node page = n.append_child("page");
-  page.append_attribute("id").set_value((options.net_id + ".page").c_str());
+  page.append_attribute("id").set_value((net_id + ".page").c_str());
 
   // Ids are the names where those are valid, unique XML ids; otherwise generated ones.
-  std::set<std::string> used{options.net_id, options.net_id + ".page"};
+  std::set<std::string> used{net_id, net_id + ".page"};
   auto make_id = [&](const std::string& name, const char* prefix, std::size_t i) {
     if (is_ncname(name) && used.insert(name).second) return name;
     for (std::size_t k = 0;; ++k) {

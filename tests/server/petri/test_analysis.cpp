@@ -138,6 +138,8 @@ TEST(Analysis, ReductionKeepsTheDeadlockAndExploresFewerStates) {
   EXPECT_EQ(b.deadlock_free.reached, a.deadlock_free.reached);
   // What the reduction does not preserve is left open rather than guessed.
   EXPECT_EQ(b.live.verdict, Verdict::unknown);
+  EXPECT_EQ(b.live.limit, Limit::reduction);
+  EXPECT_EQ(to_string(b.live.limit), "the reduction (not preserved by it)");
 
   const AnalysisReport c = analyze(philosophers(6, true), reduced);
   EXPECT_EQ(c.deadlock_free.verdict, Verdict::holds);

@@ -212,3 +212,17 @@ TEST(Pnml, ReadArcsAndParallelArcsAreFaithful) {
   ASSERT_EQ(t.inhibit.size(), 1u);
   EXPECT_EQ(t.inhibit[0].place, 1u);
 }
+
+TEST(Pnml, NetIdIsMadeAValidXmlId) {
+  Net net;
+  Place p;
+  p.name = "a";
+  net.add_place(p);
+  PnmlOptions o;
+  o.net_id = "2 robots/cell";
+  const std::string xml = write_pnml(net, o);
+  EXPECT_NE(xml.find(R"(<net id="_2_robots_cell")"), std::string::npos) << xml;
+  EXPECT_EQ(read_pnml(xml).place(0).name, "a");
+  o.net_id = "light-machining";
+  EXPECT_NE(write_pnml(net, o).find(R"(<net id="light-machining")"), std::string::npos);
+}

@@ -35,8 +35,9 @@ struct PartialMarking {
   bool matches(const Marking& m) const;
 };
 
-// What stopped a search early.
-enum class Limit { none, states, seconds, memory, cancelled, invariants, siphons };
+// What stopped a search early. `reduction`: the answer needs the full graph, and the graph
+// was built with the stubborn-set reduction, which does not preserve it.
+enum class Limit { none, states, seconds, memory, cancelled, invariants, siphons, reduction };
 std::string_view to_string(Limit l);
 
 struct AnalysisProgress {
