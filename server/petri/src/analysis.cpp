@@ -606,7 +606,9 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
       a.method = g.reduced ? kReducedGraph : kGraph;
       a.detail = opt.final_markings.empty() ? "every reachable marking enables a transition"
                                             : "every reachable dead marking is a final one";
-    } else if (st.ordinary && st.commoner == Verdict::holds) {
+    } else if (st.ordinary && st.commoner == Verdict::holds && net.transition_count() > 0) {
+      // In a dead marking of an ordinary net the empty places form a non-empty siphon
+      // (given at least one transition), which a marked trap would have kept marked.
       a.verdict = Verdict::holds;
       a.method = "siphon-trap condition (ordinary net)";
       a.detail = "every siphon contains an initially marked trap, so no siphon empties";

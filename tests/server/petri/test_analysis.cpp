@@ -659,3 +659,14 @@ TEST(AnalysisProperty, KarpMillerAgreesWithTheGraphOnPlainNets) {
   EXPECT_GT(unbounded, 30);
   EXPECT_GT(bounded, 30);
 }
+
+TEST(Analysis, ANetWithoutTransitionsIsDeadEvenWhenTheGraphIsCutShort) {
+  Net net;
+  place(net, "p", 1);
+  AnalysisOptions o;
+  o.max_states = 0;  // not even the initial marking is expanded
+  const AnalysisReport r = analyze(net, o);
+  EXPECT_FALSE(r.state_space.complete);
+  EXPECT_EQ(r.structure.commoner, Verdict::holds);  // {p} is a siphon and a marked trap
+  EXPECT_NE(r.deadlock_free.verdict, Verdict::holds);
+}
