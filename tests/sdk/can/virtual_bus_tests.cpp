@@ -35,11 +35,8 @@ class VirtualBusTest : public ::testing::Test {
       if (!clock.advance()) break;
     }
   }
-  static BusOptions no_model() {
-    BusOptions o;
-    o.bitrate = 0;
-    return o;
-  }
+  // Designated initializers must work without warnings for the options' users.
+  static BusOptions no_model() { return BusOptions{.bitrate = 0}; }
 
   boost::asio::io_context io;
   VirtualClock clock;

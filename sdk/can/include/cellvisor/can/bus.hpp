@@ -97,9 +97,9 @@ class Bus {
 struct BusOptions {
   bool receive_own = false;         // deliver a sender's own frames back to it
   std::uint32_t bitrate = 1'000'000; // for the virtual bus's timing model; 0 disables the model
-  std::string log_file;             // if set, every frame sent and received in candump log format
+  std::string log_file{};           // if set, every frame sent and received in candump log format
   BitStuffing stuffing = BitStuffing::exact;  // how the virtual bus's timing model counts bits
-  std::vector<Filter> filters;      // receive filters (in the kernel for socketcan:, else here)
+  std::vector<Filter> filters{};    // receive filters (in the kernel for socketcan:, else here)
   int receive_buffer = 0;           // socketcan: SO_RCVBUF in bytes; 0 keeps the kernel's default
   std::size_t tx_queue_length = 1024;  // frames waiting to be sent before new ones are dropped
 };

@@ -20,13 +20,9 @@ struct HubOptions {
   std::uint16_t port = 29536;  // 0 picks a free port; see Hub::local_endpoint()
   // Options of the hub's wires: bitrate 0 (the default here) forwards at once, a bit rate
   // turns the timing model on; log_file logs every frame of every hub bus once.
-  BusOptions bus = [] {
-    BusOptions o;
-    o.bitrate = 0;
-    return o;
-  }();
+  BusOptions bus = BusOptions{.bitrate = 0};
   // Called with what happens (clients coming and going, bridge state, protocol errors).
-  std::function<void(const std::string&)> report;
+  std::function<void(const std::string&)> report{};
 };
 
 class Hub {
