@@ -262,10 +262,12 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
 
   void send_sync() {
     ++syncs;
+    // SYNC first: it wins arbitration over PDOs anyway, and set-points sent after it are
+    // latched at the next SYNC, one cycle later whatever the bus load does to their timing.
+    bus.send(sync_frame());
     auto handlers = sync_handlers;
     for (auto& [id, h] : handlers)
       if (sync_handlers.contains(id)) h(syncs);
-    bus.send(sync_frame());
     // Deadlines on a fixed grid, so handler time does not accumulate into drift.
     next_sync += sync_period;
     sync_timer.start_at(next_sync, [this] { send_sync(); });
@@ -511,9 +513,9 @@ void Master::stop_sync() { start_sync(Duration::zero()); }
 Duration Master::sync_period() const { return impl_->sync_period; }
 std::uint64_t Master::sync_count() const { return impl_->syncs; }
 
-SubscriptionId Master::on_sync(std::function<void(std::uint64_t)> before_sync) {
+SubscriptionId Master::on_sync(std::function<void(std::uint64_t)> after_sync) {
   const auto id = ++impl_->next_id;
-  impl_->sync_handlers.emplace(id, std::move(before_sync));
+  impl_->sync_handlers.emplace(id, std::move(after_sync));
   return id;
 }
 void Master::remove_sync_handler(SubscriptionId id) { impl_->sync_handlers.erase(id); }

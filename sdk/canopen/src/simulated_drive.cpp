@@ -66,6 +66,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
 
   std::uint64_t syncs = 0;
   std::uint64_t rpdos = 0;
+  std::uint64_t missed = 0;
   std::vector<TimePoint> sync_times;
 
   Timer ticker;
@@ -341,6 +342,9 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
   void on_sync() {
     ++syncs;
     if (opt.record_sync) sync_times.push_back(clock.now());
+    if (state == State::operation_enabled && mode == Mode::cyclic_sync_position && !pending_rpdo[0] &&
+        !(od.get(0x1400, 1) & pdo_disabled) && od.get(0x1400, 2) <= 240)
+      ++missed;
     for (int n = 0; n < 4; ++n)
       if (pending_rpdo[std::size_t(n)]) {
         auto data = std::move(*pending_rpdo[std::size_t(n)]);
@@ -392,7 +396,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
         if (cmd == Command::switch_on) stop_motion(State::switched_on);
         else if (cmd == Command::shutdown) stop_motion(State::ready_to_switch_on);
         else if (cmd == Command::disable_voltage) stop_motion(State::switch_on_disabled);
-        else if (cmd == Command::quick_stop) state = State::quick_stop_active;
+        else if (cmd == Command::quick_stop) begin_ramp(State::quick_stop_active);
         break;
       case State::quick_stop_active:
         if (cmd == Command::disable_voltage) stop_motion(State::switch_on_disabled);
@@ -430,6 +434,14 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
     profile_v = 0;
     moving = false;
     target_reached = true;
+  }
+
+  // Brakes from the axis's own speed, whatever the mode was commanding.
+  void begin_ramp(State next) {
+    state = next;
+    profile_v = actual_v;
+    demand = actual;
+    moving = false;
   }
 
   void stop_motion(State next) {
@@ -489,7 +501,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
     if (state == State::fault || state == State::fault_reaction_active) return;
     const bool moving_state = state == State::operation_enabled || state == State::quick_stop_active;
     if (ramp && moving_state) {
-      state = State::fault_reaction_active;
+      begin_ramp(State::fault_reaction_active);
       start_ticker();
     } else {
       stop_motion(State::fault);
@@ -728,6 +740,7 @@ std::int32_t SimulatedDrive::following_error() const {
 std::uint16_t SimulatedDrive::error_code() const { return std::uint16_t(impl_->od.get(obj::error_code, 0)); }
 std::uint64_t SimulatedDrive::sync_count() const { return impl_->syncs; }
 std::uint64_t SimulatedDrive::rpdo_count() const { return impl_->rpdos; }
+std::uint64_t SimulatedDrive::missed_setpoints() const { return impl_->missed; }
 const std::vector<TimePoint>& SimulatedDrive::sync_times() const { return impl_->sync_times; }
 ObjectDictionary& SimulatedDrive::dictionary() { return impl_->od; }
 

@@ -114,6 +114,7 @@ TEST(Cia402Drive, CyclicSynchronousPositionFollowsTheStream) {
   EXPECT_LE(worst_error, 100);  // 40 increments per cycle, one cycle of lag at most twice over
   EXPECT_EQ(cell.sim->state(), State::operation_enabled);
   EXPECT_GE(cell.sim->rpdo_count(), 1000u);
+  EXPECT_LE(cell.sim->missed_setpoints(), 1u);  // only the SYNC right after CSP started
 }
 
 TEST(Cia402Drive, CspJumpBeyondTheMotorFaultsWithFollowingError) {

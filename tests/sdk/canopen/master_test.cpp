@@ -173,7 +173,7 @@ TEST(CanopenMaster, ConfigurePdoAndReadItBack) {
   EXPECT_TRUE(contains(s.message, "0x1A02:01")) << s.message;
 }
 
-TEST(CanopenMaster, SyncProducerOnAFixedGridWithHandlersFirst) {
+TEST(CanopenMaster, SyncProducerOnAFixedGridWithHandlersAfterEachSync) {
   VirtualCell cell;
   auto& drive = cell.add_drive({.node = 1, .record_sync = true});
   drive.power_on();

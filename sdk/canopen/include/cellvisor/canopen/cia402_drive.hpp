@@ -53,8 +53,9 @@ class Cia402Drive {
   // Profile Position to an absolute target; velocity 0 keeps the drive's 0x6081. Completes at
   // "target reached", or fails on a fault, a refusal or move_timeout.
   void move_pp(std::int32_t target, std::uint32_t velocity, DoneHandler done);
-  // Cyclic Synchronous Position: sets mode 8 and starts sending the set-point before every SYNC
-  // of the master (which must run SYNC). The set-point starts at the actual position.
+  // Cyclic Synchronous Position: sets mode 8 and sends the set-point after every SYNC of the
+  // master (which must run SYNC); the drive takes it at the following SYNC. The set-point
+  // starts at the actual position.
   void start_csp(DoneHandler done);
   void set_target(std::int32_t position);
   void stop_csp();

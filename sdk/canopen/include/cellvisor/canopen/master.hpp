@@ -119,13 +119,14 @@ class Master {
   void send_pdo(std::uint32_t cob_id, std::span<const std::uint8_t> data);
 
   // ---- SYNC ----
-  // Sends SYNC every period; before each SYNC the sync handlers run, so the set-points they
-  // send in RPDOs are latched by that SYNC. Zero stops.
+  // Sends SYNC every period; right after each SYNC the sync handlers run, and the set-points
+  // they send in synchronous RPDOs are latched by the drives at the next SYNC (CiA 301's
+  // synchronous window): one period of latency, the same every cycle. Zero stops.
   void start_sync(Duration period);
   void stop_sync();
   Duration sync_period() const;
   std::uint64_t sync_count() const;
-  SubscriptionId on_sync(std::function<void(std::uint64_t count)> before_sync);
+  SubscriptionId on_sync(std::function<void(std::uint64_t count)> after_sync);
   void remove_sync_handler(SubscriptionId id);
 
   // Every frame the master receives, after it has handled it (for tools that trace traffic).

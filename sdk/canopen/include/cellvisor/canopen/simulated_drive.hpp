@@ -64,6 +64,9 @@ class SimulatedDrive {
   std::uint16_t error_code() const;       // 0x603F
   std::uint64_t sync_count() const;
   std::uint64_t rpdo_count() const;
+  // SYNCs in CSP at which no new set-point had arrived since the previous one (the drive then
+  // holds its last set-point, which shows as a stall in the motion).
+  std::uint64_t missed_setpoints() const;
   const std::vector<TimePoint>& sync_times() const;
   ObjectDictionary& dictionary();
 
