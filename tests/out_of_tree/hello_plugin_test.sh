@@ -24,7 +24,7 @@ if "$prefix/bin/cellvisord" --check "$example/hello_cell.json" 2>"$work/refused.
 fi
 grep -q 'no plugin provides device type "greeter"' "$work/refused.err"
 
-"$prefix/bin/cellvisord" --plugin-path "$work/hello" "$example/hello_cell.json" --virtual-time --autostart \
+"$prefix/bin/cellvisord" --plugin-path "$work/hello" "$example/hello_cell.json" --listen 127.0.0.1:0 --virtual-time --autostart \
   --exit-when-complete --progress --log-level warn >"$work/run.out"
 grep -q "workpieces done     2" "$work/run.out"
 grep -q "done     greet" "$work/run.out"

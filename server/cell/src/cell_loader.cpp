@@ -88,15 +88,8 @@ const DeviceSpec* Cell::find_device(std::string_view name) const {
 }
 
 bool Cell::is_final(const petri::Marking& m) const {
-  for (const auto& f : finals) {
-    bool match = true;
-    for (const auto& [p, n] : f)
-      if (m[p] != n) {
-        match = false;
-        break;
-      }
-    if (match) return true;
-  }
+  for (const auto& f : finals)
+    if (f.matches(m)) return true;
   return false;
 }
 
@@ -275,14 +268,14 @@ Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOv
 
   if (net.contains("final")) {
     for (std::size_t i = 0; i < net["final"].size(); ++i) {
-      PartialMarking m;
+      petri::PartialMarking m;
       for (auto& [place, n] : net["final"][i].items()) {
         auto id = cell.net.find_place(place);
         if (!id) {
           out.add("/net/final/" + std::to_string(i) + "/" + pointer_token(place), "no place \"" + place + "\"");
           continue;
         }
-        m.emplace_back(*id, n.get<petri::Tokens>());
+        m.tokens.emplace_back(*id, n.get<petri::Tokens>());
       }
       cell.finals.push_back(std::move(m));
     }

@@ -745,9 +745,11 @@ Json Supervisor::describe_json() const {
     if (info.when) j["when"] = {{"device", info.when->device}, {"event", info.when->event}};
     transitions.push_back(std::move(j));
   }
-  return {{"cell", cell_.name}, {"description", cell_.description}, {"file", cell_.file.string()},
-          {"parameters", cell_.parameters}, {"frames", cell_.frames}, {"devices", devices_json()},
-          {"net", {{"places", places}, {"transitions", transitions}}}};
+  Json j = {{"cell", cell_.name}, {"description", cell_.description}, {"file", cell_.file.string()},
+            {"parameters", cell_.parameters}, {"frames", cell_.frames}, {"devices", devices_json()},
+            {"net", {{"places", places}, {"transitions", transitions}}}};
+  if (!analysis_.is_null()) j["analysis"] = analysis_;
+  return j;
 }
 
 Json Supervisor::devices_json() const {
@@ -790,7 +792,7 @@ RunStatistics Supervisor::statistics() const {
   // A workpiece is done when it rests in a workpiece place named by a final marking.
   std::vector<bool> counted(cell_.net.place_count(), false);
   for (const auto& f : cell_.finals)
-    for (const auto& [p, n] : f)
+    for (const auto& [p, n] : f.tokens)
       if (cell_.places[p].kind == PlaceKind::workpiece && !counted[p]) {
         counted[p] = true;
         r.workpieces_done += net_->tokens(p);

@@ -14,7 +14,8 @@ using cellvisor::test::run;
 
 namespace {
 
-const std::string kDaemon = std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord";
+// Port 0: tests run in parallel, each daemon's API on a port of its own.
+const std::string kDaemon = std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0";
 const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining.json";
 
 std::string scratch(const std::string& name) { return ::testing::TempDir() + "/cellvisord_" + name; }

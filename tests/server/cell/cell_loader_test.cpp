@@ -129,7 +129,7 @@ TEST(CellLoader, ParametersAreSubstitutedAndChecked) {
   Cell c = parse_cell(text, "t.json");
   EXPECT_EQ(c.net.place(0).initial, 4u);
   EXPECT_EQ(c.devices[0].config["count"], 4);
-  EXPECT_EQ(c.finals.at(0).at(0).second, 4u);
+  EXPECT_EQ(c.finals.at(0).tokens.at(0).second, 4u);
   Cell c7 = parse_cell(text, "t.json", {{"n", 7}});
   EXPECT_EQ(c7.net.place(0).initial, 7u);
 

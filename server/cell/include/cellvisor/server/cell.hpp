@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cellvisor/device.hpp>
+#include <cellvisor/petri/analysis.hpp>
 #include <cellvisor/petri/net.hpp>
 #include <cellvisor/server/diagnostic.hpp>
 #include <filesystem>
@@ -50,9 +51,6 @@ struct PlaceInfo {
   std::optional<std::pair<double, double>> position;
 };
 
-// A final marking: these places hold exactly these counts; other places are free.
-using PartialMarking = std::vector<std::pair<petri::PlaceId, petri::Tokens>>;
-
 struct Cell {
   std::filesystem::path file;
   std::string name;
@@ -63,7 +61,7 @@ struct Cell {
   petri::Net net;
   std::vector<PlaceInfo> places;            // by PlaceId
   std::vector<TransitionInfo> transitions;  // by TransitionId
-  std::vector<PartialMarking> finals;
+  std::vector<petri::PartialMarking> finals;  // the markings in which the cell is Complete
 
   const DeviceSpec* find_device(std::string_view name) const;
   bool is_final(const petri::Marking& m) const;

@@ -88,6 +88,9 @@ class Supervisor {
   Clock& clock() { return clock_; }
   const std::string& state_reason() const { return reason_; }
 
+  // The net analysis report (server/petri) shown in describe_json(), computed at load.
+  void set_analysis(Json report) { analysis_ = std::move(report); }
+
   Json state_json() const;
   Json marking_json() const;
   Json describe_json() const;
@@ -154,6 +157,7 @@ class Supervisor {
   std::map<std::uint64_t, Subscriber> subscribers_;
   std::uint64_t next_subscriber_ = 1;
   std::shared_ptr<bool> alive_;
+  Json analysis_;
 };
 
 }  // namespace cellvisor::server
