@@ -23,8 +23,8 @@ Pose forward_kinematics(const RobotModel& model, const JointVector& q, LinkFrame
 Pose forward_kinematics(const RobotModel& model, const JointVector& q) {
   if (model.is_serial()) {
     Pose T;
-    for (int i = 0; i < model.dof(); ++i) T = T * joint_transform(model, i, q[i]);
-    return T * model.tool();
+    for (int i = 0; i < model.dof(); ++i) detail::chain_step(T, model.kernel(i), q[i]);
+    return T * model.tool_kernel();
   }
   LinkFrames frames;
   return forward_kinematics(model, q, frames);
@@ -80,6 +80,32 @@ Jacobian body_jacobian(const RobotModel& model, const JointVector& q) {
 }
 
 Jacobian tool_point_jacobian(const RobotModel& model, const JointVector& q, Pose* tool_pose) {
+  if (model.is_serial()) {
+    // Along the z-aligned chain the joint axis in base axes is the third column.
+    const int n = model.dof();
+    std::array<Vector3, kMaxJoints> axis, origin;
+    Pose T;
+    for (int i = 0; i < n; ++i) {
+      T = T * model.kernel(i).C;
+      axis[static_cast<std::size_t>(i)] = T.R.col(2);
+      origin[static_cast<std::size_t>(i)] = T.p;
+      detail::z_motion(T, model.kernel(i), q[i]);
+    }
+    T = T * model.tool_kernel();
+    if (tool_pose) *tool_pose = T;
+    Jacobian J(6, n);
+    for (int i = 0; i < n; ++i) {
+      const Vector3& a = axis[static_cast<std::size_t>(i)];
+      if (model.kernel(i).revolute) {
+        J.col(i).head<3>() = a;
+        J.col(i).tail<3>() = a.cross(T.p - origin[static_cast<std::size_t>(i)]);
+      } else {
+        J.col(i).head<3>().setZero();
+        J.col(i).tail<3>() = a;
+      }
+    }
+    return J;
+  }
   LinkFrames frames;
   Pose tool = forward_kinematics(model, q, frames);
   if (tool_pose) *tool_pose = tool;

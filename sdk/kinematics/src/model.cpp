@@ -31,7 +31,15 @@ void RobotModel::refresh() {
     k.p0 = j.origin.p;
     k.d = j.origin.R * j.axis;
     k.revolute = j.type == JointType::revolute;
+    Vector3 x = j.axis.unitOrthogonal();
+    k.Q.col(0) = x;
+    k.Q.col(1) = j.axis.cross(x);
+    k.Q.col(2) = j.axis;
+    Matrix3 Qp = j.parent < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(j.parent)].Q;
+    k.C = Pose{Qp.transpose(), Vector3::Zero()} * j.origin * Pose{k.Q, Vector3::Zero()};
   }
+  Matrix3 Qt = tool_parent_ < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(tool_parent_)].Q;
+  tool_kernel_ = Pose{Qt.transpose(), Vector3::Zero()} * tool_;
 }
 
 void RobotModel::set_origin(int joint, const Pose& origin) {

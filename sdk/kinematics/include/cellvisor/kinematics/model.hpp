@@ -44,10 +44,15 @@ struct Joint {
 // Terms of T_{parent,i}(q) precomputed from the origin and axis, so the hot loops pay one
 // sincos and two scaled matrix sums per joint: R(q) = R0 + sin q A + (1 - cos q) B, with
 // A = R0 [axis] and B = R0 [axis]^2 (revolute); p(q) = p0 + q d with d = R0 axis (prismatic).
+// For serial chains the joint frames are also re-expressed with the axis along z: with Q_i
+// the rotation taking z onto axis i, T_{0,n}(q) = C_1 Z(q_1) C_2 Z(q_2) ... C_n Z(q_n) C_tool,
+// C_i = Q_{i-1}^T T_{i-1,i}(0) Q_i, Z a rotation about (or translation along) z.
 struct JointKernel {
   Matrix3 R0, A, B;
   Vector3 p0, d;
   bool revolute = true;
+  Matrix3 Q;  // z -> axis
+  Pose C;     // Q_{parent}^T T_{parent,i}(0) Q_i
 };
 
 // Drawing data kept from the assembly for URDF export (not part of the model JSON).
@@ -85,9 +90,13 @@ class RobotModel {
 
   // Replaces T_{parent,i}(0) (calibration writes the corrected model this way).
   void set_origin(int joint, const Pose& origin);
-  void set_tool(const Pose& tool) { tool_ = tool; }
+  void set_tool(const Pose& tool) {
+    tool_ = tool;
+    refresh();
+  }
 
   const JointKernel& kernel(int i) const { return kernels_[static_cast<std::size_t>(i)]; }
+  const Pose& tool_kernel() const { return tool_kernel_; }  // Q_{tool parent}^T T_tool
 
   std::vector<Visual>& visuals() { return visuals_; }
   const std::vector<Visual>& visuals() const { return visuals_; }
@@ -104,6 +113,7 @@ class RobotModel {
   bool serial_ = true;
   std::vector<Visual> visuals_;
   std::vector<JointKernel> kernels_;
+  Pose tool_kernel_;
 };
 
 // Model generation from catalog + AIM (the assembly's base pose becomes part of the first
