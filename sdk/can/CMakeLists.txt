@@ -29,3 +29,8 @@ option(CELLVISOR_FUZZ "Build libFuzzer targets (needs clang)" OFF)
 if(CELLVISOR_FUZZ AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
   target_compile_options(cellvisor_can PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
 endif()
+if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  # The project's warning set has GCC-only spellings (-Wshadow=local).
+  target_compile_options(cellvisor_can PRIVATE -Wno-unknown-warning-option)
+  target_compile_options(cellvisor-canhub PRIVATE -Wno-unknown-warning-option)
+endif()

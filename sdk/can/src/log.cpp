@@ -36,8 +36,9 @@ LogRecord parse_log_line(std::string_view line) {
     const char c = stamp[i];
     if (c < '0' || c > '9') return fail(std::string("'") + c + "' in the time stamp");
     if (i < dot) {
-      if (sec > 1'000'000'000'000LL) return fail("time stamp too large");
       sec = sec * 10 + (c - '0');
+      // system_clock counts nanoseconds in 64 bits: about 292 years either side of 1970.
+      if (sec > 9'000'000'000LL) return fail("time stamp beyond the year 2255");
     } else {
       usec = usec * 10 + (c - '0');
     }

@@ -66,7 +66,7 @@ class SocketcanLink : public std::enable_shared_from_this<SocketcanLink> {
  public:
   SocketcanLink(std::string uri, std::string ifname, boost::asio::any_io_executor ex, Clock& clock,
                 const BusOptions& options)
-      : uri_(std::move(uri)), ifname_(std::move(ifname)), ex_(ex), clock_(clock), options_(options),
+      : uri_(std::move(uri)), ifname_(std::move(ifname)), options_(options),
         sd_(ex), retry_write_(clock, ex), retry_read_(clock, ex) {
     const int fd = ::socket(PF_CAN, SOCK_RAW | SOCK_CLOEXEC, CAN_RAW);
     if (fd < 0) {
@@ -230,8 +230,6 @@ class SocketcanLink : public std::enable_shared_from_this<SocketcanLink> {
   }
 
   std::string ifname_;
-  boost::asio::any_io_executor ex_;
-  Clock& clock_;
   BusOptions options_;
   boost::asio::posix::stream_descriptor sd_;
   Timer retry_write_;

@@ -22,7 +22,7 @@ class SocketcandClient : public std::enable_shared_from_this<SocketcandClient> {
   SocketcandClient(std::string uri, std::string host, std::string port, std::string bus,
                    boost::asio::any_io_executor ex, Clock& clock, const BusOptions& options)
       : uri_(std::move(uri)), host_(std::move(host)), port_(std::move(port)), bus_(std::move(bus)),
-        ex_(ex), clock_(clock), options_(options), resolver_(ex), socket_(ex), retry_(clock, ex) {}
+        ex_(ex), options_(options), resolver_(ex), socket_(ex), retry_(clock, ex) {}
 
   void start() {
     core_.set_state(BusState::disconnected, "connecting");
@@ -179,7 +179,6 @@ class SocketcandClient : public std::enable_shared_from_this<SocketcandClient> {
 
   std::string host_, port_, bus_;
   boost::asio::any_io_executor ex_;
-  Clock& clock_;
   BusOptions options_;
   tcp::resolver resolver_;
   tcp::socket socket_;

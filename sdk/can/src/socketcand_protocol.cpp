@@ -183,8 +183,9 @@ TimedFrame parse_frame_element(const Element& e) {
     if (i == dot) continue;
     if (t[i] < '0' || t[i] > '9') fail(e, "time \"" + t + "\" is not a number");
     if (i < dot) {
-      if (sec > 100'000'000'000LL) fail(e, "time \"" + t + "\" too large");
       sec = sec * 10 + (t[i] - '0');
+      // system_clock counts nanoseconds in 64 bits: about 292 years either side of 1970.
+      if (sec > 9'000'000'000LL) fail(e, "time \"" + t + "\" beyond the year 2255");
     } else {
       frac = frac * 10 + (t[i] - '0');
     }

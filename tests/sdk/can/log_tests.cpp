@@ -130,3 +130,8 @@ TEST(CanLog, ReadErrorsNameFileAndLine) {
 }
 
 }  // namespace
+
+TEST(CanLog, TimeStampsBeyondTheClockAreRefused) {
+  EXPECT_THROW(parse_log_line("(94366509052.249713) vcan0 034#2A"), std::invalid_argument);
+  EXPECT_NO_THROW(parse_log_line("(8999999999.999999) vcan0 034#2A"));
+}

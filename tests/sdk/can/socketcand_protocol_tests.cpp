@@ -72,3 +72,7 @@ TEST(SocketcandProtocol, ParsesFrameElements) {
   EXPECT_THROW(parse_frame_element(split("frame 123 1.0 112")), ProtocolError);
   EXPECT_THROW(parse_frame_element(split("frame 123 1.0 001122334455667788")), ProtocolError);
 }
+
+TEST(SocketcandProtocol, TimeStampsBeyondTheClockAreRefused) {
+  EXPECT_THROW(parse_frame_element(split("frame 123 94366509052.249713 11")), ProtocolError);
+}
