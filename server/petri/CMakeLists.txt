@@ -4,6 +4,7 @@ find_package(pugixml 1.11 REQUIRED)
 add_library(cellvisor_petri STATIC
   src/net.cpp
   src/state_space.cpp
+  src/symmetry.cpp
   src/coverability.cpp
   src/structure.cpp
   src/analysis.cpp

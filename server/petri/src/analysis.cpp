@@ -54,7 +54,6 @@ std::string_view to_string(Verdict v) {
 namespace {
 
 constexpr const char* kGraph = "reachability graph";
-constexpr const char* kReducedGraph = "reachability graph (stubborn-set reduced)";
 constexpr const char* kTree = "coverability tree";
 
 struct Context {
@@ -64,12 +63,23 @@ struct Context {
   detail::Budget& budget;
   AnalysisReport& rep;
   StateGraph& g;
+  const detail::Symmetries* sym;
   std::optional<CoverabilityResult> km;
   std::vector<std::optional<Tokens>> invariant_bound;
   // Why the graph could not decide: the limit it hit, or else the reduction it was built with.
   Limit graph_limit() const {
     if (g.limit != Limit::none) return g.limit;
-    return g.reduced ? Limit::reduction : Limit::states;
+    return g.reduced || g.symmetric ? Limit::reduction : Limit::states;
+  }
+  // The graph is the full one, or a quotient by symmetry only.
+  bool full_or_symmetric() const { return g.complete && !g.reduced; }
+  // The graph is the full one.
+  bool full() const { return g.complete && !g.reduced && !g.symmetric; }
+  std::string graph_method() const {
+    if (g.reduced && g.symmetric) return "reachability graph (stubborn-set and symmetry reduced)";
+    if (g.reduced) return "reachability graph (stubborn-set reduced)";
+    if (g.symmetric) return "reachability graph (symmetry reduced)";
+    return kGraph;
   }
 };
 
@@ -89,20 +99,26 @@ std::vector<std::pair<std::string, Tokens>> nonzero(const Net& net, const Markin
 }
 
 // Sets a violation's witness: the firing sequence to state s of the graph. In a reduced graph
-// the path is not necessarily shortest, so the marking is looked for again without reduction.
+// the path is not necessarily shortest, and in a symmetry-reduced one it joins orbit
+// representatives rather than markings, so the marking (a real, reachable one) is looked for
+// again without reduction.
 void witness(Context& x, Answer& a, std::uint32_t s) {
   const Marking m = x.g.marking(s);
+  a.reached = nonzero(x.net, m);
   std::vector<std::uint32_t> path = x.g.path_to(s);
-  if (x.g.reduced) {
+  if (x.g.reduced || x.g.symmetric) {
     StateGraph full = detail::explore(x.c, x.budget, false, &m);
     if (full.target) {
       path = full.path_to(*full.target);
+    } else if (x.g.symmetric) {
+      a.detail += " (no firing sequence: the search for one stopped at " +
+                  std::string(to_string(full.limit)) + ")";
+      return;
     } else {
       a.detail += " (the sequence is from the reduced graph and may not be the shortest)";
     }
   }
   a.counterexample = names_of(x.c, path);
-  a.reached = nonzero(x.net, m);
   a.has_counterexample = true;
 }
 
@@ -124,14 +140,14 @@ void decide_bounds(Context& x) {
     if (!a.fail) continue;
     for (const Arc& o : a.out) fail_fed[o.place] = 1;
   }
-  const bool graph_exact = x.g.complete && !x.g.reduced;
+  const bool graph_exact = x.full_or_symmetric();
   for (PlaceId p = 0; p < np; ++p) {
     PlaceBound& b = x.rep.bounds[p];
     b.seen = x.g.max_tokens.empty() ? 0 : x.g.max_tokens[p];
     if (graph_exact) {
       b.bound = b.seen;
       b.exact = true;
-      b.method = kGraph;
+      b.method = x.graph_method();
       continue;
     }
     if (x.km && x.km->omega[p]) {
@@ -183,7 +199,7 @@ void decide_bounds(Context& x) {
     Tokens most = 0;
     for (const auto& b : x.rep.bounds) most = std::max(most, *b.bound);
     if (graph_exact) {
-      a.method = kGraph;
+      a.method = x.graph_method();
     } else if (x.km && x.km->complete) {
       a.method = kTree;
     } else {
@@ -225,7 +241,7 @@ void decide_resources(Context& x, const std::vector<std::uint32_t>& first_over) 
   }
   if (best != UINT32_MAX) {
     a.verdict = Verdict::violated;
-    a.method = x.g.reduced ? kReducedGraph : kGraph;
+    a.method = x.graph_method();
     a.detail = "resource \"" + net.place(worst).name + "\" holds more than one token";
     witness(x, a, best);
     return;
@@ -308,7 +324,18 @@ void decide_liveness(Context& x) {
   for (std::uint64_t e = 0; e < g.edge_begin[g.expanded]; ++e) {
     fired[x.c.actions[g.edge_action[e]].transition] = 1;
   }
-  const bool exact = g.complete && !g.reduced;
+  if (x.sym != nullptr && g.symmetric) {
+    // An action that fires in a representative fires, permuted, in every marking of its orbit.
+    std::vector<char> orbit_fired(net.place_count() + x.c.actions.size(), 0);
+    for (std::uint64_t e = 0; e < g.edge_begin[g.expanded]; ++e) {
+      orbit_fired[x.sym->action_orbit[g.edge_action[e]]] = 1;
+    }
+    for (std::size_t a = 0; a < x.c.actions.size(); ++a) {
+      if (orbit_fired[x.sym->action_orbit[a]]) fired[x.c.actions[a].transition] = 1;
+    }
+  }
+  const bool exact = x.full();
+  const bool dead_exact = x.full_or_symmetric();
   std::vector<std::uint32_t> not_live_at(nt, UINT32_MAX);  // a state from which t never fires
 
   if (exact) {
@@ -377,7 +404,7 @@ void decide_liveness(Context& x) {
     TransitionStatus& ts = x.rep.transitions[t];
     if (fired[t]) {
       ts.dead = Verdict::violated;
-    } else if (exact) {
+    } else if (dead_exact) {
       ts.dead = Verdict::holds;
     } else if (km_dead_ok) {
       bool ever = false;
@@ -401,12 +428,12 @@ void decide_liveness(Context& x) {
     Answer& a = x.rep.no_dead_transitions;
     if (!x.rep.dead_transitions.empty()) {
       a.verdict = Verdict::violated;
-      a.method = exact ? kGraph : kTree;
+      a.method = dead_exact ? x.graph_method() : kTree;
       a.detail = "never fire: " + seq_text(x.rep.dead_transitions);
     } else if (std::all_of(x.rep.transitions.begin(), x.rep.transitions.end(),
                            [](const TransitionStatus& s) { return s.dead == Verdict::violated; })) {
       a.verdict = Verdict::holds;
-      a.method = g.reduced ? kReducedGraph : kGraph;
+      a.method = x.graph_method();
       a.detail = "every transition fires in some reachable marking";
     } else if (commoner_applies && st.commoner == Verdict::holds) {
       a.verdict = Verdict::holds;
@@ -451,8 +478,9 @@ void decide_liveness(Context& x) {
     }
     a.verdict = Verdict::unknown;
     a.limit = x.graph_limit();
-    a.detail = g.reduced ? "liveness is not preserved by the reduction; analyse without it"
-                         : "liveness needs the complete reachability graph";
+    a.detail = g.reduced || g.symmetric
+                   ? "liveness is not preserved by the reduction; analyse without it"
+                   : "liveness needs the complete reachability graph";
   }
 }
 
@@ -464,11 +492,11 @@ void decide_final(Context& x, const std::vector<char>& is_final) {
     a.detail = "no final marking declared";
     return;
   }
-  if (!g.complete || g.reduced) {
+  if (!x.full()) {
     a.verdict = Verdict::unknown;
     a.limit = x.graph_limit();
-    a.detail = g.reduced ? "not preserved by the reduction; analyse without it"
-                         : "needs the complete reachability graph";
+    a.detail = g.complete ? "not preserved by the reduction; analyse without it"
+                          : "needs the complete reachability graph";
     return;
   }
   a.method = kGraph;
@@ -549,17 +577,30 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
   }
 
   const double t0 = budget.elapsed();
-  StateGraph g = detail::explore(c, budget, opt.reduction);
+  detail::Symmetries sym;
+  if (opt.symmetry) sym = detail::find_symmetries(c, opt.final_markings);
+  StateGraph g = detail::explore(c, budget, opt.reduction, nullptr, opt.symmetry ? &sym : nullptr);
+  if (g.symmetric) {
+    // Representatives stand for their whole orbit: a place is as full as any place it can be
+    // permuted onto.
+    std::vector<Tokens> orbit_max(net.place_count() + c.actions.size(), 0);
+    for (PlaceId p = 0; p < net.place_count(); ++p) {
+      orbit_max[sym.place_orbit[p]] = std::max(orbit_max[sym.place_orbit[p]], g.max_tokens[p]);
+    }
+    for (PlaceId p = 0; p < net.place_count(); ++p) g.max_tokens[p] = orbit_max[sym.place_orbit[p]];
+  }
   rep.state_space.built = true;
   rep.state_space.states = g.size();
   rep.state_space.edges = g.edges();
   rep.state_space.complete = g.complete;
   rep.state_space.reduced = g.reduced;
+  rep.state_space.symmetric = g.symmetric;
+  rep.state_space.symmetries = sym.generators.size();
   rep.state_space.limit = g.limit;
   rep.state_space.seconds = budget.elapsed() - t0;
   rep.state_space.memory_bytes = g.peak_bytes;
 
-  Context x{net, c, opt, budget, rep, g, std::nullopt, std::move(inv_bound)};
+  Context x{net, c, opt, budget, rep, g, &sym, std::nullopt, std::move(inv_bound)};
   if (opt.coverability && (!g.complete || g.reduced) && !budget.cancelled()) {
     const double t1 = budget.elapsed();
     x.km = detail::coverability(c, budget);
@@ -598,12 +639,12 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
     const StructureReport& st = rep.structure;
     if (first_deadlock) {
       a.verdict = Verdict::violated;
-      a.method = g.reduced ? kReducedGraph : kGraph;
+      a.method = x.graph_method();
       a.detail = "no transition is enabled and the marking is not a final one";
       witness(x, a, *first_deadlock);
     } else if (g.complete) {
       a.verdict = Verdict::holds;
-      a.method = g.reduced ? kReducedGraph : kGraph;
+      a.method = x.graph_method();
       a.detail = opt.final_markings.empty() ? "every reachable marking enables a transition"
                                             : "every reachable dead marking is a final one";
     } else if (st.ordinary && st.commoner == Verdict::holds && net.transition_count() > 0) {

@@ -114,6 +114,7 @@ struct StateGraph {
   std::size_t expanded = 0;  // states whose successors are all recorded
   bool complete = false;
   bool reduced = false;
+  bool symmetric = false;  // states are orbit representatives; parent_action is not a path
   Limit limit = Limit::none;
   std::size_t peak_bytes = 0;
   std::optional<std::uint32_t> target;  // the state searched for, when one was given
@@ -126,11 +127,33 @@ struct StateGraph {
   std::size_t memory() const;
 };
 
+// Place permutations that map the net onto itself (see symmetry.cpp).
+struct Symmetries {
+  struct Generator {
+    std::vector<PlaceId> image;     // p -> g(p)
+    std::vector<PlaceId> preimage;  // g(p) -> p
+    std::vector<PlaceId> moved;     // places with g(p) != p, ascending
+  };
+  std::vector<Generator> generators;
+  std::vector<std::uint32_t> place_orbit;   // a representative vertex per place
+  std::vector<std::uint32_t> action_orbit;  // a representative vertex per action
+
+  bool any() const { return !generators.empty(); }
+  std::size_t image_size() const { return place_orbit.size(); }
+  // Replaces m by a representative of its orbit.
+  void canonicalize(Tokens* m) const;
+
+ private:
+  mutable std::vector<Tokens> scratch_;
+};
+
+Symmetries find_symmetries(const CompiledNet& net, const std::vector<PartialMarking>& finals);
+
 // Breadth-first exploration from the initial marking. With `reduced`, only a stubborn set of
 // the enabled actions is followed in each state. With `stop_at`, the search ends as soon as
 // that marking is found (graph.target then holds its state).
 StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced,
-                   const Marking* stop_at = nullptr);
+                   const Marking* stop_at = nullptr, const Symmetries* symmetry = nullptr);
 
 struct CoverabilityResult {
   std::size_t nodes = 0;

@@ -83,6 +83,8 @@ nlohmann::json AnalysisReport::to_json() const {
                       {"edges", state_space.edges},
                       {"complete", state_space.complete},
                       {"reduced", state_space.reduced},
+                      {"symmetric", state_space.symmetric},
+                      {"symmetries", state_space.symmetries},
                       {"seconds", state_space.seconds},
                       {"memory_bytes", state_space.memory_bytes}};
   if (state_space.limit != Limit::none) {
@@ -148,7 +150,10 @@ std::string AnalysisReport::to_text() const {
   s += "State space: " + std::to_string(state_space.states) + " states, " +
        std::to_string(state_space.edges) + " edges, " +
        (state_space.complete ? "complete" : "incomplete") +
-       (state_space.reduced ? ", stubborn-set reduced" : "");
+       (state_space.reduced ? ", stubborn-set reduced" : "") +
+       (state_space.symmetric
+            ? ", symmetry reduced (" + std::to_string(state_space.symmetries) + " generators)"
+            : "");
   if (state_space.limit != Limit::none) {
     s += " (cut short by " + std::string(to_string(state_space.limit)) + ")";
   }

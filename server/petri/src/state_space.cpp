@@ -314,10 +314,13 @@ std::size_t StateGraph::memory() const {
          edge_action.capacity() * 4;
 }
 
-StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const Marking* stop_at) {
+StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const Marking* stop_at,
+                   const Symmetries* symmetry) {
   StateGraph g;
   g.places = net.places;
   g.reduced = reduced;
+  if (symmetry != nullptr && !symmetry->any()) symmetry = nullptr;
+  g.symmetric = symmetry != nullptr;
   const std::size_t np = net.places;
   StateTable table(g);
   StubbornSets stubborn(net);
@@ -352,7 +355,11 @@ StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const M
   };
 
   g.max_tokens.assign(np, 0);
-  add(net.net->initial_marking(), 0, 0);
+  {
+    Marking m0 = net.net->initial_marking();
+    if (symmetry != nullptr) symmetry->canonicalize(m0.data());
+    add(m0, 0, 0);
+  }
   std::size_t mem_peak = 0;
   for (std::uint32_t s = 0; s < g.size(); ++s) {
     if (g.target) break;
@@ -379,6 +386,7 @@ StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const M
         g.limit = Limit::memory;  // a token count beyond 32 bits: the net is running away
         break;
       }
+      if (symmetry != nullptr) symmetry->canonicalize(next.data());
       const std::uint32_t t = add(next, s, a);
       g.edge_to.push_back(t);
       g.edge_action.push_back(a);

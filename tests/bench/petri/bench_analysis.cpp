@@ -1,5 +1,6 @@
 // States explored per second and peak memory of the analysis on a cell with 10 identical
-// workpieces sharing two robots and a stage, with and without the stubborn-set reduction.
+// workpieces sharing two robots and a stage: the full graph, the stubborn-set reduction, the
+// symmetry reduction, and both.
 // Each variant runs in its own process so that its peak resident size is its own.
 #include <sys/wait.h>
 #include <unistd.h>
@@ -11,6 +12,7 @@
 #include <ctime>
 #include <fstream>
 #include <string>
+#include <utility>
 
 using namespace cellvisor::petri;
 
@@ -65,10 +67,11 @@ long peak_rss_kib() {
   return -1;
 }
 
-void run(int pieces, bool reduction) {
+void run(int pieces, bool reduction, bool symmetry) {
   const Net net = workcell(pieces);
   AnalysisOptions opt;
   opt.reduction = reduction;
+  opt.symmetry = symmetry;
   opt.coverability = false;
   opt.max_states = 20'000'000;
   opt.max_seconds = 120;
@@ -83,11 +86,12 @@ void run(int pieces, bool reduction) {
   const double cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
   const double sps = r.state_space.seconds > 0 ? r.state_space.states / r.state_space.seconds : 0;
   std::printf(
-      "%-10s pieces=%d places=%zu transitions=%zu states=%zu edges=%zu complete=%s "
+      "%-18s pieces=%d places=%zu transitions=%zu states=%zu edges=%zu complete=%s "
       "graph_s=%.3f states_per_s=%.0f states_per_cpu_s=%.0f graph_MiB=%.1f peak_rss_MiB=%.1f "
       "total_s=%.3f cpu_s=%.3f "
       "deadlock_free=%s resources_safe=%s\n",
-      reduction ? "reduced" : "full", pieces, net.place_count(), net.transition_count(),
+      reduction ? (symmetry ? "stubborn+symmetry" : "stubborn") : (symmetry ? "symmetry" : "full"),
+      pieces, net.place_count(), net.transition_count(),
       r.state_space.states, r.state_space.edges, r.state_space.complete ? "yes" : "no",
       r.state_space.seconds, sps, cpu > 0 ? r.state_space.states / cpu : 0.0, r.state_space.memory_bytes / 1048576.0,
       peak_rss_kib() / 1024.0, r.seconds, cpu, std::string(to_string(r.deadlock_free.verdict)).c_str(),
@@ -99,16 +103,17 @@ void run(int pieces, bool reduction) {
 
 int main(int argc, char** argv) {
   const int pieces = argc > 1 ? std::atoi(argv[1]) : 10;
-  for (const bool reduction : {true, false}) {
+  const std::pair<bool, bool> variants[] = {{false, false}, {true, false}, {false, true}, {true, true}};
+  for (const auto& [reduction, symmetry] : variants) {
     const pid_t pid = fork();
     if (pid == 0) {
-      run(pieces, reduction);
+      run(pieces, reduction, symmetry);
       _exit(0);
     }
     int status = 0;
     waitpid(pid, &status, 0);
     if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
-      std::fprintf(stderr, "variant %s failed\n", reduction ? "reduced" : "full");
+      std::fprintf(stderr, "variant reduction=%d symmetry=%d failed\n", reduction, symmetry);
       return 1;
     }
   }

@@ -670,3 +670,192 @@ TEST(Analysis, ANetWithoutTransitionsIsDeadEvenWhenTheGraphIsCutShort) {
   EXPECT_EQ(r.structure.commoner, Verdict::holds);  // {p} is a siphon and a marked trap
   EXPECT_NE(r.deadlock_free.verdict, Verdict::holds);
 }
+
+namespace {
+
+// `pieces` identical workpieces, each picked by robot A, placed on the stage, machined (a
+// task), unloaded by robot B and put down as done.
+Net identical_workpieces(int pieces) {
+  Net net;
+  const PlaceId ra = place(net, "robotA.idle", 1, true);
+  const PlaceId rb = place(net, "robotB.idle", 1, true);
+  const PlaceId st = place(net, "stage.free", 1, true);
+  for (int i = 0; i < pieces; ++i) {
+    const std::string w = "w" + s(i) + ".";
+    const PlaceId raw = place(net, w + "raw", 1);
+    const PlaceId held_a = place(net, w + "heldA");
+    const PlaceId on_stage = place(net, w + "on_stage");
+    const PlaceId machined = place(net, w + "machined");
+    const PlaceId held_b = place(net, w + "heldB");
+    const PlaceId done = place(net, w + "done");
+    trans(net, w + "A_pick", {{raw, 1}, {ra, 1}}, {{held_a, 1}});
+    trans(net, w + "A_place", {{held_a, 1}, {st, 1}}, {{on_stage, 1}, {ra, 1}});
+    Transition m;
+    m.name = w + "machine";
+    m.task = true;
+    m.in = {{on_stage, 1}};
+    m.out = {{machined, 1}};
+    net.add_transition(m);
+    trans(net, w + "B_pick", {{machined, 1}, {rb, 1}}, {{held_b, 1}, {st, 1}});
+    trans(net, w + "B_place", {{held_b, 1}}, {{done, 1}, {rb, 1}});
+  }
+  return net;
+}
+
+}  // namespace
+
+TEST(AnalysisSymmetry, IdenticalWorkpiecesAreStoredOncePerOrbit) {
+  const int n = 5;
+  const Net net = identical_workpieces(n);
+  AnalysisOptions full;
+  PartialMarking all_done;
+  for (int i = 0; i < n; ++i) all_done.tokens.emplace_back(*net.find_place("w" + s(i) + ".done"), 1);
+  full.final_markings.push_back(all_done);
+  AnalysisOptions sym = full;
+  sym.symmetry = true;
+  const AnalysisReport a = analyze(net, full);
+  const AnalysisReport b = analyze(net, sym);
+  EXPECT_TRUE(b.state_space.symmetric);
+  EXPECT_GT(b.state_space.symmetries, 0u);
+  EXPECT_TRUE(b.state_space.complete);
+  // One state per orbit: how many pieces are held by A, on the stage (two states), held by B,
+  // and how the rest split into raw and done.
+  std::size_t orbits = 0;
+  for (int ha = 0; ha <= 1; ++ha) {
+    for (int stage = 0; stage <= 2; ++stage) {
+      for (int hb = 0; hb <= 1; ++hb) orbits += n + 1 - ha - (stage > 0 ? 1 : 0) - hb;
+    }
+  }
+  EXPECT_EQ(b.state_space.states, orbits);
+  EXPECT_LT(b.state_space.states * 10, a.state_space.states);
+  EXPECT_EQ(b.deadlock_free.verdict, a.deadlock_free.verdict);
+  EXPECT_EQ(b.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(b.deadlock_free.method, "reachability graph (symmetry reduced)");
+  EXPECT_EQ(b.resources_safe.verdict, Verdict::holds);
+  EXPECT_EQ(b.no_dead_transitions.verdict, Verdict::holds);
+  for (PlaceId p = 0; p < net.place_count(); ++p) {
+    EXPECT_EQ(b.bounds[p].bound, a.bounds[p].bound) << net.place(p).name;
+    EXPECT_TRUE(b.bounds[p].exact);
+  }
+  EXPECT_EQ(b.final_reachable.verdict, Verdict::unknown);
+  EXPECT_EQ(b.final_reachable.limit, Limit::reduction);
+  EXPECT_EQ(b.live.limit, Limit::reduction);
+
+  // A final marking that singles out one workpiece keeps it apart: fewer merges, same answers.
+  AnalysisOptions one = sym;
+  one.final_markings = {PartialMarking::by_name(net, {{"w0.done", 1}, {"w1.raw", 1}})};
+  AnalysisOptions one_full = full;
+  one_full.final_markings = one.final_markings;
+  const AnalysisReport c = analyze(net, one);
+  const AnalysisReport d = analyze(net, one_full);
+  EXPECT_GT(c.state_space.states, b.state_space.states);
+  EXPECT_EQ(c.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(c.deadlock_free.verdict, d.deadlock_free.verdict);
+  EXPECT_EQ(c.deadlock_free.counterexample.size(), d.deadlock_free.counterexample.size());
+}
+
+TEST(AnalysisSymmetry, PhilosophersKeepTheirDeadlockAndItsShortestSequence) {
+  const Net net = philosophers(6, false);
+  AnalysisOptions o;
+  o.symmetry = true;
+  const AnalysisReport r = analyze(net, o);
+  const AnalysisReport f = analyze(net);
+  EXPECT_TRUE(r.state_space.symmetric);
+  EXPECT_LT(r.state_space.states, f.state_space.states);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(r.deadlock_free.counterexample.size(), 6u);
+  EXPECT_EQ(r.deadlock_free.reached, f.deadlock_free.reached);
+  for (PlaceId p = 0; p < net.place_count(); ++p) EXPECT_EQ(r.bounds[p].bound, f.bounds[p].bound);
+}
+
+TEST(AnalysisSymmetryProperty, RandomSymmetricNetsGiveTheFullGraphsAnswers) {
+  std::mt19937 rng(31);
+  int reduced = 0;
+  int found = 0;
+  int small = 0;
+  for (int round = 0; round < 150; ++round) {
+    // k copies of one random component, all wired alike to a few shared places.
+    Net net;
+    const std::uint32_t shared = 1 + rng() % 2;
+    const std::uint32_t local = 1 + rng() % 3;
+    const std::uint32_t trans_per = 2 + rng() % 3;
+    const std::uint32_t copies = 2 + rng() % 2;
+    for (std::uint32_t i = 0; i < shared; ++i) {
+      Place p;
+      p.name = "shared" + s(static_cast<int>(i));
+      p.initial = rng() % 3;
+      p.capacity = 3;
+      p.resource = rng() % 2 == 0;
+      net.add_place(p);
+    }
+    std::vector<Tokens> init(local);
+    std::vector<Tokens> cap(local);
+    for (auto& x : cap) x = 1 + rng() % 2;
+    for (std::uint32_t i = 0; i < local; ++i) init[i] = rng() % (cap[i] + 1);
+    struct Proto {
+      std::vector<std::pair<std::uint32_t, Tokens>> in, out, inh;  // index < shared: shared place
+    };
+    std::vector<Proto> protos(trans_per);
+    auto pick = [&](std::vector<std::pair<std::uint32_t, Tokens>>& v, std::uint32_t k) {
+      for (std::uint32_t j = rng() % (k + 1); j > 0; --j) {
+        const std::uint32_t idx = rng() % (shared + local);
+        if (std::none_of(v.begin(), v.end(), [&](const auto& e) { return e.first == idx; })) {
+          v.emplace_back(idx, 1 + rng() % 2);
+        }
+      }
+    };
+    for (auto& pr : protos) {
+      pick(pr.in, 2);
+      pick(pr.out, 2);
+      if (rng() % 4 == 0) pick(pr.inh, 1);
+    }
+    for (std::uint32_t c = 0; c < copies; ++c) {
+      const PlaceId base = static_cast<PlaceId>(net.place_count());
+      for (std::uint32_t i = 0; i < local; ++i) {
+        Place p;
+        p.name = "c" + s(static_cast<int>(c)) + ".l" + s(static_cast<int>(i));
+        p.initial = std::min(init[i], cap[i]);
+        p.capacity = cap[i];
+        net.add_place(p);
+      }
+      auto place_of = [&](std::uint32_t idx) { return idx < shared ? idx : base + (idx - shared); };
+      for (std::uint32_t t = 0; t < trans_per; ++t) {
+        Transition tr;
+        tr.name = "c" + s(static_cast<int>(c)) + ".t" + s(static_cast<int>(t));
+        for (const auto& [idx, w] : protos[t].in) tr.in.push_back({place_of(idx), w});
+        for (const auto& [idx, w] : protos[t].out) tr.out.push_back({place_of(idx), w});
+        for (const auto& [idx, w] : protos[t].inh) tr.inhibit.push_back({place_of(idx), w});
+        net.add_transition(tr);
+      }
+    }
+    AnalysisOptions full;
+    full.coverability = false;
+    full.max_states = 20000;
+    AnalysisOptions sym = full;
+    sym.symmetry = true;
+    const AnalysisReport a = analyze(net, full);
+    const AnalysisReport b = analyze(net, sym);
+    ASSERT_TRUE(a.state_space.complete);
+    ASSERT_TRUE(b.state_space.complete);
+    ASSERT_LE(b.state_space.states, a.state_space.states);
+    reduced += b.state_space.states < a.state_space.states;
+    found += b.state_space.symmetries > 0;
+    small += a.state_space.states <= 2;
+    ASSERT_EQ(a.deadlock_free.verdict, b.deadlock_free.verdict) << "round " << round;
+    if (a.deadlock_free.verdict == Verdict::violated) {
+      ASSERT_EQ(a.deadlock_free.counterexample.size(), b.deadlock_free.counterexample.size());
+    }
+    ASSERT_EQ(a.resources_safe.verdict, b.resources_safe.verdict) << "round " << round;
+    ASSERT_EQ(a.dead_transitions, b.dead_transitions) << "round " << round;
+    for (PlaceId p = 0; p < net.place_count(); ++p) {
+      ASSERT_EQ(a.bounds[p].bound, b.bounds[p].bound) << "round " << round << " place " << p;
+    }
+    // Combined with the stubborn sets the deadlock answer still stands.
+    AnalysisOptions both = sym;
+    both.reduction = true;
+    ASSERT_EQ(analyze(net, both).deadlock_free.verdict, a.deadlock_free.verdict) << "round " << round;
+  }
+  // Nets with one or two markings have nothing to merge; most others do.
+  EXPECT_GT(reduced, (150 - small) * 2 / 3) << found << " with symmetries, " << small << " tiny";
+  EXPECT_GT(found, 140);
+}

@@ -61,6 +61,13 @@ struct AnalysisOptions {
   // freedom is still proved, but bounds, liveness and final-marking reachability then come
   // from the coverability tree and the structure only.
   bool reduction = false;
+  // Symmetry reduction: markings that differ only by a permutation of identical parts of the
+  // net (identical workpieces, say) are stored once. It keeps deadlocks, bounds, resource
+  // safety and dead transitions; liveness and final-marking reachability are then left open.
+  // The permutations are found automatically (nets up to 1000 places and transitions), must
+  // keep initial tokens, capacities, resource flags and the final markings, and may be none.
+  // Combines with `reduction`.
+  bool symmetry = false;
   // Build the coverability tree when the graph does not settle boundedness (graph cut short,
   // or reduced). Turn off to save time when the state space is known to be small.
   bool coverability = true;
@@ -92,6 +99,8 @@ struct StateSpaceStats {
   std::size_t edges = 0;
   bool complete = false;  // every reachable state (of the reduced graph, if reduced) explored
   bool reduced = false;
+  bool symmetric = false;      // states are representatives of their symmetry orbits
+  std::size_t symmetries = 0;  // generators of the symmetry group used
   Limit limit = Limit::none;
   double seconds = 0;
   std::size_t memory_bytes = 0;  // peak bytes held by the stored graph
