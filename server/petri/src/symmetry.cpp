@@ -55,11 +55,17 @@ bool refine_round(const Graph& g, std::vector<Colouring*>& cs) {
     const Colouring& c = *cs[k];
     next[k].resize(g.size);
     for (std::size_t v = 0; v < g.size; ++v) {
+      std::vector<std::pair<std::uint64_t, std::uint32_t>> around;
+      around.reserve(g.adj[v].size());
+      for (const auto& [w, label] : g.adj[v]) around.emplace_back(label, c[w]);
+      std::sort(around.begin(), around.end());
       std::vector<std::uint64_t> sig;
-      sig.reserve(1 + g.adj[v].size());
-      for (const auto& [w, label] : g.adj[v]) sig.push_back((label << 20) ^ c[w]);
-      std::sort(sig.begin(), sig.end());
-      sig.insert(sig.begin(), c[v]);
+      sig.reserve(1 + 2 * around.size());
+      sig.push_back(c[v]);
+      for (const auto& [label, colour] : around) {
+        sig.push_back(label);
+        sig.push_back(colour);
+      }
       const auto it = names.emplace(std::move(sig), static_cast<std::uint32_t>(names.size())).first;
       next[k][v] = it->second;
     }
@@ -98,7 +104,10 @@ bool is_automorphism(const CompiledNet& net, const std::vector<std::uint32_t>& m
     std::sort(v.begin(), v.end());
     return v;
   };
+  std::vector<char> hit(map.size(), 0);
   for (std::size_t v = 0; v < map.size(); ++v) {
+    if (map[v] >= map.size() || hit[map[v]]) return false;  // not a permutation
+    hit[map[v]] = 1;
     if ((v < net.places) != (map[v] < net.places)) return false;
   }
   return arcs(false) == arcs(true);

@@ -859,3 +859,21 @@ TEST(AnalysisSymmetryProperty, RandomSymmetricNetsGiveTheFullGraphsAnswers) {
   EXPECT_GT(reduced, (150 - small) * 2 / 3) << found << " with symmetries, " << small << " tiny";
   EXPECT_GT(found, 140);
 }
+
+TEST(AnalysisSymmetry, IsolatedAndAsymmetricPlacesAreHandled) {
+  Net net;
+  place(net, "spare1", 1);
+  place(net, "spare2", 1);
+  place(net, "spare3", 2);
+  const PlaceId a = place(net, "a", 1);
+  const PlaceId b = place(net, "b");
+  trans(net, "ab", {{a, 1}}, {{b, 1}});
+  trans(net, "ba", {{b, 1}}, {{a, 1}});
+  AnalysisOptions o;
+  o.symmetry = true;
+  const AnalysisReport r = analyze(net, o);
+  const AnalysisReport f = analyze(net);
+  EXPECT_EQ(r.state_space.states, f.state_space.states);  // nothing reachable to merge
+  for (PlaceId p = 0; p < net.place_count(); ++p) EXPECT_EQ(r.bounds[p].bound, f.bounds[p].bound);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+}
