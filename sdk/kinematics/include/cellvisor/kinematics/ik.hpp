@@ -43,6 +43,7 @@ double orientation_error(const Pose& a, const Pose& b);
 
 class ClosedFormIk;
 
+// Keeps a reference to the model: the model must outlive the solver.
 class IkSolver {
  public:
   explicit IkSolver(const RobotModel& model, IkOptions options = {});
@@ -73,7 +74,7 @@ class IkSolver {
 // spherical wrist) and whose first two axes meet; built only when the model has that shape.
 class ClosedFormIk {
  public:
-  // nullopt when the structure does not allow closed-form solutions; `why` says what is missing.
+  // nullptr when the structure does not allow closed-form solutions; `why` says what is missing.
   static std::unique_ptr<ClosedFormIk> detect(const RobotModel& model, std::string* why = nullptr);
   // All solutions within the joint limits (revolute angles shifted by 2 pi into the limits when
   // possible), each checked by forward kinematics to `tolerance`.
