@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Runs the bundled light-machining cell on simulated devices to Complete and shows each step
-# as it happens, then a summary. Virtual time by default (seconds of wall time);
+# Runs the bundled light-machining cell on simulated devices as a service and drives it over
+# its control API with cellctl: start, watch every step until Complete, then stop the service
+# and show its summary. Virtual time by default (seconds of wall time):
 #   scripts/demo.sh --real-time        the same run live, at the devices' real speed
 #   scripts/demo.sh --workpieces N     another batch size (default 4)
 set -euo pipefail
@@ -16,7 +17,55 @@ while [ $# -gt 0 ]; do
 done
 scripts/setup.sh >&2
 build=${CELLVISOR_BUILD_DIR:-build}
-echo "cellvisor demo: the light-machining cell, $workpieces workpieces, ${time_mode:+virtual}${time_mode:-real} time"
+cellctl=$build/bin/cellctl
+
+run=$(mktemp -d)
+service=
+watcher=
+cleanup() {
+  [ -n "$watcher" ] && kill "$watcher" 2>/dev/null || true
+  [ -n "$service" ] && kill "$service" 2>/dev/null || true
+  rm -rf "$run"
+}
+trap cleanup EXIT
+
+# A one-time operator token; the service keeps only its hash.
+token=$(head -c 18 /dev/urandom | base64)
+"$cellctl" hash-token --role operator <<<"$token" >"$run/tokens"
+
+# The service, on a free loopback port that it announces on stderr.
+"$build/bin/cellvisord" cells/light-machining.json $time_mode --param "workpieces=$workpieces" \
+  --listen 127.0.0.1:0 --tokens "$run/tokens" --progress --log-level warn >"$run/service.out" 2>"$run/service.err" &
+service=$!
+port=
+for _ in $(seq 1000); do
+  port=$(sed -n 's/^cellvisord: api listening on 127\.0\.0\.1:\([0-9]*\).*/\1/p' "$run/service.err" | head -1)
+  [ -n "$port" ] && break
+  kill -0 "$service" 2>/dev/null || { cat "$run/service.err" >&2; exit 1; }
+  sleep 0.01
+done
+[ -n "$port" ] || { echo "demo.sh: cellvisord did not start" >&2; cat "$run/service.err" >&2; exit 1; }
+export CELLVISOR_HOST=127.0.0.1:$port CELLVISOR_TOKEN=$token
+
+clock=real
+[ -n "$time_mode" ] && clock=virtual
+echo "cellvisor demo: the light-machining cell, $workpieces workpieces, $clock time"
 echo "      time  event    transition        device.instruction  workpiece"
-exec "$build/bin/cellvisord" cells/light-machining.json $time_mode --param "workpieces=$workpieces" \
-  --autostart --exit-when-complete --progress --log-level warn
+# Subscribe first, then start: in virtual time the whole run takes milliseconds.
+"$cellctl" watch --kinds state,step,device.fault,estop --until Complete 2>"$run/watch.err" &
+watcher=$!
+for _ in $(seq 1000); do grep -q "watching" "$run/watch.err" && break; sleep 0.01; done
+"$cellctl" start >/dev/null
+status=0
+wait "$watcher" || status=$?
+watcher=
+
+# Stop the service cleanly: SIGTERM, and it prints its summary as it exits.
+kill -TERM "$service"
+wait "$service" || status=$?
+service=
+sed -n '/^Summary/,$p' "$run/service.out" | { echo; cat; }
+if [ "$status" -ne 0 ]; then
+  cat "$run/watch.err" "$run/service.err" >&2
+  exit "$status"
+fi

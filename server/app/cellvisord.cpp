@@ -2,6 +2,7 @@
 #include <boost/asio/signal_set.hpp>
 #include <CLI/CLI.hpp>
 #include <cellvisor/clocks.hpp>
+#include <cellvisor/server/api/server.hpp>
 #include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cellvisor/server/supervisor.hpp>
@@ -50,6 +51,26 @@ int main(int argc, char** argv) {
   app.add_option("--event-log", event_log, "Append every event as one JSON line to this file");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
+  api::ApiOptions api_options;
+  std::string tokens_file;
+  bool no_api = false;
+  long long idle_s = api_options.idle_timeout.count();
+  app.add_option("--listen", api_options.listen, "Serve the control API on HOST:PORT (repeatable; [::1]:PORT for IPv6, "
+                                                 "port 0 picks one)")
+      ->default_str("127.0.0.1:7450")
+      ->allow_extra_args(false);
+  app.add_flag("--no-api", no_api, "Do not serve the control API");
+  app.add_option("--tokens", tokens_file, "Tokens file: one 'ROLE SHA256HEX [LABEL]' per line (see docs/api.md)");
+  app.add_flag("--allow-anonymous-observer", api_options.allow_anonymous_observer,
+               "Let connections without a token read and subscribe");
+  app.add_option("--tls-cert", api_options.tls_cert, "PEM certificate chain: serve the API over TLS only");
+  app.add_option("--tls-key", api_options.tls_key, "PEM private key of --tls-cert");
+  app.add_option("--max-line-bytes", api_options.max_line_bytes, "Longest request line accepted")->capture_default_str();
+  app.add_option("--max-connections", api_options.max_connections, "Most API connections at once")->capture_default_str();
+  app.add_option("--idle-timeout", idle_s, "Seconds without a request before a connection is closed (0: never)")
+      ->capture_default_str();
+  app.add_option("--event-queue", api_options.event_queue_limit,
+                 "Event notifications queued per connection before it lags")->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -100,6 +121,16 @@ int main(int argc, char** argv) {
     clock = std::make_unique<RealClock>();
   }
 
+  if (!tokens_file.empty()) {
+    try {
+      api_options.tokens = api::TokenStore::load(tokens_file);
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisord: --tokens " << e.what() << "\n";
+      return kBadUsage;
+    }
+  }
+  api_options.idle_timeout = std::chrono::seconds(idle_s);
+
   Supervisor sup(io, *clock, plugins, std::move(*cell));
   if (auto diags = sup.prepare(); !diags.empty()) {
     print_diagnostics(diags);
@@ -112,6 +143,7 @@ int main(int argc, char** argv) {
     return kOk;
   }
 
+  std::optional<api::ApiServer> api_server;
   int exit_code = kOk;
   bool started = false;
   packml::State final_state = sup.state();
@@ -119,6 +151,7 @@ int main(int argc, char** argv) {
     exit_code = code;
     final_state = sup.state();
     sup.shut_down();
+    if (api_server) api_server->stop();
     io.stop();
   };
   std::ofstream event_out;
@@ -160,6 +193,18 @@ int main(int argc, char** argv) {
   spdlog::info("cell \"{}\" from {}: {} devices, {} places, {} transitions, {} time", sup.cell().name,
                sup.cell().file.string(), sup.cell().devices.size(), sup.cell().net.place_count(),
                sup.cell().net.transition_count(), virtual_time ? "virtual" : "real");
+  if (!no_api) {
+    try {
+      api_server.emplace(io, sup, plugins, std::move(api_options));
+      api_server->start();
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisord: " << e.what() << "\n";
+      return kStartup;
+    }
+    for (const auto& ep : api_server->endpoints())
+      std::cerr << "cellvisord: api listening on " << (ep.address().is_v6() ? "[" : "") << ep.address().to_string()
+                << (ep.address().is_v6() ? "]" : "") << ":" << ep.port() << (api_server->tls() ? " (tls)" : "") << std::endl;
+  }
   sup.bring_up();
   if (vclock) run_virtual(io, *vclock);
   else io.run();

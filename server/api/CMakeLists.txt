@@ -1,0 +1,14 @@
+find_package(OpenSSL REQUIRED)
+find_package(spdlog REQUIRED)
+add_library(cellvisor_api src/tokens.cpp src/endpoint.cpp src/dispatcher.cpp src/server.cpp src/client.cpp)
+add_library(cellvisor::api ALIAS cellvisor_api)
+target_include_directories(cellvisor_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(cellvisor_api PUBLIC cellvisor::supervisor cellvisor::cell cellvisor::plugin_host
+  OpenSSL::SSL OpenSSL::Crypto Threads::Threads PRIVATE spdlog::spdlog)
+target_compile_definitions(cellvisor_api PRIVATE CELLVISOR_VERSION="${PROJECT_VERSION}")
+cellvisor_warnings(cellvisor_api)
+
+# cellvisord serves the API: it links this library. server/app is added after this folder, so
+# the link is made once the whole server/ folder is read.
+cmake_language(DEFER DIRECTORY ${PROJECT_SOURCE_DIR}/server CALL
+  target_link_libraries cellvisord PRIVATE cellvisor::api)

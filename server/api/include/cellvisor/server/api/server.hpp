@@ -1,0 +1,68 @@
+// The control API: JSON-RPC 2.0, one object (or batch array) per line, over TCP or TLS.
+// It runs on the supervisor's io_context thread like everything else; a slow or hostile client
+// can only fill its own bounded queue, never block the supervisor or another client.
+#pragma once
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <cellvisor/server/api/tokens.hpp>
+#include <cellvisor/server/plugin_registry.hpp>
+#include <cellvisor/server/supervisor.hpp>
+#include <chrono>
+#include <functional>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace cellvisor::server::api {
+
+struct ApiOptions {
+  std::vector<std::string> listen{"127.0.0.1:7450"};  // HOST:PORT each; port 0 picks a free one
+  std::size_t max_line_bytes = 1 << 20;  // a longer request line is refused and the connection closed
+  std::size_t max_connections = 1024;    // one more is told "server busy" and closed
+  // Wall-clock seconds without a request after which a connection is closed (0: never).
+  // Connections with an event subscription are exempt: watching is not idling.
+  std::chrono::seconds idle_timeout{900};
+  // Event notifications queued for one connection before it is told it lagged and misses
+  // events until its queue has drained to half.
+  std::size_t event_queue_limit = 4096;
+  // Reply bytes queued for one connection before the server stops reading its requests.
+  std::size_t max_pending_bytes = 4 << 20;
+  TokenStore tokens;
+  bool allow_anonymous_observer = false;
+  std::string tls_cert, tls_key;  // PEM files; both set: every listener speaks TLS only
+  // Adds members to cell.describe's result (the net analysis report goes in "analysis").
+  std::function<void(Json&)> describe_extension;
+};
+
+// Listening failed (address in use, bad address, TLS files unreadable); what() names it.
+class ApiError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+class ApiServer {
+ public:
+  ApiServer(boost::asio::io_context& io, Supervisor& supervisor, const PluginRegistry& plugins,
+            ApiOptions options);
+  ~ApiServer();
+  ApiServer(const ApiServer&) = delete;
+  ApiServer& operator=(const ApiServer&) = delete;
+
+  // Binds every listen address and starts accepting; throws ApiError naming the address.
+  void start();
+  // Closes the listeners and every connection.
+  void stop();
+
+  std::vector<boost::asio::ip::tcp::endpoint> endpoints() const;
+  std::size_t connection_count() const;
+  bool tls() const;
+
+  struct Impl;  // defined in server.cpp; public so the connection classes there can name it
+
+ private:
+  std::shared_ptr<Impl> impl_;
+};
+
+}  // namespace cellvisor::server::api

@@ -1,0 +1,454 @@
+#include "dispatcher.hpp"
+
+#include <cellvisor/server/api/errors.hpp>
+#include <spdlog/spdlog.h>
+
+namespace cellvisor::server::api {
+
+namespace {
+
+constexpr std::size_t kMaxDepth = 64;
+
+std::string dump(const Json& j) { return j.dump(-1, ' ', false, Json::error_handler_t::replace); }
+
+Json strict_object(Json properties = Json::object(), Json required = Json::array()) {
+  Json s = {{"type", "object"}, {"additionalProperties", false}, {"properties", std::move(properties)}};
+  if (!required.empty()) s["required"] = std::move(required);
+  return s;
+}
+
+const Json kStringArray = {{"type", "array"}, {"items", {{"type", "string"}}}};
+
+}  // namespace
+
+bool EventFilter::matches(const Event& e) const {
+  if (!kinds.empty()) {
+    bool hit = kinds.contains(e.kind);
+    for (auto it = kinds.begin(); !hit && it != kinds.end(); ++it)
+      hit = e.kind.size() > it->size() && e.kind.starts_with(*it) && e.kind[it->size()] == '.';
+    if (!hit) return false;
+  }
+  auto named = [&](const char* key, const auto& set) {
+    if (set.empty()) return true;
+    auto it = e.data.find(key);
+    return it != e.data.end() && it->is_string() && set.contains(it->template get_ref<const std::string&>());
+  };
+  return named("device", devices) && named("transition", transitions);
+}
+
+Json EventFilter::to_json() const {
+  return {{"kinds", kinds}, {"devices", devices}, {"transitions", transitions}};
+}
+
+std::string reply_text(const Json& id, const Result& r) {
+  std::string s = "{\"jsonrpc\":\"2.0\",\"id\":";
+  s += dump(id);
+  if (r.ok) {
+    s += ",\"result\":";
+    s += dump(r.value);
+  } else {
+    Json e = {{"code", r.code}, {"message", r.message}};
+    if (!r.data.is_null()) e["data"] = r.data;
+    s += ",\"error\":";
+    s += dump(e);
+  }
+  s += '}';
+  return s;
+}
+
+std::size_t nesting_depth(std::string_view text, std::size_t limit) {
+  std::size_t depth = 0, deepest = 0;
+  bool in_string = false, escaped = false;
+  for (char c : text) {
+    if (in_string) {
+      if (escaped) escaped = false;
+      else if (c == '\\') escaped = true;
+      else if (c == '"') in_string = false;
+      continue;
+    }
+    if (c == '"') in_string = true;
+    else if (c == '[' || c == '{') {
+      if (++depth > deepest && (deepest = depth) > limit) return deepest;
+    } else if ((c == ']' || c == '}') && depth > 0) {
+      --depth;
+    }
+  }
+  return deepest;
+}
+
+// ---------------------------------------------------------------------------------------------
+Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, const ApiOptions& options, bool tls)
+    : sup_(supervisor), plugins_(plugins), options_(options), tls_(tls) {
+  auto state_result = [this] { return Result::success(sup_.state_json()); };
+
+  add("server.info", Role::None, strict_object(), [this](Session& s, const Json&, Reply reply) {
+    reply(Result::success({{"server", "cellvisord"}, {"version", CELLVISOR_VERSION}, {"protocol", "jsonrpc-2.0"},
+                           {"cell", sup_.cell().name}, {"role", to_string(s.role)},
+                           {"authenticated", s.authenticated}, {"tls", tls_},
+                           {"anonymous_observer", options_.allow_anonymous_observer},
+                           {"limits", {{"max_line_bytes", options_.max_line_bytes},
+                                       {"max_connections", options_.max_connections},
+                                       {"idle_timeout_s", options_.idle_timeout.count()},
+                                       {"event_queue_limit", options_.event_queue_limit}}},
+                           {"methods", method_names()}}));
+  });
+
+  add("session.login", Role::None, strict_object({{"token", {{"type", "string"}}}}, {"token"}),
+      [this](Session& s, const Json& p, Reply reply) {
+        auto grant = options_.tokens.find(p["token"].get_ref<const std::string&>());
+        if (!grant) {
+          spdlog::warn("api: {}: session.login with an unknown token", s.peer);
+          reply(Result::failure(code::kLoginFailed, "session.login: unknown token"));
+          return;
+        }
+        s.role = grant->role;
+        s.authenticated = true;
+        s.label = grant->label;
+        spdlog::info("api: {}: logged in as {} ({})", s.peer, to_string(s.role), s.label);
+        reply(Result::success({{"role", to_string(s.role)}, {"label", s.label}}));
+      });
+
+  add("cell.describe", Role::Observer, strict_object(), [this](Session&, const Json&, Reply reply) {
+    Json d = sup_.describe_json();
+    if (options_.describe_extension) options_.describe_extension(d);
+    reply(Result::success(std::move(d)));
+  });
+
+  add("cell.state", Role::Observer, strict_object(),
+      [state_result](Session&, const Json&, Reply reply) { reply(state_result()); });
+
+  add("cell.command", Role::Operator,
+      strict_object({{"command", {{"type", "string"}}}, {"mode", {{"type", "string"}}}}),
+      [this](Session& s, const Json& p, Reply reply) {
+        const bool has_c = p.contains("command"), has_m = p.contains("mode");
+        if (has_c == has_m) {
+          reply(Result::failure(code::kInvalidParams, "cell.command: give either \"command\" or \"mode\"",
+                                {{"pointer", "/params"}}));
+          return;
+        }
+        CommandResult r;
+        if (has_c) {
+          const auto& text = p["command"].get_ref<const std::string&>();
+          auto c = packml::parse_command(text);
+          if (!c) {
+            reply(Result::failure(code::kInvalidParams,
+                                  "invalid params at /params/command: unknown command \"" + text +
+                                      "\" (start, stop, hold, unhold, suspend, unsuspend, abort, clear, reset)",
+                                  {{"pointer", "/params/command"}}));
+            return;
+          }
+          spdlog::info("api: {}: command {}", s.peer, packml::to_string(*c));
+          r = sup_.command(*c);
+        } else {
+          const auto& text = p["mode"].get_ref<const std::string&>();
+          auto m = packml::parse_mode(text);
+          if (!m) {
+            reply(Result::failure(code::kInvalidParams,
+                                  "invalid params at /params/mode: unknown mode \"" + text + "\" (production, manual)",
+                                  {{"pointer", "/params/mode"}}));
+            return;
+          }
+          spdlog::info("api: {}: mode {}", s.peer, packml::to_string(*m));
+          r = sup_.set_mode(*m);
+        }
+        Json st = sup_.state_json();
+        if (!r.ok) {
+          reply(Result::failure(code::kInvalidState, r.error,
+                                {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}}));
+          return;
+        }
+        reply(Result::success(std::move(st)));
+      });
+
+  add(
+      "cell.estop", Role::Observer, strict_object({{"reason", {{"type", "string"}, {"maxLength", 500}}}}),
+      [this](Session& s, const Json& p, Reply reply) {
+        std::string reason = p.value("reason", "");
+        if (reason.empty()) reason = "cell.estop from " + (s.label.empty() ? s.peer : s.label);
+        sup_.estop(reason);
+        reply(Result::success(sup_.state_json()));
+      },
+      true);
+
+  add("net.marking", Role::Observer, strict_object(),
+      [this](Session&, const Json&, Reply reply) { reply(Result::success(sup_.marking_json())); });
+
+  add("net.fire", Role::Operator, strict_object({{"transition", {{"type", "string"}}}}, {"transition"}),
+      [this](Session&, const Json& p, Reply reply) {
+        const auto& name = p["transition"].get_ref<const std::string&>();
+        if (sup_.mode() != packml::Mode::Manual) {
+          reply(Result::failure(code::kManualModeRequired, "net.fire needs Manual mode (cell.command {\"mode\":\"manual\"})"));
+          return;
+        }
+        auto t = sup_.cell().net.find_transition(name);
+        if (!t) {
+          reply(Result::failure(code::kUnknownTransition, "net.fire: no transition \"" + name + "\"",
+                                {{"pointer", "/params/transition"}}));
+          return;
+        }
+        if (!sup_.net().is_enabled(*t)) {
+          reply(Result::failure(code::kNotEnabled, "net.fire: transition \"" + name + "\" is not enabled"));
+          return;
+        }
+        auto r = sup_.fire(name);
+        if (!r.ok) {
+          reply(Result::failure(code::kInvalidState, r.error));
+          return;
+        }
+        reply(Result::success(sup_.marking_json()));
+      });
+
+  add("device.list", Role::Observer, strict_object(),
+      [this](Session&, const Json&, Reply reply) { reply(Result::success(sup_.devices_json())); });
+
+  add("device.status", Role::Observer, strict_object({{"device", {{"type", "string"}}}}, {"device"}),
+      [this](Session&, const Json& p, Reply reply) {
+        try {
+          reply(Result::success(sup_.device_status_json(p["device"].get<std::string>())));
+        } catch (const std::out_of_range&) {
+          reply(Result::failure(code::kUnknownDevice, "device.status: no device \"" + p["device"].get<std::string>() + "\"",
+                                {{"pointer", "/params/device"}}));
+        }
+      });
+
+  add("device.execute", Role::Operator,
+      strict_object({{"device", {{"type", "string"}}}, {"instruction", {{"type", "string"}}}, {"args", {{"type", "object"}}}},
+                    {"device", "instruction"}),
+      [this](Session& s, const Json& p, Reply reply) {
+        const std::string device = p["device"], instruction = p["instruction"];
+        const Json args = p.value("args", Json::object());
+        if (sup_.mode() != packml::Mode::Manual) {
+          reply(Result::failure(code::kManualModeRequired,
+                                "device.execute needs Manual mode (cell.command {\"mode\":\"manual\"})"));
+          return;
+        }
+        if (sup_.state() == packml::State::Execute) {
+          reply(Result::failure(code::kInvalidState, "device.execute is not allowed while the cell is in Execute",
+                                {{"state", "Execute"}}));
+          return;
+        }
+        const Json devices = sup_.devices_json();
+        const Json* dev = nullptr;
+        for (const auto& d : devices)
+          if (d["name"] == device) dev = &d;
+        if (!dev) {
+          reply(Result::failure(code::kUnknownDevice, "device.execute: no device \"" + device + "\"",
+                                {{"pointer", "/params/device"}}));
+          return;
+        }
+        if ((*dev)["state"] != "active") {
+          reply(Result::failure(code::kDeviceUnavailable,
+                                "device.execute: device \"" + device + "\" is " + (*dev)["state"].get<std::string>()));
+          return;
+        }
+        const Json* spec = nullptr;
+        for (const auto& i : (*dev)["instructions"])
+          if (i["name"] == instruction) spec = &i;
+        if (!spec) {
+          reply(Result::failure(code::kUnknownInstruction,
+                                "device.execute: device \"" + device + "\" has no instruction \"" + instruction + "\"",
+                                {{"pointer", "/params/instruction"}}));
+          return;
+        }
+        if (spec->contains("args_schema") && !(*spec)["args_schema"].is_null()) {
+          auto violations = JsonSchema((*spec)["args_schema"]).validate(args);
+          if (!violations.empty()) {
+            const std::string ptr = "/params/args" + violations[0].pointer;
+            reply(Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": " + violations[0].message,
+                                  {{"pointer", ptr}}));
+            return;
+          }
+        }
+        spdlog::info("api: {}: execute {}.{}", s.peer, device, instruction);
+        auto r = sup_.execute_manual(device, instruction, args, [reply, device, instruction](Outcome o) {
+          if (o.ok) {
+            reply(Result::success({{"device", device}, {"instruction", instruction}, {"result", o.result}}));
+          } else {
+            reply(Result::failure(code::kInstructionFailed,
+                                  device + "." + instruction + " failed: " + o.code +
+                                      (o.message.empty() ? "" : " (" + o.message + ")"),
+                                  {{"code", o.code}, {"message", o.message}}));
+          }
+        });
+        if (!r.ok) reply(Result::failure(code::kInvalidState, r.error));
+      });
+
+  Json filter_schema = strict_object({{"kinds", kStringArray}, {"devices", kStringArray}, {"transitions", kStringArray}});
+  add("events.subscribe", Role::Observer, filter_schema, [this](Session& s, const Json& p, Reply reply) {
+    EventFilter f;
+    for (const char* key : {"kinds", "devices", "transitions"}) {
+      if (!p.contains(key)) continue;
+      auto& set = key[0] == 'k' ? f.kinds : key[0] == 'd' ? f.devices : f.transitions;
+      for (const auto& v : p[key]) set.insert(v.get<std::string>());
+    }
+    s.subscription = f;
+    reply(Result::success({{"subscribed", true}, {"seq", sup_.last_seq()}, {"filter", f.to_json()}}));
+  });
+
+  add("events.unsubscribe", Role::Observer, strict_object(), [](Session& s, const Json&, Reply reply) {
+    const bool was = s.subscription.has_value();
+    s.subscription.reset();
+    reply(Result::success({{"subscribed", false}, {"was_subscribed", was}}));
+  });
+
+  add("journal.query", Role::Observer, {{"type", "object"}}, [](Session&, const Json&, Reply reply) {
+    reply(Result::failure(code::kNotAvailable, "journal.query: this server has no event journal yet"));
+  });
+
+  add("plugins.list", Role::Admin, strict_object(), [this](Session&, const Json&, Reply reply) {
+    Json out = Json::array();
+    for (const auto& p : plugins_.plugins())
+      out.push_back({{"file", p.file.string()}, {"name", p.name}, {"version", p.version},
+                     {"sdk_version", p.sdk_version}, {"types", p.types}});
+    reply(Result::success(std::move(out)));
+  });
+}
+
+void Dispatcher::add(const std::string& name, Role role, Json schema, Handler h, bool any_token) {
+  Method m;
+  m.role = role;
+  m.any_token = any_token;
+  m.validator = std::make_unique<JsonSchema>(schema);
+  m.schema = std::move(schema);
+  m.handler = std::move(h);
+  methods_.emplace(name, std::move(m));
+}
+
+std::vector<std::string> Dispatcher::method_names() const {
+  std::vector<std::string> names;
+  for (const auto& [n, m] : methods_) names.push_back(n);
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+std::optional<Result> Dispatcher::check_access(const std::string& name, const Method& m, const Session& s) const {
+  if (m.role == Role::None) return std::nullopt;
+  if (m.any_token && s.authenticated) return std::nullopt;
+  if (!m.any_token && s.role >= m.role) return std::nullopt;
+  if (s.role == Role::None || (m.any_token && !s.authenticated))
+    return Result::failure(code::kNotAuthenticated, name + " needs a token: call session.login first",
+                           {{"method", name}});
+  return Result::failure(code::kForbidden,
+                         name + " needs the " + to_string(m.role) + " role; this connection is " + to_string(s.role),
+                         {{"method", name}, {"required", to_string(m.role)}, {"role", to_string(s.role)}});
+}
+
+std::optional<Result> Dispatcher::check_params(const Method& m, const Json& params) const {
+  if (params.empty() && !m.schema.contains("required")) return std::nullopt;
+  if (auto props = m.schema.find("properties");
+      props != m.schema.end() && m.schema.value("additionalProperties", true) == false) {
+    for (const auto& [k, v] : params.items())
+      if (!props->contains(k))
+        return Result::failure(code::kInvalidParams, "invalid params at /params/" + k + ": unknown member \"" + k + "\"",
+                               {{"pointer", "/params/" + k}});
+  }
+  auto violations = m.validator->validate(params);
+  if (violations.empty()) return std::nullopt;
+  const std::string ptr = "/params" + violations[0].pointer;
+  return Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": " + violations[0].message,
+                         {{"pointer", ptr}});
+}
+
+void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::string_view line) {
+  if (nesting_depth(line, kMaxDepth) > kMaxDepth) {
+    session->send_reply(reply_text(nullptr, Result::failure(code::kParseError, "parse error: arrays and objects nest deeper than " +
+                                                                                  std::to_string(kMaxDepth) + " levels")));
+    return;
+  }
+  Json doc;
+  try {
+    doc = Json::parse(line);
+  } catch (const Json::parse_error& e) {
+    session->send_reply(reply_text(nullptr, Result::failure(code::kParseError, std::string("parse error: ") + e.what(),
+                                                            {{"byte", e.byte}})));
+    return;
+  }
+  if (!doc.is_array()) {
+    std::weak_ptr<Session> weak = session;
+    process(session, doc, [weak](std::string r) {
+      if (auto s = weak.lock(); s && !r.empty() && s->open()) s->send_reply(std::move(r));
+    });
+    return;
+  }
+  if (doc.empty()) {
+    session->send_reply(reply_text(nullptr, Result::failure(code::kInvalidRequest, "invalid request: an empty batch")));
+    return;
+  }
+  struct Batch {
+    std::vector<std::string> replies;
+    std::size_t pending;
+    std::weak_ptr<Session> session;
+  };
+  auto batch = std::make_shared<Batch>(Batch{{}, doc.size(), session});
+  for (const auto& request : doc) {
+    process(session, request, [batch](std::string r) {
+      if (!r.empty()) batch->replies.push_back(std::move(r));
+      if (--batch->pending > 0 || batch->replies.empty()) return;
+      auto s = batch->session.lock();
+      if (!s || !s->open()) return;
+      std::string out = "[";
+      for (std::size_t i = 0; i < batch->replies.size(); ++i) {
+        if (i) out += ',';
+        out += batch->replies[i];
+      }
+      out += ']';
+      s->send_reply(std::move(out));
+    });
+  }
+}
+
+void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& req, std::function<void(std::string)> done) {
+  auto invalid = [&](const Json& id, std::string why) {
+    done(reply_text(id, Result::failure(code::kInvalidRequest, "invalid request: " + std::move(why))));
+  };
+  if (!req.is_object()) return invalid(nullptr, "a request is a JSON object");
+  const auto id_it = req.find("id");
+  const bool notification = id_it == req.end();
+  Json id = nullptr;
+  if (!notification) {
+    if (!id_it->is_string() && !id_it->is_number() && !id_it->is_null())
+      return invalid(nullptr, "\"id\" must be a string, a number or null");
+    id = *id_it;
+  }
+  const auto v = req.find("jsonrpc");
+  if (v == req.end() || !v->is_string() || v->get_ref<const std::string&>() != "2.0")
+    return invalid(id, "\"jsonrpc\" must be \"2.0\"");
+  const auto m = req.find("method");
+  if (m == req.end() || !m->is_string()) return invalid(id, "\"method\" must be a string");
+  for (const auto& [k, val] : req.items())
+    if (k != "jsonrpc" && k != "method" && k != "params" && k != "id") return invalid(id, "unknown member \"" + k + "\"");
+  static const Json kNoParams = Json::object();
+  const Json* params = &kNoParams;
+  if (auto p = req.find("params"); p != req.end()) {
+    if (p->is_array()) {
+      if (!notification)
+        done(reply_text(id, Result::failure(code::kInvalidParams, "invalid params at /params: cellvisor methods take "
+                                                                  "named params (an object)",
+                                            {{"pointer", "/params"}})));
+      else done({});
+      return;
+    }
+    if (!p->is_object()) return invalid(id, "\"params\" must be an object or an array");
+    params = &*p;
+  }
+  auto finish = [done, id, notification](Result r) { done(notification ? std::string() : reply_text(id, r)); };
+  const std::string& name = m->get_ref<const std::string&>();
+  auto it = methods_.find(name);
+  if (it == methods_.end())
+    return finish(Result::failure(code::kMethodNotFound, "method not found: \"" + name + "\"", {{"method", name}}));
+  if (auto denied = check_access(name, it->second, *session)) return finish(std::move(*denied));
+  if (auto bad = check_params(it->second, *params)) return finish(std::move(*bad));
+  auto once = std::make_shared<bool>(false);
+  Reply reply = [finish, once](Result r) {
+    if (std::exchange(*once, true)) return;
+    finish(std::move(r));
+  };
+  try {
+    it->second.handler(*session, *params, reply);
+  } catch (const std::exception& e) {
+    spdlog::error("api: {}: {} threw: {}", session->peer, name, e.what());
+    reply(Result::failure(code::kInternalError, "internal error in " + name + ": " + e.what()));
+  }
+}
+
+}  // namespace cellvisor::server::api

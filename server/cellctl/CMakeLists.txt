@@ -1,0 +1,6 @@
+find_package(CLI11 CONFIG REQUIRED)
+add_executable(cellctl cellctl.cpp watch_format.cpp)
+target_link_libraries(cellctl PRIVATE cellvisor::api CLI11::CLI11)
+target_compile_definitions(cellctl PRIVATE CELLVISOR_VERSION="${PROJECT_VERSION}")
+cellvisor_warnings(cellctl)
+install(TARGETS cellctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -1,0 +1,21 @@
+# Integration tests: real processes over real sockets.
+
+# The control API against a running cellvisord (files api_*).
+set(API_IT_DEPS cellvisord sim_device)
+foreach(t methods wire events limits)
+  cellvisor_gtest(api_${t}_test SOURCES api_${t}_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration api)
+  add_dependencies(api_${t}_test ${API_IT_DEPS})
+endforeach()
+cellvisor_gtest(api_docs_test SOURCES api_docs_test.cpp LIBS cellvisor::api TIMEOUT 60 LABELS integration api)
+add_dependencies(api_docs_test ${API_IT_DEPS})
+cellvisor_gtest(api_cellctl_test SOURCES api_cellctl_test.cpp LIBS cellvisor::api TIMEOUT 60 LABELS integration api)
+add_dependencies(api_cellctl_test ${API_IT_DEPS} cellctl)
+
+# A raw-line session from a Python client (standard library only), the way a script would.
+find_program(CELLVISOR_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(CELLVISOR_PYTHON3)
+  add_test(NAME api_python_session
+    COMMAND ${CELLVISOR_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/api_python_session.py
+            ${PROJECT_BINARY_DIR}/bin/cellvisord ${CMAKE_CURRENT_SOURCE_DIR}/api_cell.json)
+  set_tests_properties(api_python_session PROPERTIES TIMEOUT 60 LABELS "integration;api")
+endif()

@@ -1,0 +1,100 @@
+// The API's pieces that need no network: tokens, addresses, reply text, nesting, filters.
+#include <gtest/gtest.h>
+
+#include <cellvisor/server/api/endpoint.hpp>
+#include <cellvisor/server/api/tokens.hpp>
+
+#include "dispatcher.hpp"
+
+using namespace cellvisor::server::api;
+using cellvisor::Json;
+
+TEST(ApiTokens, Sha256MatchesTheStandardVector) {
+  EXPECT_EQ(sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+  EXPECT_EQ(sha256_hex(""), "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855");
+}
+
+TEST(ApiTokens, FileGrantsRolesByDigest) {
+  const std::string text = "# tokens\n\nobserver " + sha256_hex("o") + " wall screen\n  admin " +
+                           sha256_hex("a").substr(0, 10) + sha256_hex("a").substr(10) + "\nOPERATOR " +
+                           sha256_hex("p") + "\n";
+  TokenStore t = TokenStore::parse(text, "tokens.txt");
+  EXPECT_EQ(t.size(), 3u);
+  ASSERT_TRUE(t.find("o"));
+  EXPECT_EQ(t.find("o")->role, Role::Observer);
+  EXPECT_EQ(t.find("o")->label, "wall screen");
+  EXPECT_EQ(t.find("p")->role, Role::Operator);
+  EXPECT_EQ(t.find("p")->label, "OPERATOR@line5");
+  EXPECT_EQ(t.find("a")->role, Role::Admin);
+  EXPECT_FALSE(t.find("x"));
+  EXPECT_FALSE(t.find(""));
+  // Presenting the digest itself is not presenting the token.
+  EXPECT_FALSE(t.find(sha256_hex("o")));
+}
+
+TEST(ApiTokens, BadLinesNameFileAndLine) {
+  try {
+    TokenStore::parse("observer " + sha256_hex("o") + "\nwizard " + sha256_hex("w") + "\n", "t.txt");
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_STREQ(e.what(), "t.txt:2: unknown role \"wizard\" (observer, operator or admin)");
+  }
+  EXPECT_THROW(TokenStore::parse("admin secret-in-clear\n", "t.txt"), std::runtime_error);
+  EXPECT_THROW(TokenStore::parse("admin\n", "t.txt"), std::runtime_error);
+}
+
+TEST(ApiEndpoint, HostPortForms) {
+  auto a = parse_host_port("127.0.0.1:7450");
+  EXPECT_EQ(a.host, "127.0.0.1");
+  EXPECT_EQ(a.port, 7450);
+  auto b = parse_host_port("[::1]:80");
+  EXPECT_EQ(b.host, "::1");
+  EXPECT_EQ(b.port, 80);
+  EXPECT_EQ(b.to_string(), "[::1]:80");
+  EXPECT_EQ(parse_host_port("localhost").port, 7450);
+  EXPECT_EQ(parse_host_port("h:0").port, 0);
+  EXPECT_THROW(parse_host_port("::1:80"), std::invalid_argument);
+  EXPECT_THROW(parse_host_port("h:70000"), std::invalid_argument);
+  EXPECT_THROW(parse_host_port("h:x"), std::invalid_argument);
+  EXPECT_THROW(parse_host_port(":80"), std::invalid_argument);
+  EXPECT_THROW(parse_host_port("[::1"), std::invalid_argument);
+}
+
+TEST(ApiReply, TextIsJsonRpc) {
+  EXPECT_EQ(reply_text(7, Result::success({{"a", 1}})), R"({"jsonrpc":"2.0","id":7,"result":{"a":1}})");
+  EXPECT_EQ(reply_text(nullptr, Result::failure(-32700, "parse error")),
+            R"({"jsonrpc":"2.0","id":null,"error":{"code":-32700,"message":"parse error"}})");
+  // Invalid UTF-8 in a message is replaced, never thrown.
+  const std::string r = reply_text("x", Result::failure(-1, "bad \xff byte", {{"k", "\xfe"}}));
+  EXPECT_TRUE(Json::accept(r));
+}
+
+TEST(ApiReply, NestingDepthIgnoresStrings) {
+  EXPECT_EQ(nesting_depth(R"({"a":[1,{"b":2}]})", 64), 3u);
+  EXPECT_EQ(nesting_depth(R"({"a":"[[[[[[\"[[["})", 64), 1u);
+  EXPECT_GT(nesting_depth(std::string(10000, '['), 64), 64u);
+}
+
+TEST(ApiFilter, KindsDevicesTransitions) {
+  cellvisor::server::Event step{1, {}, "step.start", {{"device", "robot"}, {"transition", "load"}}};
+  cellvisor::server::Event state{2, {}, "state", {{"state", "Idle"}}};
+  EventFilter all;
+  EXPECT_TRUE(all.matches(step));
+  EXPECT_TRUE(all.matches(state));
+  EventFilter steps;
+  steps.kinds = {"step"};
+  EXPECT_TRUE(steps.matches(step));
+  EXPECT_FALSE(steps.matches(state));
+  EventFilter st;
+  st.kinds = {"st"};  // a prefix only counts up to a dot
+  EXPECT_FALSE(st.matches(step));
+  EXPECT_FALSE(st.matches(state));
+  EventFilter press;
+  press.devices = {"press"};
+  EXPECT_FALSE(press.matches(step));
+  EventFilter robot_load;
+  robot_load.devices = {"robot"};
+  robot_load.transitions = {"load"};
+  EXPECT_TRUE(robot_load.matches(step));
+  EXPECT_FALSE(robot_load.matches(state));
+}
