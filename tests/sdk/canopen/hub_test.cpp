@@ -12,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <future>
 
 using namespace cellvisor;
 using namespace cellvisor::canopen;
@@ -32,6 +33,13 @@ struct RealCell {
       io.run_one_for(10ms);
     }
     return true;
+  }
+  // Runs a command to its end while this process's event loop keeps going (its heartbeat
+  // must not stop while another tool works on the bus).
+  std::pair<std::string, int> run_tool(const std::string& cmd) {
+    auto result = std::async(std::launch::async, [cmd] { return cotest::run_command(cmd); });
+    run_until([&] { return result.wait_for(0s) == std::future_status::ready; }, 30000ms);
+    return result.get();
   }
   Status await(const std::function<void(DoneHandler)>& op, std::chrono::milliseconds limit = 10s) {
     std::optional<Status> result;
@@ -86,13 +94,13 @@ TEST(CanopenThroughHub, MasterDrivesASimulatorProcess) {
   EXPECT_EQ(*seen, "seen heartbeat sdo-response tpdo1");
 
   // cellvisor-co, a third process, reads the identity and sees the drive's state.
-  auto [out, rc] = cotest::run_command(std::string(CELLVISOR_CO) + " --bus " + uri + " sdo read 3 1018 1 u32");
+  auto [out, rc] = cell.run_tool(std::string(CELLVISOR_CO) + " --bus " + uri + " sdo read 3 1018 1 u32");
   EXPECT_EQ(rc, 0);
   EXPECT_EQ(out, "0x1018:01 = 3297 (0x00000CE1)\n");
-  std::tie(out, rc) = cotest::run_command(std::string(CELLVISOR_CO) + " --bus " + uri + " drive 3 state");
+  std::tie(out, rc) = cell.run_tool(std::string(CELLVISOR_CO) + " --bus " + uri + " drive 3 state");
   EXPECT_EQ(rc, 0);
   EXPECT_NE(out.find("node 3: operation enabled"), std::string::npos) << out;
-  std::tie(out, rc) = cotest::run_command(std::string(CELLVISOR_CO) + " --bus " + uri + " --timeout 200 sdo read 9 1000 0 2>&1");
+  std::tie(out, rc) = cell.run_tool(std::string(CELLVISOR_CO) + " --bus " + uri + " --timeout 200 sdo read 9 1000 0 2>&1");
   EXPECT_EQ(rc, 1);
   EXPECT_EQ(out, "cellvisor-co: node 9: SDO upload 0x1000:00 timed out after 200 ms (no response) [timeout]\n");
 
@@ -105,6 +113,9 @@ TEST(CanopenThroughHub, MasterDrivesASimulatorProcess) {
   const auto killed = std::chrono::steady_clock::now();
   sim.kill(SIGKILL);
   ASSERT_TRUE(cell.run_until([&] { return lost.has_value(); }, 3000ms));
-  EXPECT_LE(*lost - killed, 300ms + 100ms);  // timeout, plus scheduling slack on a loaded machine
+  // The exact bound is checked in virtual time (drive_test); here, in real time on a shared
+  // machine, only that it is the heartbeat timeout that fired and not something much later.
+  EXPECT_GE(*lost - killed, 200ms);
+  EXPECT_LE(*lost - killed, 300ms + 1000ms);
   EXPECT_TRUE(drive.heartbeat_lost());
 }
