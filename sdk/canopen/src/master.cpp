@@ -79,6 +79,7 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
   Duration sync_period{};
   TimePoint next_sync{};
   std::uint64_t syncs = 0;
+  std::uint64_t sync_overruns = 0;
 
   SubscriptionId next_id = 0;
   std::map<SubscriptionId, std::function<void(const NodeEvent&)>> event_handlers;
@@ -268,8 +269,16 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
     auto handlers = sync_handlers;
     for (auto& [id, h] : handlers)
       if (sync_handlers.contains(id)) h(syncs);
-    // Deadlines on a fixed grid, so handler time does not accumulate into drift.
+    // Deadlines on a fixed grid, so handler time does not accumulate into drift. A loop that
+    // fell a whole period behind skips the slots it missed rather than sending a burst of
+    // SYNCs, which a drive in CSP would see as periods of almost nothing.
     next_sync += sync_period;
+    const TimePoint now = clock.now();
+    if (now >= next_sync) {
+      const auto behind = (now - next_sync) / sync_period + 1;
+      next_sync += behind * sync_period;
+      sync_overruns += std::uint64_t(behind);
+    }
     sync_timer.start_at(next_sync, [this] { send_sync(); });
   }
 };
@@ -512,6 +521,7 @@ void Master::start_sync(Duration period) {
 void Master::stop_sync() { start_sync(Duration::zero()); }
 Duration Master::sync_period() const { return impl_->sync_period; }
 std::uint64_t Master::sync_count() const { return impl_->syncs; }
+std::uint64_t Master::sync_overruns() const { return impl_->sync_overruns; }
 
 SubscriptionId Master::on_sync(std::function<void(std::uint64_t)> after_sync) {
   const auto id = ++impl_->next_id;

@@ -126,6 +126,8 @@ class Master {
   void stop_sync();
   Duration sync_period() const;
   std::uint64_t sync_count() const;
+  // SYNC slots skipped because the event loop was more than a period late (real time only).
+  std::uint64_t sync_overruns() const;
   SubscriptionId on_sync(std::function<void(std::uint64_t count)> after_sync);
   void remove_sync_handler(SubscriptionId id);
 
