@@ -25,6 +25,9 @@ TEST_P(IkSuccess, RandomReachableTargetsFromRandomSeeds) {
   RobotModel m = assembly_model(c.assembly);
   IkOptions o;
   o.use_closed_form = c.closed_form;
+  // The attempt cap, not the clock, bounds each solve: the outcome must not depend on the
+  // speed of the build (sanitizers) or the load of the machine.
+  o.time_budget = std::chrono::seconds(10);
   IkSolver solver(m, o);
   std::mt19937_64 rng(2024);
   int converged = 0;
@@ -127,7 +130,9 @@ TEST(IkSolver, UnreachableTargetIsReportedNotConverged) {
 TEST(IkSolver, TargetOnTheLimitIsSolvedWithoutLeavingIt) {
   // Joint 4 at its upper limit: a clamping solver stalls there; the box step does not.
   RobotModel m = assembly_model("serial7");
-  IkSolver solver(m);
+  IkOptions o;
+  o.time_budget = std::chrono::seconds(10);
+  IkSolver solver(m, o);
   std::mt19937_64 rng(12);
   int ok = 0;
   for (int k = 0; k < 200; ++k) {
