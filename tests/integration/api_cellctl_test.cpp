@@ -10,12 +10,12 @@ using namespace apitest;
 
 namespace {
 
-struct Run {
+struct CtlRun {
   int code;
   std::string out;
 };
 
-Run cellctl(const Daemon& d, const std::string& args, const std::string& env = {}) {
+CtlRun cellctl(const Daemon& d, const std::string& args, const std::string& env = {}) {
   const std::string cmd = env + " " + bin("cellctl").string() + " --host 127.0.0.1:" + std::to_string(d.port()) + " " +
                           args + " 2>&1";
   FILE* p = ::popen(cmd.c_str(), "r");
@@ -30,7 +30,7 @@ Run cellctl(const Daemon& d, const std::string& args, const std::string& env = {
 
 TEST(ApiCellctl, StateCommandsAndExitCodes) {
   Daemon d({"--virtual-time"});
-  Run r = cellctl(d, "state");
+  CtlRun r = cellctl(d, "state");
   EXPECT_EQ(r.code, 2) << r.out;  // no token
   EXPECT_NE(r.out.find("needs a token"), std::string::npos) << r.out;
   r = cellctl(d, "--token " + kObserverToken + " state");
@@ -76,7 +76,7 @@ TEST(ApiCellctl, WatchPrintsOneLinePerEventUntilComplete) {
   for (int i = 0; i < 500 && slurp(out).find("watching") == std::string::npos; ++i)
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   ASSERT_NE(slurp(out).find("watching"), std::string::npos) << slurp(out);
-  Run r = cellctl(d, "start", "CELLVISOR_TOKEN=" + kOperatorToken);
+  CtlRun r = cellctl(d, "start", "CELLVISOR_TOKEN=" + kOperatorToken);
   ASSERT_EQ(r.code, 0) << r.out;
   for (int i = 0; i < 500 && slurp(out).find("state    Complete") == std::string::npos; ++i)
     std::this_thread::sleep_for(std::chrono::milliseconds(10));

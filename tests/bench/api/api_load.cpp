@@ -2,6 +2,8 @@
 // requests/s and latency percentiles. The request is a cell.state line, or with --redis an
 // inline PING, so the same client measures both servers the same way.
 //   bench_api_load --port 7450 --connections 50 --depth 1 --seconds 3 [--token T] [--redis]
+#include <utility>  // before Asio: Boost 1.74 awaitable.hpp uses std::exchange without it
+
 #include <boost/asio.hpp>
 #include <algorithm>
 #include <chrono>
