@@ -150,8 +150,10 @@ class Daemon {
 // A bare TCP connection: bytes in, lines out, to see exactly what goes over the wire.
 class RawConnection {
  public:
-  explicit RawConnection(int port) {
+  // receive_buffer > 0: a small kernel buffer set before connecting, so the window stays small.
+  explicit RawConnection(int port, int receive_buffer = 0) {
     fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
+    if (receive_buffer > 0) ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &receive_buffer, sizeof receive_buffer);
     sockaddr_in a{};
     a.sin_family = AF_INET;
     a.sin_port = htons(static_cast<std::uint16_t>(port));
