@@ -80,7 +80,16 @@ class Daemon {
     if (posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ) != 0)
       throw std::runtime_error("cannot start " + args[0]);
     posix_spawn_file_actions_destroy(&fa);
-    if (wait_listen) port_ = wait_for_port();
+    if (wait_listen) {
+      try {
+        port_ = wait_for_port();
+      } catch (...) {
+        // The destructor does not run for a constructor that throws: stop the process here.
+        ::kill(pid_, SIGKILL);
+        wait_exit(std::chrono::seconds(10));
+        throw;
+      }
+    }
   }
   ~Daemon() {
     if (pid_ > 0 && !exited_) {
