@@ -2,6 +2,7 @@
 #include <boost/asio/signal_set.hpp>
 #include <CLI/CLI.hpp>
 #include <cellvisor/clocks.hpp>
+#include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/api/server.hpp>
 #include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
@@ -11,6 +12,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "check.hpp"
 #include "progress.hpp"
 
 namespace {
@@ -35,18 +37,36 @@ int main(int argc, char** argv) {
                                         std::to_string(kPluginAbiVersion) + ")");
   std::string cell_path;
   bool check = false, virtual_time = false, autostart = false, exit_when_complete = false, progress = false;
-  std::vector<std::string> plugin_paths, params;
+  std::vector<std::string> plugin_paths, params, sets;
   std::string log_level = "info", summary_json, event_log;
-  app.add_option("cell", cell_path, "The cell file (JSON)")->required();
-  app.add_flag("--check", check, "Validate the cell (schema, plugins, devices, bindings) and exit");
+  bool json_report = false, allow_unsound = false;
+  std::string export_pnml;
+  CheckLimits limits;
+  app.add_option("cell", cell_path, "The cell file (JSON), or with --check a bare PNML net (.pnml)")->required();
+  app.add_flag("--check", check,
+               "Validate the cell (schema, plugins, devices, bindings), analyse its net, print the report and exit");
+  app.add_flag("--json", json_report, "With --check: print the report as JSON");
+  app.add_flag("--allow-unsound", allow_unsound, "Run a cell even if its net can deadlock or is unbounded");
+  app.add_option("--analysis-max-states", limits.max_states, "States the net analysis may explore")
+      ->capture_default_str();
+  app.add_option("--analysis-max-seconds", limits.max_seconds, "Seconds the net analysis may take")
+      ->capture_default_str();
+  app.add_flag("--analysis-reduction", limits.reduction, "Explore a stubborn-set reduced state space");
+  app.add_option("--export-pnml", export_pnml, "Write the cell's net as PNML to this file and exit");
   app.add_flag("--virtual-time", virtual_time,
                "Run as a discrete-event simulation: simulated devices finish in virtual time");
   app.add_flag("--autostart", autostart, "Issue Start once the devices are active");
   app.add_flag("--exit-when-complete", exit_when_complete,
                "Exit 0 when the cell reaches Complete, 1 if it ends Held or Aborted");
   app.add_flag("--progress", progress, "Print one line per step and state change on stdout, and a summary");
-  app.add_option("--plugin-path", plugin_paths, "Another directory to load plugins from (repeatable)");
-  app.add_option("--param", params, "Set a cell parameter, NAME=VALUE (repeatable)");
+  // Repeatable options take one value per occurrence, so a cell path after them stays positional.
+  app.add_option("--plugin-path", plugin_paths, "Another directory to load plugins from (repeatable)")
+      ->allow_extra_args(false);
+  app.add_option("--param", params, "Set a cell parameter, NAME=VALUE (repeatable)")->allow_extra_args(false);
+  app.add_option("--set", sets,
+                 "Set a value in the cell before it is checked, /JSON/POINTER=JSON (repeatable), "
+                 "e.g. --set '/devices/robotB/instructions/mill/fail_on=[2]'")
+      ->allow_extra_args(false);
   app.add_option("--summary-json", summary_json, "Write the run's statistics as JSON to this file at exit");
   app.add_option("--event-log", event_log, "Append every event as one JSON line to this file");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
@@ -82,6 +102,28 @@ int main(int argc, char** argv) {
   spdlog::set_pattern("[%H:%M:%S.%e] [%^%l%$] %v");
   spdlog::set_level(spdlog::level::from_str(log_level));
 
+  limits.progress = !json_report;
+
+  // A bare P/T net: analysed on its own, no devices.
+  if (check && std::filesystem::path(cell_path).extension() == ".pnml") {
+    try {
+      const petri::Net net = petri::read_pnml_file(cell_path);
+      const auto report = analyse_net(net, {}, limits);
+      if (json_report) {
+        Json j = report.to_json();
+        j["file"] = cell_path;
+        std::cout << j.dump(2) << "\n";
+      } else {
+        std::cout << cell_path << ": " << net.place_count() << " places, " << net.transition_count()
+                  << " transitions\n" << report.to_text();
+      }
+      return kOk;
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << e.what() << "\n";
+      return kBadCell;
+    }
+  }
+
   ParameterOverrides overrides;
   for (const auto& p : params) {
     auto eq = p.find('=');
@@ -97,9 +139,21 @@ int main(int argc, char** argv) {
     }
   }
 
+  CellPatches patches;
+  for (const auto& p : sets) {
+    auto eq = p.find('=');
+    try {
+      if (eq == std::string::npos || p.empty() || p[0] != '/') throw std::invalid_argument(p);
+      patches.emplace_back(p.substr(0, eq), Json::parse(p.substr(eq + 1)));
+    } catch (const std::exception&) {
+      std::cerr << "cellvisord: --set " << p << ": expected /JSON/POINTER=JSON-VALUE\n";
+      return kBadUsage;
+    }
+  }
+
   std::optional<Cell> cell;
   try {
-    cell = load_cell(cell_path, overrides);
+    cell = load_cell(cell_path, overrides, patches);
   } catch (const CellError& e) {
     print_diagnostics(e.diagnostics());
     return kBadCell;
@@ -136,12 +190,51 @@ int main(int argc, char** argv) {
     print_diagnostics(diags);
     return kBadCell;
   }
-  if (check) {
+  if (!export_pnml.empty()) {
     const auto& c = sup.cell();
-    std::cout << c.file.string() << ": cell \"" << c.name << "\" is valid: " << c.devices.size() << " devices, "
-              << c.net.place_count() << " places, " << c.net.transition_count() << " transitions\n";
+    petri::PnmlOptions o;
+    o.net_id = c.name;
+    o.name = c.name;
+    for (petri::PlaceId p = 0; p < c.net.place_count(); ++p)
+      if (c.places[p].position) o.place_positions[c.net.place(p).name] = {c.places[p].position->first, c.places[p].position->second};
+    for (petri::TransitionId t = 0; t < c.net.transition_count(); ++t)
+      if (c.transitions[t].position)
+        o.transition_positions[c.net.transition(t).name] = {c.transitions[t].position->first, c.transitions[t].position->second};
+    std::ofstream out(export_pnml);
+    out << petri::write_pnml(c.net, o);
+    if (!out) {
+      std::cerr << "cellvisord: cannot write " << export_pnml << "\n";
+      return kStartup;
+    }
     return kOk;
   }
+
+  const auto report = analyse_net(sup.cell().net, sup.cell().finals, limits);
+  sup.set_analysis(report.to_json());
+  const std::string unsound = unsoundness(report);
+  if (check) {
+    const auto& c = sup.cell();
+    if (json_report) {
+      Json j = {{"file", c.file.string()}, {"cell", c.name}, {"valid", true}, {"sound", unsound.empty()},
+                {"analysis", report.to_json()}};
+      std::cout << j.dump(2) << "\n";
+    } else {
+      std::cout << c.file.string() << ": cell \"" << c.name << "\" is valid: " << c.devices.size() << " devices, "
+                << c.net.place_count() << " places, " << c.net.transition_count() << " transitions\n"
+                << report.to_text();
+      if (!unsound.empty()) std::cout << "NOT SOUND: " << unsound << "\n";
+    }
+    return unsound.empty() ? kOk : kBadCell;
+  }
+  if (!unsound.empty()) {
+    if (!allow_unsound) {
+      std::cerr << "cellvisord: " << sup.cell().file.string() << ": " << unsound
+                << "; refusing to run it (--allow-unsound overrides)\n";
+      return kBadCell;
+    }
+    spdlog::warn("running an unsound cell: {}", unsound);
+  }
+  if (auto open = unproved(report); !open.empty()) spdlog::warn("net analysis did not prove {}", open);
 
   std::optional<api::ApiServer> api_server;
   int exit_code = kOk;

@@ -1,4 +1,5 @@
 #include <cellvisor/server/cell.hpp>
+#include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <fstream>
 #include <regex>
@@ -77,6 +78,81 @@ void substitute(OJson& node, const std::string& pointer, const std::map<std::str
 std::optional<std::pair<double, double>> position_of(const OJson& j) {
   if (!j.contains("position")) return std::nullopt;
   return std::make_pair(j["position"][0].get<double>(), j["position"][1].get<double>());
+}
+
+// A net whose structure comes from a PNML file: its places and transitions, in file order, in
+// the cell's own form, with what the cell file adds (kinds, descriptions, device bindings).
+OJson net_from_pnml(const OJson& net, const fs::path& dir, Collector& out) {
+  const std::string file = net["pnml"].get<std::string>();
+  petri::Net pn;
+  try {
+    pn = petri::read_pnml_file((fs::path(file).is_absolute() ? fs::path(file) : dir / file).string());
+  } catch (const std::exception& e) {
+    out.add("/net/pnml", e.what());
+    return {};
+  }
+  OJson result = net;
+  result.erase("pnml");
+  OJson places = OJson::object(), transitions = OJson::object();
+  for (petri::PlaceId p = 0; p < pn.place_count(); ++p) {
+    const auto& pl = pn.place(p);
+    OJson j = {{"tokens", pl.initial}};
+    if (pl.capacity) j["capacity"] = *pl.capacity;
+    if (pl.resource) j["kind"] = "resource";
+    places[pl.name] = std::move(j);
+  }
+  auto arcs = [&](const std::vector<petri::Arc>& a) {
+    OJson o = OJson::object();
+    for (const auto& x : a) o[pn.place(x.place).name] = x.weight;
+    return o;
+  };
+  for (petri::TransitionId t = 0; t < pn.transition_count(); ++t) {
+    const auto& tr = pn.transition(t);
+    OJson j = OJson::object();
+    if (!tr.in.empty()) j["in"] = arcs(tr.in);
+    if (!tr.out.empty()) j["out"] = arcs(tr.out);
+    if (!tr.inhibit.empty()) j["inhibit"] = arcs(tr.inhibit);
+    if (!tr.fail_out.empty()) j["fail"] = arcs(tr.fail_out);
+    if (tr.priority != 0) j["priority"] = tr.priority;
+    transitions[tr.name] = std::move(j);
+  }
+  if (net.contains("places"))
+    for (auto& [name, extra] : net["places"].items()) {
+      const std::string ptr = "/net/places/" + pointer_token(name);
+      if (!places.contains(name)) {
+        out.add(ptr, "no place \"" + name + "\" in " + file);
+        continue;
+      }
+      for (auto& [k, v] : extra.items()) {
+        if (k == "tokens" || k == "capacity")
+          out.add(ptr + "/" + k, "comes from " + file + "; change it there");
+        else
+          places[name][k] = v;
+      }
+    }
+  if (net.contains("transitions"))
+    for (auto& [name, extra] : net["transitions"].items()) {
+      const std::string ptr = "/net/transitions/" + pointer_token(name);
+      if (!transitions.contains(name)) {
+        out.add(ptr, "no transition \"" + name + "\" in " + file);
+        continue;
+      }
+      for (auto& [k, v] : extra.items()) {
+        if (k == "in" || k == "out" || k == "inhibit" || k == "fail" || k == "priority")
+          out.add(ptr + "/" + k, "comes from " + file + "; change it there");
+        else
+          transitions[name][k] = v;
+      }
+    }
+  for (petri::TransitionId t = 0; t < pn.transition_count(); ++t) {
+    const auto& tr = pn.transition(t);
+    if (tr.task && !transitions[tr.name].contains("do"))
+      out.add("/net/transitions/" + pointer_token(tr.name),
+              file + " marks it a task: give it a \"do\" (the device and instruction it runs)");
+  }
+  result["places"] = std::move(places);
+  result["transitions"] = std::move(transitions);
+  return result;
 }
 
 }  // namespace
@@ -177,7 +253,8 @@ Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOv
     cell.devices.push_back(std::move(spec));
   }
 
-  const OJson& net = doc["net"];
+  const OJson net = doc["net"].contains("pnml") ? net_from_pnml(doc["net"], file.parent_path(), out) : doc["net"];
+  out.throw_if_any();
   for (auto& [name, p] : net["places"].items()) {
     petri::Place place;
     place.name = name;

@@ -178,3 +178,36 @@ TEST(Cellvisord, SigtermStopsARunningCellCleanly) {
   EXPECT_TRUE(deactivated);
   EXPECT_EQ(events.back()["state"], "Stopped");
 }
+
+TEST(Cellvisord, RefusesToRunAnUnsoundCellUnlessAllowed) {
+  const std::string broken = " --param workpieces=3"
+                             " --set '/net/transitions/A_pick_raw/in={\"fixture.raw\":1,\"fixture.ready\":1,\"robotA.idle\":1}'"
+                             " --set '/net/transitions/A_place_stage/in={\"robotA.holding\":1,\"stage.free_A\":1}'";
+  auto check = run(kDaemon + " --check --json " + kCell + broken, scratch("unsound_check"));
+  EXPECT_EQ(check.exit_code, 2);
+  const json report = json::parse(check.out);
+  EXPECT_FALSE(report["sound"].get<bool>());
+  EXPECT_FALSE(report["analysis"].empty());
+
+  auto refused = run(kDaemon + " " + kCell + broken + " --virtual-time --autostart --exit-when-complete", scratch("unsound"));
+  EXPECT_EQ(refused.exit_code, 2);
+  EXPECT_NE(refused.err.find("the net can deadlock"), std::string::npos) << refused.err;
+  EXPECT_NE(refused.err.find("A_pick_raw A_place_stage S_to_B B_mill"), std::string::npos) << refused.err;
+
+  // Allowed, it runs into the deadlock the analysis predicted and ends Held.
+  auto allowed = run(kDaemon + " " + kCell + broken + " --allow-unsound --virtual-time --autostart --exit-when-complete",
+                     scratch("unsound_allowed"));
+  EXPECT_EQ(allowed.exit_code, 1);
+  EXPECT_NE(allowed.err.find("deadlock"), std::string::npos) << allowed.err;
+}
+
+TEST(Cellvisord, ChecksABarePnmlNet) {
+  const std::string pnml = ::testing::TempDir() + "/cellvisord_cell.pnml";
+  auto exported = run(kDaemon + " " + kCell + " --export-pnml " + pnml, scratch("export"));
+  ASSERT_EQ(exported.exit_code, 0) << exported.err;
+  auto r = run(kDaemon + " --check --json " + pnml, scratch("pnml"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json report = json::parse(r.out);
+  EXPECT_GT(report.dump().size(), 100u);
+  EXPECT_NE(r.out.find("deadlock"), std::string::npos);
+}

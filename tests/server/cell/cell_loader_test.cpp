@@ -1,8 +1,11 @@
 // The cell loader: one test per class of error, each checking the located message, plus what a
 // valid cell compiles to.
 #include <cellvisor/server/cell.hpp>
+#include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <gtest/gtest.h>
+
+#include <fstream>
 
 using namespace cellvisor;
 using namespace cellvisor::server;
@@ -12,6 +15,15 @@ namespace {
 std::vector<Diagnostic> errors_of(const std::string& text, const ParameterOverrides& p = {}) {
   try {
     parse_cell(text, "cells/test.json", p);
+  } catch (const CellError& e) {
+    return e.diagnostics();
+  }
+  return {};
+}
+
+std::vector<Diagnostic> errors_of_file(const std::string& text, const std::string& file) {
+  try {
+    parse_cell(text, file);
   } catch (const CellError& e) {
     return e.diagnostics();
   }
@@ -184,4 +196,56 @@ TEST(CellLoader, PatchesSetValuesAtPointersBeforeValidation) {
   } catch (const CellError& e) {
     EXPECT_EQ(e.diagnostics().at(0).pointer, "/net/places/a/tokens");  // the schema sees the patch
   }
+}
+
+TEST(CellLoader, TakesTheNetFromAPnmlFileWithBindingsFromTheCell) {
+  // Export the bundled cell's net, then load a cell that takes its structure from the file.
+  const Cell original = load_cell(std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining.json");
+  const std::string dir = ::testing::TempDir();
+  {
+    std::ofstream(dir + "/lm.pnml") << petri::write_pnml(original.net);
+  }
+  Json bindings = Json::object();
+  Json places = Json::object();
+  for (petri::TransitionId t = 0; t < original.net.transition_count(); ++t) {
+    const auto& info = original.transitions[t];
+    if (!info.step) continue;
+    bindings[original.net.transition(t).name] = {
+        {"do", {{"device", info.step->device}, {"instruction", info.step->instruction}, {"args", info.step->args}}}};
+  }
+  for (petri::PlaceId p = 0; p < original.net.place_count(); ++p)
+    if (original.places[p].kind == PlaceKind::workpiece) places[original.net.place(p).name] = {{"kind", "workpiece"}};
+  Json doc = {{"cell", "from-pnml"},
+              {"devices", Json::parse(std::ifstream(std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining.json"))["devices"]},
+              {"net", {{"pnml", "lm.pnml"}, {"places", places}, {"transitions", bindings}, {"final", {{{"fixture.done", 4}}}}}}};
+  const Cell c = parse_cell(doc.dump(), dir + "/cell.json");
+  ASSERT_EQ(c.net.place_count(), original.net.place_count());
+  ASSERT_EQ(c.net.transition_count(), original.net.transition_count());
+  for (petri::TransitionId t = 0; t < c.net.transition_count(); ++t) {
+    const auto &a = c.net.transition(t), &b = original.net.transition(t);
+    EXPECT_EQ(a.name, b.name);
+    EXPECT_EQ(a.in.size(), b.in.size()) << a.name;
+    EXPECT_EQ(a.out.size(), b.out.size()) << a.name;
+    EXPECT_EQ(a.inhibit.size(), b.inhibit.size()) << a.name;
+    EXPECT_EQ(a.priority, b.priority) << a.name;
+    EXPECT_EQ(a.task, b.task) << a.name;
+  }
+  for (petri::PlaceId p = 0; p < c.net.place_count(); ++p) {
+    EXPECT_EQ(c.net.place(p).initial, original.net.place(p).initial);
+    EXPECT_EQ(c.places[p].kind, original.places[p].kind) << c.net.place(p).name;
+  }
+
+  // A binding for a transition the file does not have, an arc given twice, a task left unbound.
+  doc["net"]["transitions"]["teleport"] = {{"do", {{"device", "robotA"}, {"instruction", "pick"}}}};
+  doc["net"]["transitions"]["S_to_B"]["in"] = {{"stage.idle", 1}};
+  doc["net"]["transitions"].erase("B_mill");
+  auto ds = errors_of_file(doc.dump(), dir + "/cell.json");
+  EXPECT_TRUE(has(ds, "/net/transitions/teleport", "no transition \"teleport\" in lm.pnml"));
+  EXPECT_TRUE(has(ds, "/net/transitions/S_to_B/in", "comes from lm.pnml"));
+  EXPECT_TRUE(has(ds, "/net/transitions/B_mill", "marks it a task"));
+
+  doc["net"]["pnml"] = "missing.pnml";
+  auto missing = errors_of_file(doc.dump(), dir + "/cell.json");
+  ASSERT_FALSE(missing.empty());
+  EXPECT_EQ(missing[0].pointer, "/net/pnml");
 }

@@ -1,0 +1,56 @@
+#include "check.hpp"
+
+#include <cstdio>
+
+namespace cellvisor::server {
+
+petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
+                                  const CheckLimits& limits) {
+  petri::AnalysisOptions o;
+  o.max_states = limits.max_states;
+  o.max_seconds = limits.max_seconds;
+  o.reduction = limits.reduction;
+  o.final_markings = std::move(finals);
+  if (limits.progress)
+    o.progress = [](const petri::AnalysisProgress& p) {
+      std::fprintf(stderr, "analysis: %.*s, %zu states, %zu edges, %.1f s\n", static_cast<int>(p.phase.size()),
+                   p.phase.data(), p.states, p.edges, p.seconds);
+      return true;
+    };
+  return petri::analyze(net, o);
+}
+
+static std::string with_counterexample(const std::string& what, const petri::Answer& a) {
+  std::string s = what;
+  if (!a.detail.empty()) s += ": " + a.detail;
+  if (!a.counterexample.empty()) {
+    s += " (shortest firing sequence:";
+    for (const auto& t : a.counterexample) s += " " + t;
+    s += ")";
+  }
+  return s;
+}
+
+std::string unsoundness(const petri::AnalysisReport& r) {
+  std::string s;
+  if (r.deadlock_free.verdict == petri::Verdict::violated) s = with_counterexample("the net can deadlock", r.deadlock_free);
+  if (r.bounded.verdict == petri::Verdict::violated)
+    s += (s.empty() ? "" : "; ") + with_counterexample("the net is unbounded", r.bounded);
+  if (r.resources_safe.verdict == petri::Verdict::violated)
+    s += (s.empty() ? "" : "; ") + with_counterexample("a resource can hold more than one token", r.resources_safe);
+  return s;
+}
+
+std::string unproved(const petri::AnalysisReport& r) {
+  std::string s;
+  auto note = [&](const char* what, const petri::Answer& a) {
+    if (a.verdict == petri::Verdict::unknown)
+      s += std::string(s.empty() ? "" : ", ") + what + " (cut short by " + std::string(petri::to_string(a.limit)) + ")";
+  };
+  note("deadlock freedom", r.deadlock_free);
+  note("boundedness", r.bounded);
+  note("reachability of the final marking", r.final_reachable);
+  return s;
+}
+
+}  // namespace cellvisor::server

@@ -1,0 +1,26 @@
+// Soundness of a cell's net before it moves: the Petri-net analysis of server/petri run on a
+// cell (its final markings as the allowed stops), and on bare PNML nets.
+#pragma once
+
+#include <cellvisor/petri/analysis.hpp>
+#include <cellvisor/server/cell.hpp>
+#include <ostream>
+
+namespace cellvisor::server {
+
+struct CheckLimits {
+  std::size_t max_states = 2'000'000;
+  double max_seconds = 30.0;
+  bool reduction = false;
+  bool progress = false;  // progress lines on stderr during long searches
+};
+
+petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
+                                  const CheckLimits& limits);
+// Why the net must not run: a proved deadlock, an unbounded place or a resource that can hold
+// two tokens (a robot doing two things at once); empty when none of these.
+std::string unsoundness(const petri::AnalysisReport& report);
+// What the analysis could not settle within its limits, for a warning; empty when all proved.
+std::string unproved(const petri::AnalysisReport& report);
+
+}  // namespace cellvisor::server
