@@ -1,7 +1,13 @@
 # cellvisor_warnings(target): the project's warning set, errors when CELLVISOR_WERROR is on.
 function(cellvisor_warnings target)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow=local
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic
+    $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local> $<$<CXX_COMPILER_ID:Clang>:-Wshadow>
     -Wnon-virtual-dtor -Wcast-align -Woverloaded-virtual -Wimplicit-fallthrough)
+  if(CELLVISOR_SANITIZE)
+    # GCC 12 reports false maybe-uninitialized warnings inside std::regex and std::variant
+    # when instrumented for ASan.
+    target_compile_options(${target} PRIVATE -Wno-maybe-uninitialized)
+  endif()
   if(CELLVISOR_WERROR)
     target_compile_options(${target} PRIVATE -Werror)
   endif()

@@ -26,7 +26,8 @@ packages=(
   libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
   libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev
   libgtest-dev libgmock-dev libbenchmark-dev
-  liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio
+  liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
+  openssl redis-server redis-tools
 )
 
 missing=()
@@ -45,9 +46,15 @@ fi
 [ "$do_build" = 1 ] || exit 0
 
 launcher=()
-command -v ccache >/dev/null && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+if command -v ccache >/dev/null; then
+  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+  # Paths relative to the checkout, so another clone (CI's) reuses the cache.
+  export CCACHE_BASEDIR="$PWD" CCACHE_NOHASHDIR=1
+fi
+sanitize_args=()
+[ "$sanitize" = ON ] && sanitize_args=(-DCELLVISOR_BUILD_BENCH=OFF)
 if [ ! -f "$build_dir/build.ninja" ]; then
   cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-    -DCELLVISOR_SANITIZE="$sanitize" "${launcher[@]}" "${extra[@]}"
+    -DCELLVISOR_SANITIZE="$sanitize" "${sanitize_args[@]}" "${launcher[@]}" "${extra[@]}"
 fi
 cmake --build "$build_dir" -j"$(nproc)"

@@ -8,7 +8,3 @@ target_link_libraries(cellvisor_api PUBLIC cellvisor::supervisor cellvisor::cell
 target_compile_definitions(cellvisor_api PRIVATE CELLVISOR_VERSION="${PROJECT_VERSION}")
 cellvisor_warnings(cellvisor_api)
 
-# cellvisord serves the API: it links this library. server/app is added after this folder, so
-# the link is made once the whole server/ folder is read.
-cmake_language(DEFER DIRECTORY ${PROJECT_SOURCE_DIR}/server CALL
-  target_link_libraries cellvisord PRIVATE cellvisor::api)

@@ -26,8 +26,3 @@ endif()
 # is added from here so every build runs it.
 add_subdirectory(${PROJECT_SOURCE_DIR}/tests/fuzz/canopen ${PROJECT_BINARY_DIR}/tests/fuzz/canopen)
 
-# Until tests/bench/CMakeLists.txt lists canopen, the benchmark is added from here.
-if(CELLVISOR_BUILD_BENCH)
-  find_package(benchmark REQUIRED)
-  add_subdirectory(${PROJECT_SOURCE_DIR}/tests/bench/canopen ${PROJECT_BINARY_DIR}/tests/bench/canopen-early)
-endif()
