@@ -30,18 +30,22 @@ packages=(
   openssl redis-server redis-tools
 )
 
+if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing ${missing[*]}"
-  if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
   $sudo apt-get update -q
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q --no-install-recommends "${missing[@]}"
 fi
 
-[ -x tests/vm/setup-kernel.sh ] && tests/vm/setup-kernel.sh
+# The kernel for the real-SocketCAN test in a VM (apt-get download; nothing is installed).
+if [ -x tests/vm/setup-kernel.sh ]; then
+  tests/vm/setup-kernel.sh || { $sudo apt-get update -q && tests/vm/setup-kernel.sh; } ||
+    echo "setup: the VM test's kernel could not be fetched; that test will be skipped" >&2
+fi
 
 [ "$do_build" = 1 ] || exit 0
 
