@@ -23,3 +23,18 @@ function(cellvisor_add_plugin name)
   cellvisor_warnings(${name})
   install(TARGETS ${name} LIBRARY DESTINATION ${CELLVISOR_PLUGIN_INSTALL_DIR})
 endfunction()
+
+# cellvisor_add_library(part SOURCES...): the static library cellvisor_<part>, alias
+# cellvisor::<part>, with its headers in include/, the project's warnings, and installed and
+# exported for plugin authors. Callers add their own target_link_libraries.
+function(cellvisor_add_library part)
+  add_library(cellvisor_${part} STATIC ${ARGN})
+  add_library(cellvisor::${part} ALIAS cellvisor_${part})
+  set_target_properties(cellvisor_${part} PROPERTIES EXPORT_NAME ${part})
+  target_include_directories(cellvisor_${part} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  cellvisor_warnings(cellvisor_${part})
+  install(TARGETS cellvisor_${part} EXPORT cellvisorTargets)
+  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+endfunction()

@@ -1,6 +1,6 @@
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 
-add_library(cellvisor_kinematics STATIC
+cellvisor_add_library(kinematics
   src/pose.cpp
   src/catalog.cpp
   src/assembly.cpp
@@ -14,15 +14,7 @@ add_library(cellvisor_kinematics STATIC
   src/trajectory.cpp
   src/calibration.cpp
   src/json_util.cpp)
-add_library(cellvisor::kinematics ALIAS cellvisor_kinematics)
-set_target_properties(cellvisor_kinematics PROPERTIES EXPORT_NAME kinematics)
-target_include_directories(cellvisor_kinematics PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
-  $<INSTALL_INTERFACE:include>)
 target_link_libraries(cellvisor_kinematics PUBLIC cellvisor::sdk Eigen3::Eigen)
-cellvisor_warnings(cellvisor_kinematics)
-install(TARGETS cellvisor_kinematics EXPORT cellvisorTargets)
-install(DIRECTORY include/ DESTINATION include)
 
 
 find_package(CLI11 CONFIG REQUIRED)
