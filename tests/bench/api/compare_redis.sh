@@ -48,7 +48,8 @@ for depth in 1 16; do
   echo "$red"
   echo "ratio depth=$depth cellvisord/redis-ping (same client): $(echo "$api $red" | awk '{for(i=1;i<=NF;i++) if($i ~ /^rps=/){split($i,a,"="); r[n++]=a[2]}} END {printf "%.2f", r[0]/r[1]}')"
 done
-rb=$(redis-benchmark -p "$redis_port" -t ping -c "$connections" -n 200000 -q 2>/dev/null | tr '\r' '\n' | grep -E "PING_(INLINE|MBULK)" | tail -2)
+rb=$(redis-benchmark -p "$redis_port" -t ping -c "$connections" -n 200000 -q 2>/dev/null | tr '\r' '\n' |
+  grep -E "^PING_(INLINE|MBULK): [0-9.]+ requests per second")
 echo "redis-benchmark -t ping -c $connections:"
 echo "$rb" | sed 's/^/  /'
 rb_rps=$(echo "$rb" | sed -n 's/^PING_INLINE: \([0-9.]*\) requests per second.*/\1/p' | head -1)
