@@ -25,6 +25,8 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 # finds its plugins relative to itself in both.
 set(CELLVISOR_PLUGIN_INSTALL_DIR ${CMAKE_INSTALL_LIBDIR}/cellvisor/plugins)
 set(CELLVISOR_PLUGIN_OUTPUT_DIR ${CMAKE_BINARY_DIR}/${CELLVISOR_PLUGIN_INSTALL_DIR})
+# The dashboard's files, at share/cellvisor/web in the install prefix and the build tree alike.
+set(CELLVISOR_WEB_INSTALL_DIR ${CMAKE_INSTALL_DATADIR}/cellvisor/web)
 
 find_package(Threads REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
@@ -38,6 +40,7 @@ endif()
 add_subdirectory(sdk)
 add_subdirectory(server)
 add_subdirectory(plugins)
+add_subdirectory(web)
 
 if(CELLVISOR_BUILD_TESTS)
   enable_testing()

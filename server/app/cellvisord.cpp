@@ -28,6 +28,19 @@ void print_diagnostics(const std::vector<Diagnostic>& ds) {
             << "\n";
 }
 
+std::string endpoint_text(const boost::asio::ip::tcp::endpoint& ep) {
+  const std::string a = ep.address().to_string();
+  return (ep.address().is_v6() ? "[" + a + "]" : a) + ":" + std::to_string(ep.port());
+}
+
+// share/cellvisor/web beside the program's prefix, as installed and as in the build tree.
+std::filesystem::path default_web_root() {
+  std::error_code ec;
+  const auto exe = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) return {};
+  return exe.parent_path().parent_path() / CELLVISOR_WEB_REL_DIR;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -80,6 +93,12 @@ int main(int argc, char** argv) {
       ->default_str("127.0.0.1:7450")
       ->allow_extra_args(false);
   app.add_flag("--no-api", no_api, "Do not serve the control API");
+  app.add_option("--http", api_options.http_listen,
+                 "Serve the web dashboard and the API as a WebSocket at /api on HOST:PORT (repeatable; "
+                 "none by default; port 0 picks one)")
+      ->allow_extra_args(false);
+  std::string web_root;
+  app.add_option("--web-root", web_root, "The dashboard's files (default: share/cellvisor/web of the install prefix)");
   app.add_option("--tokens", tokens_file, "Tokens file: one 'ROLE SHA256HEX [LABEL]' per line (see docs/api.md)");
   app.add_flag("--allow-anonymous-observer", api_options.allow_anonymous_observer,
                "Let connections without a token read and subscribe");
@@ -184,6 +203,7 @@ int main(int argc, char** argv) {
     }
   }
   api_options.idle_timeout = std::chrono::seconds(idle_s);
+  api_options.web_root = web_root.empty() ? default_web_root() : std::filesystem::path(web_root);
 
   Supervisor sup(io, *clock, plugins, std::move(*cell));
   if (auto diags = sup.prepare(); !diags.empty()) {
@@ -295,8 +315,11 @@ int main(int argc, char** argv) {
       return kStartup;
     }
     for (const auto& ep : api_server->endpoints())
-      std::cerr << "cellvisord: api listening on " << (ep.address().is_v6() ? "[" : "") << ep.address().to_string()
-                << (ep.address().is_v6() ? "]" : "") << ":" << ep.port() << (api_server->tls() ? " (tls)" : "") << std::endl;
+      std::cerr << "cellvisord: api listening on " << endpoint_text(ep) << (api_server->tls() ? " (tls)" : "")
+                << std::endl;
+    for (const auto& ep : api_server->http_endpoints())
+      std::cerr << "cellvisord: http listening on " << endpoint_text(ep) << " (dashboard http://" << endpoint_text(ep)
+                << "/, WebSocket /api)" << std::endl;
   }
   sup.bring_up();
   if (vclock) run_virtual(io, *vclock);

@@ -2,7 +2,7 @@
 
 # The control API against a running cellvisord (files api_*).
 set(API_IT_DEPS cellvisord sim_device)
-foreach(t methods wire events limits)
+foreach(t methods wire events limits http)
   cellvisor_gtest(api_${t}_test SOURCES api_${t}_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration api)
   add_dependencies(api_${t}_test ${API_IT_DEPS})
 endforeach()
@@ -19,3 +19,4 @@ if(CELLVISOR_PYTHON3)
             ${PROJECT_BINARY_DIR}/bin/cellvisord ${CMAKE_CURRENT_SOURCE_DIR}/api_cell.json)
   set_tests_properties(api_python_session PROPERTIES TIMEOUT 60 LABELS "integration;api")
 endif()
+add_dependencies(api_http_test cellvisor_web)

@@ -15,6 +15,7 @@
 #include <cellvisor/server/api/client.hpp>
 #include <cellvisor/server/api/tokens.hpp>
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -45,6 +46,14 @@ inline std::string slurp(const fs::path& p) {
   std::stringstream ss;
   ss << in.rdbuf();
   return ss.str();
+}
+
+// A self-signed certificate for localhost and 127.0.0.1: dir/cert.pem and dir/key.pem.
+inline bool make_test_certificate(const fs::path& dir) {
+  const std::string cmd = "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=localhost "
+                          "-addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout " +
+                          (dir / "key.pem").string() + " -out " + (dir / "cert.pem").string() + " 2>/dev/null";
+  return std::system(cmd.c_str()) == 0;
 }
 
 // A cellvisord process; stopped with SIGTERM when the object goes.

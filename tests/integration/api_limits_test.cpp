@@ -70,10 +70,7 @@ TEST(ApiLimits, IPv6Loopback) {
 TEST(ApiLimits, TlsSession) {
   auto dir = fs::temp_directory_path() / ("cellvisor-api-tls-" + std::to_string(::getpid()));
   fs::create_directories(dir);
-  const std::string cmd = "openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=localhost "
-                          "-addext subjectAltName=DNS:localhost,IP:127.0.0.1 -keyout " +
-                          (dir / "key.pem").string() + " -out " + (dir / "cert.pem").string() + " 2>/dev/null";
-  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  ASSERT_TRUE(make_test_certificate(dir));
   Daemon d({"--virtual-time", "--tls-cert", (dir / "cert.pem").string(), "--tls-key", (dir / "key.pem").string()});
   EXPECT_NE(d.stderr_text().find("(tls)"), std::string::npos);
   cellvisor::server::api::ClientOptions o;

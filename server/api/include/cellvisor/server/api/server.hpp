@@ -9,6 +9,7 @@
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cellvisor/server/supervisor.hpp>
 #include <chrono>
+#include <filesystem>
 #include <functional>
 #include <memory>
 #include <stdexcept>
@@ -32,6 +33,11 @@ struct ApiOptions {
   TokenStore tokens;
   bool allow_anonymous_observer = false;
   std::string tls_cert, tls_key;  // PEM files; both set: every listener speaks TLS only
+  // The HTTP port(s), HOST:PORT each (none by default): GET serves the dashboard's files from
+  // web_root, and GET /api upgrades to a WebSocket carrying the same JSON-RPC messages, one
+  // per WebSocket text message. Plain HTTP only: with TLS configured it is refused.
+  std::vector<std::string> http_listen;
+  std::filesystem::path web_root;
   // Adds members to cell.describe's result (the net analysis report goes in "analysis").
   std::function<void(Json&)> describe_extension;
 };
@@ -56,6 +62,7 @@ class ApiServer {
   void stop();
 
   std::vector<boost::asio::ip::tcp::endpoint> endpoints() const;
+  std::vector<boost::asio::ip::tcp::endpoint> http_endpoints() const;
   std::size_t connection_count() const;
   bool tls() const;
 
