@@ -27,8 +27,11 @@ packages=(
   libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
-  openssl redis-server redis-tools
+  openssl redis-server redis-tools chromium
 )
+# The dashboard's browser test runs on Node.js with npm packages; a machine without Node.js
+# gets Debian's.
+command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm)
 
 if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
 missing=()
@@ -45,6 +48,17 @@ fi
 if [ -x tests/vm/setup-kernel.sh ]; then
   tests/vm/setup-kernel.sh || { $sudo apt-get update -q && tests/vm/setup-kernel.sh; } ||
     echo "setup: the VM test's kernel could not be fetched; that test will be skipped" >&2
+fi
+
+# The browser test's npm packages (web/package-lock.json), only when the lock file changed.
+if [ -f web/package-lock.json ] && command -v npm >/dev/null; then
+  if ! cmp -s web/package-lock.json web/node_modules/.cellvisor-installed-lock 2>/dev/null; then
+    if (cd web && npm ci --no-audit --no-fund --loglevel=error); then
+      cp web/package-lock.json web/node_modules/.cellvisor-installed-lock
+    else
+      echo "setup: npm ci in web/ failed; the dashboard's browser test will be skipped" >&2
+    fi
+  fi
 fi
 
 [ "$do_build" = 1 ] || exit 0
