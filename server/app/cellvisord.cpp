@@ -14,6 +14,7 @@
 
 #include "check.hpp"
 #include "progress.hpp"
+#include "reload.hpp"
 
 namespace {
 
@@ -286,6 +287,11 @@ int main(int argc, char** argv) {
   spdlog::info("cell \"{}\" from {}: {} devices, {} places, {} transitions, {} time", sup.cell().name,
                sup.cell().file.string(), sup.cell().devices.size(), sup.cell().net.place_count(),
                sup.cell().net.transition_count(), virtual_time ? "virtual" : "real");
+  // cell.reload re-reads the same file with the same --param and --set, and checks it as above.
+  CellReloader reloader(io, sup, plugins, {cell_path, overrides, patches, limits, allow_unsound, dirs});
+  api_options.reload = [&reloader](const ParameterOverrides& p, std::function<void(ReloadResult)> done) {
+    reloader.reload(p, std::move(done));
+  };
   if (!no_api) {
     try {
       api_server.emplace(io, sup, plugins, std::move(api_options));

@@ -5,17 +5,18 @@
 namespace cellvisor::server {
 
 petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
-                                  const CheckLimits& limits) {
+                                  const CheckLimits& limits, const std::atomic<bool>* cancel) {
   petri::AnalysisOptions o;
   o.max_states = limits.max_states;
   o.max_seconds = limits.max_seconds;
   o.reduction = limits.reduction;
   o.final_markings = std::move(finals);
-  if (limits.progress)
-    o.progress = [](const petri::AnalysisProgress& p) {
-      std::fprintf(stderr, "analysis: %.*s, %zu states, %zu edges, %.1f s\n", static_cast<int>(p.phase.size()),
-                   p.phase.data(), p.states, p.edges, p.seconds);
-      return true;
+  if (limits.progress || cancel)
+    o.progress = [print = limits.progress, cancel](const petri::AnalysisProgress& p) {
+      if (print)
+        std::fprintf(stderr, "analysis: %.*s, %zu states, %zu edges, %.1f s\n", static_cast<int>(p.phase.size()),
+                     p.phase.data(), p.states, p.edges, p.seconds);
+      return !cancel || !cancel->load();
     };
   return petri::analyze(net, o);
 }

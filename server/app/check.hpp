@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cellvisor/petri/analysis.hpp>
+#include <atomic>
 #include <cellvisor/server/cell.hpp>
 #include <ostream>
 
@@ -15,8 +16,9 @@ struct CheckLimits {
   bool progress = false;  // progress lines on stderr during long searches
 };
 
+// `cancel`, when given and set (from another thread), cuts the analysis short.
 petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
-                                  const CheckLimits& limits);
+                                  const CheckLimits& limits, const std::atomic<bool>* cancel = nullptr);
 // Why the net must not run: a proved deadlock, an unbounded place or a resource that can hold
 // two tokens (a robot doing two things at once); empty when none of these.
 std::string unsoundness(const petri::AnalysisReport& report);

@@ -43,6 +43,9 @@ std::string progress_line(const Event& e) {
     return t + "  FAULT    " + d.value("device", std::string()) + ": " + d.value("code", std::string()) + " " +
            d.value("message", std::string());
   if (e.kind == "estop") return t + "  E-STOP   " + d.value("reason", std::string());
+  if (e.kind == "cell.reloaded")
+    return t + "  reload   cell " + d.value("cell", std::string()) + " (generation " +
+           std::to_string(d.value("generation", 0)) + ")";
   return {};
 }
 

@@ -181,6 +181,35 @@ int main(int argc, char** argv) {
     show = [](const json& r) { std::cout << r["result"].dump() << "\n"; };
   });
 
+  std::vector<std::string> reload_params;
+  auto* reload_cmd = app.add_subcommand(
+      "reload", "Re-read the cell file cellvisord started with and replace the cell, not while it runs (admin)");
+  reload_cmd->add_option("--param", reload_params, "Set a cell parameter for this reload, NAME=INTEGER (repeatable)")
+      ->allow_extra_args(false);
+  reload_cmd->callback([&] {
+    method = "cell.reload";
+    json values = json::object();
+    for (const auto& kv : reload_params) {
+      const auto eq = kv.find('=');
+      std::size_t used = 0;
+      long long v = 0;
+      try {
+        if (eq == std::string::npos || eq == 0) throw std::invalid_argument(kv);
+        v = std::stoll(kv.substr(eq + 1), &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used == 0 || used != kv.size() - eq - 1) throw CLI::ValidationError("--param", "expected NAME=INTEGER: " + kv);
+      values[kv.substr(0, eq)] = v;
+    }
+    if (!values.empty()) params = {{"params", values}};
+    show = [](const json& r) {
+      std::cout << "reloaded cell " << r.value("cell", "?") << " (generation " << r.value("generation", 0) << "), now "
+                << r.value("state", "?") << "\n";
+      for (const auto& w : r.value("warnings", json::array())) std::cout << "warning: " << w.get<std::string>() << "\n";
+    };
+  });
+
   std::string call_method, call_params;
   auto* call_cmd = app.add_subcommand("call", "Any method with raw JSON params; prints the whole reply");
   call_cmd->add_option("method", call_method, "Method name, e.g. cell.state")->required();
@@ -281,6 +310,10 @@ int main(int argc, char** argv) {
     return kOk;
   } catch (const api::RpcError& e) {
     std::cerr << "cellctl: " << e.what() << "\n";
+    if (e.data().is_object() && e.data().contains("diagnostics"))  // cell.reload: every problem, located
+      for (const auto& d : e.data()["diagnostics"])
+        std::cerr << "error: " << d.value("file", "") << ": " << d.value("pointer", "") << ": " << d.value("message", "")
+                  << "\n";
     if (g.json_out && !e.data().is_null()) std::cerr << e.data().dump() << "\n";
     return exit_for(e);
   } catch (const api::ClientError& e) {

@@ -49,6 +49,7 @@ std::string event_line(const nlohmann::json& e) {
   if (kind == "device.event") return t + "  event    " + str(e, "device") + "." + str(e, "event");
   if (kind == "estop") return t + "  E-STOP   " + str(e, "reason");
   if (kind == "fire") return t + "  fire     " + str(e, "transition");
+  if (kind == "cell.reloaded") return t + "  reload   cell " + str(e, "cell") + " (generation " + str(e, "generation") + ")";
   return t + "  " + pad(kind, 9) + e.dump();
 }
 

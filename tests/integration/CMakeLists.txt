@@ -11,6 +11,11 @@ add_dependencies(api_docs_test ${API_IT_DEPS})
 cellvisor_gtest(api_cellctl_test SOURCES api_cellctl_test.cpp LIBS cellvisor::api TIMEOUT 60 LABELS integration api)
 add_dependencies(api_cellctl_test ${API_IT_DEPS} cellctl)
 
+cellvisor_gtest(api_reload_test SOURCES api_reload_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration api)
+add_dependencies(api_reload_test ${API_IT_DEPS} test_plugin_good)
+target_compile_definitions(api_reload_test PRIVATE
+  TEST_PLUGIN_DIR="${PROJECT_BINARY_DIR}/tests/server/plugin_host/test_plugins")
+
 # A raw-line session from a Python client (standard library only), the way a script would.
 find_program(CELLVISOR_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(CELLVISOR_PYTHON3)

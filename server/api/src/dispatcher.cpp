@@ -170,6 +170,20 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
       },
       true);
 
+  add("cell.reload", Role::Admin,
+      strict_object({{"params", {{"type", "object"}, {"additionalProperties", {{"type", "integer"}}}}}}),
+      [this](Session& s, const Json& p, Reply reply) {
+        if (!options_.reload) {
+          reply(Result::failure(code::kNotAvailable, "cell.reload: this server cannot reload its cell"));
+          return;
+        }
+        ParameterOverrides params;
+        if (auto it = p.find("params"); it != p.end())
+          for (const auto& [name, value] : it->items()) params[name] = value.get<long long>();
+        spdlog::info("api: {}: cell.reload", s.peer);
+        options_.reload(params, [this, reply](ReloadResult r) { reply(reload_result(r)); });
+      });
+
   add("net.marking", Role::Observer, strict_object(),
       [this](Session&, const Json&, Reply reply) { reply(Result::success(sup_.marking_json())); });
 
@@ -302,6 +316,30 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
                      {"sdk_version", p.sdk_version}, {"types", p.types}});
     reply(Result::success(std::move(out)));
   });
+}
+
+Result Dispatcher::reload_result(const ReloadResult& r) const {
+  if (r.ok) {
+    const Cell& c = sup_.cell();
+    return Result::success({{"cell", c.name}, {"generation", r.generation}, {"file", c.file.string()},
+                            {"parameters", c.parameters}, {"state", packml::to_string(r.state)},
+                            {"warnings", r.warnings}});
+  }
+  if (r.busy)
+    return Result::failure(code::kReloadInProgress,
+                           "cell.reload: another reload is still being checked; the cell in use is unchanged");
+  if (!r.diagnostics.empty()) {
+    Json list = Json::array();
+    for (const auto& d : r.diagnostics) list.push_back({{"file", d.file}, {"pointer", d.pointer}, {"message", d.message}});
+    const std::size_t n = r.diagnostics.size();
+    return Result::failure(code::kInvalidCell,
+                           "cell.reload: " + std::to_string(n) + (n == 1 ? " error" : " errors") + ", first " +
+                               r.diagnostics.front().to_string() + "; the cell in use is unchanged",
+                           {{"diagnostics", std::move(list)}, {"generation", r.generation}, {"warnings", r.warnings}});
+  }
+  Json st = sup_.state_json();
+  return Result::failure(code::kInvalidState, "cell.reload: " + r.error,
+                         {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}});
 }
 
 void Dispatcher::add(const std::string& name, Role role, Json schema, Handler h, bool any_token) {

@@ -55,6 +55,7 @@ class Dispatcher {
   void process(const std::shared_ptr<Session>& session, const Json& request, std::function<void(std::string)> done);
   std::optional<Result> check_access(const std::string& name, const Method& m, const Session& s) const;
   std::optional<Result> check_params(const Method& m, const Json& params) const;
+  Result reload_result(const ReloadResult& r) const;
 
   Supervisor& sup_;
   const PluginRegistry& plugins_;

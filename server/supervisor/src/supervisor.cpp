@@ -39,8 +39,13 @@ struct Supervisor::Step {
 
 class Supervisor::Context final : public DeviceContext, public Logger {
  public:
-  Context(Supervisor& sup, DeviceSlot& slot)
-      : sup_(sup), slot_(slot), strand_(boost::asio::make_strand(sup.io_)), alive_(sup.alive_) {}
+  // alive_ is the context's own: a device's event posted before a reload destroyed it is dropped.
+  Context(Supervisor& sup, DeviceSlot& slot, const Cell& cell)
+      : sup_(sup), slot_(slot), cell_(&cell), strand_(boost::asio::make_strand(sup.io_)),
+        alive_(std::make_shared<bool>(true)) {}
+
+  // The cell whose paths and frames the device sees, once a reloaded cell has moved in place.
+  void bind(const Cell& cell) { cell_ = &cell; }
 
   const std::string& name() const override { return slot_.spec.name; }
   boost::asio::any_io_executor executor() override { return strand_; }
@@ -60,11 +65,11 @@ class Supervisor::Context final : public DeviceContext, public Logger {
   }
   std::filesystem::path resolve_path(std::string_view path) const override {
     std::filesystem::path p(path);
-    return p.is_absolute() ? p : sup_.cell_.directory() / p;
+    return p.is_absolute() ? p : cell_->directory() / p;
   }
   std::optional<Json> frame(std::string_view name) const override {
-    auto it = sup_.cell_.frames.find(std::string(name));
-    if (it == sup_.cell_.frames.end()) return std::nullopt;
+    auto it = cell_->frames.find(std::string(name));
+    if (it == cell_->frames.end()) return std::nullopt;
     return *it;
   }
   void log(LogLevel level, std::string_view message) override {
@@ -77,6 +82,7 @@ class Supervisor::Context final : public DeviceContext, public Logger {
  private:
   Supervisor& sup_;
   DeviceSlot& slot_;
+  const Cell* cell_;
   boost::asio::strand<boost::asio::io_context::executor_type> strand_;
   std::shared_ptr<bool> alive_;
 };
@@ -130,13 +136,15 @@ bool Supervisor::guarded(DeviceSlot& slot, const char* what, F&& f) {
   return false;
 }
 
-std::vector<Diagnostic> Supervisor::prepare() {
+std::vector<Diagnostic> Supervisor::prepare() { return create_devices(cell_, devices_); }
+
+std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& devices) {
   DeviceCheckInput input;
-  const std::string file = cell_.file.string();
-  for (const auto& spec : cell_.devices) {
+  const std::string file = cell.file.string();
+  for (const auto& spec : cell.devices) {
     auto slot = std::make_unique<DeviceSlot>();
     slot->spec = spec;
-    slot->context = std::make_unique<Context>(*this, *slot);
+    slot->context = std::make_unique<Context>(*this, *slot, cell);
     const std::string ptr = "/devices/" + pointer_token(spec.name);
     if (!plugins_.has_type(spec.type)) {
       std::string known;
@@ -144,7 +152,7 @@ std::vector<Diagnostic> Supervisor::prepare() {
       input.device_errors.push_back({file, ptr + "/type",
                                      "no plugin provides device type \"" + spec.type +
                                          "\" (loaded types: " + (known.empty() ? "none" : known) + ")"});
-      devices_.push_back(std::move(slot));
+      devices.push_back(std::move(slot));
       continue;
     }
     try {
@@ -161,11 +169,83 @@ std::vector<Diagnostic> Supervisor::prepare() {
                                                     ") could not be configured: " + e.what()});
       slot->state = LifecycleState::fault;
     }
-    devices_.push_back(std::move(slot));
+    devices.push_back(std::move(slot));
   }
   auto out = std::move(input.device_errors);
-  for (auto& d : check_bindings(cell_, input)) out.push_back(std::move(d));
+  for (auto& d : check_bindings(cell, input)) out.push_back(std::move(d));
   return out;
+}
+
+// Devices go before their contexts (a device may use its context until it is destroyed).
+void Supervisor::destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots) {
+  for (auto& d : slots) d->device.reset();
+  slots.clear();
+}
+
+std::optional<std::string> Supervisor::reload_refusal() const {
+  switch (state_) {
+    case State::Idle:
+    case State::Stopped:
+    case State::Complete:
+    case State::Aborted:
+      break;
+    default:
+      return std::string("the cell cannot be reloaded in state ") + packml::to_string(state_) +
+             " (only in Idle, Stopped, Complete or Aborted)";
+  }
+  if (!steps_.empty()) return std::string("the cell cannot be reloaded while a manual instruction runs");
+  return std::nullopt;
+}
+
+ReloadResult Supervisor::reload(Cell cell, Json analysis) {
+  ReloadResult r;
+  auto done = [&] {
+    r.state = state_;
+    r.generation = generation_;
+    return r;
+  };
+  if (auto why = reload_refusal()) {
+    r.error = *why;
+    return done();
+  }
+  std::vector<std::unique_ptr<DeviceSlot>> fresh;
+  r.diagnostics = create_devices(cell, fresh);
+  if (!r.diagnostics.empty()) {
+    destroy_devices(fresh);
+    return done();
+  }
+  // The old devices are let go as at shutdown. A failure here is only logged: the device is
+  // destroyed next, and its fault must not move the new cell.
+  for (auto& d : devices_) {
+    if (!d->device || d->state != LifecycleState::active) continue;
+    try {
+      d->device->deactivate();
+      set_device_state(*d, LifecycleState::inactive);
+    } catch (const std::exception& e) {
+      spdlog::warn("[{}] deactivate() threw while the cell was reloaded: {}", d->spec.name, e.what());
+    } catch (...) {
+      spdlog::warn("[{}] deactivate() threw a non-standard exception while the cell was reloaded", d->spec.name);
+    }
+  }
+  destroy_devices(devices_);
+  devices_ = std::move(fresh);
+  const std::string previous = cell_.name;
+  cell_ = std::move(cell);
+  for (auto& d : devices_) d->context->bind(cell_);
+  analysis_ = std::move(analysis);
+  ++generation_;
+  reset_net();  // steps kept to be sent again belonged to the old net: they go with it
+  spdlog::info("cell \"{}\" reloaded from {} (generation {}): {} devices, {} places, {} transitions", cell_.name,
+               cell_.file.string(), generation_, cell_.devices.size(), cell_.net.place_count(),
+               cell_.net.transition_count());
+  publish("cell.reloaded", {{"cell", cell_.name}, {"previous", previous}, {"generation", generation_},
+                            {"file", cell_.file.string()}, {"parameters", cell_.parameters}});
+  // Straight to Idle (or Stopped, naming a device that would not activate) before the caller
+  // answers, so a Start sent right after the reply is valid.
+  enter(State::Resetting, "cell.reload");
+  check_state_complete();
+  r.ok = true;
+  return done();
 }
 
 bool Supervisor::activate(DeviceSlot& slot) {
@@ -746,7 +826,7 @@ Json Supervisor::describe_json() const {
     transitions.push_back(std::move(j));
   }
   Json j = {{"cell", cell_.name}, {"description", cell_.description}, {"file", cell_.file.string()},
-            {"parameters", cell_.parameters}, {"frames", cell_.frames}, {"devices", devices_json()},
+            {"generation", generation_}, {"parameters", cell_.parameters}, {"frames", cell_.frames}, {"devices", devices_json()},
             {"net", {{"places", places}, {"transitions", transitions}}}};
   if (!analysis_.is_null()) j["analysis"] = analysis_;
   return j;

@@ -14,6 +14,7 @@
 #include <functional>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -54,6 +55,17 @@ struct RunStatistics {
   Json to_json() const;
 };
 
+// The outcome of replacing the cell (Supervisor::reload, cell.reload).
+struct ReloadResult {
+  bool ok = false;
+  bool busy = false;                    // another reload is still being checked
+  std::string error;                    // why it was refused (the cell's state, a running step)
+  std::vector<Diagnostic> diagnostics;  // why the new cell is invalid, every problem found
+  std::vector<std::string> warnings;    // reloaded, but: refused plugins, what the analysis left open
+  packml::State state{};                // the cell's state afterwards
+  std::uint64_t generation = 0;         // the cell's generation afterwards
+};
+
 class Supervisor {
  public:
   using Subscriber = std::function<void(const Event&)>;
@@ -70,6 +82,19 @@ class Supervisor {
   void bring_up();
   // Cancels running steps and deactivates the devices; the cell ends Stopped.
   void shut_down();
+
+  // Why the cell cannot be replaced now, or nothing: only in Idle, Stopped, Complete or Aborted,
+  // and not while a manual instruction runs.
+  std::optional<std::string> reload_refusal() const;
+  // Replaces the cell by `cell` (loaded and analysed by the caller; `analysis` is its report).
+  // The new devices are created and configured next to the old ones (configure() touches no
+  // hardware) and the bindings checked; any problem leaves the running cell untouched and is
+  // returned. Otherwise the old devices are deactivated and destroyed, the new cell and net take
+  // their place, a `cell.reloaded` event goes out and the cell resets (Resetting -> Idle).
+  // Event numbers, subscribers and the mode carry over.
+  ReloadResult reload(Cell cell, Json analysis = {});
+  // 1 for the cell loaded at start, one more for every reload.
+  std::uint64_t generation() const { return generation_; }
 
   CommandResult command(packml::Command c);
   CommandResult set_mode(packml::Mode m);
@@ -108,6 +133,8 @@ class Supervisor {
   class Context;
   struct Step;
 
+  std::vector<Diagnostic> create_devices(const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& out);
+  static void destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots);
   void publish(std::string kind, Json data);
   void enter(packml::State s, std::string reason = {});
   void schedule_pump();
@@ -158,6 +185,7 @@ class Supervisor {
   std::uint64_t next_subscriber_ = 1;
   std::shared_ptr<bool> alive_;
   Json analysis_;
+  std::uint64_t generation_ = 1;
 };
 
 }  // namespace cellvisor::server

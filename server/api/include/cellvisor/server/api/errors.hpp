@@ -24,5 +24,7 @@ inline constexpr int kNotEnabled = -32015;         // transition not enabled in 
 inline constexpr int kDeviceUnavailable = -32016;  // device not active
 inline constexpr int kInstructionFailed = -32017;  // the device reported failure
 inline constexpr int kNotAvailable = -32020;       // feature not present in this server (journal)
+inline constexpr int kInvalidCell = -32030;       // cell.reload: the edited cell is invalid (data.diagnostics)
+inline constexpr int kReloadInProgress = -32031;  // cell.reload: another reload is still being checked
 
 }  // namespace cellvisor::server::api::code

@@ -34,6 +34,10 @@ struct ApiOptions {
   std::string tls_cert, tls_key;  // PEM files; both set: every listener speaks TLS only
   // Adds members to cell.describe's result (the net analysis report goes in "analysis").
   std::function<void(Json&)> describe_extension;
+  // cell.reload: re-reads the cell the server was started with, `params` overriding its
+  // parameters, and replaces the running cell (Supervisor::reload); `done` may be called later.
+  // Unset: cell.reload answers -32020.
+  std::function<void(const ParameterOverrides& params, std::function<void(ReloadResult)> done)> reload;
 };
 
 // Listening failed (address in use, bad address, TLS files unreadable); what() names it.

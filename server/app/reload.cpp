@@ -1,0 +1,101 @@
+#include "reload.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <boost/asio/post.hpp>
+
+namespace cellvisor::server {
+
+struct CellReloader::Job {
+  Cell cell;
+  Done done;
+  std::vector<std::string> warnings;
+  std::optional<petri::AnalysisReport> report;
+  std::string failure;  // the analysis threw
+};
+
+CellReloader::CellReloader(boost::asio::io_context& io, Supervisor& sup, PluginRegistry& plugins,
+                           ReloadSettings settings)
+    : io_(io), sup_(sup), plugins_(plugins), settings_(std::move(settings)) {}
+
+CellReloader::~CellReloader() {
+  cancel_ = true;
+  if (worker_.joinable()) worker_.join();
+}
+
+void CellReloader::reload(const ParameterOverrides& params, Done done) {
+  ReloadResult refused;
+  refused.state = sup_.state();
+  refused.generation = sup_.generation();
+  if (job_) {
+    refused.busy = true;
+    return done(refused);
+  }
+  // Fail fast; Supervisor::reload asks again once the analysis is done.
+  if (auto why = sup_.reload_refusal()) {
+    refused.error = *why;
+    return done(refused);
+  }
+  auto job = std::make_shared<Job>();
+  job->done = std::move(done);
+  // Plugins already loaded stay (their devices may still exist); new files are loaded.
+  for (const auto& e : plugins_.load_directories(settings_.plugin_directories)) {
+    spdlog::warn("plugin refused: {}", e);
+    job->warnings.push_back("plugin refused: " + e);
+  }
+  ParameterOverrides p = settings_.params;
+  for (const auto& [name, value] : params) p[name] = value;
+  try {
+    job->cell = load_cell(settings_.file, p, settings_.patches);
+  } catch (const CellError& e) {
+    refused.diagnostics = e.diagnostics();
+    refused.warnings = std::move(job->warnings);
+    return job->done(refused);
+  }
+  if (worker_.joinable()) worker_.join();  // the thread of the last reload, already finished
+  job_ = job;
+  work_.emplace(io_.get_executor());
+  worker_ = std::thread([this, job] {
+    try {
+      job->report = analyse_net(job->cell.net, job->cell.finals, settings_.limits, &cancel_);
+    } catch (const std::exception& e) {
+      job->failure = e.what();
+    }
+    boost::asio::post(io_, [this, job] { finish(job); });
+  });
+}
+
+void CellReloader::finish(const std::shared_ptr<Job>& job) {
+  job_.reset();
+  work_.reset();
+  if (cancel_) return;
+  ReloadResult r;
+  r.state = sup_.state();
+  r.generation = sup_.generation();
+  r.warnings = std::move(job->warnings);
+  const std::string file = job->cell.file.string();
+  if (!job->report) {
+    r.diagnostics.push_back({file, "/net", "the net analysis failed: " + job->failure});
+    return job->done(std::move(r));
+  }
+  const std::string unsound = unsoundness(*job->report);
+  if (!unsound.empty()) {
+    if (!settings_.allow_unsound) {
+      r.diagnostics.push_back(
+          {file, "/net", unsound + "; refusing to run it (cellvisord --allow-unsound overrides)"});
+      return job->done(std::move(r));
+    }
+    spdlog::warn("reloading an unsound cell: {}", unsound);
+    r.warnings.push_back("the net is not sound: " + unsound);
+  }
+  if (auto open = unproved(*job->report); !open.empty()) {
+    spdlog::warn("net analysis did not prove {}", open);
+    r.warnings.push_back("the net analysis did not prove " + open);
+  }
+  auto warnings = std::move(r.warnings);
+  r = sup_.reload(std::move(job->cell), job->report->to_json());
+  r.warnings = std::move(warnings);
+  job->done(std::move(r));
+}
+
+}  // namespace cellvisor::server
