@@ -86,63 +86,89 @@ TEST(ApiEvents, FiltersSelectKindsAndDevices) {
   }
 }
 
-TEST(ApiEvents, SubscriberThatNeverReadsDoesNotStallTheCell) {
-  Daemon d({"--virtual-time", "--param", "workpieces=100", "--event-queue", "8"});
-  // A tiny receive buffer, so the server's writes back up quickly.
+// The kernel's socket buffers take events before the per-connection queue does: the server's
+// send buffer (autotuned up to net.ipv4.tcp_wmem's maximum) and the client's receive buffer.
+// A run that publishes several times that many bytes fills them, and then the queue.
+std::size_t kernel_send_buffer_max() {
+  std::ifstream in("/proc/sys/net/ipv4/tcp_wmem");
+  std::size_t min = 0, def = 0, max = 0;
+  in >> min >> def >> max;
+  return max > 0 ? max : 4u << 20;
+}
+
+TEST(ApiEvents, ASubscriberThatStopsReadingLagsOnceAndResumesWithoutStallingAnyone) {
+  constexpr int kQueue = 16;
+  // An event of this cell's notification is 150 to 220 bytes, six events a workpiece.
+  const int workpieces = static_cast<int>(std::min<std::size_t>(100000, 3 * kernel_send_buffer_max() / 800));
+  Daemon d({"--virtual-time", "--param", "workpieces=" + std::to_string(workpieces), "--event-queue",
+            std::to_string(kQueue), "--analysis-max-states", "1000"});
+  // A tiny receive buffer, so that the kernel holds little on the reading side.
   RawConnection sleeper(d.port(), 4096);
   login(sleeper, kObserverToken);
   sleeper.send(rpc(1, "events.subscribe").dump() + "\n");
-  ASSERT_TRUE(sleeper.message().contains("result"));
+  json sub = sleeper.message();
+  ASSERT_TRUE(sub.contains("result")) << sub.dump();
+  const std::uint64_t first = sub["result"]["seq"].get<std::uint64_t>() + 1;
 
-  auto watcher = d.client(kObserverToken);
-  watcher.call("events.subscribe", {{"kinds", {"state"}}});
+  RawConnection watcher(d.port());
+  login(watcher, kObserverToken);
+  watcher.send(rpc(1, "events.subscribe").dump() + "\n");
+  ASSERT_EQ(watcher.message()["result"]["seq"].get<std::uint64_t>() + 1, first);
   auto op = d.client(kOperatorToken);
-  // Several runs, so the events far outgrow the socket buffers and the queue limit.
-  for (int run = 0; run < 3; ++run) {
-    if (run > 0) op.call("cell.command", {{"command", "reset"}});
-    bool idle = run == 0;
-    while (!idle) {
-      auto n = watcher.next_notification(std::chrono::milliseconds(20000));
-      ASSERT_TRUE(n) << "the cell did not reset";
-      idle = (*n)["params"]["state"] == "Idle";
-    }
-    op.call("cell.command", {{"command", "start"}});
-    bool complete = false;
-    while (!complete) {
-      auto n = watcher.next_notification(std::chrono::milliseconds(20000));
-      ASSERT_TRUE(n) << "the cell did not reach Complete";
-      complete = (*n)["params"]["state"] == "Complete";
-    }
-    EXPECT_EQ(op.call("net.marking")["places"]["done"], 100);
-  }
+  op.call("cell.command", {{"command", "start"}});
 
-  // Now the sleeper reads: gap-free events, then one lagged notice naming the first missed seq.
-  std::uint64_t last = 0, first_missed = 0;
-  int lagged = 0;
+  // The watcher reads as it goes and sees every event of the run, in order, without a gap.
+  std::vector<json> all = events_until(watcher, "Complete");
+  ASSERT_EQ(all.front()["seq"], first);
+  std::size_t completes = 0;
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    ASSERT_EQ(all[i]["seq"].get<std::uint64_t>(), first + i) << "the watcher saw a gap";
+    completes += all[i]["kind"] == "step.complete";
+  }
+  EXPECT_EQ(completes, 3u * static_cast<std::size_t>(workpieces));
+  EXPECT_EQ(op.call("net.marking")["places"]["done"], workpieces);
+  EXPECT_NE(d.stderr_text().find("event queue full (16); events from seq"), std::string::npos);
+
+  // Now the sleeper reads: the events from its subscription on, gap-free, then one notice.
+  std::uint64_t last = first - 1;
+  json notice;
   for (;;) {
-    auto l = sleeper.line(std::chrono::milliseconds(500));
-    if (!l) break;
+    auto l = sleeper.line(std::chrono::milliseconds(10000));
+    ASSERT_TRUE(l) << "no lagged notice after seq " << last;
     json m = json::parse(*l);
     if (m["method"] == "lagged") {
-      ++lagged;
-      first_missed = m["params"]["first_missed"];
-      EXPECT_GT(first_missed, last);
-      continue;
+      notice = m;
+      break;
     }
-    ASSERT_EQ(m["method"], "event");
-    const std::uint64_t seq = m["params"]["seq"];
-    if (last != 0 && lagged == 0) {
-      EXPECT_EQ(seq, last + 1);
-    }
-    if (lagged > 0 && first_missed != 0) {
-      EXPECT_GT(seq, first_missed);  // events resume after the gap
-    }
-    last = seq;
+    ASSERT_EQ(m["method"], "event") << *l;
+    ASSERT_EQ(m["params"]["seq"].get<std::uint64_t>(), last + 1) << "a gap before the notice";
+    ASSERT_EQ(m["params"], all[last + 1 - first]) << "not the event the watcher saw";
+    last = m["params"]["seq"];
   }
-  // Whether the kernel's socket buffers absorbed everything or the queue limit was reached
-  // depends on the machine: either every event arrived, or a lagged notice explains the gap.
-  EXPECT_GT(last, 0u);
-  if (lagged == 0) {
-    EXPECT_GE(last, 3u * 100u * 6u) << "a silent gap: events missing without a lagged notice";
+  EXPECT_FALSE(notice.contains("id"));
+  EXPECT_EQ(notice["jsonrpc"], "2.0");
+  EXPECT_EQ(notice["params"]["first_missed"].get<std::uint64_t>(), last + 1);
+  EXPECT_EQ(notice["params"]["queue_limit"], kQueue);
+  RecordProperty("events_before_notice", std::to_string(last + 1 - first));
+  RecordProperty("events_of_the_run", std::to_string(all.size()));
+  // At least a full queue arrived before the notice, and the run went on far past it.
+  EXPECT_GE(last + 1 - first, static_cast<std::uint64_t>(kQueue));
+  EXPECT_LT(last, all.back()["seq"].get<std::uint64_t>());
+
+  // The connection still answers requests; nothing else was queued for it meanwhile.
+  sleeper.send(rpc(7, "cell.state").dump() + "\n");
+  json st = sleeper.message();
+  EXPECT_EQ(st["id"], 7) << st.dump();
+  EXPECT_EQ(st["result"]["state"], "Complete");
+
+  // Its queue has drained: the next events reach it again, the same as the watcher's.
+  op.call("cell.command", {{"command", "reset"}});
+  std::vector<json> after = events_until(watcher, "Idle");
+  ASSERT_GT(after.front()["seq"].get<std::uint64_t>(), notice["params"]["first_missed"].get<std::uint64_t>());
+  for (const auto& expected : after) {
+    json m = sleeper.message(std::chrono::milliseconds(10000));
+    ASSERT_EQ(m["method"], "event") << m.dump();
+    EXPECT_EQ(m["params"], expected);
   }
+  EXPECT_FALSE(sleeper.line(std::chrono::milliseconds(200))) << "a second notice or a stray line";
 }
