@@ -14,6 +14,16 @@ struct CellReloader::Job {
   std::string failure;  // the analysis threw
 };
 
+// Answers a reload, and says in the log why one was refused.
+static void answer(const CellReloader::Done& done, ReloadResult r) {
+  if (!r.ok && !r.diagnostics.empty())
+    spdlog::warn("cell.reload refused, the cell in use is unchanged: {} problem(s), first {}", r.diagnostics.size(),
+                 r.diagnostics.front().to_string());
+  else if (!r.ok)
+    spdlog::warn("cell.reload refused: {}", r.busy ? "another reload is still being checked" : r.error);
+  done(std::move(r));
+}
+
 CellReloader::CellReloader(boost::asio::io_context& io, Supervisor& sup, PluginRegistry& plugins,
                            ReloadSettings settings)
     : io_(io), sup_(sup), plugins_(plugins), settings_(std::move(settings)) {}
@@ -29,12 +39,12 @@ void CellReloader::reload(const ParameterOverrides& params, Done done) {
   refused.generation = sup_.generation();
   if (job_) {
     refused.busy = true;
-    return done(refused);
+    return answer(done, refused);
   }
   // Fail fast; Supervisor::reload asks again once the analysis is done.
   if (auto why = sup_.reload_refusal()) {
     refused.error = *why;
-    return done(refused);
+    return answer(done, refused);
   }
   auto job = std::make_shared<Job>();
   job->done = std::move(done);
@@ -50,7 +60,7 @@ void CellReloader::reload(const ParameterOverrides& params, Done done) {
   } catch (const CellError& e) {
     refused.diagnostics = e.diagnostics();
     refused.warnings = std::move(job->warnings);
-    return job->done(refused);
+    return answer(job->done, refused);
   }
   if (worker_.joinable()) worker_.join();  // the thread of the last reload, already finished
   job_ = job;
@@ -76,14 +86,14 @@ void CellReloader::finish(const std::shared_ptr<Job>& job) {
   const std::string file = job->cell.file.string();
   if (!job->report) {
     r.diagnostics.push_back({file, "/net", "the net analysis failed: " + job->failure});
-    return job->done(std::move(r));
+    return answer(job->done, std::move(r));
   }
   const std::string unsound = unsoundness(*job->report);
   if (!unsound.empty()) {
     if (!settings_.allow_unsound) {
       r.diagnostics.push_back(
           {file, "/net", unsound + "; refusing to run it (cellvisord --allow-unsound overrides)"});
-      return job->done(std::move(r));
+      return answer(job->done, std::move(r));
     }
     spdlog::warn("reloading an unsound cell: {}", unsound);
     r.warnings.push_back("the net is not sound: " + unsound);
@@ -95,7 +105,7 @@ void CellReloader::finish(const std::shared_ptr<Job>& job) {
   auto warnings = std::move(r.warnings);
   r = sup_.reload(std::move(job->cell), job->report->to_json());
   r.warnings = std::move(warnings);
-  job->done(std::move(r));
+  answer(job->done, std::move(r));
 }
 
 }  // namespace cellvisor::server

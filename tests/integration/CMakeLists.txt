@@ -12,7 +12,8 @@ cellvisor_gtest(api_cellctl_test SOURCES api_cellctl_test.cpp LIBS cellvisor::ap
 add_dependencies(api_cellctl_test ${API_IT_DEPS} cellctl)
 
 cellvisor_gtest(api_reload_test SOURCES api_reload_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration api)
-add_dependencies(api_reload_test ${API_IT_DEPS} test_plugin_good)
+add_dependencies(api_reload_test ${API_IT_DEPS} test_plugin_good cellctl)
+target_include_directories(api_reload_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(api_reload_test PRIVATE
   TEST_PLUGIN_DIR="${PROJECT_BINARY_DIR}/tests/server/plugin_host/test_plugins")
 

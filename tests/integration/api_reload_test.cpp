@@ -7,6 +7,7 @@
 #include <map>
 
 #include "api_harness.hpp"
+#include "support/run.hpp"
 
 using namespace apitest;
 namespace code = cellvisor::server::api::code;
@@ -323,4 +324,35 @@ TEST(ApiReload, APluginInstalledAfterStartIsFoundByTheReload) {
     if ((*n)["params"]["kind"] == "step.complete" && ++marked == 3) break;
   }
   EXPECT_EQ(op.call("net.marking")["places"]["done"], 3);
+}
+
+TEST(ApiReload, CellctlReloadPrintsTheNewGenerationOrEveryDiagnostic) {
+  CellCopy copy;
+  Daemon d({"--virtual-time"}, true, true, copy.file());
+  const std::string ctl = "CELLVISOR_TOKEN=" + kAdminToken + " " + bin("cellctl").string() + " --host 127.0.0.1:" +
+                          std::to_string(d.port()) + " reload";
+  const std::string scratch = (copy.dir() / "cellctl").string();
+
+  auto r = cellvisor::test::run(ctl + " --param workpieces=2", scratch);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.out, "reloaded cell api-test (generation 2), now Idle\n");
+
+  ojson bad = copy.read();
+  bad["net"]["transitions"]["form"]["do"]["device"] = "presss";
+  bad["net"]["transitions"]["unload"]["out"] = {{"dnoe", 1}, {"robot.idle", 1}};
+  copy.write(bad);
+  r = cellvisor::test::run(ctl, scratch);
+  EXPECT_EQ(r.exit_code, 1) << r.err;  // refused by the server
+  const std::string file = copy.file().string();
+  EXPECT_NE(r.err.find("error: " + file + ": /net/transitions/form/do/device: "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("error: " + file + ": /net/transitions/unload/out/dnoe: "), std::string::npos) << r.err;
+
+  r = cellvisor::test::run(ctl + " --param workpieces", scratch);
+  EXPECT_EQ(r.exit_code, 64) << r.err;
+  EXPECT_NE(r.err.find("expected NAME=INTEGER: workpieces"), std::string::npos) << r.err;
+  r = cellvisor::test::run("CELLVISOR_TOKEN=" + kOperatorToken + " " + bin("cellctl").string() + " --host 127.0.0.1:" +
+                               std::to_string(d.port()) + " reload",
+                           scratch);
+  EXPECT_EQ(r.exit_code, 2) << r.err;  // not authorised
+  EXPECT_EQ(d.client(kObserverToken).call("cell.describe")["parameters"]["workpieces"], 2);
 }
