@@ -70,6 +70,8 @@ void CellReloader::reload(const ParameterOverrides& params, Done done) {
       job->report = analyse_net(job->cell.net, job->cell.finals, settings_.limits, &cancel_);
     } catch (const std::exception& e) {
       job->failure = e.what();
+    } catch (...) {
+      job->failure = "a non-standard exception";
     }
     boost::asio::post(io_, [this, job] { finish(job); });
   });
@@ -103,7 +105,13 @@ void CellReloader::finish(const std::shared_ptr<Job>& job) {
     r.warnings.push_back("the net analysis did not prove " + open);
   }
   auto warnings = std::move(r.warnings);
-  r = sup_.reload(std::move(job->cell), job->report->to_json());
+  try {
+    r = sup_.reload(std::move(job->cell), job->report->to_json());
+  } catch (const std::exception& e) {
+    // This runs in a handler of its own: nothing above would catch it for the client.
+    spdlog::error("cell.reload failed: {}", e.what());
+    r.diagnostics.push_back({file, "", std::string("the reload failed: ") + e.what()});
+  }
   r.warnings = std::move(warnings);
   answer(job->done, std::move(r));
 }

@@ -244,6 +244,8 @@ TEST(ApiReload, OnlyAdminsReloadAndOnlyWhileTheCellIsNotRunning) {
   EXPECT_EQ(error_code(observer.request("cell.reload")), code::kForbidden);
   auto anonymous = d.client();
   EXPECT_EQ(error_code(anonymous.request("cell.reload")), code::kNotAuthenticated);
+  json methods = anonymous.call("server.info")["methods"];
+  EXPECT_NE(std::find(methods.begin(), methods.end(), "cell.reload"), methods.end());
 
   // In Manual mode nothing is dispatched, so the cell stays in Execute for as long as needed.
   auto admin = d.client(kAdminToken);

@@ -168,6 +168,10 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
       input.device_errors.push_back({file, ptr, "device \"" + spec.name + "\" (" + spec.type +
                                                     ") could not be configured: " + e.what()});
       slot->state = LifecycleState::fault;
+    } catch (...) {
+      input.device_errors.push_back({file, ptr, "device \"" + spec.name + "\" (" + spec.type +
+                                                    ") could not be configured: a non-standard exception"});
+      slot->state = LifecycleState::fault;
     }
     devices.push_back(std::move(slot));
   }

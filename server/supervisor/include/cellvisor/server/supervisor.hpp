@@ -25,7 +25,7 @@ struct Event {
   std::uint64_t seq = 0;
   TimePoint time{};
   std::string kind;  // state, mode, step.start, step.complete, step.fail, fire, device.event,
-                     // device.fault, device.state
+                     // device.fault, device.state, estop, cell.reloaded
   Json data = Json::object();
 
   Json to_json() const;
