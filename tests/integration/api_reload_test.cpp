@@ -225,6 +225,16 @@ TEST(ApiReload, BrokenEditsAreRefusedWithLocatedDiagnosticsAndTheOldCellStillRun
             code::kInvalidParams);
   EXPECT_EQ(error_code(admin.request("cell.reload", {{"file", "/etc/passwd"}})),
             code::kInvalidParams);
+  for (const char* number : {"6.5", "1e300", "18446744073709551615"}) {
+    RawConnection raw(d.port());
+    raw.send(rpc(1, "session.login", {{"token", kAdminToken}}).dump() + "\n");
+    raw.message();
+    raw.send(std::string(R"({"jsonrpc":"2.0","id":2,"method":"cell.reload","params":{"params":{"workpieces":)") +
+             number + "}}}\n");
+    json reply = raw.message();
+    EXPECT_EQ(error_code(reply), code::kInvalidParams) << number << ": " << reply.dump();
+    EXPECT_EQ(reply["error"]["data"]["pointer"], "/params/params/workpieces") << number << ": " << reply.dump();
+  }
 
   // The old cell, untouched, still runs to Complete; no reload was announced.
   EXPECT_EQ(admin.call("cell.describe")["generation"], 1);

@@ -1,6 +1,7 @@
 #include "dispatcher.hpp"
 
 #include <cellvisor/server/api/errors.hpp>
+#include <limits>
 #include <spdlog/spdlog.h>
 
 namespace cellvisor::server::api {
@@ -179,7 +180,17 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
         }
         ParameterOverrides params;
         if (auto it = p.find("params"); it != p.end())
-          for (const auto& [name, value] : it->items()) params[name] = value.get<long long>();
+          for (const auto& [name, value] : it->items()) {
+            // The schema lets 6.0 and 1e300 pass as integers; only integers in range are taken.
+            constexpr auto kMax = static_cast<std::uint64_t>(std::numeric_limits<long long>::max());
+            if (!value.is_number_integer() || (value.is_number_unsigned() && value.get<std::uint64_t>() > kMax)) {
+              const std::string ptr = "/params/params/" + pointer_token(name);
+              reply(Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": expected a 64-bit integer",
+                                    {{"pointer", ptr}}));
+              return;
+            }
+            params[name] = value.get<long long>();
+          }
         spdlog::info("api: {}: cell.reload", s.peer);
         options_.reload(params, [this, reply](ReloadResult r) { reply(reload_result(r)); });
       });
