@@ -214,6 +214,7 @@ void Supervisor::set_device_state(DeviceSlot& slot, LifecycleState s, const std:
 // ---------------------------------------------------------------------------------------------
 void Supervisor::publish(std::string kind, Json data) {
   Event e{++seq_, clock_.now(), std::move(kind), std::move(data)};
+  if (recorder_ && recording_error_.empty()) record(e);
   // A subscriber may unsubscribe itself (or others) while we iterate.
   for (auto it = subscribers_.begin(); it != subscribers_.end();) {
     auto next = std::next(it);
@@ -221,6 +222,27 @@ void Supervisor::publish(std::string kind, Json data) {
     fn(e);
     it = next;
   }
+}
+
+// The journal keeps a gap-free prefix of the events: after the first event it could not take,
+// it is given no more, and the pump holds the cell.
+void Supervisor::record(const Event& e) {
+  try {
+    recorder_(e);
+    return;
+  } catch (const std::exception& ex) {
+    recording_error_ = ex.what();
+  } catch (...) {
+    recording_error_ = "the event recorder threw a non-standard exception";
+  }
+  spdlog::error("{}; events from {} on are not recorded, the cell holds and will not run again", recording_error_,
+                e.seq);
+  schedule_pump();
+}
+
+std::string Supervisor::unrecorded_refusal(const std::string& what) const {
+  return what + " refused: the cell does not run unrecorded (" + recording_error_ +
+         "); restart cellvisord with a working journal";
 }
 
 std::uint64_t Supervisor::subscribe(Subscriber s) {
@@ -343,15 +365,19 @@ void Supervisor::pump() {
     check_state_complete();
     return;
   }
+  if (!recording_error_.empty()) {
+    enter(State::Holding, recording_error_);
+    return;
+  }
   if (mode_ == Mode::Production) {
     // Steps interrupted earlier go first, in the order they were interrupted.
-    while (!retries_.empty() && state_ == State::Execute) {
+    while (!retries_.empty() && state_ == State::Execute && recording_error_.empty()) {
       auto r = std::move(retries_.front());
       retries_.pop_front();
       dispatch(r.transition, std::move(r.workpieces));
     }
     // A net of plain transitions can cycle forever; bound one pass so the loop stays responsive.
-    for (int budget = 100000; budget > 0 && state_ == State::Execute; --budget) {
+    for (int budget = 100000; budget > 0 && state_ == State::Execute && recording_error_.empty(); --budget) {
       std::optional<petri::TransitionId> pick;
       for (auto t : net_->enabled())
         if (!cell_.transitions[t].when) {
@@ -372,7 +398,7 @@ void Supervisor::pump() {
       if (budget == 1) schedule_pump();
     }
   }
-  if (state_ != State::Execute) return;
+  if (state_ != State::Execute || !recording_error_.empty()) return;
   if (net_->total_in_flight() == 0 && retries_.empty()) {
     if (cell_.is_final(net_->marking())) {
       enter(State::Completing, "final marking reached");
@@ -565,7 +591,7 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
 
 void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json data) {
   publish("device.event", {{"device", slot.spec.name}, {"event", name}, {"data", data}});
-  if (state_ != State::Execute || mode_ != Mode::Production) return;
+  if (state_ != State::Execute || mode_ != Mode::Production || !recording_error_.empty()) return;
   for (petri::TransitionId t : net_->enabled()) {
     const auto& w = cell_.transitions[t].when;
     if (w && w->device == slot.spec.name && w->event == name) {
@@ -595,6 +621,8 @@ void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code, cons
 
 // ---------------------------------------------------------------------------------------------
 CommandResult Supervisor::command(Command c) {
+  if (!recording_error_.empty() && (c == Command::Start || c == Command::Unhold || c == Command::Unsuspend))
+    return {false, unrecorded_refusal(std::string("command ") + packml::to_string(c)), state_};
   auto to = packml::on_command(state_, c);
   if (!to)
     return {false, std::string("command ") + packml::to_string(c) + " is not valid in state " + packml::to_string(state_),
@@ -629,6 +657,7 @@ CommandResult Supervisor::estop(const std::string& reason) {
 
 CommandResult Supervisor::fire(const std::string& name) {
   if (mode_ != Mode::Manual) return {false, "net.fire needs Manual mode", state_};
+  if (!recording_error_.empty()) return {false, unrecorded_refusal("net.fire"), state_};
   auto t = cell_.net.find_transition(name);
   if (!t) return {false, "no transition \"" + name + "\"", state_};
   if (!net_->is_enabled(*t)) return {false, "transition \"" + name + "\" is not enabled", state_};
@@ -648,6 +677,7 @@ CommandResult Supervisor::fire(const std::string& name) {
 CommandResult Supervisor::execute_manual(const std::string& device, const std::string& instruction, Json args,
                                          std::function<void(Outcome)> done) {
   if (mode_ != Mode::Manual) return {false, "device.execute needs Manual mode", state_};
+  if (!recording_error_.empty()) return {false, unrecorded_refusal("device.execute"), state_};
   if (state_ == State::Execute) return {false, "device.execute is not allowed while the cell is in Execute", state_};
   DeviceSlot* slot = find_slot(device);
   if (!slot) return {false, "no device \"" + device + "\"", state_};
@@ -704,6 +734,7 @@ Json Supervisor::state_json() const {
             {"virtual_time", clock_.is_virtual()}, {"steps_running", steps_.size()},
             {"steps_to_retry", retries_.size()}};
   if (!reason_.empty()) j["reason"] = reason_;
+  if (!recording_error_.empty()) j["recording_error"] = recording_error_;
   return j;
 }
 

@@ -293,3 +293,58 @@ TEST(Supervisor, RefusesCellsWhoseBindingsDoNotMatchTheDevices) {
   EXPECT_NE(by_pointer["/net/transitions/t3/when/event"].find("emits no event \"bang\""), std::string::npos);
   EXPECT_EQ(h.diagnostics[0].file, "cells/bad.json");
 }
+
+TEST(Supervisor, TheRecorderGetsEveryEventBeforeAnySubscriber) {
+  Harness h(line_cell());
+  std::vector<std::uint64_t> recorded;
+  h.sup->set_recorder([&](const Event& e) { recorded.push_back(e.seq); });
+  bool recorded_first = true;
+  h.sup->subscribe([&](const Event& e) { recorded_first &= !recorded.empty() && recorded.back() == e.seq; });
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_TRUE(recorded_first);
+  ASSERT_EQ(recorded.size(), h.events.size());
+  for (std::size_t i = 0; i < recorded.size(); ++i) EXPECT_EQ(recorded[i], h.events[i].seq);
+  EXPECT_FALSE(h.sup->state_json().contains("recording_error"));
+}
+
+TEST(Supervisor, ACellWhoseEventsCannotBeRecordedHoldsAndDoesNotRunAgain) {
+  Harness h(line_cell("", "", "", R"([{"good": "${parts}"}])"), {{"parts", 5}});
+  std::vector<std::uint64_t> recorded;
+  int completions = 0;
+  // The recorder gives out at the second completed step, as a full disk would.
+  h.sup->set_recorder([&](const Event& e) {
+    if (e.kind == "step.complete" && ++completions == 2)
+      throw std::runtime_error("journal j.db: cannot append event " + std::to_string(e.seq) + ": disk full");
+    recorded.push_back(e.seq);
+  });
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  const std::string reason = h.sup->state_reason();
+  EXPECT_EQ(reason.rfind("journal j.db: cannot append event ", 0), 0u) << reason;
+  EXPECT_NE(reason.find(": disk full"), std::string::npos) << reason;
+  EXPECT_EQ(h.sup->state_json()["recording_error"], reason);
+  // The recorder kept a gap-free prefix and was given nothing after the event it refused.
+  ASSERT_FALSE(recorded.empty());
+  for (std::size_t i = 0; i < recorded.size(); ++i) EXPECT_EQ(recorded[i], h.events[i].seq);
+  EXPECT_LT(recorded.size(), h.events.size());
+  EXPECT_EQ(h.events[recorded.size()].kind, "step.complete");
+  // Subscribers saw the hold; no step started after the failure, and none may now.
+  bool started_after = false;
+  for (std::size_t i = recorded.size(); i < h.events.size(); ++i) started_after |= h.events[i].kind == "step.start";
+  EXPECT_FALSE(started_after);
+  EXPECT_EQ(h.events.back().kind, "state");
+  const auto unhold = h.sup->command(Command::Unhold);
+  EXPECT_FALSE(unhold.ok);
+  EXPECT_NE(unhold.error.find("command Unhold refused: the cell does not run unrecorded (journal j.db"),
+            std::string::npos)
+      << unhold.error;
+  ASSERT_TRUE(h.sup->set_mode(packml::Mode::Manual).ok);
+  EXPECT_NE(h.sup->fire("press").error.find("net.fire refused: the cell does not run unrecorded"), std::string::npos);
+  ASSERT_TRUE(h.sup->set_mode(packml::Mode::Production).ok);
+  EXPECT_TRUE(h.sup->command(Command::Stop).ok);  // stopping is always possible
+  ASSERT_TRUE(h.run_until_state(State::Stopped));
+  EXPECT_TRUE(h.sup->command(Command::Reset).ok);
+  ASSERT_TRUE(h.run_until_state(State::Idle));
+  EXPECT_FALSE(h.sup->command(Command::Start).ok);
+}

@@ -103,12 +103,23 @@ class Supervisor {
   void unsubscribe(std::uint64_t id);
   std::uint64_t last_seq() const { return seq_; }
 
+  // The recorder (the journal) gets every event before any subscriber; it throws to say the
+  // event could not be recorded. From then on nothing more is recorded, the cell holds and
+  // refuses to run again (start, unhold, unsuspend, net.fire, device.execute): a cell never
+  // runs unrecorded. Subscribers still get every event.
+  using Recorder = std::function<void(const Event&)>;
+  void set_recorder(Recorder r) { recorder_ = std::move(r); }
+  // Why recording stopped; empty while it works.
+  const std::string& recording_error() const { return recording_error_; }
+
  private:
   struct DeviceSlot;
   class Context;
   struct Step;
 
   void publish(std::string kind, Json data);
+  void record(const Event& e);
+  std::string unrecorded_refusal(const std::string& what) const;
   void enter(packml::State s, std::string reason = {});
   void schedule_pump();
   void pump();
@@ -156,6 +167,8 @@ class Supervisor {
   std::uint64_t seq_ = 0;
   std::map<std::uint64_t, Subscriber> subscribers_;
   std::uint64_t next_subscriber_ = 1;
+  Recorder recorder_;
+  std::string recording_error_;
   std::shared_ptr<bool> alive_;
   Json analysis_;
 };
