@@ -4,7 +4,7 @@ add_library(cellvisor_api src/tokens.cpp src/endpoint.cpp src/dispatcher.cpp src
 add_library(cellvisor::api ALIAS cellvisor_api)
 target_include_directories(cellvisor_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(cellvisor_api PUBLIC cellvisor::supervisor cellvisor::cell cellvisor::plugin_host
-  OpenSSL::SSL OpenSSL::Crypto Threads::Threads PRIVATE spdlog::spdlog)
+  cellvisor::journal OpenSSL::SSL OpenSSL::Crypto Threads::Threads PRIVATE spdlog::spdlog)
 target_compile_definitions(cellvisor_api PRIVATE CELLVISOR_VERSION="${PROJECT_VERSION}")
 cellvisor_warnings(cellvisor_api)
 

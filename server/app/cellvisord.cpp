@@ -5,6 +5,7 @@
 #include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/api/server.hpp>
 #include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/journal.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cellvisor/server/supervisor.hpp>
 #include <fstream>
@@ -69,6 +70,17 @@ int main(int argc, char** argv) {
       ->allow_extra_args(false);
   app.add_option("--summary-json", summary_json, "Write the run's statistics as JSON to this file at exit");
   app.add_option("--event-log", event_log, "Append every event as one JSON line to this file");
+  std::string journal_file, journal_sync = "normal";
+  std::size_t journal_keep_runs = 0;
+  app.add_option("--journal", journal_file,
+                 "Record every event in this SQLite file before anyone sees it, one run per start; "
+                 "journal.query reads it (off by default; see docs/journal.md)");
+  app.add_option("--journal-sync", journal_sync,
+                 "normal: survives a crash of cellvisord; full: also a power cut, slower")
+      ->check(CLI::IsMember({"normal", "full"}))
+      ->capture_default_str();
+  app.add_option("--journal-keep-runs", journal_keep_runs, "Keep only the newest N runs in the journal (0: all)")
+      ->capture_default_str();
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   api::ApiOptions api_options;
@@ -185,6 +197,7 @@ int main(int argc, char** argv) {
   }
   api_options.idle_timeout = std::chrono::seconds(idle_s);
 
+  std::optional<Journal> journal;  // outlives the supervisor that records into it
   Supervisor sup(io, *clock, plugins, std::move(*cell));
   if (auto diags = sup.prepare(); !diags.empty()) {
     print_diagnostics(diags);
@@ -235,6 +248,23 @@ int main(int argc, char** argv) {
     spdlog::warn("running an unsound cell: {}", unsound);
   }
   if (auto open = unproved(report); !open.empty()) spdlog::warn("net analysis did not prove {}", open);
+
+  if (!journal_file.empty()) {
+    try {
+      journal.emplace(journal_file, JournalOptions{journal_sync == "full" ? JournalSync::full : JournalSync::normal});
+      const auto run = journal->begin_run(sup.cell().name, sup.cell().file.string(), CELLVISOR_VERSION);
+      if (journal_keep_runs > 0)
+        if (auto gone = journal->keep_runs(journal_keep_runs))
+          spdlog::info("journal: removed the {} oldest runs (--journal-keep-runs {})", gone, journal_keep_runs);
+      sup.set_recorder([&j = *journal](const Event& e) { j.append(e); });
+      api_options.journal = &*journal;
+      spdlog::info("journal: recording run {} in {} (synchronous {})", run,
+                   std::filesystem::absolute(journal_file).string(), journal_sync);
+    } catch (const JournalError& e) {
+      std::cerr << "cellvisord: " << e.what() << "\n";
+      return kStartup;
+    }
+  }
 
   std::optional<api::ApiServer> api_server;
   int exit_code = kOk;

@@ -197,6 +197,44 @@ int main(int argc, char** argv) {
                                           "or Stopped first)");
   watch_cmd->add_option("--count", count, "Exit after this many events");
 
+  std::int64_t j_run = 0;
+  std::uint64_t j_since = 0, j_until = 0, j_limit = 0;
+  std::vector<std::string> j_kinds, j_devices, j_transitions;
+  bool j_newest = false;
+  auto* journal_cmd = app.add_subcommand("journal", "Events recorded in cellvisord's journal, one line each (seq first)");
+  auto* j_run_opt = journal_cmd->add_option("--run", j_run, "Run number (default: the current run)");
+  auto* j_since_opt = journal_cmd->add_option("--since", j_since, "Only events after this seq");
+  auto* j_until_opt = journal_cmd->add_option("--until", j_until, "Only events up to this seq");
+  journal_cmd->add_option("--kind", j_kinds, "Only these kinds (step matches step.start, ...)")->delimiter(',');
+  journal_cmd->add_option("--device", j_devices, "Only events of these devices")->delimiter(',');
+  journal_cmd->add_option("--transition", j_transitions, "Only events of these transitions")->delimiter(',');
+  auto* j_limit_opt = journal_cmd->add_option("--limit", j_limit, "At most N events (default 1000, at most 10000)");
+  journal_cmd->add_flag("--newest", j_newest, "Newest events first");
+  journal_cmd->callback([&] {
+    method = "journal.query";
+    params = json::object();
+    if (*j_run_opt) params["run"] = j_run;
+    if (*j_since_opt) params["since"] = j_since;
+    if (*j_until_opt) params["until"] = j_until;
+    if (!j_kinds.empty()) params["kinds"] = j_kinds;
+    if (!j_devices.empty()) params["devices"] = j_devices;
+    if (!j_transitions.empty()) params["transitions"] = j_transitions;
+    if (*j_limit_opt) params["limit"] = j_limit;
+    if (j_newest) params["order"] = "desc";
+    show = [&](const json& r) {
+      for (const auto& e : r["events"]) {
+        std::string seq = std::to_string(e.value("seq", std::uint64_t{0}));
+        if (seq.size() < 6) seq.insert(0, 6 - seq.size(), ' ');
+        std::cout << seq << "  " << cellvisor::cellctl::event_line(e) << "\n";
+      }
+      if (r.value("more", false) && !r["events"].empty()) {
+        const auto last = r["events"].back().value("seq", std::uint64_t{0});
+        std::cerr << "cellctl: more events match; the next page: "
+                  << (j_newest ? "--until " + std::to_string(last - 1) : "--since " + std::to_string(last)) << "\n";
+      }
+    };
+  });
+
   std::string to_hash;
   auto* hash_cmd = app.add_subcommand("hash-token", "Print a tokens-file line for a token (read from stdin if not given)");
   std::string hash_role = "operator";

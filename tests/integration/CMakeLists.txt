@@ -19,3 +19,10 @@ if(CELLVISOR_PYTHON3)
             ${PROJECT_BINARY_DIR}/bin/cellvisord ${CMAKE_CURRENT_SOURCE_DIR}/api_cell.json)
   set_tests_properties(api_python_session PROPERTIES TIMEOUT 60 LABELS "integration;api")
 endif()
+
+# The event journal of a running cellvisord, read back with SQLite on its own.
+find_package(SQLite3 REQUIRED)
+cellvisor_gtest(journal_daemon_test SOURCES journal_daemon_test.cpp
+  LIBS cellvisor::api cellvisor::journal SQLite::SQLite3 TIMEOUT 180 LABELS integration journal)
+target_include_directories(journal_daemon_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+add_dependencies(journal_daemon_test ${API_IT_DEPS} cellctl)

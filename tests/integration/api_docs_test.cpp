@@ -1,6 +1,8 @@
 // Replays every example exchange of docs/api.md against the real daemon. An example is a
 // fenced block of lines "--> request" and "<-- reply"; a reply matches when every member it
-// shows has the value shown (members it leaves out may have any value).
+// shows has the value shown (members it leaves out may have any value). A line
+// "# cellvisord OPTIONS" in the block adds options to the daemon's command line, the word FILE
+// standing for a new file.
 #include <gtest/gtest.h>
 
 #include "api_harness.hpp"
@@ -12,6 +14,7 @@ namespace {
 struct Example {
   int line;
   std::vector<std::pair<bool, std::string>> messages;  // true: sent
+  std::vector<std::string> options;                     // from a "# cellvisord" line
 };
 
 std::vector<Example> examples() {
@@ -24,11 +27,15 @@ std::vector<Example> examples() {
     ++n;
     if (l.starts_with("```")) {
       in_block = !in_block;
-      if (in_block) out.push_back({n, {}});
+      if (in_block) out.push_back({n, {}, {}});
       else if (out.back().messages.empty()) out.pop_back();
       continue;
     }
     if (!in_block) continue;
+    if (l.starts_with("# cellvisord ")) {
+      std::istringstream words(l.substr(13));
+      for (std::string w; words >> w;) out.back().options.push_back(w);
+    }
     if (l.starts_with("--> ")) out.back().messages.emplace_back(true, l.substr(4));
     else if (l.starts_with("<-- ")) out.back().messages.emplace_back(false, l.substr(4));
   }
@@ -75,7 +82,25 @@ TEST(ApiDocs, EveryExampleExchangeReplays) {
   for (const auto& ex : all) {
     SCOPED_TRACE("docs/api.md:" + std::to_string(ex.line));
     // Each example runs on its own fresh daemon in virtual time, cell untouched.
-    Daemon d({"--virtual-time"});
+    std::vector<std::string> options = {"--virtual-time"};
+    const fs::path files = fs::temp_directory_path() / ("cellvisor-docs-" + std::to_string(::getpid()) + "-" +
+                                                        std::to_string(ex.line));
+    struct RemovedAfterwards {
+      fs::path dir;
+      ~RemovedAfterwards() {
+        std::error_code ec;
+        fs::remove_all(dir, ec);
+      }
+    } cleanup{files};  // declared before the daemon: removed once it has stopped
+    for (auto o : ex.options) {
+      if (o == "FILE") {
+        fs::remove_all(files);
+        fs::create_directories(files);
+        o = (files / "file").string();
+      }
+      options.push_back(o);
+    }
+    Daemon d(options);
     RawConnection c(d.port());
     for (const auto& [sent, text] : ex.messages) {
       if (sent) {

@@ -1,6 +1,7 @@
 #include "dispatcher.hpp"
 
 #include <cellvisor/server/api/errors.hpp>
+#include <cellvisor/server/journal.hpp>
 #include <spdlog/spdlog.h>
 
 namespace cellvisor::server::api {
@@ -291,9 +292,46 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
     reply(Result::success({{"subscribed", false}, {"was_subscribed", was}}));
   });
 
-  add("journal.query", Role::Observer, {{"type", "object"}}, [](Session&, const Json&, Reply reply) {
-    reply(Result::failure(code::kNotAvailable, "journal.query: this server has no event journal yet"));
-  });
+  const Json seq = {{"type", "integer"}, {"minimum", 0}}, seconds = {{"type", "number"}, {"minimum", 0}};
+  add("journal.query", Role::Observer,
+      strict_object({{"run", {{"type", "integer"}, {"minimum", 1}}}, {"since", seq}, {"until", seq},
+                     {"kinds", kStringArray}, {"devices", kStringArray}, {"transitions", kStringArray},
+                     {"from_time", seconds}, {"to_time", seconds},
+                     {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", JournalQuery::kMaxLimit}}},
+                     {"order", {{"enum", {"asc", "desc"}}}}}),
+      [this](Session&, const Json& p, Reply reply) {
+        if (!options_.journal) {
+          reply(Result::failure(code::kNotAvailable,
+                                "journal.query: this cellvisord keeps no journal (start it with --journal FILE)"));
+          return;
+        }
+        JournalQuery q;
+        if (p.contains("run")) q.run = p["run"].get<std::int64_t>();
+        q.since = p.value("since", std::uint64_t{0});
+        if (p.contains("until")) q.until = p["until"].get<std::uint64_t>();
+        for (const auto& k : p.value("kinds", Json::array())) q.kinds.insert(k.get<std::string>());
+        for (const auto& d : p.value("devices", Json::array())) q.devices.insert(d.get<std::string>());
+        for (const auto& t : p.value("transitions", Json::array())) q.transitions.insert(t.get<std::string>());
+        // Rounded, not truncated: a time read from an event finds that event.
+        auto at = [](const Json& s) { return TimePoint(std::chrono::round<Duration>(std::chrono::duration<double>(s.get<double>()))); };
+        if (p.contains("from_time")) q.from_time = at(p["from_time"]);
+        if (p.contains("to_time")) q.to_time = at(p["to_time"]);
+        q.limit = p.value("limit", JournalQuery::kDefaultLimit);
+        q.descending = p.value("order", "asc") == "desc";
+        try {
+          JournalPage page = options_.journal->query(q);
+          Json run = page.run.to_json();
+          run["current"] = page.run.id == options_.journal->current_run();
+          Json events = Json::array();
+          for (const auto& e : page.events) events.push_back(e.to_json());
+          reply(Result::success({{"run", std::move(run)}, {"events", std::move(events)}, {"more", page.more}}));
+        } catch (const JournalUnknownRun& e) {
+          reply(Result::failure(code::kInvalidParams, std::string("invalid params at /params/run: ") + e.what(),
+                                {{"pointer", "/params/run"}}));
+        } catch (const JournalError& e) {
+          reply(Result::failure(code::kNotAvailable, std::string("journal.query: ") + e.what()));
+        }
+      });
 
   add("plugins.list", Role::Admin, strict_object(), [this](Session&, const Json&, Reply reply) {
     Json out = Json::array();

@@ -15,6 +15,10 @@
 #include <string>
 #include <vector>
 
+namespace cellvisor::server {
+class Journal;
+}
+
 namespace cellvisor::server::api {
 
 struct ApiOptions {
@@ -31,6 +35,8 @@ struct ApiOptions {
   std::size_t max_pending_bytes = 4 << 20;
   TokenStore tokens;
   bool allow_anonymous_observer = false;
+  // The event journal journal.query reads; none: journal.query answers -32020.
+  Journal* journal = nullptr;
   std::string tls_cert, tls_key;  // PEM files; both set: every listener speaks TLS only
   // Adds members to cell.describe's result (the net analysis report goes in "analysis").
   std::function<void(Json&)> describe_extension;
