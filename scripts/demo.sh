@@ -35,7 +35,8 @@ token=$(head -c 18 /dev/urandom | base64)
 
 # The service, on a free loopback port that it announces on stderr.
 "$build/bin/cellvisord" cells/light-machining.json $time_mode --param "workpieces=$workpieces" \
-  --listen 127.0.0.1:0 --tokens "$run/tokens" --progress --log-level warn >"$run/service.out" 2>"$run/service.err" &
+  --listen 127.0.0.1:0 --tokens "$run/tokens" --journal "$run/journal.db" --progress --log-level warn \
+  >"$run/service.out" 2>"$run/service.err" &
 service=$!
 port=
 for _ in $(seq 1000); do
@@ -59,6 +60,11 @@ for _ in $(seq 1000); do grep -q "watching" "$run/watch.err" && break; sleep 0.0
 status=0
 wait "$watcher" || status=$?
 watcher=
+
+# Everything above is in the journal too: the run's last state changes, read back from it.
+echo
+echo "journal: the last state changes recorded"
+"$cellctl" journal --kind state --newest --limit 2 2>/dev/null || status=$?
 
 # Stop the service cleanly: SIGTERM, and it prints its summary as it exits.
 kill -TERM "$service"
