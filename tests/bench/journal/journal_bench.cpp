@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <cstdlib>
 #include <filesystem>
 
@@ -47,27 +48,32 @@ int main(int argc, char** argv) {
     // An fsync per event is slow on most disks: a smaller sample says as much.
     const std::uint64_t n = sync == JournalSync::full ? std::max<std::uint64_t>(events / 50, 100) : events;
     const fs::path file = fresh(dir, "bench_journal.db");
-    Journal j(file, {sync});
-    j.begin_run("bench", "bench.json", "bench");
-    const auto t0 = std::chrono::steady_clock::now();
-    for (std::uint64_t seq = 1; seq <= n; ++seq) j.append(step_event(seq));
-    const double s = seconds_since(t0);
-    std::printf("  synchronous %-6s %8llu events  %8.3f s  %10.0f events/s  %6.1f us/event  %5.0f bytes/event\n",
+    double s = 0, cpu = 0;
+    {
+      Journal j(file, {sync});
+      j.begin_run("bench", "bench.json", "bench");
+      const auto t0 = std::chrono::steady_clock::now();
+      const std::clock_t c0 = std::clock();
+      for (std::uint64_t seq = 1; seq <= n; ++seq) j.append(step_event(seq));
+      s = seconds_since(t0);
+      cpu = static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC;
+      if (sync == JournalSync::normal) {
+        JournalQuery q;
+        q.devices = {"robotB"};
+        q.kinds = {"step.complete"};
+        q.since = n / 2;
+        q.limit = JournalQuery::kMaxLimit;
+        const auto t1 = std::chrono::steady_clock::now();
+        const auto page = j.query(q);
+        std::printf("  query devices=[robotB] kinds=[step.complete] since=%llu: %zu events in %.2f ms\n",
+                    static_cast<unsigned long long>(q.since), page.events.size(), 1e3 * seconds_since(t1));
+      }
+    }  // closing checkpoints the WAL into the file
+    // CPU time beside wall time: on a busy machine the wall figure mostly measures the others.
+    std::printf("  synchronous %-6s %7llu events  %7.3f s  %8.0f events/s  %7.1f us/event (cpu %5.1f us)  %4.0f bytes/event on disk\n",
                 sync == JournalSync::full ? "full" : "normal", static_cast<unsigned long long>(n), s,
-                static_cast<double>(n) / s, 1e6 * s / static_cast<double>(n),
-                static_cast<double>(fs::file_size(file) + fs::file_size(file.string() + "-wal")) /
-                    static_cast<double>(n));
-    if (sync == JournalSync::normal) {
-      JournalQuery q;
-      q.devices = {"robotB"};
-      q.kinds = {"step.complete"};
-      q.since = n / 2;
-      q.limit = JournalQuery::kMaxLimit;
-      const auto t1 = std::chrono::steady_clock::now();
-      const auto page = j.query(q);
-      std::printf("  query devices=[robotB] kinds=[step.complete] since=%llu: %zu events in %.2f ms\n",
-                  static_cast<unsigned long long>(q.since), page.events.size(), 1e3 * seconds_since(t1));
-    }
+                static_cast<double>(n) / s, 1e6 * s / static_cast<double>(n), 1e6 * cpu / static_cast<double>(n),
+                static_cast<double>(fs::file_size(file)) / static_cast<double>(n));
   }
   fresh(dir, "bench_journal.db");
   return 0;
