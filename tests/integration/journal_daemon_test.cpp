@@ -17,7 +17,9 @@ namespace code = cellvisor::server::api::code;
 
 namespace {
 
-fs::path light_machining() { return fs::path(CELLVISOR_SOURCE_DIR) / "cells/light-machining.json"; }
+fs::path light_machining() {
+  return fs::path(CELLVISOR_SOURCE_DIR) / "cells/light-machining.json";
+}
 
 fs::path scratch(const std::string& name) {
   fs::path p = fs::path(::testing::TempDir()) / ("journal_daemon_" + name);
@@ -47,8 +49,11 @@ Stored read_journal(const fs::path& file, int run = 1) {
     while (sqlite3_step(s) == SQLITE_ROW) row(s);
     sqlite3_finalize(s);
   };
-  auto text = [](sqlite3_stmt* s, int i) { return std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, i))); };
-  each("SELECT seq, time_ns, kind, data FROM events WHERE run = " + std::to_string(run) + " ORDER BY seq",
+  auto text = [](sqlite3_stmt* s, int i) {
+    return std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, i)));
+  };
+  each("SELECT seq, time_ns, kind, data FROM events WHERE run = " + std::to_string(run) +
+           " ORDER BY seq",
        [&](sqlite3_stmt* s) {
          json e = json::parse(text(s, 3));
          e["seq"] = sqlite3_column_int64(s, 0);
@@ -57,7 +62,8 @@ Stored read_journal(const fs::path& file, int run = 1) {
          out.events.push_back(std::move(e));
        });
   each("PRAGMA integrity_check", [&](sqlite3_stmt* s) { out.integrity = text(s, 0); });
-  each("SELECT id || ' ' || cell FROM runs ORDER BY id", [&](sqlite3_stmt* s) { out.runs.push_back(text(s, 0)); });
+  each("SELECT id || ' ' || cell FROM runs ORDER BY id",
+       [&](sqlite3_stmt* s) { out.runs.push_back(text(s, 0)); });
   sqlite3_close(db);
   return out;
 }
@@ -71,10 +77,13 @@ std::vector<json> read_event_log(const fs::path& file) {
 }
 
 void expect_gap_free(const std::vector<json>& events) {
-  for (std::size_t i = 0; i < events.size(); ++i) ASSERT_EQ(events[i]["seq"], i + 1) << "at index " << i;
+  for (std::size_t i = 0; i < events.size(); ++i)
+    ASSERT_EQ(events[i]["seq"], i + 1) << "at index " << i;
 }
 
-int error_code(const json& reply) { return reply.contains("error") ? reply["error"].value("code", 0) : 0; }
+int error_code(const json& reply) {
+  return reply.contains("error") ? reply["error"].value("code", 0) : 0;
+}
 
 // Notifications until the cell reaches `state` (or none come for 30 s); returns the events seen.
 std::vector<json> events_until(cellvisor::server::api::ApiClient& c, const std::string& state) {
@@ -92,11 +101,12 @@ std::vector<json> events_until(cellvisor::server::api::ApiClient& c, const std::
 
 TEST(JournalDaemon, ALightMachiningRunIsJournalledEventForEventAsTheEventLog) {
   const auto journal = scratch("lm.db"), log = scratch("lm.jsonl"), summary = scratch("lm.json");
-  Daemon d({"--virtual-time", "--autostart", "--exit-when-complete", "--journal", journal.string(), "--event-log",
-            log.string(), "--summary-json", summary.string()},
+  Daemon d({"--virtual-time", "--autostart", "--exit-when-complete", "--journal", journal.string(),
+            "--event-log", log.string(), "--summary-json", summary.string()},
            true, false, light_machining());
   ASSERT_EQ(d.wait_exit(std::chrono::seconds(120)), 0) << d.stderr_text();
-  EXPECT_NE(d.stderr_text().find("journal: recording run 1 in " + journal.string()), std::string::npos)
+  EXPECT_NE(d.stderr_text().find("journal: recording run 1 in " + journal.string()),
+            std::string::npos)
       << d.stderr_text();
 
   const auto stored = read_journal(journal);
@@ -106,7 +116,8 @@ TEST(JournalDaemon, ALightMachiningRunIsJournalledEventForEventAsTheEventLog) {
   ASSERT_GT(stored.events.size(), 50u);
   expect_gap_free(stored.events);
   ASSERT_EQ(stored.events.size(), logged.size());
-  for (std::size_t i = 0; i < logged.size(); ++i) ASSERT_EQ(stored.events[i], logged[i]) << "seq " << i + 1;
+  for (std::size_t i = 0; i < logged.size(); ++i)
+    ASSERT_EQ(stored.events[i], logged[i]) << "seq " << i + 1;
   int completed = 0;
   for (const auto& e : stored.events) completed += e["kind"] == "step.complete";
   EXPECT_EQ(completed, json::parse(slurp(summary))["steps_completed"]);
@@ -115,7 +126,8 @@ TEST(JournalDaemon, ALightMachiningRunIsJournalledEventForEventAsTheEventLog) {
 
 TEST(JournalDaemon, JournalQueryAnswersDuringAndAfterARunWithItsFilters) {
   const auto journal = scratch("api.db");
-  Daemon d({"--journal", journal.string(), "--param", "workpieces=30"});  // real time: the run takes seconds
+  Daemon d({"--journal", journal.string(), "--param",
+            "workpieces=30"});  // real time: the run takes seconds
   auto op = d.client(kOperatorToken);
   const json sub = op.call("events.subscribe");
   op.call("cell.command", {{"command", "start"}});
@@ -139,21 +151,25 @@ TEST(JournalDaemon, JournalQueryAnswersDuringAndAfterARunWithItsFilters) {
   EXPECT_EQ(all["run"]["current"], true);
   // The journal holds exactly what subscribers got, in the same form.
   ASSERT_GE(all["events"].size(), seen.size());
-  for (std::size_t i = 0; i < seen.size(); ++i) ASSERT_EQ(all["events"][i], seen[i]) << "event " << i;
+  for (std::size_t i = 0; i < seen.size(); ++i)
+    ASSERT_EQ(all["events"][i], seen[i]) << "event " << i;
 
   EXPECT_EQ(state_then["state"], "Execute") << "the first query did not run during the run";
   const json completions = obs.call("journal.query", {{"kinds", {"step.complete"}}});
-  for (std::size_t i = 0; i < during["events"].size(); ++i) EXPECT_EQ(during["events"][i], completions["events"][i]);
+  for (std::size_t i = 0; i < during["events"].size(); ++i)
+    EXPECT_EQ(during["events"][i], completions["events"][i]);
   EXPECT_EQ(completions["events"].size(), 90u);
 
   const json press = obs.call("journal.query", {{"devices", {"press"}}, {"kinds", {"step"}}});
   EXPECT_EQ(press["events"].size(), 60u);
   for (const auto& e : press["events"]) EXPECT_EQ(e["device"], "press");
 
-  const json newest = obs.call("journal.query", {{"transitions", {"unload"}}, {"order", "desc"}, {"limit", 5}});
+  const json newest =
+      obs.call("journal.query", {{"transitions", {"unload"}}, {"order", "desc"}, {"limit", 5}});
   ASSERT_EQ(newest["events"].size(), 5u);
   EXPECT_TRUE(newest["more"].get<bool>());
-  for (std::size_t i = 1; i < 5; ++i) EXPECT_GT(newest["events"][i - 1]["seq"], newest["events"][i]["seq"]);
+  for (std::size_t i = 1; i < 5; ++i)
+    EXPECT_GT(newest["events"][i - 1]["seq"], newest["events"][i]["seq"]);
   EXPECT_EQ(newest["events"][0]["kind"], "step.complete");
   EXPECT_EQ(newest["events"][0]["workpiece"], 30);
 
@@ -171,7 +187,8 @@ TEST(JournalDaemon, JournalQueryAnswersDuringAndAfterARunWithItsFilters) {
   EXPECT_EQ(error_code(obs.request("journal.query", {{"run", 2}})), code::kInvalidParams);
   EXPECT_EQ(obs.request("journal.query", {{"run", 2}})["error"]["data"]["pointer"], "/params/run");
   EXPECT_EQ(error_code(obs.request("journal.query", {{"limit", 10001}})), code::kInvalidParams);
-  EXPECT_EQ(error_code(obs.request("journal.query", {{"order", "sideways"}})), code::kInvalidParams);
+  EXPECT_EQ(error_code(obs.request("journal.query", {{"order", "sideways"}})),
+            code::kInvalidParams);
   EXPECT_EQ(error_code(obs.request("journal.query", {{"since", -1}})), code::kInvalidParams);
   const json unknown = obs.request("journal.query", {{"seq", 1}});
   EXPECT_EQ(unknown["error"]["data"]["pointer"], "/params/seq");
@@ -179,16 +196,20 @@ TEST(JournalDaemon, JournalQueryAnswersDuringAndAfterARunWithItsFilters) {
   EXPECT_EQ(error_code(anonymous.request("journal.query")), code::kNotAuthenticated);
 
   // cellctl journal: one line per event, seq first, as watch prints them.
-  const std::string cellctl = bin("cellctl").string() + " --host 127.0.0.1:" + std::to_string(d.port()) +
-                              " --token " + kObserverToken;
-  auto lines = cellvisor::test::run(cellctl + " journal --kind step.complete --device press --limit 3",
-                                    scratch("ctl").string());
+  const std::string cellctl = bin("cellctl").string() +
+                              " --host 127.0.0.1:" + std::to_string(d.port()) + " --token " +
+                              kObserverToken;
+  auto lines = cellvisor::test::run(
+      cellctl + " journal --kind step.complete --device press --limit 3", scratch("ctl").string());
   EXPECT_EQ(lines.exit_code, 0) << lines.err;
-  EXPECT_NE(lines.out.find("done     form              press.form          workpiece 1"), std::string::npos)
+  EXPECT_NE(lines.out.find("done     form              press.form          workpiece 1"),
+            std::string::npos)
       << lines.out;
   EXPECT_EQ(std::count(lines.out.begin(), lines.out.end(), '\n'), 3) << lines.out;
-  EXPECT_NE(lines.err.find("more events match; the next page: --since "), std::string::npos) << lines.err;
-  auto raw = cellvisor::test::run(cellctl + " --json journal --since 10 --until 20", scratch("ctl_json").string());
+  EXPECT_NE(lines.err.find("more events match; the next page: --since "), std::string::npos)
+      << lines.err;
+  auto raw = cellvisor::test::run(cellctl + " --json journal --since 10 --until 20",
+                                  scratch("ctl_json").string());
   EXPECT_EQ(raw.exit_code, 0) << raw.err;
   EXPECT_EQ(json::parse(raw.out)["events"], window["events"]);
   auto bad = cellvisor::test::run(cellctl + " journal --run 7", scratch("ctl_bad").string());
@@ -201,14 +222,15 @@ TEST(JournalDaemon, WithoutAJournalTheQuerySaysHowToEnableIt) {
   auto obs = d.client(kObserverToken);
   const json r = obs.request("journal.query");
   EXPECT_EQ(error_code(r), code::kNotAvailable);
-  EXPECT_EQ(r["error"]["message"], "journal.query: this cellvisord keeps no journal (start it with --journal FILE)");
+  EXPECT_EQ(r["error"]["message"],
+            "journal.query: this cellvisord keeps no journal (start it with --journal FILE)");
 }
 
 TEST(JournalDaemon, ADaemonKilledMidRunLeavesAGapFreePrefix) {
   const auto journal = scratch("killed.db"), log = scratch("killed.jsonl");
   // Real time, and a press slow enough that the run lasts seconds.
-  Daemon d({"--journal", journal.string(), "--event-log", log.string(), "--autostart", "--param", "workpieces=30",
-            "--set", "/devices/press/instructions/form/duration_s=0.2"});
+  Daemon d({"--journal", journal.string(), "--event-log", log.string(), "--autostart", "--param",
+            "workpieces=30", "--set", "/devices/press/instructions/form/duration_s=0.2"});
   auto obs = d.client(kObserverToken);
   for (int i = 0; i < 6000; ++i) {
     if (obs.call("journal.query", {{"kinds", {"step.complete"}}})["events"].size() >= 10) break;
@@ -226,7 +248,8 @@ TEST(JournalDaemon, ADaemonKilledMidRunLeavesAGapFreePrefix) {
   const auto logged = read_event_log(log);
   ASSERT_LE(logged.size(), stored.events.size());
   ASSERT_GE(logged.size() + 1, stored.events.size());
-  for (std::size_t i = 0; i < logged.size(); ++i) ASSERT_EQ(stored.events[i], logged[i]) << "seq " << i + 1;
+  for (std::size_t i = 0; i < logged.size(); ++i)
+    ASSERT_EQ(stored.events[i], logged[i]) << "seq " << i + 1;
 
   // The next start opens the same file and begins run 2.
   cellvisor::server::Journal reopened(journal);
@@ -255,15 +278,17 @@ TEST(JournalDaemon, AJournalThatCannotBeWrittenHoldsTheCell) {
   sqlite3_close(other);
 
   const std::string reason = seen.back()["reason"];
-  EXPECT_EQ(reason, "journal " + journal.string() + ": cannot append event " + std::to_string(sub["seq"].get<int>() + 1) +
-                        " (state): database is locked");
+  EXPECT_EQ(reason, "journal " + journal.string() + ": cannot append event " +
+                        std::to_string(sub["seq"].get<int>() + 1) + " (state): database is locked");
   EXPECT_EQ(op.call("cell.state")["recording_error"], reason);
   const json unhold = op.request("cell.command", {{"command", "unhold"}});
   EXPECT_EQ(error_code(unhold), code::kInvalidState);
-  EXPECT_NE(unhold["error"]["message"].get<std::string>().find("command Unhold refused: the cell does not run unrecorded"),
+  EXPECT_NE(unhold["error"]["message"].get<std::string>().find(
+                "command Unhold refused: the cell does not run unrecorded"),
             std::string::npos)
       << unhold.dump();
-  EXPECT_NE(d.stderr_text().find("are not recorded, the cell holds"), std::string::npos) << d.stderr_text();
+  EXPECT_NE(d.stderr_text().find("are not recorded, the cell holds"), std::string::npos)
+      << d.stderr_text();
 
   // The journal holds the events up to the one it could not take, and no more.
   const auto stored = read_journal(journal);
@@ -278,14 +303,15 @@ TEST(JournalDaemon, RefusesAFileThatIsNotAJournalAndKeepsTheNewestRuns) {
   std::ofstream(text) << "not a journal\n";
   Daemon refused({"--virtual-time", "--journal", text.string()}, true, false);
   EXPECT_EQ(refused.wait_exit(std::chrono::seconds(30)), 3);
-  EXPECT_NE(refused.stderr_text().find("cellvisord: journal " + text.string() + ": not a cellvisor journal"),
+  EXPECT_NE(refused.stderr_text().find("cellvisord: journal " + text.string() +
+                                       ": not a cellvisor journal"),
             std::string::npos)
       << refused.stderr_text();
 
   const auto journal = scratch("keep.db");
   for (int i = 0; i < 3; ++i) {
-    Daemon d({"--virtual-time", "--autostart", "--exit-when-complete", "--journal", journal.string(),
-              "--journal-keep-runs", "2"},
+    Daemon d({"--virtual-time", "--autostart", "--exit-when-complete", "--journal",
+              journal.string(), "--journal-keep-runs", "2"},
              true, false);
     ASSERT_EQ(d.wait_exit(std::chrono::seconds(30)), 0) << d.stderr_text();
   }

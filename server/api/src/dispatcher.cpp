@@ -313,7 +313,9 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
         for (const auto& d : p.value("devices", Json::array())) q.devices.insert(d.get<std::string>());
         for (const auto& t : p.value("transitions", Json::array())) q.transitions.insert(t.get<std::string>());
         // Rounded, not truncated: a time read from an event finds that event.
-        auto at = [](const Json& s) { return TimePoint(std::chrono::round<Duration>(std::chrono::duration<double>(s.get<double>()))); };
+        auto at = [](const Json& s) {
+          return TimePoint(std::chrono::round<Duration>(std::chrono::duration<double>(s.get<double>())));
+        };
         if (p.contains("from_time")) q.from_time = at(p["from_time"]);
         if (p.contains("to_time")) q.to_time = at(p["to_time"]);
         q.limit = p.value("limit", JournalQuery::kDefaultLimit);

@@ -1,6 +1,7 @@
+#include <sqlite3.h>
+
 #include <cellvisor/server/journal.hpp>
 #include <ctime>
-#include <sqlite3.h>
 #include <variant>
 
 namespace cellvisor::server {
@@ -38,7 +39,9 @@ CREATE INDEX events_transition ON events(run, transition, seq) WHERE transition 
 class Statement {
  public:
   Statement(sqlite3* db, const std::string& sql) {
-    if (sqlite3_prepare_v2(db, sql.c_str(), static_cast<int>(sql.size()), &s_, nullptr) != SQLITE_OK) s_ = nullptr;
+    if (sqlite3_prepare_v2(db, sql.c_str(), static_cast<int>(sql.size()), &s_, nullptr) !=
+        SQLITE_OK)
+      s_ = nullptr;
   }
   ~Statement() { sqlite3_finalize(s_); }
   Statement(const Statement&) = delete;
@@ -58,7 +61,8 @@ std::string column_text(sqlite3_stmt* s, int i) {
 std::string utc_now() {
   const auto now = std::chrono::system_clock::now();
   const std::time_t t = std::chrono::system_clock::to_time_t(now);
-  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
+  const auto ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000;
   std::tm tm{};
   gmtime_r(&t, &tm);
   char buf[40];
@@ -74,7 +78,8 @@ const std::string* named(const Json& data, const char* key) {
 }
 
 JournalRun read_run(sqlite3_stmt* s) {
-  return {sqlite3_column_int64(s, 0), column_text(s, 1), column_text(s, 2), column_text(s, 3), column_text(s, 4)};
+  return {sqlite3_column_int64(s, 0), column_text(s, 1), column_text(s, 2), column_text(s, 3),
+          column_text(s, 4)};
 }
 
 constexpr const char* kRunColumns = "SELECT id, started_at, cell, cell_file, version FROM runs";
@@ -82,11 +87,16 @@ constexpr const char* kRunColumns = "SELECT id, started_at, cell, cell_file, ver
 }  // namespace
 
 Json JournalRun::to_json() const {
-  return {{"id", id}, {"started_at", started_at}, {"cell", cell}, {"cell_file", cell_file}, {"version", version}};
+  return {{"id", id},
+          {"started_at", started_at},
+          {"cell", cell},
+          {"cell_file", cell_file},
+          {"version", version}};
 }
 
 Journal::Journal(std::filesystem::path file, JournalOptions options) : file_(std::move(file)) {
-  const int rc = sqlite3_open_v2(file_.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
+  const int rc =
+      sqlite3_open_v2(file_.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
   if (rc != SQLITE_OK) {
     const std::string why = db_ ? sqlite3_errmsg(db_) : sqlite3_errstr(rc);
     sqlite3_close(db_);
@@ -101,11 +111,15 @@ Journal::Journal(std::filesystem::path file, JournalOptions options) : file_(std
     // the process loses nothing that was committed.
     Statement wal(db_, "PRAGMA journal_mode=WAL");
     if (!wal || sqlite3_step(wal.get()) != SQLITE_ROW) fail("cannot switch to WAL mode");
-    if (column_text(wal.get(), 0) != "wal") fail("cannot switch to WAL mode (it stays " + column_text(wal.get(), 0) + ")");
-    exec(options.sync == JournalSync::full ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=NORMAL");
+    if (column_text(wal.get(), 0) != "wal")
+      fail("cannot switch to WAL mode (it stays " + column_text(wal.get(), 0) + ")");
+    exec(options.sync == JournalSync::full ? "PRAGMA synchronous=FULL"
+                                           : "PRAGMA synchronous=NORMAL");
     const char* insert =
-        "INSERT INTO events (run, seq, time_ns, wall_ns, kind, device, transition, data) VALUES (?,?,?,?,?,?,?,?)";
-    if (sqlite3_prepare_v3(db_, insert, -1, SQLITE_PREPARE_PERSISTENT, &insert_, nullptr) != SQLITE_OK)
+        "INSERT INTO events (run, seq, time_ns, wall_ns, kind, device, transition, data) VALUES "
+        "(?,?,?,?,?,?,?,?)";
+    if (sqlite3_prepare_v3(db_, insert, -1, SQLITE_PREPARE_PERSISTENT, &insert_, nullptr) !=
+        SQLITE_OK)
       fail("cannot prepare the insert");
   } catch (...) {
     sqlite3_finalize(insert_);
@@ -137,7 +151,8 @@ void Journal::create_or_check_schema() {
     Statement s(db_, sql);
     if (!s || sqlite3_step(s.get()) != SQLITE_ROW) {
       // The first read of a file that is not SQLite fails here ("file is not a database").
-      throw JournalError("journal " + file_.string() + ": not a cellvisor journal (" + sqlite3_errmsg(db_) + ")");
+      throw JournalError("journal " + file_.string() + ": not a cellvisor journal (" +
+                         sqlite3_errmsg(db_) + ")");
     }
     return sqlite3_column_int64(s.get(), 0);
   };
@@ -152,11 +167,13 @@ void Journal::create_or_check_schema() {
       exec(("PRAGMA application_id=" + std::to_string(kApplicationId)).c_str());
       exec(("PRAGMA user_version=" + std::to_string(kSchemaVersion)).c_str());
     } else if (app != kApplicationId) {
-      throw JournalError("journal " + file_.string() +
-                         ": not a cellvisor journal (an SQLite database of another program; give a new file)");
+      throw JournalError(
+          "journal " + file_.string() +
+          ": not a cellvisor journal (an SQLite database of another program; give a new file)");
     } else if (version != kSchemaVersion) {
-      throw JournalError("journal " + file_.string() + ": schema version " + std::to_string(version) +
-                         ", this cellvisord reads version " + std::to_string(kSchemaVersion) +
+      throw JournalError("journal " + file_.string() + ": schema version " +
+                         std::to_string(version) + ", this cellvisord reads version " +
+                         std::to_string(kSchemaVersion) +
                          " (give a new file, or use the cellvisord that wrote it)");
     }
     exec("COMMIT");
@@ -166,7 +183,8 @@ void Journal::create_or_check_schema() {
   }
 }
 
-std::int64_t Journal::begin_run(const std::string& cell, const std::string& cell_file, const std::string& version) {
+std::int64_t Journal::begin_run(const std::string& cell, const std::string& cell_file,
+                                const std::string& version) {
   Statement s(db_, "INSERT INTO runs (started_at, cell, cell_file, version) VALUES (?,?,?,?)");
   if (!s) fail("cannot begin a run");
   const std::string started = utc_now();
@@ -180,11 +198,13 @@ std::int64_t Journal::begin_run(const std::string& cell, const std::string& cell
 }
 
 void Journal::append(const Event& e) {
-  if (run_ == 0) throw JournalError("journal " + file_.string() + ": append before a run was begun");
+  if (run_ == 0)
+    throw JournalError("journal " + file_.string() + ": append before a run was begun");
   // Writes to a file that was removed or replaced would go nowhere anyone can read.
   int moved = 0;
   if (sqlite3_file_control(db_, "main", SQLITE_FCNTL_HAS_MOVED, &moved) == SQLITE_OK && moved)
-    throw JournalError("journal " + file_.string() + ": the file was removed or replaced since it was opened");
+    throw JournalError("journal " + file_.string() +
+                       ": the file was removed or replaced since it was opened");
   const std::string data = e.data.dump(-1, ' ', false, Json::error_handler_t::replace);
   const auto wall = std::chrono::duration_cast<std::chrono::nanoseconds>(
                         std::chrono::system_clock::now().time_since_epoch())
@@ -197,18 +217,23 @@ void Journal::append(const Event& e) {
   sqlite3_bind_text(s, 5, e.kind.data(), static_cast<int>(e.kind.size()), SQLITE_STATIC);
   const std::string* device = named(e.data, "device");
   const std::string* transition = named(e.data, "transition");
-  if (device) sqlite3_bind_text(s, 6, device->data(), static_cast<int>(device->size()), SQLITE_STATIC);
-  else sqlite3_bind_null(s, 6);
-  if (transition) sqlite3_bind_text(s, 7, transition->data(), static_cast<int>(transition->size()), SQLITE_STATIC);
-  else sqlite3_bind_null(s, 7);
+  if (device)
+    sqlite3_bind_text(s, 6, device->data(), static_cast<int>(device->size()), SQLITE_STATIC);
+  else
+    sqlite3_bind_null(s, 6);
+  if (transition)
+    sqlite3_bind_text(s, 7, transition->data(), static_cast<int>(transition->size()),
+                      SQLITE_STATIC);
+  else
+    sqlite3_bind_null(s, 7);
   sqlite3_bind_text(s, 8, data.data(), static_cast<int>(data.size()), SQLITE_STATIC);
   const int rc = sqlite3_step(s);
   const std::string why = rc == SQLITE_DONE ? std::string() : sqlite3_errmsg(db_);
   sqlite3_reset(s);
   sqlite3_clear_bindings(s);
   if (rc != SQLITE_DONE)
-    throw JournalError("journal " + file_.string() + ": cannot append event " + std::to_string(e.seq) + " (" + e.kind +
-                       "): " + why);
+    throw JournalError("journal " + file_.string() + ": cannot append event " +
+                       std::to_string(e.seq) + " (" + e.kind + "): " + why);
 }
 
 std::optional<JournalRun> Journal::find_run(std::int64_t id) const {
@@ -240,7 +265,8 @@ JournalPage Journal::query(const JournalQuery& q) const {
     std::string there = all.empty() ? "it holds no runs"
                                     : "it holds runs " + std::to_string(all.front().id) + " to " +
                                           std::to_string(all.back().id);
-    throw JournalUnknownRun("journal " + file_.string() + ": no run " + std::to_string(run) + " (" + there + ")");
+    throw JournalUnknownRun("journal " + file_.string() + ": no run " + std::to_string(run) + " (" +
+                            there + ")");
   }
   page.run = std::move(*found);
 
@@ -285,13 +311,15 @@ JournalPage Journal::query(const JournalQuery& q) const {
   }
   const std::size_t limit = std::min(std::max<std::size_t>(q.limit, 1), JournalQuery::kMaxLimit);
   sql += q.descending ? " ORDER BY seq DESC LIMIT ?" : " ORDER BY seq LIMIT ?";
-  values.emplace_back(static_cast<std::int64_t>(limit + 1));  // one more tells whether there are more
+  values.emplace_back(
+      static_cast<std::int64_t>(limit + 1));  // one more tells whether there are more
 
   Statement s(db_, sql);
   if (!s) fail("cannot query");
   for (std::size_t i = 0; i < values.size(); ++i) {
     const int at = static_cast<int>(i + 1);
-    if (auto* n = std::get_if<std::int64_t>(&values[i])) sqlite3_bind_int64(s.get(), at, *n);
+    if (auto* n = std::get_if<std::int64_t>(&values[i]))
+      sqlite3_bind_int64(s.get(), at, *n);
     else {
       const auto& t = std::get<std::string>(values[i]);
       sqlite3_bind_text(s.get(), at, t.data(), static_cast<int>(t.size()), SQLITE_STATIC);
@@ -323,7 +351,8 @@ std::size_t Journal::keep_runs(std::size_t keep) {
   try {
     // Another cellvisord may share the file and have begun a later run: ours stays regardless.
     const std::string older = "SELECT id FROM runs WHERE id != " + std::to_string(run_) +
-                              " ORDER BY id DESC LIMIT -1 OFFSET " + std::to_string(run_ ? keep - 1 : keep);
+                              " ORDER BY id DESC LIMIT -1 OFFSET " +
+                              std::to_string(run_ ? keep - 1 : keep);
     exec(("DELETE FROM events WHERE run IN (" + older + ")").c_str());
     exec(("DELETE FROM runs WHERE id IN (" + older + ")").c_str());
     const auto removed = static_cast<std::size_t>(sqlite3_changes(db_));

@@ -3,10 +3,10 @@
 // retention drops the oldest runs, and files that are not journals (or are locked or removed
 // under it) are refused with a message naming them. The files are also read with SQLite on its
 // own, to check the documented schema rather than only what the Journal class says.
-#include <cellvisor/server/journal.hpp>
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
+#include <cellvisor/server/journal.hpp>
 #include <filesystem>
 #include <fstream>
 
@@ -32,14 +32,23 @@ std::vector<Event> sample_run() {
       event(1, 0.0, "state", {{"state", "Resetting"}, {"from", "Stopped"}}),
       event(2, 0.0, "device.state", {{"device", "press"}, {"state", "active"}}),
       event(3, 0.0, "state", {{"state", "Idle"}, {"from", "Resetting"}}),
-      event(4, 1.0, "step.start", {{"device", "robot"}, {"transition", "load"}, {"instruction", "pick"}, {"id", 1}}),
+      event(4, 1.0, "step.start",
+            {{"device", "robot"}, {"transition", "load"}, {"instruction", "pick"}, {"id", 1}}),
       event(5, 1.5, "step.complete",
-            {{"device", "robot"}, {"transition", "load"}, {"instruction", "pick"}, {"id", 1}, {"duration", 0.5}}),
-      event(6, 1.5, "step.start", {{"device", "press"}, {"transition", "form"}, {"instruction", "form"}, {"id", 2}}),
+            {{"device", "robot"},
+             {"transition", "load"},
+             {"instruction", "pick"},
+             {"id", 1},
+             {"duration", 0.5}}),
+      event(6, 1.5, "step.start",
+            {{"device", "press"}, {"transition", "form"}, {"instruction", "form"}, {"id", 2}}),
       event(7, 2.25, "step.fail",
-            {{"device", "press"}, {"transition", "form"}, {"error", {{"code", "jam"}, {"message", "stuck"}}}}),
+            {{"device", "press"},
+             {"transition", "form"},
+             {"error", {{"code", "jam"}, {"message", "stuck"}}}}),
       event(8, 2.25, "device.fault", {{"device", "press"}, {"code", "jam"}, {"message", "stuck"}}),
-      event(9, 3.0, "stepper", {{"device", 7}}),  // a kind that only starts like "step"; a device that is no name
+      event(9, 3.0, "stepper",
+            {{"device", 7}}),  // a kind that only starts like "step"; a device that is no name
   };
 }
 
@@ -53,7 +62,8 @@ std::vector<std::uint64_t> seqs(const JournalPage& p) {
 class Db {
  public:
   explicit Db(const fs::path& p) {
-    if (sqlite3_open(p.c_str(), &db_) != SQLITE_OK) throw std::runtime_error("cannot open " + p.string());
+    if (sqlite3_open(p.c_str(), &db_) != SQLITE_OK)
+      throw std::runtime_error("cannot open " + p.string());
   }
   ~Db() { sqlite3_close(db_); }
   void exec(const std::string& sql) {
@@ -107,7 +117,8 @@ TEST(Journal, AppendedEventsComeBackAsSubscribersGetThem) {
     const auto page = j.query({});
     ASSERT_EQ(page.events.size(), run.size());
     EXPECT_FALSE(page.more);
-    for (std::size_t i = 0; i < run.size(); ++i) EXPECT_EQ(page.events[i].to_json(), run[i].to_json()) << i;
+    for (std::size_t i = 0; i < run.size(); ++i)
+      EXPECT_EQ(page.events[i].to_json(), run[i].to_json()) << i;
     EXPECT_EQ(page.run.id, 1);
     EXPECT_EQ(page.run.cell, "api-test");
     EXPECT_EQ(page.run.cell_file, "/cells/api.json");
@@ -126,7 +137,8 @@ TEST(Journal, AppendedEventsComeBackAsSubscribersGetThem) {
   EXPECT_EQ(Json::parse(db.one("SELECT data FROM events WHERE seq = 8")), run[7].data);
   const auto wall = std::stoll(db.one("SELECT wall_ns FROM events WHERE seq = 1"));
   const auto now = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                       std::chrono::system_clock::now().time_since_epoch()).count();
+                       std::chrono::system_clock::now().time_since_epoch())
+                       .count();
   EXPECT_LE(wall, now);
   EXPECT_GT(wall, now - std::chrono::nanoseconds(std::chrono::hours(1)).count());
   EXPECT_EQ(db.one("SELECT cell FROM runs WHERE id = 1"), "api-test");
@@ -142,17 +154,32 @@ TEST(Journal, FiltersNarrowTheQuery) {
     return seqs(j.query(query));
   };
   using V = std::vector<std::uint64_t>;
-  EXPECT_EQ(q([](auto& x) { x.since = 3; x.until = 6; }), (V{4, 5, 6}));
+  EXPECT_EQ(q([](auto& x) {
+              x.since = 3;
+              x.until = 6;
+            }),
+            (V{4, 5, 6}));
   EXPECT_EQ(q([](auto& x) { x.kinds = {"step"}; }), (V{4, 5, 6, 7}));  // not "stepper"
   EXPECT_EQ(q([](auto& x) { x.kinds = {"step.fail", "state"}; }), (V{1, 3, 7}));
   EXPECT_EQ(q([](auto& x) { x.kinds = {"device"}; }), (V{2, 8}));
   EXPECT_EQ(q([](auto& x) { x.devices = {"press"}; }), (V{2, 6, 7, 8}));
-  EXPECT_EQ(q([](auto& x) { x.devices = {"press", "robot"}; x.kinds = {"step"}; }), (V{4, 5, 6, 7}));
+  EXPECT_EQ(q([](auto& x) {
+              x.devices = {"press", "robot"};
+              x.kinds = {"step"};
+            }),
+            (V{4, 5, 6, 7}));
   EXPECT_EQ(q([](auto& x) { x.transitions = {"form"}; }), (V{6, 7}));
   EXPECT_EQ(q([](auto& x) { x.devices = {"7"}; }), (V{}));
-  EXPECT_EQ(q([](auto& x) { x.from_time = TimePoint(from_seconds(1.5)); x.to_time = TimePoint(from_seconds(2.25)); }),
+  EXPECT_EQ(q([](auto& x) {
+              x.from_time = TimePoint(from_seconds(1.5));
+              x.to_time = TimePoint(from_seconds(2.25));
+            }),
             (V{5, 6, 7, 8}));
-  EXPECT_EQ(q([](auto& x) { x.descending = true; x.limit = 3; }), (V{9, 8, 7}));
+  EXPECT_EQ(q([](auto& x) {
+              x.descending = true;
+              x.limit = 3;
+            }),
+            (V{9, 8, 7}));
   EXPECT_EQ(q([](auto& x) { x.kinds = {"nothing"}; }), (V{}));
 
   JournalQuery page;
@@ -170,7 +197,8 @@ TEST(Journal, ALimitAboveTheCapIsCut) {
   Journal j(scratch("cap"));
   j.begin_run("c", "c.json", "v");
   const std::size_t n = JournalQuery::kMaxLimit + 5;
-  for (std::size_t i = 1; i <= n; ++i) j.append(event(i, 0.001 * static_cast<double>(i), "fire", {{"transition", "t"}}));
+  for (std::size_t i = 1; i <= n; ++i)
+    j.append(event(i, 0.001 * static_cast<double>(i), "fire", {{"transition", "t"}}));
   JournalQuery q;
   q.limit = 1'000'000;
   auto page = j.query(q);
@@ -202,7 +230,8 @@ TEST(Journal, ReopeningAFileBeginsANewRunAndKeepsTheOldOnes) {
     j.query(old);
     FAIL() << "run 5 does not exist";
   } catch (const JournalUnknownRun& e) {
-    EXPECT_NE(std::string(e.what()).find("no run 5 (it holds runs 1 to 2)"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("no run 5 (it holds runs 1 to 2)"), std::string::npos)
+        << e.what();
   }
 }
 
@@ -219,7 +248,8 @@ TEST(Journal, KeepRunsDropsTheOldestRunsAndTheirEvents) {
   }
   Db db(file);
   EXPECT_EQ(db.column("SELECT id FROM runs ORDER BY id"), (std::vector<std::string>{"3", "4"}));
-  EXPECT_EQ(db.column("SELECT DISTINCT run FROM events ORDER BY run"), (std::vector<std::string>{"3", "4"}));
+  EXPECT_EQ(db.column("SELECT DISTINCT run FROM events ORDER BY run"),
+            (std::vector<std::string>{"3", "4"}));
   // Run numbers are never reused.
   Journal j(file);
   j.keep_runs(1);
@@ -229,13 +259,17 @@ TEST(Journal, KeepRunsDropsTheOldestRunsAndTheirEvents) {
 TEST(Journal, RefusesFilesThatAreNotCellvisorJournals) {
   const auto text = scratch("text");
   std::ofstream(text) << "robot,place\n1,2\n";
-  EXPECT_NE(error_of([&] { Journal j(text); }).find("journal " + text.string() + ": not a cellvisor journal"),
+  EXPECT_NE(error_of([&] {
+              Journal j(text);
+            }).find("journal " + text.string() + ": not a cellvisor journal"),
             std::string::npos)
       << error_of([&] { Journal j(text); });
 
   const auto other = scratch("other");
   Db(other).exec("CREATE TABLE parts (id INTEGER)");
-  EXPECT_NE(error_of([&] { Journal j(other); }).find("not a cellvisor journal (an SQLite database of another program"),
+  EXPECT_NE(error_of([&] {
+              Journal j(other);
+            }).find("not a cellvisor journal (an SQLite database of another program"),
             std::string::npos)
       << error_of([&] { Journal j(other); });
   // Refusing the file left it alone.
@@ -244,11 +278,14 @@ TEST(Journal, RefusesFilesThatAreNotCellvisorJournals) {
   const auto newer = scratch("newer");
   { Journal j(newer); }
   Db(newer).exec("PRAGMA user_version = 2");
-  EXPECT_NE(error_of([&] { Journal j(newer); }).find("schema version 2, this cellvisord reads version 1"),
-            std::string::npos)
+  EXPECT_NE(
+      error_of([&] { Journal j(newer); }).find("schema version 2, this cellvisord reads version 1"),
+      std::string::npos)
       << error_of([&] { Journal j(newer); });
 
-  EXPECT_NE(error_of([] { Journal j("/no/such/dir/j.db"); }).find("journal /no/such/dir/j.db: cannot open"),
+  EXPECT_NE(error_of([] {
+              Journal j("/no/such/dir/j.db");
+            }).find("journal /no/such/dir/j.db: cannot open"),
             std::string::npos);
 
   // An empty file (touch j.db) is a new journal.
@@ -266,8 +303,9 @@ TEST(Journal, AppendFailsWhileAnotherConnectionHoldsTheWriteLock) {
   Db other(file);
   other.exec("BEGIN IMMEDIATE");
   const std::string err = error_of([&] { j.append(event(2, 0, "state")); });
-  EXPECT_NE(err.find("journal " + file.string() + ": cannot append event 2 (state): database is locked"),
-            std::string::npos)
+  EXPECT_NE(
+      err.find("journal " + file.string() + ": cannot append event 2 (state): database is locked"),
+      std::string::npos)
       << err;
   // Reading is not blocked by the writer.
   EXPECT_EQ(j.query({}).events.size(), 1u);
@@ -283,14 +321,16 @@ TEST(Journal, AppendFailsOnceTheFileIsRemoved) {
   j.append(event(1, 0, "state"));
   fs::remove(file);
   const std::string err = error_of([&] { j.append(event(2, 0, "state")); });
-  EXPECT_NE(err.find("journal " + file.string() + ": the file was removed or replaced since it was opened"),
+  EXPECT_NE(err.find("journal " + file.string() +
+                     ": the file was removed or replaced since it was opened"),
             std::string::npos)
       << err;
 }
 
 TEST(Journal, AppendWithoutARunIsRefused) {
   Journal j(scratch("norun"));
-  EXPECT_NE(error_of([&] { j.append(event(1, 0, "state")); }).find("append before a run was begun"), std::string::npos);
+  EXPECT_NE(error_of([&] { j.append(event(1, 0, "state")); }).find("append before a run was begun"),
+            std::string::npos);
 }
 
 TEST(Journal, FullSyncAppendsToo) {

@@ -61,9 +61,10 @@ struct JournalQuery {
   std::optional<std::int64_t> run;     // default: the current run
   std::uint64_t since = 0;             // events with seq > since
   std::optional<std::uint64_t> until;  // and seq <= until
-  std::set<std::string> kinds;         // a kind matches itself and those below it: "step" matches step.start
-  std::set<std::string> devices;       // events whose data names one of these devices
-  std::set<std::string> transitions;   // ... or transitions
+  std::set<std::string>
+      kinds;  // a kind matches itself and those below it: "step" matches step.start
+  std::set<std::string> devices;                // events whose data names one of these devices
+  std::set<std::string> transitions;            // ... or transitions
   std::optional<TimePoint> from_time, to_time;  // cell clock, both inclusive
   std::size_t limit = kDefaultLimit;
   bool descending = false;  // newest first
@@ -77,7 +78,7 @@ struct JournalPage {
 
 class Journal {
  public:
-  static constexpr int kSchemaVersion = 1;                // PRAGMA user_version
+  static constexpr int kSchemaVersion = 1;                     // PRAGMA user_version
   static constexpr std::int32_t kApplicationId = 0x4356'4A4E;  // PRAGMA application_id, "CVJN"
 
   // Opens `file`, creating it (and its schema) if it does not exist or is empty. Throws
@@ -88,7 +89,8 @@ class Journal {
   Journal& operator=(const Journal&) = delete;
 
   // Starts a new run; the events appended from now on belong to it. Returns its id.
-  std::int64_t begin_run(const std::string& cell, const std::string& cell_file, const std::string& version);
+  std::int64_t begin_run(const std::string& cell, const std::string& cell_file,
+                         const std::string& version);
   // Appends one event to the current run. Throws JournalError (nothing written) if the file
   // cannot take it: no run begun, locked, disk full, removed or replaced since it was opened.
   void append(const Event& e);
