@@ -16,6 +16,10 @@
 #include <string>
 #include <vector>
 
+namespace cellvisor::server {
+class Journal;
+}
+
 namespace cellvisor::server::api {
 
 struct ApiOptions {
@@ -32,6 +36,8 @@ struct ApiOptions {
   std::size_t max_pending_bytes = 4 << 20;
   TokenStore tokens;
   bool allow_anonymous_observer = false;
+  // The event journal journal.query reads; none: journal.query answers -32020.
+  Journal* journal = nullptr;
   std::string tls_cert, tls_key;  // PEM files; both set: every listener speaks TLS only
   // The HTTP port(s), HOST:PORT each (none by default): GET serves the dashboard's files from
   // web_root, and GET /api upgrades to a WebSocket carrying the same JSON-RPC messages, one
