@@ -30,21 +30,34 @@ struct Wire : std::enable_shared_from_this<Wire> {
   }
 };
 
-std::mutex registry_mutex;
-std::map<std::string, std::weak_ptr<Wire>>& registry() {
-  static std::map<std::string, std::weak_ptr<Wire>> wires;
-  return wires;
+}  // namespace
+
+// The wires of the process. Device plugins each carry their own copy of this library, so the
+// registry is a vague-linkage object with default visibility: the dynamic linker makes it one
+// object for every copy (a GNU unique symbol), and a virtual: name is one wire across plugins.
+// A program that links the library itself and loads plugins shares it with them when it exports
+// its data symbols (-Wl,--dynamic-list-data). Wires are stored type-erased because Wire is
+// internal to each copy (identical in all copies of one SDK version).
+struct __attribute__((visibility("default"))) VirtualWireRegistry {
+  std::mutex mutex;
+  std::map<std::string, std::weak_ptr<void>> wires;
+};
+__attribute__((visibility("default"))) inline VirtualWireRegistry& virtual_wire_registry() {
+  static VirtualWireRegistry registry;
+  return registry;
 }
 
+namespace {
+
 std::shared_ptr<Wire> join_wire(const std::string& name) {
-  std::lock_guard lock(registry_mutex);
-  auto& wires = registry();
-  if (auto it = wires.find(name); it != wires.end()) {
-    if (auto w = it->second.lock()) return w;
+  auto& registry = virtual_wire_registry();
+  std::lock_guard lock(registry.mutex);
+  if (auto it = registry.wires.find(name); it != registry.wires.end()) {
+    if (auto w = it->second.lock()) return std::static_pointer_cast<Wire>(w);
   }
   auto w = std::make_shared<Wire>();
   w->name = name;
-  wires[name] = w;
+  registry.wires[name] = w;
   return w;
 }
 

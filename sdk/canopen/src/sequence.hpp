@@ -1,31 +1,9 @@
-// Runs asynchronous steps one after the other, stopping at the first failure.
+// The SDK's own code uses the public step runner under its older names.
 #pragma once
 
-#include <cellvisor/canopen/master.hpp>
-
-#include <memory>
-#include <vector>
+#include <cellvisor/canopen/sequence.hpp>
 
 namespace cellvisor::canopen::detail {
-
-using Step = std::function<void(DoneHandler)>;
-
-inline void run_steps(std::shared_ptr<std::vector<Step>> steps, std::size_t at, DoneHandler done) {
-  if (at >= steps->size()) {
-    done(Status::success());
-    return;
-  }
-  (*steps)[at]([steps, at, done = std::move(done)](const Status& s) mutable {
-    if (!s) {
-      done(s);
-      return;
-    }
-    run_steps(steps, at + 1, std::move(done));
-  });
-}
-
-inline void run_steps(std::vector<Step> steps, DoneHandler done) {
-  run_steps(std::make_shared<std::vector<Step>>(std::move(steps)), 0, std::move(done));
-}
-
+using canopen::Step;
+using canopen::run_steps;
 }  // namespace cellvisor::canopen::detail
