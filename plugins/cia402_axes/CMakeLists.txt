@@ -1,0 +1,9 @@
+# The CiA 402 axis group the CANopen device plugins share (bus, master, drives, simulation).
+if(NOT "canopen" IN_LIST CELLVISOR_SDK_PARTS)
+  return()
+endif()
+add_library(cellvisor_plugin_axes STATIC cia402_axes.cpp)
+target_include_directories(cellvisor_plugin_axes PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(cellvisor_plugin_axes PUBLIC cellvisor::sdk cellvisor::canopen)
+set_target_properties(cellvisor_plugin_axes PROPERTIES CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+cellvisor_warnings(cellvisor_plugin_axes)

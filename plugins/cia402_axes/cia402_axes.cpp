@@ -1,0 +1,220 @@
+#include "cia402_axes.hpp"
+
+#include <cellvisor/canopen/sequence.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+
+namespace cellvisor::axes {
+
+using canopen::DoneHandler;
+using canopen::Status;
+using canopen::Step;
+namespace cia402 = canopen::cia402;
+
+std::string read_bus_uri(const Json& config, const Clock& clock) {
+  if (!config.contains("bus")) throw ConfigError("/bus", "missing bus (a CAN bus URI such as \"virtual:stage\")");
+  const Json& v = config["bus"];
+  if (!v.is_string()) throw ConfigError("/bus", "expected a CAN bus URI string");
+  const std::string uri = v.get<std::string>();
+  const bool is_virtual = uri.rfind("virtual:", 0) == 0 && uri.size() > 8;
+  const bool known = is_virtual || uri.rfind("socketcan:", 0) == 0 || uri.rfind("socketcand:", 0) == 0;
+  if (!known)
+    throw ConfigError("/bus", "\"" + uri + "\" is not a CAN bus URI (virtual:<name>, socketcan:<ifname>, "
+                                           "socketcand:<host>:<port>/<bus>)");
+  if (clock.is_virtual() && !is_virtual)
+    throw ConfigError("/bus", "bus \"" + uri + "\" is real hardware, which only runs in real time; in virtual time "
+                                               "use a virtual: bus with \"simulate\": true");
+  return uri;
+}
+
+double read_number(const Json& config, const std::string& key, double fallback, double lo, double hi,
+                   bool lo_inclusive) {
+  if (!config.contains(key)) return fallback;
+  const Json& v = config[key];
+  if (!v.is_number()) throw ConfigError("/" + key, "expected a number");
+  const double x = v.get<double>();
+  const bool above = lo_inclusive ? x >= lo : x > lo;
+  if (!above || x > hi || !std::isfinite(x)) {
+    char range[96];
+    std::snprintf(range, sizeof range, "%s%g, %g]", lo_inclusive ? "[" : "(", lo, hi);
+    throw ConfigError("/" + key, key + " " + v.dump() + " is outside " + range);
+  }
+  return x;
+}
+
+void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type) {
+  if (!config.is_object()) throw ConfigError("", "a " + type + " is configured by an object");
+  for (auto& [k, v] : config.items())
+    if (std::find(known.begin(), known.end(), k) == known.end())
+      throw ConfigError("/" + k, "unknown " + type + " setting \"" + k + "\"");
+}
+
+AxisGroup::AxisGroup(DeviceContext& ctx, BusSettings bus, std::vector<AxisSettings> axes)
+    : ctx_(ctx), settings_(std::move(bus)), axes_(std::move(axes)) {}
+
+AxisGroup::~AxisGroup() {
+  // Drives unsubscribe from the master before it goes; simulated drives before their buses.
+  drives_.clear();
+  master_.reset();
+  sims_.clear();
+  sim_buses_.clear();
+}
+
+void AxisGroup::open_bus() {
+  if (master_) return;
+  bus_ = can::open_bus(settings_.uri, ctx_.executor(), ctx_.clock());
+  canopen::MasterOptions mo;
+  mo.boot_timeout = settings_.boot_timeout;
+  master_ = std::make_unique<canopen::Master>(*bus_, ctx_.clock(), ctx_.executor(), mo);
+  // Registered before the drives' own handlers, so set-points chosen here go out this cycle.
+  master_->on_sync([this](std::uint64_t) {
+    if (sync_handler_) sync_handler_();
+  });
+  for (const auto& a : axes_) {
+    auto o = settings_.drive;
+    o.name = a.name;
+    drives_.push_back(std::make_unique<canopen::Cia402Drive>(*master_, a.node, o));
+    drives_.back()->on_fault([this](const Status& s) {
+      if (reporting_ && fault_handler_) fault_handler_(s);
+    });
+    if (settings_.simulate) {
+      sim_buses_.push_back(can::open_bus(settings_.uri, ctx_.executor(), ctx_.clock()));
+      canopen::SimulatedDriveOptions so;
+      so.node = a.node;
+      so.device_name = "cellvisor drive-sim " + a.name;
+      so.max_velocity = a.max_velocity;
+      so.acceleration = a.acceleration;
+      so.following_error_window = a.following_error_window;
+      so.min_position = a.min_position;
+      so.max_position = a.max_position;
+      so.initial_position = a.initial_position;
+      sims_.push_back(std::make_unique<canopen::SimulatedDrive>(*sim_buses_.back(), ctx_.clock(), ctx_.executor(), so));
+    }
+  }
+  master_->produce_heartbeat(settings_.master_heartbeat);
+  if (settings_.sync_period > Duration::zero()) master_->start_sync(settings_.sync_period);
+}
+
+Step AxisGroup::boot_step(std::size_t i) {
+  return [this, i](DoneHandler d) {
+    const auto node = axes_[i].node;
+    auto* sim = simulated(i);
+    if (sim && !sim->powered()) {
+      master_->wait_boot(node, std::move(d), settings_.boot_timeout);
+      sim->power_on();
+    } else {
+      // A node that is already up is reset, so it starts from its defaults and out of any fault.
+      master_->reset_node(node, std::move(d), settings_.boot_timeout);
+    }
+  };
+}
+
+Step AxisGroup::parameter_step(std::size_t i) {
+  return [this, i](DoneHandler d) {
+    const auto& a = axes_[i];
+    struct Write {
+      std::uint16_t index;
+      std::uint8_t sub;
+      std::uint64_t value;
+      const char* what;
+    };
+    const Write writes[] = {
+        {cia402::obj::software_position_limit, 1, std::uint32_t(a.min_position), "software position limit (min)"},
+        {cia402::obj::software_position_limit, 2, std::uint32_t(a.max_position), "software position limit (max)"},
+        {cia402::obj::max_profile_velocity, 0, a.max_velocity, "max profile velocity"},
+        {cia402::obj::profile_acceleration, 0, a.acceleration, "profile acceleration"},
+        {cia402::obj::profile_deceleration, 0, a.acceleration, "profile deceleration"},
+        {cia402::obj::quick_stop_deceleration, 0, a.quick_stop_deceleration, "quick stop deceleration"},
+        {cia402::obj::following_error_window, 0, a.following_error_window, "following error window"},
+    };
+    std::vector<Step> steps;
+    for (const auto& w : writes)
+      steps.push_back([this, w, name = a.name, node = a.node](DoneHandler done) {
+        master_->sdo_write(node, w.index, w.sub, w.value, 4, [w, name, done](const Status& s) {
+          if (s) return done(s);
+          done(Status::failure(s.code, "drive " + name + ": setting the " + w.what + " to " +
+                                           std::to_string(std::int64_t(std::int32_t(w.value))) + ": " + s.message,
+                               s.abort_code));
+        });
+      });
+    canopen::run_steps(std::move(steps), std::move(d));
+  };
+}
+
+Step AxisGroup::mode_step(std::size_t i, cia402::Mode mode) {
+  return [this, i, mode](DoneHandler d) {
+    if (mode == cia402::Mode::cyclic_sync_position) drives_[i]->start_csp(std::move(d));
+    else drives_[i]->set_mode(mode, std::move(d));
+  };
+}
+
+void AxisGroup::bring_up(cia402::Mode mode, DoneHandler done) {
+  try {
+    open_bus();
+  } catch (const std::exception& e) {
+    return done(Status::failure("bus", e.what()));
+  }
+  std::vector<Step> all;
+  for (std::size_t i = 0; i < axes_.size(); ++i) {
+    std::vector<Step> steps;
+    steps.push_back(boot_step(i));
+    steps.push_back([this, i](DoneHandler d) { drives_[i]->configure(std::move(d)); });
+    steps.push_back(parameter_step(i));
+    steps.push_back([this, i](DoneHandler d) { drives_[i]->fault_reset(std::move(d)); });
+    steps.push_back([this, i](DoneHandler d) { drives_[i]->enable(std::move(d)); });
+    steps.push_back(mode_step(i, mode));
+    all.push_back([steps = std::move(steps)](DoneHandler d) mutable { canopen::run_steps(std::move(steps), std::move(d)); });
+  }
+  // Faults are reported from the end of a successful bring-up on (before it, a fault fails the
+  // bring-up itself, and reports of the fault that the reset clears are stale). An axis that
+  // failed after its own bring-up finished is caught here.
+  reporting_ = false;
+  canopen::run_parallel(std::move(all), [this, done = std::move(done)](const Status& s) {
+    if (!s) return done(s);
+    for (auto& d : drives_) {
+      const auto st = d->state();
+      if (st == cia402::State::fault || st == cia402::State::fault_reaction_active || d->heartbeat_lost())
+        return done(Status::failure(d->heartbeat_lost() ? "heartbeat_lost" : "fault",
+                                    "drive " + d->name() + " (node " + std::to_string(d->node()) +
+                                        ") failed right after enabling: " + cia402::to_string(st)));
+    }
+    reporting_ = true;
+    done(s);
+  });
+}
+
+void AxisGroup::enable(cia402::Mode mode, DoneHandler done) {
+  if (!master_) return done(Status::failure("refused", "the bus " + settings_.uri + " is not open"));
+  std::vector<Step> all;
+  for (std::size_t i = 0; i < axes_.size(); ++i) {
+    std::vector<Step> steps;
+    steps.push_back([this, i](DoneHandler d) { drives_[i]->enable(std::move(d)); });
+    steps.push_back(mode_step(i, mode));
+    all.push_back([steps = std::move(steps)](DoneHandler d) mutable { canopen::run_steps(std::move(steps), std::move(d)); });
+  }
+  canopen::run_parallel(std::move(all), std::move(done));
+}
+
+void AxisGroup::quick_stop(DoneHandler done) {
+  if (!master_) return done(Status::success());
+  std::vector<Step> all;
+  for (auto& d : drives_) {
+    d->stop_csp();
+    all.push_back([drive = d.get()](DoneHandler h) { drive->quick_stop(std::move(h)); });
+  }
+  canopen::run_parallel(std::move(all), std::move(done));
+}
+
+void AxisGroup::disable(DoneHandler done) {
+  if (!master_) return done(Status::success());
+  std::vector<Step> all;
+  for (auto& d : drives_) {
+    d->stop_csp();
+    all.push_back([drive = d.get()](DoneHandler h) { drive->disable(std::move(h)); });
+  }
+  canopen::run_parallel(std::move(all), std::move(done));
+}
+
+}  // namespace cellvisor::axes

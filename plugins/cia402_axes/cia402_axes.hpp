@@ -1,0 +1,106 @@
+// What the CANopen device plugins share: one bus and its master, a CiA 402 drive per axis
+// (with an in-process simulated drive on the same bus when the device is simulated), and the
+// asynchronous bring-up, re-enable, quick stop and disable of all axes together.
+#pragma once
+
+#include <cellvisor/can/bus.hpp>
+#include <cellvisor/canopen/cia402_drive.hpp>
+#include <cellvisor/canopen/master.hpp>
+#include <cellvisor/canopen/sequence.hpp>
+#include <cellvisor/canopen/simulated_drive.hpp>
+#include <cellvisor/device.hpp>
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace cellvisor::axes {
+
+// One axis in the drive's units (increments, increments/s, increments/s^2).
+struct AxisSettings {
+  std::string name;  // how messages name the drive: "robotA.j1"
+  canopen::NodeId node = 1;
+  std::int32_t min_position = 0;  // 0x607D:1
+  std::int32_t max_position = 0;  // 0x607D:2
+  std::uint32_t max_velocity = 0;  // 0x607F
+  std::uint32_t acceleration = 0;  // 0x6083 and 0x6084
+  std::uint32_t quick_stop_deceleration = 0;  // 0x6085
+  std::uint32_t following_error_window = 0;   // 0x6065
+  std::int32_t initial_position = 0;  // where a simulated drive stands when it powers up
+};
+
+struct BusSettings {
+  std::string uri;
+  bool simulate = false;
+  Duration sync_period{};  // zero: the master sends no SYNC
+  canopen::Cia402Options drive;  // name is set per axis
+  Duration boot_timeout = std::chrono::seconds(5);
+  Duration master_heartbeat = std::chrono::milliseconds(100);
+};
+
+// Reads the "bus" setting: a string naming a bus the SDK can open (virtual:, socketcan:,
+// socketcand:), and a virtual: bus when the cell runs in virtual time (hardware cannot follow
+// a clock that jumps). Throws ConfigError at "/bus".
+std::string read_bus_uri(const Json& config, const Clock& clock);
+
+// Reads an optional number setting with a default, checking lo < value <= hi (or lo <= value
+// when lo_inclusive). Throws ConfigError at "/key".
+double read_number(const Json& config, const std::string& key, double fallback, double lo, double hi,
+                   bool lo_inclusive = false);
+
+// Rejects settings outside `known` with ConfigError naming the first one.
+void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type);
+
+class AxisGroup {
+ public:
+  AxisGroup(DeviceContext& ctx, BusSettings bus, std::vector<AxisSettings> axes);
+  ~AxisGroup();
+  AxisGroup(const AxisGroup&) = delete;
+  AxisGroup& operator=(const AxisGroup&) = delete;
+
+  // Opens the bus the first time; then for every axis at once: boot-up (a simulated drive
+  // powers on, a booted node is reset), Cia402Drive::configure, the motion parameters by SDO,
+  // fault reset, enable and the mode (CSP starts streaming the actual position).
+  void bring_up(canopen::cia402::Mode mode, canopen::DoneHandler done);
+  // Enables every axis again (after a quick stop) and sets the mode.
+  void enable(canopen::cia402::Mode mode, canopen::DoneHandler done);
+  // Stops streaming and quick-stops every axis; done when all are stopped (or failed to).
+  void quick_stop(canopen::DoneHandler done);
+  void disable(canopen::DoneHandler done);
+
+  // Drive faults (EMCY, fault state, heartbeat lost) from the end of a successful bring-up
+  // until reporting is turned off (deactivation).
+  void on_fault(std::function<void(const canopen::Status&)> handler) { fault_handler_ = std::move(handler); }
+  void set_fault_reporting(bool on) { reporting_ = on; }
+
+  std::size_t size() const { return axes_.size(); }
+  const AxisSettings& axis(std::size_t i) const { return axes_[i]; }
+  bool open() const { return master_ != nullptr; }
+  canopen::Master& master() { return *master_; }
+  canopen::Cia402Drive& drive(std::size_t i) { return *drives_[i]; }
+  const canopen::Cia402Drive& drive(std::size_t i) const { return *drives_[i]; }
+  canopen::SimulatedDrive* simulated(std::size_t i) { return sims_.empty() ? nullptr : sims_[i].get(); }
+  // Called after each SYNC, before the drives send their CSP set-points.
+  void on_sync(std::function<void()> handler) { sync_handler_ = std::move(handler); }
+
+ private:
+  void open_bus();
+  canopen::Step boot_step(std::size_t i);
+  canopen::Step parameter_step(std::size_t i);
+  canopen::Step mode_step(std::size_t i, canopen::cia402::Mode mode);
+
+  DeviceContext& ctx_;
+  BusSettings settings_;
+  std::vector<AxisSettings> axes_;
+  std::unique_ptr<can::Bus> bus_;
+  std::unique_ptr<canopen::Master> master_;
+  std::vector<std::unique_ptr<canopen::Cia402Drive>> drives_;
+  std::vector<std::unique_ptr<can::Bus>> sim_buses_;
+  std::vector<std::unique_ptr<canopen::SimulatedDrive>> sims_;
+  std::function<void(const canopen::Status&)> fault_handler_;
+  std::function<void()> sync_handler_;
+  bool reporting_ = false;
+};
+
+}  // namespace cellvisor::axes

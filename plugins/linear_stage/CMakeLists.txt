@@ -1,0 +1,5 @@
+if(NOT TARGET cellvisor_plugin_axes)
+  return()
+endif()
+cellvisor_add_plugin(linear_stage linear_stage.cpp)
+target_link_libraries(linear_stage PRIVATE cellvisor_plugin_axes)

@@ -1,0 +1,315 @@
+// linear_stage: a 1-DOF linear axis on one CiA 402 drive, moved in Profile Position between
+// named stations or to a position in millimetres.
+//
+//   "stage": { "type": "linear_stage", "bus": "virtual:stage", "node": 1, "stroke_mm": 1500,
+//              "stations": {"A": 0, "B": 1500}, "velocity_mm_s": 500, "acceleration_mm_s2": 1000,
+//              "counts_per_mm": 100, "simulate": true }
+//
+// Targets are checked against the stroke before anything is sent; the drive's software limits
+// (0x607D) are set to the stroke as well, so a drive never runs past it whatever it is told.
+#include <cellvisor/plugin.hpp>
+
+#include "cia402_axes.hpp"
+
+#include <cmath>
+#include <limits>
+#include <map>
+#include <optional>
+
+namespace {
+
+using cellvisor::ConfigError;
+using cellvisor::Json;
+using cellvisor::Outcome;
+using cellvisor::axes::read_number;
+using cellvisor::canopen::Status;
+namespace cia402 = cellvisor::canopen::cia402;
+
+std::string mm_text(double mm) {
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "%.6g mm", mm);
+  return buf;
+}
+
+class LinearStage final : public cellvisor::Device {
+ public:
+  void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
+    ctx_ = &ctx;
+    cellvisor::axes::check_known(config,
+                                 {"type", "description", "on_fault", "bus", "node", "stroke_mm", "stations",
+                                  "velocity_mm_s", "acceleration_mm_s2", "counts_per_mm", "following_error_mm",
+                                  "move_timeout_s", "initial_mm", "simulate"},
+                                 "linear_stage");
+    cellvisor::axes::BusSettings bus;
+    bus.uri = cellvisor::axes::read_bus_uri(config, ctx.clock());
+    if (config.contains("simulate")) {
+      if (!config["simulate"].is_boolean()) throw ConfigError("/simulate", "expected true or false");
+      bus.simulate = config["simulate"].get<bool>();
+    }
+    const double node = read_number(config, "node", 1, 1, 127, true);
+    if (node != std::floor(node)) throw ConfigError("/node", "a node id is an integer from 1 to 127");
+    if (!config.contains("stroke_mm")) throw ConfigError("/stroke_mm", "missing stroke_mm (the travel in mm)");
+    stroke_mm_ = read_number(config, "stroke_mm", 0, 0, 1e6);
+    counts_per_mm_ = read_number(config, "counts_per_mm", 100, 0, 1e6);
+    velocity_mm_s_ = read_number(config, "velocity_mm_s", 500, 0, 1e5);
+    acceleration_mm_s2_ = read_number(config, "acceleration_mm_s2", 1000, 0, 1e6);
+    const double fe_mm = read_number(config, "following_error_mm", 5, 0, 1e6);
+    const double timeout_s = read_number(config, "move_timeout_s", 60, 0, 3600);
+    const double initial_mm = read_number(config, "initial_mm", 0, 0, stroke_mm_, true);
+    const double max_counts = double(std::numeric_limits<std::int32_t>::max());
+    if (stroke_mm_ * counts_per_mm_ > max_counts)
+      throw ConfigError("/counts_per_mm", "stroke_mm x counts_per_mm exceeds the drive's 32-bit position range");
+    if (velocity_mm_s_ * counts_per_mm_ > max_counts || acceleration_mm_s2_ * 2 * counts_per_mm_ > max_counts)
+      throw ConfigError("/counts_per_mm", "velocity or acceleration in counts exceeds the drive's 32-bit range");
+
+    stations_.clear();
+    if (config.contains("stations")) {
+      const Json& s = config["stations"];
+      if (!s.is_object()) throw ConfigError("/stations", "expected an object of station name: position in mm");
+      for (auto& [name, v] : s.items()) {
+        const std::string ptr = "/stations/" + name;
+        if (!v.is_number()) throw ConfigError(ptr, "expected a position in mm");
+        const double mm = v.get<double>();
+        if (mm < 0 || mm > stroke_mm_)
+          throw ConfigError(ptr, "station " + name + " at " + mm_text(mm) + " is outside the stroke [0, " +
+                                     mm_text(stroke_mm_) + "]");
+        stations_.emplace(name, mm);
+      }
+    }
+
+    cellvisor::axes::AxisSettings axis;
+    axis.name = ctx.name();
+    axis.node = cellvisor::canopen::NodeId(node);
+    axis.min_position = 0;
+    axis.max_position = counts(stroke_mm_);
+    axis.max_velocity = std::uint32_t(std::lround(velocity_mm_s_ * counts_per_mm_));
+    axis.acceleration = std::uint32_t(std::lround(acceleration_mm_s2_ * counts_per_mm_));
+    axis.quick_stop_deceleration = 2 * axis.acceleration;
+    axis.following_error_window = std::uint32_t(std::lround(fe_mm * counts_per_mm_));
+    axis.initial_position = counts(initial_mm);
+    bus.drive.move_timeout = cellvisor::from_seconds(timeout_s);
+    group_ = std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::vector{axis});
+    group_->on_fault([this](const Status& s) { on_drive_fault(s); });
+  }
+
+  cellvisor::DeviceDescription describe() const override {
+    cellvisor::DeviceDescription d;
+    d.type = "linear_stage";
+    Json to = {{"type", "string"}, {"description", "a station name"}};
+    if (!stations_.empty()) {
+      Json names = Json::array();
+      for (const auto& [name, mm] : stations_) names.push_back(name);
+      to["enum"] = names;
+    }
+    d.instructions.push_back(
+        {"move", "move to a named station (\"to\") or to a position in mm (\"position_mm\") in Profile Position",
+         Json{{"type", "object"},
+              {"properties", {{"to", to}, {"position_mm", {{"type", "number"}}}}},
+              {"oneOf", Json::array({Json{{"required", {"to"}}}, Json{{"required", {"position_mm"}}}})},
+              {"additionalProperties", false}}});
+    return d;
+  }
+
+  void activate() override {
+    active_ = true;
+    faulted_ = false;
+    ready_ = false;
+    const auto activation = ++activation_;
+    group_->bring_up(cia402::Mode::profile_position, [this, activation](const Status& s) {
+      if (activation != activation_) return;
+      if (!s) {
+        report_fault(s.code, "activation failed: " + s.message);
+        return;
+      }
+      ready_ = true;
+      start_if_waiting();
+    });
+  }
+
+  void deactivate() override {
+    active_ = false;
+    ready_ = false;
+    ++activation_;
+    ++generation_;
+    group_->set_fault_reporting(false);
+    finish("cancelled", "device deactivated");
+    group_->disable([](const Status&) {});
+  }
+
+  void execute(cellvisor::Instruction instruction, cellvisor::Completion done) override {
+    if (instruction.name != "move")
+      return done(Outcome::failure("unknown_instruction", "linear_stage has no instruction " + instruction.name));
+    auto target = target_of(instruction.args);
+    if (!target.ok) return done(Outcome::failure(target.code, target.message));
+    if (stopped_) return done(Outcome::failure("emergency_stop", "the stage is emergency-stopped"));
+    if (faulted_) return done(Outcome::failure("device_fault", "the stage is in fault: " + fault_));
+    if (!active_) return done(Outcome::failure("inactive", "the stage is not active"));
+    if (running_) return done(Outcome::failure("busy", "the stage is already running instruction " +
+                                                          std::to_string(running_->id)));
+    running_ = Running{instruction.id, std::move(done), target.mm, target.station, false};
+    start_if_waiting();
+  }
+
+  void cancel(cellvisor::InstructionId id) override {
+    if (!running_ || running_->id != id) return;
+    finish("cancelled", "cancelled by the supervisor");
+    stop_axis();
+  }
+
+  void emergency_stop() override {
+    try {
+      stopped_ = true;
+      finish("emergency_stop", "emergency stop");
+      stop_axis();
+    } catch (...) {
+      // Nothing may escape an emergency stop; the drive's own reaction stands.
+    }
+  }
+
+  bool reset_fault() override {
+    stopped_ = false;
+    faulted_ = false;
+    fault_.clear();
+    return true;
+  }
+
+  Json status() const override {
+    Json s = {{"ready", ready_}, {"emergency_stopped", stopped_}, {"stroke_mm", stroke_mm_}};
+    if (!fault_.empty()) s["fault"] = fault_;
+    if (group_ && group_->open()) {
+      const auto& d = group_->drive(0);
+      const double mm = d.position() / counts_per_mm_;
+      s["position_mm"] = mm;
+      s["state"] = cia402::to_string(d.state());
+      s["following_error_mm"] = d.following_error() / counts_per_mm_;
+      s["station"] = nullptr;
+      for (const auto& [name, at] : stations_)
+        if (std::abs(at - mm) <= 1.0 / counts_per_mm_ + 1e-9) s["station"] = name;
+    }
+    if (running_) s["moving_to_mm"] = running_->target_mm;
+    return s;
+  }
+
+ private:
+  struct Target {
+    bool ok = true;
+    double mm = 0;
+    std::string station;
+    std::string code, message;
+  };
+  struct Running {
+    cellvisor::InstructionId id;
+    cellvisor::Completion done;
+    double target_mm;
+    std::string station;
+    bool started;
+  };
+
+  std::int32_t counts(double mm) const { return std::int32_t(std::lround(mm * counts_per_mm_)); }
+
+  Target target_of(const Json& args) const {
+    Target t;
+    auto refuse = [&t](std::string code, std::string message) {
+      t.ok = false;
+      t.code = std::move(code);
+      t.message = std::move(message);
+      return t;
+    };
+    if (!args.is_object()) return refuse("invalid_args", "move takes an object with \"to\" or \"position_mm\"");
+    const bool has_to = args.contains("to"), has_mm = args.contains("position_mm");
+    if (has_to == has_mm) return refuse("invalid_args", "move takes exactly one of \"to\" and \"position_mm\"");
+    if (has_to) {
+      if (!args["to"].is_string()) return refuse("invalid_args", "\"to\" names a station");
+      t.station = args["to"].get<std::string>();
+      auto it = stations_.find(t.station);
+      if (it == stations_.end()) {
+        std::string known;
+        for (const auto& [name, mm] : stations_) known += (known.empty() ? "" : ", ") + name;
+        return refuse("unknown_station", "no station \"" + t.station + "\" (stations: " +
+                                             (known.empty() ? "none configured" : known) + ")");
+      }
+      t.mm = it->second;
+      return t;
+    }
+    if (!args["position_mm"].is_number()) return refuse("invalid_args", "\"position_mm\" is a number");
+    t.mm = args["position_mm"].get<double>();
+    if (!(t.mm >= 0 && t.mm <= stroke_mm_))
+      return refuse("out_of_stroke", "target " + mm_text(t.mm) + " is outside the stroke [0, " +
+                                         mm_text(stroke_mm_) + "] of " + ctx_->name() + "; nothing moved");
+    return t;
+  }
+
+  // Starts the waiting instruction once the drive is up and no stop is under way.
+  void start_if_waiting() {
+    if (!running_ || running_->started || !ready_ || stopping_ || faulted_ || stopped_) return;
+    running_->started = true;
+    const auto gen = ++generation_;
+    const auto id = running_->id;
+    auto& drive = group_->drive(0);
+    auto move = [this, gen, id] {
+      if (gen != generation_ || !running_ || running_->id != id) return;
+      const auto velocity = std::uint32_t(std::lround(velocity_mm_s_ * counts_per_mm_));
+      group_->drive(0).move_pp(counts(running_->target_mm), velocity, [this, gen](const Status& s) {
+        if (gen != generation_ || !running_) return;
+        if (!s) return finish(s.code, s.message);
+        Json result = {{"position_mm", group_->drive(0).position() / counts_per_mm_},
+                       {"target_mm", running_->target_mm}};
+        if (!running_->station.empty()) result["station"] = running_->station;
+        auto r = std::move(*running_);
+        running_.reset();
+        r.done(Outcome::success(std::move(result)));
+      });
+    };
+    if (drive.state() == cia402::State::operation_enabled) return move();
+    // After a quick stop the drive is switched off: enable it again first.
+    group_->enable(cia402::Mode::profile_position, [this, gen, move](const Status& s) {
+      if (gen != generation_ || !running_) return;
+      if (!s) return finish(s.code, s.message);
+      move();
+    });
+  }
+
+  void stop_axis() {
+    ++generation_;
+    if (!group_ || !group_->open()) return;
+    stopping_ = true;
+    group_->quick_stop([this](const Status& s) {
+      stopping_ = false;
+      if (!s) ctx_->logger().warn("quick stop: " + s.message);
+      start_if_waiting();
+    });
+  }
+
+  void finish(const std::string& code, const std::string& message) {
+    if (!running_) return;
+    auto r = std::move(*running_);
+    running_.reset();
+    r.done(Outcome::failure(code, message));
+  }
+
+  void on_drive_fault(const Status& s) { report_fault(s.code, s.message); }
+
+  void report_fault(const std::string& code, const std::string& message) {
+    if (faulted_) return;
+    faulted_ = true;
+    ready_ = false;
+    fault_ = message;
+    ++generation_;
+    finish("device_fault", message);
+    ctx_->fault(code, message);
+  }
+
+  cellvisor::DeviceContext* ctx_ = nullptr;
+  std::unique_ptr<cellvisor::axes::AxisGroup> group_;
+  std::map<std::string, double> stations_;
+  double stroke_mm_ = 0, counts_per_mm_ = 100, velocity_mm_s_ = 500, acceleration_mm_s2_ = 1000;
+  std::optional<Running> running_;
+  std::uint64_t generation_ = 0;  // bumped by every stop, so a late completion of a stopped move is dropped
+  std::uint64_t activation_ = 0;  // likewise for a bring-up overtaken by deactivate() or a new activate()
+  bool active_ = false, ready_ = false, stopping_ = false, stopped_ = false, faulted_ = false;
+  std::string fault_;
+};
+
+}  // namespace
+
+CELLVISOR_PLUGIN("linear_stage", "0.1.0", CELLVISOR_DEVICE_TYPE("linear_stage", LinearStage))

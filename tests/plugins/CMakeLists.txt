@@ -1,0 +1,10 @@
+# The CANopen device plugins from their shared libraries, in the supervisor, in virtual time.
+if(NOT TARGET linear_stage)
+  return()
+endif()
+cellvisor_gtest(linear_stage_test SOURCES linear_stage_test.cpp
+  LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen)
+add_dependencies(linear_stage_test linear_stage sim_device)
+# The test's own virtual buses (listeners, drives it owns) are the plugins' wires only when the
+# program exports its data symbols; see sdk/can/src/virtual_bus.cpp.
+target_link_options(linear_stage_test PRIVATE -Wl,--dynamic-list-data)
