@@ -1,0 +1,693 @@
+// modular_robot: a modular arm whose model is generated from its assembly (module catalog +
+// Assembly Incidence Matrix -> Local POE), one CiA 402 drive per joint on one CAN bus. Motions
+// are planned in full before anything moves (IK to the cell's frames, a joint-space trajectory
+// within the joints' velocity and acceleration limits) and streamed as Cyclic Synchronous
+// Position set-points, one per SYNC.
+//
+//   "robotA": { "type": "modular_robot", "assembly": "assemblies/serial7.json",
+//               "bus": "virtual:robotA", "node": 1, "base": {"xyz": [0, 0, 0], "rpy": [0, 0, 0]},
+//               "simulate": true, "sync_hz": 250 }
+#include <cellvisor/kinematics/assembly.hpp>
+#include <cellvisor/kinematics/catalog.hpp>
+#include <cellvisor/kinematics/error.hpp>
+#include <cellvisor/kinematics/ik.hpp>
+#include <cellvisor/kinematics/kinematics.hpp>
+#include <cellvisor/kinematics/model.hpp>
+#include <cellvisor/kinematics/trajectory.hpp>
+#include <cellvisor/plugin.hpp>
+
+#include "cia402_axes.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <optional>
+
+namespace {
+
+using cellvisor::ConfigError;
+using cellvisor::Json;
+using cellvisor::Outcome;
+using cellvisor::axes::read_number;
+using cellvisor::canopen::Status;
+namespace cia402 = cellvisor::canopen::cia402;
+namespace kin = cellvisor::kinematics;
+
+std::string num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.6g", v);
+  return buf;
+}
+
+kin::Vector3 vec3_at(const Json& j, const std::string& ptr) {
+  if (!j.is_array() || j.size() != 3) throw ConfigError(ptr, "expected [x, y, z]");
+  kin::Vector3 v;
+  for (int i = 0; i < 3; ++i) {
+    if (!j[std::size_t(i)].is_number()) throw ConfigError(ptr + "/" + std::to_string(i), "expected a number");
+    v[i] = j[std::size_t(i)].get<double>();
+  }
+  return v;
+}
+
+// {"xyz": [m], "rpy": [rad]}, both optional.
+kin::Pose pose_at(const Json& j, const std::string& ptr) {
+  if (!j.is_object()) throw ConfigError(ptr, "expected a pose {\"xyz\": [x, y, z], \"rpy\": [roll, pitch, yaw]}");
+  for (auto& [k, v] : j.items())
+    if (k != "xyz" && k != "rpy") throw ConfigError(ptr + "/" + k, "a pose has only xyz and rpy");
+  const kin::Vector3 xyz = j.contains("xyz") ? vec3_at(j["xyz"], ptr + "/xyz") : kin::Vector3::Zero();
+  const kin::Vector3 rpy = j.contains("rpy") ? vec3_at(j["rpy"], ptr + "/rpy") : kin::Vector3::Zero();
+  return kin::Pose::from_xyz_rpy(xyz, rpy);
+}
+
+Json pose_json(const kin::Pose& p) {
+  const kin::Vector3 rpy = p.rpy();
+  return {{"xyz", {p.p.x(), p.p.y(), p.p.z()}}, {"rpy", {rpy.x(), rpy.y(), rpy.z()}}};
+}
+
+Json joints_json(const kin::JointVector& q) {
+  Json a = Json::array();
+  for (int i = 0; i < q.size(); ++i) a.push_back(q[i]);
+  return a;
+}
+
+// Bits per second the CSP stream puts on the bus, with worst-case bit stuffing: per SYNC one
+// SYNC frame, a 4-byte set-point RPDO and an 8-byte feedback TPDO per axis; besides that, the
+// timed TPDO3 of each axis (at most every 10 ms) and the heartbeats (10 per second each).
+double csp_bits_per_second(std::size_t axes, double sync_hz) {
+  using cellvisor::can::BitStuffing;
+  using cellvisor::can::frame_bits;
+  using cellvisor::can::make_frame;
+  const auto bits = [](const cellvisor::can::Frame& f) { return double(frame_bits(f, BitStuffing::worst_case)); };
+  const double sync = bits(make_frame(0x080, {}));
+  const double rpdo = bits(make_frame(0x201, {0, 0, 0, 0}));
+  const double tpdo2 = bits(make_frame(0x281, {0, 0, 0, 0, 0, 0, 0, 0}));
+  const double tpdo3 = bits(make_frame(0x381, {0, 0, 0, 0, 0}));
+  const double heartbeat = bits(make_frame(0x701, {5}));
+  const double n = double(axes);
+  return sync_hz * (sync + n * (rpdo + tpdo2)) + n * 100 * tpdo3 + (n + 1) * 10 * heartbeat;
+}
+
+constexpr double kMaxBusLoad = 0.75;
+
+class ModularRobot final : public cellvisor::Device {
+ public:
+  void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
+    ctx_ = &ctx;
+    cellvisor::axes::check_known(
+        config,
+        {"type", "description", "on_fault", "assembly", "catalog", "bus", "node", "base", "tool", "simulate",
+         "sync_hz", "bitrate", "velocity_scale", "acceleration_scale", "acceleration_rad_s2", "counts_per_rad",
+         "counts_per_mm", "tolerance_rad", "following_error_rad", "settle_timeout_s", "approach_mm", "gripper_s",
+         "initial_q", "shift"},
+        "modular_robot");
+    load_model(config);
+    cellvisor::axes::BusSettings bus;
+    bus.uri = cellvisor::axes::read_bus_uri(config, ctx.clock());
+    if (config.contains("simulate")) {
+      if (!config["simulate"].is_boolean()) throw ConfigError("/simulate", "expected true or false");
+      bus.simulate = config["simulate"].get<bool>();
+    }
+    const int dof = model_.dof();
+    const double first_node = read_number(config, "node", 1, 1, 127, true);
+    if (first_node != std::floor(first_node) || first_node + dof - 1 > 127)
+      throw ConfigError("/node", "the first node id is an integer from 1 to " + std::to_string(128 - dof) +
+                                     " (one node per joint, " + std::to_string(dof) + " joints)");
+
+    sync_hz_ = read_number(config, "sync_hz", 250, 0, 1000);
+    const double bitrate = read_number(config, "bitrate", 1'000'000, 0, 8'000'000);
+    const double load = csp_bits_per_second(std::size_t(dof), sync_hz_) / bitrate;
+    if (load > kMaxBusLoad) {
+      double fits = sync_hz_;
+      while (fits > 1 && csp_bits_per_second(std::size_t(dof), fits) / bitrate > kMaxBusLoad) fits -= 1;
+      throw ConfigError("/sync_hz", "sync_hz " + num(sync_hz_) + " puts an estimated " + num(std::round(load * 100)) +
+                                        "% load on the " + num(bitrate / 1000) + " kbit/s bus for " +
+                                        std::to_string(dof) + " axes (limit " + num(kMaxBusLoad * 100) +
+                                        "%); at most " + num(std::floor(fits)) + " Hz fits");
+    }
+    bus_load_ = load;
+    const double velocity_scale = read_number(config, "velocity_scale", 1.0, 0, 1);
+    const double acceleration_scale = read_number(config, "acceleration_scale", 1.0, 0, 1);
+    const double acceleration = read_number(config, "acceleration_rad_s2", 5.0, 0, 1000);
+    counts_per_rad_ = read_number(config, "counts_per_rad", 10000, 0, 1e7);
+    counts_per_mm_ = read_number(config, "counts_per_mm", 1000, 0, 1e7);
+    tolerance_rad_ = read_number(config, "tolerance_rad", 0.002, 0, 1);
+    const double following_error = read_number(config, "following_error_rad", 0.1, 0, 10);
+    settle_timeout_ = cellvisor::from_seconds(read_number(config, "settle_timeout_s", 2.0, 0, 600));
+    approach_m_ = read_number(config, "approach_mm", 100, 0, 2000, true) / 1000.0;
+    gripper_ = cellvisor::from_seconds(read_number(config, "gripper_s", 0.5, 0, 600, true));
+
+    base_ = config.contains("base") ? pose_at(config["base"], "/base") : kin::Pose::identity();
+    initial_q_ = kin::JointVector::Zero(dof);
+    if (config.contains("initial_q")) initial_q_ = joints_at(config["initial_q"], "/initial_q");
+    for (int i = 0; i < dof; ++i)
+      initial_q_[i] = std::clamp(initial_q_[i], model_.joint(i).lower, model_.joint(i).upper);
+    if (config.contains("shift")) read_shift(config["shift"]);
+
+    limits_.max_velocity = kin::JointVector(dof);
+    limits_.max_acceleration = kin::JointVector(dof);
+    std::vector<cellvisor::axes::AxisSettings> axes;
+    for (int i = 0; i < dof; ++i) {
+      const auto& j = model_.joint(i);
+      const double vmax = joint_velocity_limit(i);
+      limits_.max_velocity[i] = vmax * velocity_scale;
+      limits_.max_acceleration[i] = acceleration * acceleration_scale;
+      const double cpu = counts_per_unit(i);
+      cellvisor::axes::AxisSettings a;
+      a.name = ctx.name() + "." + j.name;
+      a.node = cellvisor::canopen::NodeId(int(first_node) + i);
+      a.min_position = std::int32_t(std::floor(j.lower * cpu));
+      a.max_position = std::int32_t(std::ceil(j.upper * cpu));
+      a.max_velocity = std::uint32_t(std::ceil(vmax * cpu));
+      a.acceleration = std::uint32_t(std::ceil(acceleration * cpu));
+      a.quick_stop_deceleration = 2 * a.acceleration;
+      a.following_error_window = std::uint32_t(std::ceil(following_error * cpu));
+      a.initial_position = std::int32_t(std::lround(initial_q_[i] * cpu));
+      if (std::max(std::abs(j.lower), std::abs(j.upper)) * cpu > double(std::numeric_limits<std::int32_t>::max()) ||
+          vmax * cpu * 2 > double(std::numeric_limits<std::int32_t>::max()))
+        throw ConfigError(j.type == kin::JointType::revolute ? "/counts_per_rad" : "/counts_per_mm",
+                          "joint " + j.name + " does not fit the drive's 32-bit range at this resolution");
+      axes.push_back(a);
+    }
+    bus.sync_period = cellvisor::from_seconds(1.0 / sync_hz_);
+    bus.drive.sync_tpdo = true;
+    group_ = std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::move(axes));
+    group_->on_fault([this](const Status& s) { report_fault(s.code, s.message); });
+    group_->on_sync([this] { on_sync(); });
+
+    kin::IkOptions ik;
+    // Bounded by attempts, not by CPU time, so a solve gives the same answer on any machine.
+    ik.time_budget = std::chrono::seconds(10);
+    ik.max_attempts = 64;
+    ik_ = std::make_unique<kin::IkSolver>(model_, ik);
+  }
+
+  cellvisor::DeviceDescription describe() const override {
+    cellvisor::DeviceDescription d;
+    d.type = "modular_robot";
+    const Json at = {{"type", "string"}, {"description", "a frame of the cell"}};
+    const Json at_args = {{"type", "object"},
+                          {"required", {"at"}},
+                          {"properties", {{"at", at}}},
+                          {"additionalProperties", false}};
+    d.instructions.push_back(
+        {"move_joints", "move to joint positions (rad, or m for prismatic joints) along a joint-space trajectory",
+         Json{{"type", "object"},
+              {"required", {"q"}},
+              {"properties",
+               {{"q", {{"type", "array"}, {"items", {{"type", "number"}}}, {"minItems", model_.dof()},
+                       {"maxItems", model_.dof()}}}}},
+              {"additionalProperties", false}}});
+    d.instructions.push_back({"move_to", "move the tool to a frame of the cell (IK from the current position)", at_args});
+    d.instructions.push_back({"pick", "approach above a frame, move to it, close the gripper, retreat", at_args});
+    d.instructions.push_back({"place", "approach above a frame, move to it, open the gripper, retreat", at_args});
+    d.instructions.push_back(
+        {"shift", "shift a row of parts by one pitch towards a frame: take the next part and drag it onto the frame",
+         Json{{"type", "object"},
+              {"properties", {{"pitch_mm", {{"type", "number"}, {"minimum", 0}}}, {"at", at}}},
+              {"additionalProperties", false}}});
+    return d;
+  }
+
+  void activate() override {
+    active_ = true;
+    faulted_ = false;
+    ready_ = false;
+    const auto activation = ++activation_;
+    group_->bring_up(cia402::Mode::cyclic_sync_position, [this, activation](const Status& s) {
+      if (activation != activation_) return;
+      if (!s) return report_fault(s.code, "activation failed: " + s.message);
+      ready_ = true;
+      start_if_waiting();
+    });
+  }
+
+  void deactivate() override {
+    active_ = false;
+    ready_ = false;
+    ++activation_;
+    group_->set_fault_reporting(false);
+    finish("cancelled", "device deactivated");
+    group_->disable([](const Status&) {});
+  }
+
+  void execute(cellvisor::Instruction instruction, cellvisor::Completion done) override {
+    static const char* known[] = {"move_joints", "move_to", "pick", "place", "shift"};
+    if (std::find_if(std::begin(known), std::end(known), [&](const char* k) { return instruction.name == k; }) ==
+        std::end(known))
+      return done(Outcome::failure("unknown_instruction", "modular_robot has no instruction " + instruction.name));
+    if (stopped_) return done(Outcome::failure("emergency_stop", ctx_->name() + " is emergency-stopped"));
+    if (faulted_) return done(Outcome::failure("device_fault", ctx_->name() + " is in fault: " + fault_));
+    if (!active_) return done(Outcome::failure("inactive", ctx_->name() + " is not active"));
+    if (running_)
+      return done(Outcome::failure("busy", ctx_->name() + " is already running " + running_->name + " (instruction " +
+                                               std::to_string(running_->id) + ")"));
+    running_ = Running{};
+    running_->id = instruction.id;
+    running_->name = instruction.name;
+    running_->args = std::move(instruction.args);
+    running_->done = std::move(done);
+    running_->started_at = ctx_->clock().now();
+    start_if_waiting();
+  }
+
+  void cancel(cellvisor::InstructionId id) override {
+    if (!running_ || running_->id != id) return;
+    finish("cancelled", "cancelled by the supervisor");
+    stop_axes();
+  }
+
+  void emergency_stop() override {
+    try {
+      stopped_ = true;
+      finish("emergency_stop", "emergency stop");
+      stop_axes();
+    } catch (...) {
+      // Nothing may escape an emergency stop; the drives' own reaction stands.
+    }
+  }
+
+  bool reset_fault() override {
+    stopped_ = false;
+    faulted_ = false;
+    fault_.clear();
+    return true;
+  }
+
+  Json status() const override {
+    Json s = {{"ready", ready_},
+              {"emergency_stopped", stopped_},
+              {"gripper", gripper_closed_ ? "closed" : "open"},
+              {"model", model_.name()},
+              {"joints", Json::array()},
+              {"sync_hz", sync_hz_},
+              {"estimated_bus_load", bus_load_}};
+    for (const auto& j : model_.joints()) s["joints"].push_back(j.name);
+    if (!fault_.empty()) s["fault"] = fault_;
+    if (group_ && group_->open()) {
+      const auto q = measured();
+      s["q"] = joints_json(q);
+      s["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
+      Json drives = Json::array();
+      for (std::size_t i = 0; i < group_->size(); ++i) {
+        const auto& d = group_->drive(i);
+        drives.push_back({{"name", d.name()},
+                          {"node", d.node()},
+                          {"state", cia402::to_string(d.state())},
+                          {"following_error", d.following_error() / counts_per_unit(int(i))}});
+      }
+      s["drives"] = drives;
+      s["bus_load"] = group_->master().bus().statistics().load;
+    }
+    if (running_) {
+      s["running"] = running_->name;
+      s["segment"] = running_->segment;
+      s["segments"] = running_->program.size();
+    }
+    return s;
+  }
+
+ private:
+  // One piece of a planned instruction: a trajectory to stream, or a gripper action.
+  struct Segment {
+    std::string what;
+    kin::Trajectory trajectory;  // empty samples: a gripper action
+    bool close_gripper = false;
+  };
+  struct Running {
+    cellvisor::InstructionId id = 0;
+    std::string name;
+    Json args;
+    cellvisor::Completion done;
+    cellvisor::TimePoint started_at{};
+    bool started = false;
+    std::vector<Segment> program;
+    std::size_t segment = 0;
+    std::size_t sample = 0;      // next sample of the segment's trajectory to send
+    bool settling = false;       // every sample sent, waiting for the joints to arrive
+    std::unique_ptr<cellvisor::Timer> timer;  // settle timeout or gripper action
+  };
+  struct Plan {
+    std::vector<Segment> program;
+    std::string code, message;  // a refusal
+    Json target;                // for the result
+  };
+
+  void load_model(const Json& config) {
+    if (!config.contains("assembly") || !config["assembly"].is_string())
+      throw ConfigError("/assembly", "missing assembly (a path to an assembly JSON, such as \"assemblies/serial7.json\")");
+    const auto assembly = ctx_->resolve_path(config["assembly"].get<std::string>());
+    try {
+      if (config.contains("catalog")) {
+        if (!config["catalog"].is_string()) throw ConfigError("/catalog", "expected a path to a module catalog");
+        catalog_ = std::make_unique<kin::ModuleCatalog>(
+            kin::ModuleCatalog::load_file(ctx_->resolve_path(config["catalog"].get<std::string>())));
+      }
+    } catch (const kin::KinematicsError& e) {
+      throw ConfigError("/catalog", e.what());
+    }
+    try {
+      aim_ = std::make_unique<kin::AssemblyIncidenceMatrix>(kin::AssemblyIncidenceMatrix::load_file(assembly, catalog_.get()));
+      model_ = kin::generate_model(*aim_);
+    } catch (const kin::KinematicsError& e) {
+      throw ConfigError("/assembly", e.what());
+    } catch (const std::exception& e) {
+      throw ConfigError("/assembly", "assembly " + assembly.string() + ": " + e.what());
+    }
+    if (model_.dof() == 0) throw ConfigError("/assembly", "assembly " + assembly.string() + " has no actuated joint");
+    if (config.contains("tool")) model_.set_tool(model_.tool() * pose_at(config["tool"], "/tool"));
+  }
+
+  // The catalog's velocity limit of a model joint ("j1" is instance j1's only joint, "wrist.pitch"
+  // joint pitch of instance wrist); 1 rad/s (or m/s) where the catalog gives none.
+  double joint_velocity_limit(int i) const {
+    const std::string& name = model_.joint(i).name;
+    const auto dot = name.find('.');
+    const int inst = aim_->find_instance(dot == std::string::npos ? name : name.substr(0, dot));
+    if (inst >= 0) {
+      const auto* spec = aim_->instances()[std::size_t(inst)].spec;
+      for (const auto& j : spec->joints)
+        if ((dot == std::string::npos || j.name == name.substr(dot + 1)) && j.max_velocity > 0) return j.max_velocity;
+    }
+    return 1.0;
+  }
+
+  double counts_per_unit(int i) const {
+    return model_.joint(i).type == kin::JointType::revolute ? counts_per_rad_ : counts_per_mm_ * 1000.0;
+  }
+
+  kin::JointVector joints_at(const Json& j, const std::string& ptr) const {
+    if (!j.is_array() || int(j.size()) != model_.dof())
+      throw ConfigError(ptr, "expected " + std::to_string(model_.dof()) + " joint positions");
+    kin::JointVector q(model_.dof());
+    for (int i = 0; i < model_.dof(); ++i) {
+      if (!j[std::size_t(i)].is_number()) throw ConfigError(ptr + "/" + std::to_string(i), "expected a number");
+      q[i] = j[std::size_t(i)].get<double>();
+    }
+    return q;
+  }
+
+  void read_shift(const Json& s) {
+    if (!s.is_object()) throw ConfigError("/shift", "expected {\"at\": frame, \"direction\": [x, y, z]}");
+    for (auto& [k, v] : s.items())
+      if (k != "at" && k != "direction") throw ConfigError("/shift/" + k, "unknown shift setting \"" + k + "\"");
+    if (s.contains("at")) {
+      if (!s["at"].is_string()) throw ConfigError("/shift/at", "expected a frame name");
+      shift_at_ = s["at"].get<std::string>();
+      if (!ctx_->frame(shift_at_)) throw ConfigError("/shift/at", "the cell has no frame \"" + shift_at_ + "\"");
+    }
+    if (s.contains("direction")) {
+      shift_direction_ = vec3_at(s["direction"], "/shift/direction");
+      if (shift_direction_.norm() < 1e-9) throw ConfigError("/shift/direction", "the direction must not be zero");
+      shift_direction_.normalize();
+    }
+  }
+
+  kin::JointVector measured() const {
+    kin::JointVector q(model_.dof());
+    for (int i = 0; i < model_.dof(); ++i) q[i] = group_->drive(std::size_t(i)).position() / counts_per_unit(i);
+    return q;
+  }
+
+  // A cell frame in the robot's base coordinates, or a refusal.
+  std::optional<kin::Pose> frame_pose(const std::string& name, Plan& plan) const {
+    auto f = ctx_->frame(name);
+    if (!f) {
+      plan.code = "unknown_frame";
+      plan.message = "the cell has no frame \"" + name + "\"";
+      return std::nullopt;
+    }
+    try {
+      return pose_at(*f, "/frames/" + name);
+    } catch (const ConfigError& e) {
+      plan.code = "invalid_frame";
+      plan.message = "frame \"" + name + "\": " + e.what();
+      return std::nullopt;
+    }
+  }
+
+  // IK to a pose given in cell coordinates; false (with the refusal in plan) when out of reach.
+  bool solve(const kin::Pose& in_cell, const kin::JointVector& seed, const std::string& what, kin::JointVector& q,
+             Plan& plan) {
+    const auto r = ik_->solve(base_.inverse() * in_cell, seed);
+    if (!r.converged) {
+      plan.code = "out_of_reach";
+      plan.message = what + " at [" + num(in_cell.p.x()) + ", " + num(in_cell.p.y()) + ", " + num(in_cell.p.z()) +
+                     "] m is out of reach of " + ctx_->name() + " (best " + num(r.position_error * 1000) + " mm, " +
+                     num(r.orientation_error) + " rad away, within the joint limits); nothing moved";
+      return false;
+    }
+    q = r.q;
+    return true;
+  }
+
+  bool move(const kin::JointVector& from, const kin::JointVector& to, const std::string& what, Plan& plan) {
+    auto t = kin::plan_joint_move(model_, from, to, limits_, kin::Profile::trapezoidal, 1.0 / sync_hz_);
+    if (!t.ok) {
+      plan.code = "trajectory_refused";
+      plan.message = what + ": " + t.reason + "; nothing moved";
+      return false;
+    }
+    plan.program.push_back(Segment{what, std::move(t), false});
+    return true;
+  }
+
+  void grip(bool close, const std::string& what, Plan& plan) {
+    plan.program.push_back(Segment{what, {}, close});
+  }
+
+  static kin::Pose above(const kin::Pose& p, double height) {
+    kin::Pose a = p;
+    a.p.z() += height;
+    return a;
+  }
+
+  // Approach above `at`, down to it, the gripper action, back up. Appends to plan; q is where it ends.
+  bool approach_and(const std::string& name, const kin::Pose& at, std::optional<bool> close, kin::JointVector& q,
+                    Plan& plan) {
+    kin::JointVector qa, qt;
+    const std::string label = "\"" + name + "\"";
+    if (!solve(above(at, approach_m_), q, "the approach above " + label, qa, plan)) return false;
+    if (!solve(at, qa, label, qt, plan)) return false;
+    if (!move(q, qa, "approach " + label, plan) || !move(qa, qt, "move to " + label, plan)) return false;
+    if (close) grip(*close, (*close ? "close the gripper at " : "open the gripper at ") + label, plan);
+    if (!move(qt, qa, "retreat from " + label, plan)) return false;
+    q = qa;
+    return true;
+  }
+
+  Plan plan(const std::string& name, const Json& args) {
+    Plan p;
+    kin::JointVector q = measured();
+    for (int i = 0; i < model_.dof(); ++i)  // a reading a count beyond a limit is still the limit
+      q[i] = std::clamp(q[i], model_.joint(i).lower, model_.joint(i).upper);
+    auto refuse = [&p](std::string code, std::string message) {
+      p.program.clear();
+      p.code = std::move(code);
+      p.message = std::move(message);
+      return p;
+    };
+    if (name == "move_joints") {
+      if (!args.contains("q") || !args["q"].is_array() || int(args["q"].size()) != model_.dof())
+        return refuse("invalid_args", "move_joints takes \"q\": " + std::to_string(model_.dof()) + " joint positions");
+      kin::JointVector goal(model_.dof());
+      for (int i = 0; i < model_.dof(); ++i) {
+        const Json& v = args["q"][std::size_t(i)];
+        if (!v.is_number()) return refuse("invalid_args", "q[" + std::to_string(i) + "] is not a number");
+        goal[i] = v.get<double>();
+      }
+      if (const int bad = model_.first_violation(goal); bad >= 0) {
+        const auto& j = model_.joint(bad);
+        return refuse("joint_limit", "joint " + j.name + " target " + num(goal[bad]) + " is outside its limits [" +
+                                         num(j.lower) + ", " + num(j.upper) + "]; nothing moved");
+      }
+      if (!move(q, goal, "move_joints", p)) return p;
+      p.target = {{"q", joints_json(goal)}};
+      return p;
+    }
+    const std::string at = args.contains("at") && args["at"].is_string() ? args["at"].get<std::string>() : shift_at_;
+    if (at.empty())
+      return refuse("invalid_args", name == "shift" ? "shift needs a frame: give \"at\" or configure shift.at"
+                                                    : name + " needs \"at\": a frame of the cell");
+    auto target = frame_pose(at, p);
+    if (!target) return p;
+    p.target = {{"at", at}, {"frame", pose_json(*target)}};
+    if (name == "move_to") {
+      kin::JointVector goal;
+      if (!solve(*target, q, "frame \"" + at + "\"", goal, p) || !move(q, goal, "move to \"" + at + "\"", p)) return p;
+      return p;
+    }
+    if (name == "pick" || name == "place") {
+      approach_and(at, *target, name == "pick", q, p);
+      return p;
+    }
+    // shift: take the next part, one pitch along the row, and drag it onto the frame.
+    const double pitch = args.value("pitch_mm", 0.0) / 1000.0;
+    kin::Pose next = *target;
+    next.p += shift_direction_ * pitch;
+    kin::JointVector qa, qn, qt;
+    const std::string label = "the part one pitch from \"" + at + "\"";
+    if (!solve(above(next, approach_m_), q, "the approach above " + label, qa, p) || !solve(next, qa, label, qn, p) ||
+        !solve(*target, qn, "frame \"" + at + "\"", qt, p))
+      return p;
+    if (!move(q, qa, "approach " + label, p) || !move(qa, qn, "move to " + label, p)) return p;
+    grip(true, "close the gripper on " + label, p);
+    if (!move(qn, qt, "drag it onto \"" + at + "\"", p)) return p;
+    grip(false, "open the gripper at \"" + at + "\"", p);
+    kin::JointVector qr;
+    if (!solve(above(*target, approach_m_), qt, "the retreat above \"" + at + "\"", qr, p) ||
+        !move(qt, qr, "retreat from \"" + at + "\"", p))
+      return p;
+    p.target["pitch_mm"] = pitch * 1000.0;
+    return p;
+  }
+
+  // Plans and starts the waiting instruction once the drives are up and no stop is under way.
+  void start_if_waiting() {
+    if (!running_ || running_->started || !ready_ || stopping_ || faulted_ || stopped_) return;
+    running_->started = true;
+    const auto gen = ++generation_;
+    const auto id = running_->id;
+    auto begin = [this, gen, id] {
+      if (gen != generation_ || !running_ || running_->id != id) return;
+      Plan p = plan(running_->name, running_->args);
+      if (!p.code.empty()) return finish(p.code, p.message);
+      running_->program = std::move(p.program);
+      running_->args = {{"target", p.target}};
+      running_->segment = 0;
+      begin_segment();
+    };
+    bool enabled = true;
+    for (std::size_t i = 0; i < group_->size(); ++i)
+      enabled = enabled && group_->drive(i).state() == cia402::State::operation_enabled && group_->drive(i).csp_active();
+    if (enabled) return begin();
+    // After a quick stop the drives are switched off: enable them again, streaming from where they stand.
+    group_->enable(cia402::Mode::cyclic_sync_position, [this, gen, begin](const Status& s) {
+      if (gen != generation_ || !running_) return;
+      if (!s) return finish(s.code, s.message);
+      begin();
+    });
+  }
+
+  void begin_segment() {
+    auto& r = *running_;
+    if (r.segment >= r.program.size()) return complete();
+    auto& seg = r.program[r.segment];
+    r.sample = 0;
+    r.settling = false;
+    if (!seg.trajectory.samples.empty()) return;  // the SYNC handler streams it
+    // A gripper action: simulated as a timed step.
+    const auto gen = generation_;
+    r.timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
+    r.timer->start_after(gripper_, [this, gen] {
+      if (gen != generation_ || !running_) return;
+      gripper_closed_ = running_->program[running_->segment].close_gripper;
+      ++running_->segment;
+      begin_segment();
+    });
+  }
+
+  void on_sync() {
+    if (!running_ || running_->segment >= running_->program.size()) return;
+    auto& r = *running_;
+    auto& seg = r.program[r.segment];
+    const auto& samples = seg.trajectory.samples;
+    if (samples.empty()) return;
+    if (r.sample < samples.size()) {
+      const auto& q = samples[r.sample++].q;
+      for (int i = 0; i < model_.dof(); ++i)
+        group_->drive(std::size_t(i)).set_target(std::int32_t(std::lround(q[i] * counts_per_unit(i))));
+      return;
+    }
+    const auto& goal = samples.back().q;
+    if (!r.settling) {
+      r.settling = true;
+      const auto gen = generation_;
+      r.timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
+      r.timer->start_after(settle_timeout_, [this, gen] {
+        if (gen != generation_ || !running_) return;
+        const auto q = measured();
+        const auto& g = running_->program[running_->segment].trajectory.samples.back().q;
+        int worst = 0;
+        for (int i = 1; i < model_.dof(); ++i)
+          if (std::abs(q[i] - g[i]) > std::abs(q[worst] - g[worst])) worst = i;
+        finish("not_settled", running_->program[running_->segment].what + ": joint " + model_.joint(worst).name +
+                                  " still " + num(q[worst] - g[worst]) + " from its goal after " +
+                                  num(cellvisor::to_seconds(settle_timeout_)) + " s");
+      });
+    }
+    const auto q = measured();
+    for (int i = 0; i < model_.dof(); ++i)
+      if (std::abs(q[i] - goal[i]) > tolerance_rad_) return;
+    r.timer.reset();
+    ++r.segment;
+    begin_segment();
+  }
+
+  void complete() {
+    auto r = std::move(*running_);
+    running_.reset();
+    ++generation_;
+    const auto q = measured();
+    Json result = r.args.value("target", Json::object());
+    result["q"] = joints_json(q);
+    result["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
+    result["gripper"] = gripper_closed_ ? "closed" : "open";
+    result["duration_s"] = cellvisor::to_seconds(ctx_->clock().now() - r.started_at);
+    r.done(Outcome::success(std::move(result)));
+  }
+
+  void stop_axes() {
+    ++generation_;
+    if (!group_ || !group_->open()) return;
+    stopping_ = true;
+    group_->quick_stop([this](const Status& s) {
+      stopping_ = false;
+      if (!s) ctx_->logger().warn("quick stop: " + s.message);
+      start_if_waiting();
+    });
+  }
+
+  void finish(const std::string& code, const std::string& message) {
+    if (!running_) return;
+    auto r = std::move(*running_);
+    running_.reset();
+    ++generation_;
+    r.done(Outcome::failure(code, message));
+  }
+
+  void report_fault(const std::string& code, const std::string& message) {
+    if (faulted_) return;
+    faulted_ = true;
+    ready_ = false;
+    fault_ = message;
+    finish("device_fault", message);
+    // The other axes stop too: a fault of one joint must not leave the others following a path.
+    stop_axes();
+    ctx_->fault(code, message);
+  }
+
+  cellvisor::DeviceContext* ctx_ = nullptr;
+  std::unique_ptr<kin::ModuleCatalog> catalog_;
+  std::unique_ptr<kin::AssemblyIncidenceMatrix> aim_;
+  kin::RobotModel model_;
+  std::unique_ptr<kin::IkSolver> ik_;  // refers to model_
+  kin::JointLimits limits_;
+  kin::Pose base_;
+  kin::JointVector initial_q_;
+  std::string shift_at_;
+  kin::Vector3 shift_direction_ = kin::Vector3(0, -1, 0);
+  double sync_hz_ = 250, bus_load_ = 0, counts_per_rad_ = 10000, counts_per_mm_ = 1000, tolerance_rad_ = 0.002;
+  double approach_m_ = 0.1;
+  cellvisor::Duration settle_timeout_{}, gripper_{};
+  std::unique_ptr<cellvisor::axes::AxisGroup> group_;
+  std::optional<Running> running_;
+  std::uint64_t generation_ = 0;  // bumped by every stop and completion, so late callbacks are dropped
+  std::uint64_t activation_ = 0;
+  bool active_ = false, ready_ = false, stopping_ = false, stopped_ = false, faulted_ = false;
+  bool gripper_closed_ = false;
+  std::string fault_;
+};
+
+}  // namespace
+
+CELLVISOR_PLUGIN("modular_robot", "0.1.0", CELLVISOR_DEVICE_TYPE("modular_robot", ModularRobot))
