@@ -64,7 +64,7 @@ AxisGroup::~AxisGroup() {
 
 void AxisGroup::open_bus() {
   if (master_) return;
-  bus_ = can::open_bus(settings_.uri, ctx_.executor(), ctx_.clock());
+  bus_ = can::open_bus(settings_.uri, ctx_.executor(), ctx_.clock(), settings_.bus_options);
   canopen::MasterOptions mo;
   mo.boot_timeout = settings_.boot_timeout;
   master_ = std::make_unique<canopen::Master>(*bus_, ctx_.clock(), ctx_.executor(), mo);
@@ -80,7 +80,7 @@ void AxisGroup::open_bus() {
       if (reporting_ && fault_handler_) fault_handler_(s);
     });
     if (settings_.simulate) {
-      sim_buses_.push_back(can::open_bus(settings_.uri, ctx_.executor(), ctx_.clock()));
+      sim_buses_.push_back(can::open_bus(settings_.uri, ctx_.executor(), ctx_.clock(), settings_.bus_options));
       canopen::SimulatedDriveOptions so;
       so.node = a.node;
       so.device_name = "cellvisor drive-sim " + a.name;
@@ -90,6 +90,7 @@ void AxisGroup::open_bus() {
       so.min_position = a.min_position;
       so.max_position = a.max_position;
       so.initial_position = a.initial_position;
+      so.tick = settings_.simulation_tick;
       sims_.push_back(std::make_unique<canopen::SimulatedDrive>(*sim_buses_.back(), ctx_.clock(), ctx_.executor(), so));
     }
   }

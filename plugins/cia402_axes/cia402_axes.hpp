@@ -37,6 +37,10 @@ struct BusSettings {
   canopen::Cia402Options drive;  // name is set per axis
   Duration boot_timeout = std::chrono::seconds(5);
   Duration master_heartbeat = std::chrono::milliseconds(100);
+  // Control period of the simulated drives; a longer one makes a long simulation cheaper.
+  Duration simulation_tick = std::chrono::milliseconds(1);
+  // Options of the buses opened (bit rate of a virtual bus's timing model; 0 turns it off).
+  can::BusOptions bus_options{};
 };
 
 // Reads the "bus" setting: a string naming a bus the SDK can open (virtual:, socketcan:,

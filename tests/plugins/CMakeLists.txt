@@ -15,3 +15,11 @@ if(TARGET modular_robot)
   add_dependencies(modular_robot_test modular_robot sim_device)
   target_link_options(modular_robot_test PRIVATE -Wl,--dynamic-list-data)
 endif()
+
+if(TARGET modular_robot)
+  # The light-machining cell on the CANopen plugins, cellvisord as a separate process.
+  cellvisor_gtest(light_machining_modular_test SOURCES light_machining_modular_test.cpp
+    LIBS nlohmann_json::nlohmann_json TIMEOUT 600)
+  target_include_directories(light_machining_modular_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  add_dependencies(light_machining_modular_test cellvisord modular_robot linear_stage sim_device)
+endif()

@@ -1,0 +1,88 @@
+// cellvisord as a separate process on cells/light-machining-modular.json in virtual time: the
+// light-machining net with Robot A a modular_robot (serial7, seven simulated CiA 402 drives in
+// CSP) and the stage a linear_stage (Profile Position) runs to Complete, and every step of the
+// robot and the stage ends where the cell says it should.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "support/run.hpp"
+
+using nlohmann::json;
+using cellvisor::test::run;
+
+namespace {
+
+const std::string kDaemon = std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0";
+const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining-modular.json";
+
+std::string scratch(const std::string& name) { return ::testing::TempDir() + "/lm_modular_" + name; }
+
+std::vector<json> read_events(const std::string& path) {
+  std::vector<json> out;
+  std::istringstream in(cellvisor::test::read_file(path));
+  for (std::string line; std::getline(in, line);)
+    if (!line.empty()) out.push_back(json::parse(line));
+  return out;
+}
+
+double distance(const json& a, const json& b) {
+  double s = 0;
+  for (int i = 0; i < 3; ++i) s += std::pow(a[i].get<double>() - b[i].get<double>(), 2);
+  return std::sqrt(s);
+}
+
+}  // namespace
+
+TEST(LightMachiningModular, RunsToCompleteOnTheCanopenDevices) {
+  const json cell = json::parse(cellvisor::test::read_file(kCell));
+  ASSERT_EQ(cell["devices"]["robotA"]["type"], "modular_robot");
+  ASSERT_EQ(cell["devices"]["stage"]["type"], "linear_stage");
+  ASSERT_EQ(cell["devices"]["robotB"]["type"], "sim_device");
+  // The same net as the sim_device cell.
+  const json plain = json::parse(cellvisor::test::read_file(std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining.json"));
+  EXPECT_EQ(cell["net"], plain["net"]);
+  EXPECT_EQ(cell["frames"], plain["frames"]);
+
+  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
+  std::remove(log.c_str());
+  // Two workpieces: every instruction of Robot A (pick, place and shift) and both stage moves.
+  auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --param workpieces=2" +
+                   " --log-level warn --event-log " + log + " --summary-json " + summary,
+               scratch("run"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json sum = json::parse(cellvisor::test::read_file(summary));
+  EXPECT_EQ(sum["state"], "Complete");
+  EXPECT_EQ(sum["workpieces_done"], 2);
+  EXPECT_EQ(sum["steps_failed"], 0);
+
+  const double approach = cell["devices"]["robotA"]["approach_mm"].get<double>() / 1000.0;
+  std::map<std::string, int> done;
+  for (const auto& e : read_events(log)) {
+    EXPECT_NE(e["kind"], "device.fault") << e.dump();
+    if (e["kind"] != "step.complete") continue;
+    const std::string transition = e["transition"];
+    const json& res = e["result"];
+    ++done[e["device"].get<std::string>() + "." + e["instruction"].get<std::string>()];
+    if (e["device"] == "robotA") {
+      // The arm ends retreated above the frame it worked at: the frame raised by the approach.
+      json above = res["frame"]["xyz"];
+      above[2] = above[2].get<double>() + approach;
+      EXPECT_LT(distance(res["tool"]["xyz"], above), 0.003) << transition << ": " << res.dump();
+      EXPECT_EQ(res["frame"]["xyz"], cell["frames"][res["at"].get<std::string>()]["xyz"]) << transition;
+      EXPECT_EQ(res["gripper"], e["instruction"] == "pick" ? "closed" : "open") << transition;
+    }
+    if (e["device"] == "stage") {
+      const double station = res["station"] == "A" ? 0.0 : 1500.0;
+      EXPECT_NEAR(res["position_mm"].get<double>(), station, 0.5) << transition;
+    }
+  }
+  EXPECT_EQ(done["robotA.pick"], 4);
+  EXPECT_EQ(done["robotA.place"], 4);
+  EXPECT_EQ(done["robotA.shift"], 1);
+  EXPECT_EQ(done["stage.move"], 4);
+  EXPECT_EQ(done["robotB.mill"], 4);
+}
