@@ -44,6 +44,18 @@ double read_number(const Json& config, const std::string& key, double fallback, 
   return x;
 }
 
+void read_heartbeat(const Json& config, canopen::Cia402Options& options) {
+  options.heartbeat_ms = std::uint16_t(read_number(config, "heartbeat_ms", options.heartbeat_ms, 0, 10000));
+  options.heartbeat_timeout_ms =
+      std::uint16_t(read_number(config, "heartbeat_timeout_ms", options.heartbeat_timeout_ms, 0, 60000));
+  options.master_heartbeat_timeout_ms = std::uint16_t(
+      read_number(config, "master_heartbeat_timeout_ms", options.master_heartbeat_timeout_ms, 150, 60000, true));
+  if (options.heartbeat_timeout_ms <= options.heartbeat_ms)
+    throw ConfigError(config.contains("heartbeat_timeout_ms") ? "/heartbeat_timeout_ms" : "/heartbeat_ms",
+                      "heartbeat_timeout_ms (" + std::to_string(options.heartbeat_timeout_ms) +
+                          ") must be longer than heartbeat_ms (" + std::to_string(options.heartbeat_ms) + ")");
+}
+
 void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type) {
   if (!config.is_object()) throw ConfigError("", "a " + type + " is configured by an object");
   for (auto& [k, v] : config.items())

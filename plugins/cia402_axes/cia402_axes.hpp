@@ -53,6 +53,11 @@ std::string read_bus_uri(const Json& config, const Clock& clock);
 double read_number(const Json& config, const std::string& key, double fallback, double lo, double hi,
                    bool lo_inclusive = false);
 
+// Reads the heartbeat settings both CANopen plugins take: heartbeat_ms (the drives' producer
+// time), heartbeat_timeout_ms (the master's consumer time, longer than heartbeat_ms) and
+// master_heartbeat_timeout_ms (the drives' consumer time of the master's 100 ms heartbeat).
+void read_heartbeat(const Json& config, canopen::Cia402Options& options);
+
 // Rejects settings outside `known` with ConfigError naming the first one.
 void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type);
 

@@ -98,7 +98,8 @@ class ModularRobot final : public cellvisor::Device {
         {"type", "description", "on_fault", "assembly", "catalog", "bus", "node", "base", "tool", "simulate",
          "sync_hz", "bitrate", "velocity_scale", "acceleration_scale", "acceleration_rad_s2", "counts_per_rad",
          "counts_per_mm", "tolerance_rad", "following_error_rad", "settle_timeout_s", "approach_mm", "gripper_s",
-         "initial_q", "shift", "simulation_tick_ms"},
+         "initial_q", "shift", "simulation_tick_ms", "heartbeat_ms", "heartbeat_timeout_ms",
+         "master_heartbeat_timeout_ms", "virtual_bus_timing"},
         "modular_robot");
     load_model(config);
     cellvisor::axes::BusSettings bus;
@@ -114,10 +115,8 @@ class ModularRobot final : public cellvisor::Device {
                                      " (one node per joint, " + std::to_string(dof) + " joints)");
 
     sync_hz_ = read_number(config, "sync_hz", 250, 0, 1000);
-    // The bus's bit rate, for the load check and a virtual bus's timing model; 0 turns both off
-    // (frames then arrive at once: a faster simulation, without arbitration or latency).
-    const double bitrate = read_number(config, "bitrate", 1'000'000, 0, 8'000'000, true);
-    const double load = bitrate > 0 ? csp_bits_per_second(std::size_t(dof), sync_hz_) / bitrate : 0.0;
+    const double bitrate = read_number(config, "bitrate", 1'000'000, 0, 8'000'000);
+    const double load = csp_bits_per_second(std::size_t(dof), sync_hz_) / bitrate;
     if (load > kMaxBusLoad) {
       double fits = sync_hz_;
       while (fits > 1 && csp_bits_per_second(std::size_t(dof), fits) / bitrate > kMaxBusLoad) fits -= 1;
@@ -127,7 +126,15 @@ class ModularRobot final : public cellvisor::Device {
                                         "%); at most " + num(std::floor(fits)) + " Hz fits");
     }
     bus_load_ = load;
-    bus.bus_options.bitrate = std::uint32_t(bitrate);
+    // A virtual: bus models the wire at the bit rate (arbitration, latency) unless told not to:
+    // the model times every frame, which costs a long simulation time and, in real time on a
+    // busy machine, can fall behind a fast CSP stream.
+    bool timing = true;
+    if (config.contains("virtual_bus_timing")) {
+      if (!config["virtual_bus_timing"].is_boolean()) throw ConfigError("/virtual_bus_timing", "expected true or false");
+      timing = config["virtual_bus_timing"].get<bool>();
+    }
+    bus.bus_options.bitrate = timing ? std::uint32_t(bitrate) : 0;
     const double velocity_scale = read_number(config, "velocity_scale", 1.0, 0, 1);
     const double acceleration_scale = read_number(config, "acceleration_scale", 1.0, 0, 1);
     const double acceleration = read_number(config, "acceleration_rad_s2", 5.0, 0, 1000);
@@ -176,6 +183,7 @@ class ModularRobot final : public cellvisor::Device {
     bus.simulation_tick = cellvisor::from_seconds(
         read_number(config, "simulation_tick_ms", std::max(1.0, std::floor(1000.0 / sync_hz_)), 0.1, 100, true) / 1000.0);
     bus.drive.sync_tpdo = true;
+    cellvisor::axes::read_heartbeat(config, bus.drive);
     group_ = std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::move(axes));
     group_->on_fault([this](const Status& s) { report_fault(s.code, s.message); });
     group_->on_sync([this] { on_sync(); });

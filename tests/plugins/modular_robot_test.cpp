@@ -172,7 +172,7 @@ TEST(ModularRobot, TargetsOutOfReachOrOverALimitAreRefusedWithNoMotion) {
     const char* words;
   };
   const Case cases[] = {
-      {"move_to", {{"at", "far"}}, "out_of_reach", "frame \"far\" at [1.7, 0.6, 0.15] m is out of reach of robotA"},
+      {"move_to", {{"at", "far"}}, "out_of_reach", "frame \"far\" at [1.7, 0.6, 0.15] m is out of reach of robotA (best "},
       {"pick", {{"at", "far"}}, "out_of_reach", "the approach above \"far\" at [1.7, 0.6, 0.25] m is out of reach"},
       {"move_joints", {{"q", {0, 3.0, 0, 0, 0, 0, 0}}}, "joint_limit",
        "joint j2 target 3 is outside its limits [-2.96706, 2.96706]; nothing moved"},
@@ -183,6 +183,9 @@ TEST(ModularRobot, TargetsOutOfReachOrOverALimitAreRefusedWithNoMotion) {
     EXPECT_FALSE(out.ok) << c.instruction;
     EXPECT_EQ(out.code, c.code) << out.message;
     EXPECT_TRUE(contains(out.message, c.words)) << out.message;
+    if (out.code != "unknown_frame") {
+      EXPECT_TRUE(contains(out.message, "; nothing moved")) << out.message;
+    }
   }
   cell.run_for(500ms);
   // The drives kept receiving their set-points, each the same value all along.
