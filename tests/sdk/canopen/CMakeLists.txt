@@ -4,7 +4,7 @@ cellvisor_gtest(canopen_protocol_test
   TIMEOUT 60)
 
 cellvisor_gtest(canopen_master_test
-  SOURCES master_test.cpp drive_test.cpp
+  SOURCES master_test.cpp drive_test.cpp sequence_test.cpp
   LIBS cellvisor::canopen
   TIMEOUT 120)
 
