@@ -203,3 +203,16 @@ TEST(LinearStage, LostHeartbeatOfTheDriveBecomesADeviceFault) {
   auto out = cell.execute("stage", "move", {{"to", "B"}});
   EXPECT_FALSE(out.ok);
 }
+
+TEST(LinearStage, MovesInRealTimeToo) {
+  // The same device on the steady clock; generous heartbeat times, as the test machine may be busy.
+  const auto bus = unique_bus("stage");
+  PluginCell cell(stage_cell(bus, true, R"(, "heartbeat_timeout_ms": 2000, "master_heartbeat_timeout_ms": 2000)"),
+                  std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json", true);
+  ASSERT_TRUE(cell.diagnostics.empty()) << cell.diagnostics[0].message;
+  cell.bring_up_manual();
+  ASSERT_TRUE(cell.run_until([&] { return cell.status("stage")["ready"] == true; }, 10s));
+  auto out = cell.execute("stage", "move", {{"position_mm", 100}}, 30s);
+  ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+  EXPECT_NEAR(out.result["position_mm"].get<double>(), 100.0, 0.5);
+}

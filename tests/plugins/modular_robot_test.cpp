@@ -67,8 +67,9 @@ struct RobotCell : PluginCell {
   std::vector<SeenFrame>* seen = nullptr;
   std::vector<canopen::SimulatedDrive*> test_drives;
 
-  explicit RobotCell(bool simulate, const std::string& extra = "")
-      : PluginCell(robot_cell(unique_bus("robot"), simulate, extra)) {
+  explicit RobotCell(bool simulate, const std::string& extra = "", bool real_time = false)
+      : PluginCell(robot_cell(unique_bus("robot"), simulate, extra),
+                   std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json", real_time) {
     EXPECT_TRUE(diagnostics.empty()) << diagnostics[0].pointer << ": " << diagnostics[0].message;
     const auto bus = unique_bus("robot");
     if (!simulate)
@@ -268,4 +269,16 @@ TEST(ModularRobot, ConfigurationErrorsAreLocated) {
   EXPECT_EQ(first(R"(, "shift": {"at": "nowhere"})"), "/devices/robotA/shift/at: the cell has no frame \"nowhere\"");
   EXPECT_EQ(first(R"(, "initial_q": [0, 0])"), "/devices/robotA/initial_q: expected 7 joint positions");
   EXPECT_EQ(first(R"(, "speed": 2)"), "/devices/robotA/speed: unknown modular_robot setting \"speed\"");
+}
+
+TEST(ModularRobot, MovesInRealTimeToo) {
+  // The same device on the steady clock; generous heartbeat times, as the test machine may be busy.
+  // The virtual bus's per-frame timing is for virtual time; in real time frames go at once.
+  RobotCell cell(true,
+                 R"(, "virtual_bus_timing": false, "heartbeat_timeout_ms": 2000, "master_heartbeat_timeout_ms": 2000)",
+                 true);
+  const std::vector<double> goal = {0.2, 0.7, 0.1, 1.1, -0.1, 0.7, 0.2};
+  auto out = cell.execute("robotA", "move_joints", {{"q", goal}}, 30s);
+  ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+  for (int i = 0; i < kJoints; ++i) EXPECT_NEAR(out.result["q"][std::size_t(i)].get<double>(), goal[std::size_t(i)], 0.002);
 }

@@ -45,7 +45,9 @@ class PluginCell {
  public:
   // The cell file name is only used to resolve the cell's relative paths (assemblies).
   explicit PluginCell(const std::string& text,
-                      const std::string& file = std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json") {
+                      const std::string& file = std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json",
+                      bool real_time = false)
+      : clock(real_time ? static_cast<Clock&>(real_clock) : virtual_clock) {
     // Every plugin the test binary depends on; a missing one shows as "no plugin provides".
     for (const char* p : {"linear_stage", "modular_robot", "sim_device"})
       if (std::filesystem::exists(plugin_file(p))) plugins.load(plugin_file(p));
@@ -76,6 +78,14 @@ class PluginCell {
 
   bool run_until(const std::function<bool()>& pred, Duration limit = 600s) {
     const TimePoint deadline = clock.now() + limit;
+    if (!clock.is_virtual()) {
+      for (;;) {
+        if (io.stopped()) io.restart();
+        io.run_one_for(std::chrono::milliseconds(10));
+        if (pred()) return true;
+        if (clock.now() >= deadline) return false;
+      }
+    }
     for (;;) {
       if (io.stopped()) io.restart();
       while (io.poll() > 0) {
@@ -83,7 +93,7 @@ class PluginCell {
       }
       if (pred()) return true;
       if (clock.now() >= deadline) return false;
-      if (!clock.advance()) return pred();
+      if (!virtual_clock.advance()) return pred();
     }
   }
   void run_for(Duration d) {
@@ -125,9 +135,13 @@ class PluginCell {
     return out;
   }
 
-  boost::asio::io_context io;
-  VirtualClock clock;
+  // The plugins outlive the io_context: handlers still queued when it is destroyed hold code
+  // and data of the plugin libraries.
   PluginRegistry plugins;
+  boost::asio::io_context io;
+  VirtualClock virtual_clock;
+  RealClock real_clock;
+  Clock& clock;
   std::unique_ptr<Supervisor> sup;
   std::vector<Diagnostic> diagnostics;
   std::vector<Event> events;
