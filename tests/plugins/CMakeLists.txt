@@ -1,0 +1,25 @@
+# The CANopen device plugins from their shared libraries, in the supervisor, in virtual time.
+if(NOT TARGET linear_stage)
+  return()
+endif()
+cellvisor_gtest(linear_stage_test SOURCES linear_stage_test.cpp
+  LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen)
+add_dependencies(linear_stage_test linear_stage sim_device)
+# The test's own virtual buses (listeners, drives it owns) are the plugins' wires only when the
+# program exports its data symbols; see sdk/can/src/virtual_bus.cpp.
+target_link_options(linear_stage_test PRIVATE -Wl,--dynamic-list-data)
+
+if(TARGET modular_robot)
+  cellvisor_gtest(modular_robot_test SOURCES modular_robot_test.cpp
+    LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen cellvisor::kinematics)
+  add_dependencies(modular_robot_test modular_robot sim_device)
+  target_link_options(modular_robot_test PRIVATE -Wl,--dynamic-list-data)
+endif()
+
+if(TARGET modular_robot)
+  # The light-machining cell on the CANopen plugins, cellvisord as a separate process.
+  cellvisor_gtest(light_machining_modular_test SOURCES light_machining_modular_test.cpp
+    LIBS nlohmann_json::nlohmann_json TIMEOUT 600)
+  target_include_directories(light_machining_modular_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  add_dependencies(light_machining_modular_test cellvisord modular_robot linear_stage sim_device)
+endif()
