@@ -27,3 +27,10 @@ function(cellvisor_vm_test name)
 endfunction()
 
 cellvisor_vm_test(vm_can_socketcan TARGET can_socketcan_vm_tests COPY cellvisor-canhub ARGS --gtest_brief=1 --gtest_color=no)
+
+# The CANopen master against cellvisor-drive-sim, a separate process, on vcan0; cellvisor-co too.
+add_executable(canopen_vm_tests canopen_vm_tests.cpp)
+target_link_libraries(canopen_vm_tests PRIVATE cellvisor::canopen GTest::gtest GTest::gtest_main)
+cellvisor_warnings(canopen_vm_tests)
+cellvisor_vm_test(vm_canopen_socketcan TARGET canopen_vm_tests COPY cellvisor-drive-sim cellvisor-co
+                  ARGS --gtest_brief=1 --gtest_color=no)

@@ -121,7 +121,9 @@ std::vector<std::uint8_t> encode_value(const std::string& text, const std::strin
   return le_bytes(parse_number(text, "VALUE"), t.size);
 }
 
-void wait_for_bus(Tool& tool, std::function<void()> then) {
+// Runs `then` once the bus is up. The commands' handlers refer to what `then` captured, so it is
+// called in place (not a copy that would be gone when this returns) or kept by the bus's handler.
+void wait_for_bus(Tool& tool, const std::function<void()>& then) {
   if (tool.bus->state() == can::BusState::active) return then();
   auto started = std::make_shared<bool>(false);
   tool.bus->on_state([started, then](can::BusState s, const std::string&) {
