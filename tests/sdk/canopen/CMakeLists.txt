@@ -3,6 +3,11 @@ cellvisor_gtest(canopen_protocol_test
   LIBS cellvisor::canopen
   TIMEOUT 60)
 
+cellvisor_gtest(canopen_eds_test
+  SOURCES eds_test.cpp
+  LIBS cellvisor::canopen
+  TIMEOUT 60)
+
 cellvisor_gtest(canopen_master_test
   SOURCES master_test.cpp drive_test.cpp
   LIBS cellvisor::canopen
