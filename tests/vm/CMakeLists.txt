@@ -32,5 +32,6 @@ cellvisor_vm_test(vm_can_socketcan TARGET can_socketcan_vm_tests COPY cellvisor-
 add_executable(canopen_vm_tests canopen_vm_tests.cpp)
 target_link_libraries(canopen_vm_tests PRIVATE cellvisor::canopen GTest::gtest GTest::gtest_main)
 cellvisor_warnings(canopen_vm_tests)
-cellvisor_vm_test(vm_canopen_socketcan TARGET canopen_vm_tests COPY cellvisor-drive-sim cellvisor-co
+cellvisor_vm_test(vm_canopen_socketcan TARGET canopen_vm_tests
+                  COPY cellvisor-drive-sim cellvisor-co ${PROJECT_SOURCE_DIR}/sdk/canopen/data/cellvisor-drive-sim.eds
                   ARGS --gtest_brief=1 --gtest_color=no)

@@ -20,9 +20,11 @@
 #include <cellvisor/clocks.hpp>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <future>
 #include <map>
 #include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -52,6 +54,22 @@ std::string beside_me(const std::string& name) {
 }
 
 bool contains(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }
+
+// A DCF made from the simulator's EDS with ParameterValues added to the named sections.
+std::string write_dcf(const std::string& eds, const std::string& path,
+                      const std::vector<std::pair<std::string, std::string>>& values) {
+  std::ifstream in(eds);
+  std::stringstream text;
+  text << in.rdbuf();
+  std::string dcf = text.str();
+  for (const auto& [section, value] : values) {
+    const auto at = dcf.find("[" + section + "]\n");
+    if (at == std::string::npos) throw std::logic_error(eds + " has no section " + section);
+    dcf.insert(dcf.find("\n\n", at) + 1, "ParameterValue=" + value + "\n");
+  }
+  std::ofstream(path) << dcf;
+  return path;
+}
 
 class CanopenVm : public ::testing::Test {
  protected:
@@ -249,6 +267,37 @@ TEST_F(CanopenVm, MasterDrivesTheSimulatorProcess) {
   std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " drive 3 state");
   EXPECT_EQ(rc, 0);
   EXPECT_TRUE(contains(out, "node 3: operation enabled")) << out;
+
+  // With the simulator's EDS, sdo read takes each object's type and name from it.
+  const std::string eds = beside_me("cellvisor-drive-sim.eds");
+  const std::string co_eds = co_path + " --bus " + bus_uri + " --eds " + eds;
+  std::tie(out, rc) = run_tool(co_eds + " sdo read 3 1018 1");
+  EXPECT_EQ(out, "0x1018:01 vendor-ID = 3297 (0x00000CE1)\n");
+  std::tie(out, rc) = run_tool(co_eds + " sdo read 3 607D 1");
+  EXPECT_EQ(out, "0x607D:01 min position limit = -10000000\n");
+  std::tie(out, rc) = run_tool(co_eds + " sdo read 3 1008 0");
+  EXPECT_EQ(out, "0x1008:00 manufacturer device name = \"cellvisor drive-sim\"\n");
+  EXPECT_EQ(rc, 0);
+
+  // A DCF's values written by SDO, each one reported; read-only ones are left alone.
+  const auto dcf = write_dcf(eds, "/tmp/axis.dcf", {{"6065", "30000"}, {"6083", "300000"}, {"1018sub1", "0x00000CE1"}});
+  std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " dcf 3 " + dcf + " 2>&1");
+  EXPECT_EQ(rc, 0) << out;
+  EXPECT_TRUE(contains(out, ": 0x6065:00 following error window = 30000 (0x00007530)\n")) << out;
+  EXPECT_TRUE(contains(out, ": 0x6083:00 profile acceleration = 300000 (0x000493E0)\n")) << out;
+  EXPECT_TRUE(contains(out, "node 3: 2 values written from /tmp/axis.dcf\n")) << out;
+  EXPECT_EQ(read(3, 0x6065, 0), 30000u);
+  EXPECT_EQ(read(3, 0x6083, 0), 300000u);
+  // The drive refuses 0x6081 above 0x607F: the download stops there, with the abort in words.
+  const auto bad = write_dcf(eds, "/tmp/bad.dcf", {{"6065", "25000"}, {"6081", "300000"}, {"6083", "350000"}});
+  std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " dcf 3 " + bad + " 2>&1");
+  EXPECT_EQ(rc, 1);
+  EXPECT_TRUE(contains(out, ": 0x6065:00 following error window = 25000 (0x000061A8)\n")) << out;
+  EXPECT_TRUE(contains(out, ": profile velocity: node 3: SDO download 0x6081:00 aborted by the node: value of parameter "
+                            "written too high (0x06090031) [sdo_abort]\n"))
+      << out;
+  EXPECT_FALSE(contains(out, "0x6083")) << out;
+  EXPECT_EQ(read(3, 0x6083, 0), 300000u);
 
   // The master's heartbeat stops during a long move: the drive faults on its consumer timeout
   // and brakes to a standstill.

@@ -4,6 +4,7 @@
 #include <boost/asio/signal_set.hpp>
 #include <cellvisor/can/bus.hpp>
 #include <cellvisor/canopen/cia402_drive.hpp>
+#include <cellvisor/canopen/eds.hpp>
 #include <cellvisor/canopen/master.hpp>
 #include <cellvisor/canopen/pdo.hpp>
 #include <cellvisor/clocks.hpp>
@@ -11,6 +12,7 @@
 #include <iostream>
 #include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 using namespace cellvisor;
@@ -123,6 +125,20 @@ std::vector<std::uint8_t> encode_value(const std::string& text, const std::strin
 
 // Runs `then` once the bus is up. The commands' handlers refer to what `then` captured, so it is
 // called in place (not a copy that would be gone when this returns) or kept by the bus's handler.
+// The tool's TYPE for an EDS data type: integers by size and sign, strings as text, the rest as hex.
+std::string type_for(const EdsEntry& e) {
+  const auto& t = e.type();
+  switch (t.kind) {
+    case EdsDataType::Kind::boolean: return "u8";
+    case EdsDataType::Kind::visible_string: return "string";
+    case EdsDataType::Kind::integer:
+      if (t.size == 1 || t.size == 2 || t.size == 4 || t.size == 8)
+        return (t.is_signed ? "i" : "u") + std::to_string(t.size * 8);
+      return "hex";
+    default: return "hex";
+  }
+}
+
 void wait_for_bus(Tool& tool, const std::function<void()>& then) {
   if (tool.bus->state() == can::BusState::active) return then();
   auto started = std::make_shared<bool>(false);
@@ -147,6 +163,8 @@ int main(int argc, char** argv) {
   app.add_option("--timeout", timeout_ms, "SDO timeout in ms")->capture_default_str();
   app.add_option("--master-id", master_id, "the master's node id for its heartbeat")->capture_default_str();
   app.add_option("--can-log", log_file, "write every frame to FILE in candump log format");
+  std::string eds_file;
+  app.add_option("--eds", eds_file, "EDS or DCF of the node: sdo read takes the type and name of each object from it");
 
   auto* scan = app.add_subcommand("scan", "list the nodes that answer, with their identity");
   int scan_ms = 300;
@@ -173,7 +191,8 @@ int main(int argc, char** argv) {
     c->add_option("INDEX", sdo_index, "object index, hexadecimal")->required();
     c->add_option("SUB", sdo_sub, "sub-index, hexadecimal")->required();
   }
-  sdo_read->add_option("TYPE", sdo_type, "u8 u16 u32 u64 i8 i16 i32 i64 string hex")->check(CLI::IsMember(type_names));
+  auto* read_type = sdo_read->add_option("TYPE", sdo_type, "u8 u16 u32 u64 i8 i16 i32 i64 string hex (default: from --eds, else hex)")
+                        ->check(CLI::IsMember(type_names));
   sdo_write->add_option("TYPE", sdo_type, "u8 u16 u32 u64 i8 i16 i32 i64 string hex")
       ->required()
       ->check(CLI::IsMember(type_names));
@@ -197,11 +216,26 @@ int main(int argc, char** argv) {
   drive->add_option("POSITION", drive_pos, "target of move-pp, increments");
   drive->add_option("--velocity", drive_velocity, "profile velocity of move-pp, increments/s (0: the drive's)");
 
+  auto* dcf = app.add_subcommand("dcf", "NODE FILE: write the ParameterValues of a DCF by SDO, stopping at the first refusal");
+  int dcf_node = 0;
+  std::string dcf_file;
+  dcf->add_option("NODE", dcf_node, "node id ($NODEID in the file)")->required()->check(CLI::Range(1, 127));
+  dcf->add_option("FILE", dcf_file, "the DCF")->required();
+
   auto* dump = app.add_subcommand("dump", "decoded live traffic");
   double dump_seconds = 0;
   dump->add_option("--seconds", dump_seconds, "stop after SECONDS (0: until interrupted)");
 
   CLI11_PARSE(app, argc, argv);
+
+  std::optional<Eds> eds, dcf_data;
+  try {
+    if (!eds_file.empty()) eds = read_eds(eds_file);
+    if (dcf->parsed()) dcf_data = read_eds(dcf_file);
+  } catch (const EdsError& e) {
+    std::cerr << "cellvisor-co: " << e.what() << "\n";
+    return 1;
+  }
 
   Tool tool;
   can::BusOptions bo;
@@ -284,10 +318,20 @@ int main(int argc, char** argv) {
       const auto index = std::uint16_t(parse_hex(sdo_index, "INDEX", 0xFFFF));
       const auto sub = std::uint8_t(parse_hex(sdo_sub, "SUB", 0xFF));
       if (sdo_read->parsed()) {
-        run = [&, index, sub] {
-          m.sdo_upload(NodeId(sdo_node), index, sub, [&](const Status& s, std::vector<std::uint8_t> d) {
+        std::string label;
+        if (eds) {
+          if (const auto* e = eds->find(index, sub)) {
+            label = " " + e->name;
+            if (read_type->count() == 0) sdo_type = type_for(*e);
+          } else {
+            std::cerr << "cellvisor-co: " << object_name(index, sub) << " is not in " << eds->file << "; read as "
+                      << sdo_type << "\n";
+          }
+        }
+        run = [&, index, sub, label] {
+          m.sdo_upload(NodeId(sdo_node), index, sub, [&, label](const Status& s, std::vector<std::uint8_t> d) {
             if (!s) return tool.fail(s.message + " [" + s.code + "]");
-            std::cout << object_name(index, sub) << " = " << format_value(d, sdo_type) << "\n";
+            std::cout << object_name(index, sub) << label << " = " << format_value(d, sdo_type) << "\n";
             tool.finish();
           });
         };
@@ -375,6 +419,30 @@ int main(int argc, char** argv) {
           }));
         };
       }
+    } else if (dcf->parsed()) {
+      const auto node = NodeId(dcf_node);
+      std::vector<DcfWrite> writes;
+      try {
+        writes = dcf_writes(*dcf_data, node);
+      } catch (const EdsError& e) {
+        std::cerr << "cellvisor-co: " << e.what() << "\n";
+        return 1;
+      }
+      if (dcf_data->commissioning && dcf_data->commissioning->node_id && *dcf_data->commissioning->node_id != node)
+        std::cerr << "cellvisor-co: " << dcf_data->where(dcf_data->commissioning->line) << ": the DCF is for node "
+                  << int(*dcf_data->commissioning->node_id) << "; writing it to node " << int(node) << "\n";
+      run = [&, node, writes] {
+        download_dcf(m, node, *dcf_data, writes, [&](const DcfWrite& w) {
+          std::string line = w.line ? dcf_data->where(w.line) + ": " : std::string();
+          line += object_name(w.index, w.sub) + " " + w.entry->name + " = " + format_value(w.data, type_for(*w.entry));
+          if (!w.note.empty()) line += " (" + w.note + ")";
+          std::cout << line << "\n";
+        }, tool.done_or_fail([&, node, count = writes.size()] {
+          std::cout << "node " << int(node) << ": " << count << " value" << (count == 1 ? "" : "s") << " written from "
+                    << dcf_data->file << "\n";
+          tool.finish();
+        }));
+      };
     } else if (dump->parsed()) {
       run = [&] {
         m.on_frame([&](const can::Frame& f) {
