@@ -446,8 +446,8 @@ Eds parse_eds(std::string_view text, const std::string& name) {
   eds.device.revision_number = std::uint32_t(r.integer(*info, "RevisionNumber", 0, 0xFFFFFFFF).value_or(0));
   for (unsigned rate : {10u, 20u, 50u, 125u, 250u, 500u, 800u, 1000u})
     if (r.integer(*info, "BaudRate_" + std::to_string(rate), 0, 1).value_or(0) == 1) eds.device.baud_rates.push_back(rate);
-  eds.device.nr_of_rx_pdo = std::uint8_t(r.integer(*info, "NrOfRXPDO", 0, 512).value_or(0));
-  eds.device.nr_of_tx_pdo = std::uint8_t(r.integer(*info, "NrOfTXPDO", 0, 512).value_or(0));
+  eds.device.nr_of_rx_pdo = std::uint16_t(r.integer(*info, "NrOfRXPDO", 0, 512).value_or(0));
+  eds.device.nr_of_tx_pdo = std::uint16_t(r.integer(*info, "NrOfTXPDO", 0, 512).value_or(0));
   eds.device.lss_supported = r.integer(*info, "LSS_Supported", 0, 1).value_or(0) == 1;
 
   if (auto* s = r.section("DeviceComissioning")) {

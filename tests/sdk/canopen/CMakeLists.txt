@@ -25,6 +25,11 @@ if(TARGET cellvisor-canhub)
     CELLVISOR_DRIVE_SIM="$<TARGET_FILE:cellvisor-drive-sim>"
     CELLVISOR_CO="$<TARGET_FILE:cellvisor-co>")
   add_dependencies(canopen_hub_test cellvisor-canhub cellvisor-drive-sim cellvisor-co)
+  target_compile_definitions(canopen_eds_test PRIVATE
+    CELLVISOR_CANHUB="$<TARGET_FILE:cellvisor-canhub>"
+    CELLVISOR_DRIVE_SIM="$<TARGET_FILE:cellvisor-drive-sim>"
+    CELLVISOR_CO="$<TARGET_FILE:cellvisor-co>")
+  add_dependencies(canopen_eds_test cellvisor-canhub cellvisor-drive-sim cellvisor-co)
 endif()
 
 # tests/CMakeLists.txt does not descend into tests/fuzz; the SDO fuzz target's replay test

@@ -463,3 +463,59 @@ TEST(Dcf, TheFirstAbortStopsTheDownloadInWords) {
   EXPECT_EQ(reported, (std::vector<std::string>{"0x1017:00"})) << "0x6083 is not written after the abort";
   EXPECT_EQ(cell.drives[0]->dictionary().get(0x6083, 0), 400'000u);
 }
+
+#ifdef CELLVISOR_CANHUB
+#include "process.hpp"
+
+// cellvisor-co with the EDS and a DCF, against cellvisor-drive-sim in another process on a
+// cellvisor-canhub bus.
+TEST(EdsTools, CellvisorCoReadsByTheEdsAndDownloadsADcf) {
+  cotest::Process hub({CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--quiet"});
+  const auto listening = hub.read_line(5s);
+  ASSERT_TRUE(listening) << "cellvisor-canhub did not start";
+  const std::string uri = "socketcand:127.0.0.1:" + listening->substr(listening->rfind(':') + 1) + "/eds";
+  cotest::Process sim({CELLVISOR_DRIVE_SIM, "--bus", uri, "--node", "6"});
+  ASSERT_EQ(sim.read_line(10s), "cellvisor-drive-sim: node 6 booted on " + uri);
+  const std::string co = std::string(CELLVISOR_CO) + " --bus " + uri;
+
+  auto [out, rc] = cotest::run_command(co + " --eds " + shipped_eds + " sdo read 6 1018 4");
+  EXPECT_EQ(rc, 0);
+  EXPECT_EQ(out, "0x1018:04 serial number = 6 (0x00000006)\n");
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo read 6 6061 0 u8");
+  EXPECT_EQ(out, "0x6061:00 modes of operation display = 0 (0x00)\n") << "a TYPE given wins over the EDS";
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo read 6 2000 0 2>&1");
+  EXPECT_EQ(rc, 1);
+  EXPECT_EQ(out, "cellvisor-co: 0x2000:00 is not in " + shipped_eds + "; read as hex\n"
+                 "cellvisor-co: node 6: SDO upload 0x2000:00 aborted by the node: object does not exist in the "
+                 "object dictionary (0x06020000) [sdo_abort]\n");
+
+  // TPDO2 remapped while the node is pre-operational, as a configuration tool's DCF asks.
+  const std::string text = sim_dcf({{"1017", "200"},
+                                    {"1801sub1", "$NODEID+0x280"},
+                                    {"1801sub2", "1"},
+                                    {"1A01sub0", "2"},
+                                    {"1A01sub1", "0x60640020"},
+                                    {"1A01sub2", "0x606C0020"}});
+  const std::string path = CELLVISOR_BINARY_DIR "/canopen_eds_test_axis.dcf";
+  std::ofstream(path) << text;
+  const Eds dcf = parse_eds(text, path);
+  auto at = [&](std::uint16_t index, std::uint8_t sub) { return path + ":" + std::to_string(dcf.find(index, sub)->parameter_line); };
+  std::tie(out, rc) = cotest::run_command(co + " dcf 6 " + path);
+  EXPECT_EQ(rc, 0);
+  EXPECT_EQ(out, at(0x1017, 0) + ": 0x1017:00 producer heartbeat time = 200 (0x00C8)\n"
+                 "0x1801:01 COB-ID = 2147484294 (0x80000286) (disabled while the PDO is set up)\n"
+                 "0x1A01:00 number of mapped objects = 0 (0x00) (mapping cleared while it is written)\n" +
+                 at(0x1A01, 1) + ": 0x1A01:01 mapped object 1 = 1617166368 (0x60640020)\n" +
+                 at(0x1A01, 2) + ": 0x1A01:02 mapped object 2 = 1617690656 (0x606C0020)\n" +
+                 at(0x1A01, 0) + ": 0x1A01:00 number of mapped objects = 2 (0x02)\n" +
+                 at(0x1801, 2) + ": 0x1801:02 transmission type = 1 (0x01)\n" +
+                 at(0x1801, 1) + ": 0x1801:01 COB-ID = 646 (0x00000286)\n"
+                 "node 6: 8 values written from " + path + "\n");
+  std::tie(out, rc) = cotest::run_command(co + " pdo show 6");
+  EXPECT_NE(out.find("TPDO2: COB-ID 0x286 enabled, type 1, inhibit 0 us, event timer 0 ms, maps 6064:00/32 606C:00/32\n"),
+            std::string::npos)
+      << out;
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo read 6 1017 0");
+  EXPECT_EQ(out, "0x1017:00 producer heartbeat time = 200 (0x00C8)\n");
+}
+#endif

@@ -80,7 +80,7 @@ struct EdsDeviceInfo {
   std::string vendor_name, product_name, order_code;
   std::uint32_t vendor_number = 0, product_number = 0, revision_number = 0;
   std::vector<unsigned> baud_rates;    // kbit/s, from BaudRate_NNN=1
-  std::uint8_t nr_of_rx_pdo = 0, nr_of_tx_pdo = 0;
+  std::uint16_t nr_of_rx_pdo = 0, nr_of_tx_pdo = 0;
   bool lss_supported = false;
 };
 
