@@ -347,11 +347,14 @@ int main(int argc, char** argv) {
     } else if (pdo_show->parsed()) {
       run = [&] {
         auto next = std::make_shared<std::function<void(int)>>();
-        *next = [&, next](int i) {
+        // The step holds itself weakly (the pending read holds it strongly), so no cycle outlives the run.
+        *next = [&, weak = std::weak_ptr<std::function<void(int)>>(next)](int i) {
           if (i == 8) return tool.finish();
+          auto self = weak.lock();
+          if (!self) return;
           const bool transmit = i >= 4;
           const int number = i % 4 + 1;
-          m.read_pdo(NodeId(pdo_node), transmit, number, [&, next, i, transmit, number](const Status& s, PdoConfig c) {
+          m.read_pdo(NodeId(pdo_node), transmit, number, [&, self, i, transmit, number](const Status& s, PdoConfig c) {
             std::ostringstream line;
             line << (transmit ? "TPDO" : "RPDO") << number << ": ";
             if (!s) {
@@ -365,7 +368,7 @@ int main(int argc, char** argv) {
               line << ", maps " << c.mapping.to_string();
             }
             std::cout << line.str() << "\n";
-            (*next)(i + 1);
+            (*self)(i + 1);
           });
         };
         (*next)(0);

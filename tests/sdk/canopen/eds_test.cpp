@@ -512,6 +512,7 @@ TEST(EdsTools, CellvisorCoReadsByTheEdsAndDownloadsADcf) {
                  at(0x1801, 1) + ": 0x1801:01 COB-ID = 646 (0x00000286)\n"
                  "node 6: 8 values written from " + path + "\n");
   std::tie(out, rc) = cotest::run_command(co + " pdo show 6");
+  EXPECT_EQ(rc, 0);
   EXPECT_NE(out.find("TPDO2: COB-ID 0x286 enabled, type 1, inhibit 0 us, event timer 0 ms, maps 6064:00/32 606C:00/32\n"),
             std::string::npos)
       << out;
