@@ -4,15 +4,25 @@
 # and show its summary. Virtual time by default (seconds of wall time):
 #   scripts/demo.sh --real-time        the same run live, at the devices' real speed
 #   scripts/demo.sh --workpieces N     another batch size (default 4)
+#   scripts/demo.sh --dashboard [PORT]  live, with the web dashboard on 127.0.0.1:PORT (8080),
+#                                       served on until Ctrl-C
 set -euo pipefail
 cd "$(dirname "$0")/.."
 time_mode=--virtual-time
 workpieces=4
+http_args=()
+http_port=
 while [ $# -gt 0 ]; do
   case "$1" in
     --real-time) time_mode=; shift ;;
     --workpieces) workpieces=$2; shift 2 ;;
-    *) echo "demo.sh: unknown option $1 (use --real-time, --workpieces N)" >&2; exit 2 ;;
+    --dashboard)
+      time_mode=
+      http_port=8080
+      if [[ "${2:-}" =~ ^[0-9]+$ ]]; then http_port=$2; shift; fi
+      http_args=(--http "127.0.0.1:$http_port")
+      shift ;;
+    *) echo "demo.sh: unknown option $1 (use --real-time, --workpieces N, --dashboard [PORT])" >&2; exit 2 ;;
   esac
 done
 scripts/setup.sh >&2
@@ -35,8 +45,8 @@ token=$(head -c 18 /dev/urandom | base64)
 
 # The service, on a free loopback port that it announces on stderr.
 "$build/bin/cellvisord" cells/light-machining.json $time_mode --param "workpieces=$workpieces" \
-  --listen 127.0.0.1:0 --tokens "$run/tokens" --journal "$run/journal.db" --progress --log-level warn \
-  >"$run/service.out" 2>"$run/service.err" &
+  --listen 127.0.0.1:0 "${http_args[@]}" --tokens "$run/tokens" --journal "$run/journal.db" --progress \
+  --log-level warn >"$run/service.out" 2>"$run/service.err" &
 service=$!
 port=
 for _ in $(seq 1000); do
@@ -51,6 +61,9 @@ export CELLVISOR_HOST=127.0.0.1:$port CELLVISOR_TOKEN=$token
 clock=real
 [ -n "$time_mode" ] && clock=virtual
 echo "cellvisor demo: the light-machining cell, $workpieces workpieces, $clock time"
+if [ -n "$http_port" ]; then
+  echo "dashboard: http://127.0.0.1:$http_port/  (operator token: $token)"
+fi
 echo "      time  event    transition        device.instruction  workpiece"
 # Subscribe first, then start: in virtual time the whole run takes milliseconds.
 "$cellctl" watch --kinds state,step,device.fault,estop --until Complete 2>"$run/watch.err" &
@@ -66,8 +79,13 @@ echo
 echo "journal: the last state changes recorded"
 "$cellctl" journal --kind state --newest --limit 2 2>/dev/null || status=$?
 
+if [ -n "$http_port" ] && [ "$status" -eq 0 ]; then
+  echo "the dashboard stays at http://127.0.0.1:$http_port/; Ctrl-C stops the service"
+  trap 'kill -TERM "$service" 2>/dev/null || true' INT
+  wait "$service" || true
+fi
 # Stop the service cleanly: SIGTERM, and it prints its summary as it exits.
-kill -TERM "$service"
+kill -TERM "$service" 2>/dev/null || true
 wait "$service" || status=$?
 service=
 sed -n '/^Summary/,$p' "$run/service.out" | { echo; cat; }
