@@ -77,7 +77,8 @@ watcher=
 # Everything above is in the journal too: the run's last state changes, read back from it.
 echo
 echo "journal: the last state changes recorded"
-"$cellctl" journal --kind state --newest --limit 2 2>/dev/null || status=$?
+recorded=$("$cellctl" journal --kind state --newest --limit 2 2>/dev/null) || status=$?
+printf '%s\n' "$recorded" | tac  # oldest first, as above
 
 if [ -n "$http_port" ] && [ "$status" -eq 0 ]; then
   echo "the dashboard stays at http://127.0.0.1:$http_port/; Ctrl-C stops the service"
