@@ -68,14 +68,6 @@ Stored read_journal(const fs::path& file, int run = 1) {
   return out;
 }
 
-std::vector<json> read_event_log(const fs::path& file) {
-  std::vector<json> out;
-  std::istringstream in(slurp(file));
-  for (std::string line; std::getline(in, line);)
-    if (!line.empty()) out.push_back(json::parse(line));
-  return out;
-}
-
 void expect_gap_free(const std::vector<json>& events) {
   for (std::size_t i = 0; i < events.size(); ++i)
     ASSERT_EQ(events[i]["seq"], i + 1) << "at index " << i;
@@ -110,7 +102,7 @@ TEST(JournalDaemon, ALightMachiningRunIsJournalledEventForEventAsTheEventLog) {
       << d.stderr_text();
 
   const auto stored = read_journal(journal);
-  const auto logged = read_event_log(log);
+  const auto logged = cellvisor::test::read_json_lines(log.string());
   EXPECT_EQ(stored.integrity, "ok");
   EXPECT_EQ(stored.runs, (std::vector<std::string>{"1 light-machining"}));
   ASSERT_GT(stored.events.size(), 50u);
@@ -245,7 +237,7 @@ TEST(JournalDaemon, ADaemonKilledMidRunLeavesAGapFreePrefix) {
   ASSERT_GE(stored.events.size(), 30u);
   expect_gap_free(stored.events);
   // Everything the event log (a subscriber) got was in the journal first.
-  const auto logged = read_event_log(log);
+  const auto logged = cellvisor::test::read_json_lines(log.string());
   ASSERT_LE(logged.size(), stored.events.size());
   ASSERT_GE(logged.size() + 1, stored.events.size());
   for (std::size_t i = 0; i < logged.size(); ++i)

@@ -21,14 +21,6 @@ const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-mach
 
 std::string scratch(const std::string& name) { return ::testing::TempDir() + "/lm_modular_" + name; }
 
-std::vector<json> read_events(const std::string& path) {
-  std::vector<json> out;
-  std::istringstream in(cellvisor::test::read_file(path));
-  for (std::string line; std::getline(in, line);)
-    if (!line.empty()) out.push_back(json::parse(line));
-  return out;
-}
-
 double distance(const json& a, const json& b) {
   double s = 0;
   for (int i = 0; i < 3; ++i) s += std::pow(a[i].get<double>() - b[i].get<double>(), 2);
@@ -61,7 +53,7 @@ TEST(LightMachiningModular, RunsToCompleteOnTheCanopenDevices) {
 
   const double approach = cell["devices"]["robotA"]["approach_mm"].get<double>() / 1000.0;
   std::map<std::string, int> done;
-  for (const auto& e : read_events(log)) {
+  for (const auto& e : cellvisor::test::read_json_lines(log)) {
     EXPECT_NE(e["kind"], "device.fault") << e.dump();
     if (e["kind"] != "step.complete") continue;
     const std::string transition = e["transition"];

@@ -1,12 +1,15 @@
-// Runs a program to completion for a test and hands back its exit code and output.
+// Runs a program to completion for a test and hands back its exit code and output; reads the
+// files it wrote.
 #pragma once
 
 #include <sys/wait.h>
 
 #include <cstdlib>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace cellvisor::test {
 
@@ -21,6 +24,15 @@ inline std::string read_file(const std::string& path) {
   std::stringstream ss;
   ss << in.rdbuf();
   return ss.str();
+}
+
+// A file of one JSON value per line (cellvisord --event-log), blank lines skipped.
+inline std::vector<nlohmann::json> read_json_lines(const std::string& path) {
+  std::vector<nlohmann::json> out;
+  std::istringstream in(read_file(path));
+  for (std::string line; std::getline(in, line);)
+    if (!line.empty()) out.push_back(nlohmann::json::parse(line));
+  return out;
 }
 
 // command is passed to /bin/sh; stdout and stderr go to files beside `scratch`.

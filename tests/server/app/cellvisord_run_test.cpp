@@ -20,14 +20,6 @@ const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-mach
 
 std::string scratch(const std::string& name) { return ::testing::TempDir() + "/cellvisord_" + name; }
 
-std::vector<json> read_events(const std::string& path) {
-  std::vector<json> out;
-  std::istringstream in(cellvisor::test::read_file(path));
-  for (std::string line; std::getline(in, line);)
-    if (!line.empty()) out.push_back(json::parse(line));
-  return out;
-}
-
 struct Span {
   double start = -1, end = -1;
 };
@@ -53,7 +45,7 @@ TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
                    " --event-log " + log + " --summary-json " + summary,
                scratch("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const auto events = read_events(log);
+  const auto events = cellvisor::test::read_json_lines(log);
   ASSERT_FALSE(events.empty());
   for (std::size_t i = 1; i < events.size(); ++i) ASSERT_EQ(events[i]["seq"], events[i - 1]["seq"].get<int>() + 1);
 
@@ -166,7 +158,7 @@ TEST(Cellvisord, SigtermStopsARunningCellCleanly) {
                scratch("sigterm"));
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("signal 15: stopping"), std::string::npos) << r.err;
-  const auto events = read_events(log);
+  const auto events = cellvisor::test::read_json_lines(log);
   ASSERT_FALSE(events.empty());
   // The running step was cancelled and the devices deactivated before the exit.
   bool cancelled = false, deactivated = false;
