@@ -8,12 +8,14 @@ add_dependencies(linear_stage_test linear_stage sim_device)
 # The test's own virtual buses (listeners, drives it owns) are the plugins' wires only when the
 # program exports its data symbols; see sdk/can/src/virtual_bus.cpp.
 target_link_options(linear_stage_test PRIVATE -Wl,--dynamic-list-data)
+target_include_directories(linear_stage_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 
 if(TARGET modular_robot)
   cellvisor_gtest(modular_robot_test SOURCES modular_robot_test.cpp
     LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen cellvisor::kinematics)
   add_dependencies(modular_robot_test modular_robot sim_device)
   target_link_options(modular_robot_test PRIVATE -Wl,--dynamic-list-data)
+  target_include_directories(modular_robot_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 endif()
 
 if(TARGET modular_robot)

@@ -10,6 +10,7 @@
 #include <cellvisor/canopen/protocol.hpp>
 #include <cellvisor/canopen/simulated_drive.hpp>
 #include <cellvisor/clocks.hpp>
+#include "support/virtual_time.hpp"
 #include <cellvisor/server/supervisor.hpp>
 #include <gtest/gtest.h>
 
@@ -86,15 +87,7 @@ class PluginCell {
         if (clock.now() >= deadline) return false;
       }
     }
-    for (;;) {
-      if (io.stopped()) io.restart();
-      while (io.poll() > 0) {
-        if (pred()) return true;
-      }
-      if (pred()) return true;
-      if (clock.now() >= deadline) return false;
-      if (!virtual_clock.advance()) return pred();
-    }
+    return test::run_virtual_until(io, virtual_clock, pred, deadline);
   }
   void run_for(Duration d) {
     bool reached = false;

@@ -35,4 +35,6 @@ endif()
 # tests/CMakeLists.txt does not descend into tests/fuzz; the SDO fuzz target's replay test
 # is added from here so every build runs it.
 add_subdirectory(${PROJECT_SOURCE_DIR}/tests/fuzz/canopen ${PROJECT_BINARY_DIR}/tests/fuzz/canopen)
-
+# tests/support/virtual_time.hpp
+target_include_directories(canopen_eds_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+target_include_directories(canopen_master_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)

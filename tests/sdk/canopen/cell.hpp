@@ -10,6 +10,7 @@
 #include <cellvisor/canopen/master.hpp>
 #include <cellvisor/canopen/simulated_drive.hpp>
 #include <cellvisor/clocks.hpp>
+#include "support/virtual_time.hpp"
 #include <gtest/gtest.h>
 
 #include <functional>
@@ -52,15 +53,7 @@ struct VirtualCell {
 
   // Runs the event loop until pred() holds or `limit` of virtual time has passed.
   bool run_until(const std::function<bool()>& pred, Duration limit = 10s) {
-    const TimePoint deadline = clock.now() + limit;
-    while (true) {
-      while (io.poll() > 0) {
-        if (pred()) return true;
-      }
-      if (pred()) return true;
-      if (clock.now() >= deadline) return false;
-      if (!clock.advance()) return pred();
-    }
+    return test::run_virtual_until(io, clock, pred, clock.now() + limit);
   }
   void run_for(Duration d) {
     const TimePoint deadline = clock.now() + d;

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cellvisor/clocks.hpp>
+#include "support/virtual_time.hpp"
 #include <cellvisor/server/supervisor.hpp>
 
 using namespace cellvisor;
@@ -72,16 +73,7 @@ class Harness {
     EXPECT_TRUE(run_until_state(State::Idle));
   }
 
-  bool run_until(const std::function<bool()>& pred) {
-    for (;;) {
-      if (io.stopped()) io.restart();
-      while (io.poll() > 0) {
-        if (pred()) return true;
-      }
-      if (pred()) return true;
-      if (!clock.advance()) return pred();
-    }
-  }
+  bool run_until(const std::function<bool()>& pred) { return test::run_virtual_until(io, clock, pred); }
   bool run_until_state(State s) {
     return run_until([&] { return sup->state() == s; });
   }

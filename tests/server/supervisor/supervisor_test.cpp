@@ -2,6 +2,7 @@
 // shared library: runs to Complete, holds on failures and timeouts, routes fail arcs, aborts on
 // e-stop and faults, retries interrupted steps, and refuses commands that are not valid.
 #include <cellvisor/clocks.hpp>
+#include "support/virtual_time.hpp"
 #include <cellvisor/server/supervisor.hpp>
 #include <gtest/gtest.h>
 
@@ -28,16 +29,7 @@ class Harness {
   }
 
   // Runs ready handlers and advances virtual time until pred holds or nothing is left to do.
-  bool run_until(const std::function<bool()>& pred) {
-    for (;;) {
-      if (io.stopped()) io.restart();  // poll() stops the context whenever it runs out of work
-      while (io.poll() > 0) {
-        if (pred()) return true;
-      }
-      if (pred()) return true;
-      if (!clock.advance()) return pred();
-    }
-  }
+  bool run_until(const std::function<bool()>& pred) { return test::run_virtual_until(io, clock, pred); }
   bool run_until_state(State s) {
     return run_until([&] { return sup->state() == s; });
   }
