@@ -230,6 +230,16 @@ TEST(ApiHttpLimits, AnOversizeMessageClosesTheWebSocket) {
   Daemon d({"--virtual-time", "--http", "127.0.0.1:0", "--max-line-bytes", "1000"});
   Ws ws(http_port(d));
   EXPECT_EQ(ws.call(1, "server.info")["result"]["limits"]["max_line_bytes"], 1000);
+  // A message of exactly the limit is still a request.
+  std::string at_limit = rpc(3, "server.info").dump();
+  at_limit.resize(1000, ' ');
+  ws.send(at_limit);
+  EXPECT_EQ(json::parse(ws.receive())["id"], 3);
+  // So is one sent in fragments.
+  const std::string fragmented = rpc(4, "server.info").dump();
+  ws.stream().write_some(false, asio::buffer(fragmented.substr(0, 10)));
+  ws.stream().write_some(true, asio::buffer(fragmented.substr(10)));
+  EXPECT_EQ(json::parse(ws.receive())["id"], 4);
   ws.send(rpc(2, "session.login", {{"token", std::string(2000, 'x')}}).dump());
   boost::system::error_code ec;
   beast::flat_buffer b;
@@ -237,6 +247,7 @@ TEST(ApiHttpLimits, AnOversizeMessageClosesTheWebSocket) {
   EXPECT_EQ(ec, websocket::error::closed);
   EXPECT_EQ(ws.stream().reason().code, websocket::close_code::too_big);
   EXPECT_TRUE(d.running());
+  EXPECT_NE(d.stderr_text().find("WebSocket message over 1000 bytes"), std::string::npos) << d.stderr_text();
   Ws again(http_port(d));
   EXPECT_EQ(again.call(1, "server.info")["result"]["server"], "cellvisord");
 }

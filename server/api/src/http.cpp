@@ -77,8 +77,10 @@ class WsConnection final : public ConnectionBase {
     ws_.set_option(t);
     ws_.set_option(websocket::stream_base::decorator(
         [](websocket::response_type& res) { res.set(http::field::server, kServerName); }));
-    // A longer message is refused by closing with 1009 (message too big).
-    ws_.read_message_max(max_message_);
+    // Messages are read a piece at a time and measured here, not by Beast's read_message_max:
+    // on that limit Beast tears the socket down with the rest of the message still unread, so
+    // the client sees a reset instead of the 1009 close frame.
+    ws_.read_message_max(0);
     ws_.text(true);
     ws_.async_accept(req_, [done = std::move(done)](const error_code& ec) { done(ec); });
   }
@@ -89,24 +91,8 @@ class WsConnection final : public ConnectionBase {
       asio::post(ws_.get_executor(), [this, b, done = std::move(done)] { deliver(b, done); });
       return;
     }
-    ws_.async_read(buffer_, [this, b, done = std::move(done)](const error_code& ec, std::size_t) {
-      if (ec) {
-        // A closing handshake from the client is its end of input, like a TCP half-close.
-        done(ec == websocket::error::closed ? error_code(asio::error::eof) : ec, 0);
-        return;
-      }
-      message_ = beast::buffers_to_string(buffer_.data());
-      buffer_.consume(buffer_.size());
-      // Outside strings JSON may hold line breaks as white space, and inside strings it may
-      // not hold them raw, so blanking them keeps a message one request line.
-      for (char& c : message_)
-        if (c == '\n' || c == '\r') c = ' ';
-      message_.push_back('\n');
-      pos_ = 0;
-      deliver(b, done);
-    });
+    read_piece(b, std::move(done));
   }
-
   void transport_write(const std::vector<asio::const_buffer>& b, Done done) override {
     out_ = b;
     next_ = 0;
@@ -126,6 +112,40 @@ class WsConnection final : public ConnectionBase {
     const std::size_t n = asio::buffer_copy(b, asio::buffer(message_.data() + pos_, message_.size() - pos_));
     pos_ += n;
     done({}, n);
+  }
+
+  void read_piece(asio::mutable_buffer b, Done done) {
+    const std::size_t room = max_message_ + 1 - buffer_.size();
+    ws_.async_read_some(buffer_, std::min<std::size_t>(room, 64 * 1024),
+                        [this, b, done = std::move(done)](const error_code& ec, std::size_t) mutable {
+                          if (ec) {
+                            // A closing handshake from the client is its end of input, like a
+                            // TCP half-close.
+                            done(ec == websocket::error::closed ? error_code(asio::error::eof) : ec, 0);
+                            return;
+                          }
+                          if (buffer_.size() > max_message_) return refuse_too_big(std::move(done));
+                          if (!ws_.is_message_done()) return read_piece(b, std::move(done));
+                          message_ = beast::buffers_to_string(buffer_.data());
+                          buffer_.consume(buffer_.size());
+                          // Outside strings JSON may hold line breaks as white space, and inside
+                          // strings it may not hold them raw, so blanking them keeps a message one
+                          // request line.
+                          for (char& c : message_)
+                            if (c == '\n' || c == '\r') c = ' ';
+                          message_.push_back('\n');
+                          pos_ = 0;
+                          deliver(b, done);
+                        });
+  }
+
+  // The closing handshake with 1009 (message too big): the rest of the message and the
+  // client's close frame are read and dropped, so the client sees a clean close.
+  void refuse_too_big(Done done) {
+    spdlog::warn("api: {}: WebSocket message over {} bytes; closing", peer, max_message_);
+    buffer_.consume(buffer_.size());
+    ws_.async_close(websocket::close_reason(websocket::close_code::too_big, "message too big"),
+                    [done = std::move(done)](const error_code&) { done(websocket::error::message_too_big, 0); });
   }
 
   // Every buffer is one line ending in '\n' and goes out as one message without it.
