@@ -181,9 +181,9 @@ int main(int argc, char** argv) {
   auto* sdo = app.add_subcommand("sdo", "read or write an object by SDO");
   sdo->require_subcommand(1);
   auto* sdo_read = sdo->add_subcommand("read", "NODE INDEX SUB [TYPE]");
-  auto* sdo_write = sdo->add_subcommand("write", "NODE INDEX SUB TYPE VALUE");
+  auto* sdo_write = sdo->add_subcommand("write", "NODE INDEX SUB [TYPE] VALUE");
   int sdo_node = 0;
-  std::string sdo_index, sdo_sub, sdo_type = "hex", sdo_value;
+  std::string sdo_index, sdo_sub, sdo_type = "hex";
   std::vector<std::string> type_names;
   for (const auto& [k, v] : types()) type_names.push_back(k);
   for (auto* c : {sdo_read, sdo_write}) {
@@ -193,10 +193,13 @@ int main(int argc, char** argv) {
   }
   auto* read_type = sdo_read->add_option("TYPE", sdo_type, "u8 u16 u32 u64 i8 i16 i32 i64 string hex (default: from --eds, else hex)")
                         ->check(CLI::IsMember(type_names));
-  sdo_write->add_option("TYPE", sdo_type, "u8 u16 u32 u64 i8 i16 i32 i64 string hex")
+  std::vector<std::string> write_args;
+  sdo_write
+      ->add_option("[TYPE] VALUE", write_args,
+                   "TYPE u8 u16 u32 u64 i8 i16 i32 i64 string hex (default: from --eds, which also checks the "
+                   "value against the object's range and limits); VALUE: numbers decimal or 0x hex")
       ->required()
-      ->check(CLI::IsMember(type_names));
-  sdo_write->add_option("VALUE", sdo_value, "the value (numbers: decimal or 0x hex)")->required();
+      ->expected(1, 2);
 
   auto* pdo = app.add_subcommand("pdo", "show PDO parameters");
   pdo->require_subcommand(1);
@@ -336,7 +339,30 @@ int main(int argc, char** argv) {
           });
         };
       } else {
-        const auto data = encode_value(sdo_value, sdo_type);
+        std::vector<std::uint8_t> data;
+        const EdsEntry* entry = eds ? eds->find(index, sub) : nullptr;
+        if (write_args.size() == 2) {
+          if (!types().count(write_args[0]))
+            throw CLI::ValidationError("TYPE", write_args[0] + " is not one of u8 u16 u32 u64 i8 i16 i32 i64 string hex");
+          data = encode_value(write_args[1], write_args[0]);
+        } else if (!eds) {
+          throw CLI::ValidationError("TYPE", "sdo write needs a TYPE before the VALUE, or --eds to take it from");
+        } else if (!entry) {
+          std::cerr << "cellvisor-co: " << object_name(index, sub) << " is not in " << eds->file
+                    << "; give its TYPE before the VALUE\n";
+          return 2;
+        } else if (!entry->writable()) {
+          std::cerr << "cellvisor-co: " << object_name(index, sub) << " " << entry->name << " is " << entry->access_type
+                    << " in " << eds->file << "; not written\n";
+          return 2;
+        } else {
+          try {
+            data = encode_value(*eds, *entry, write_args[0], 0, NodeId(sdo_node));
+          } catch (const EdsError& e) {
+            std::cerr << "cellvisor-co: " << e.what() << "\n";
+            return 2;
+          }
+        }
         run = [&, index, sub, data] {
           m.sdo_download(NodeId(sdo_node), index, sub, data, tool.done_or_fail([&, index, sub] {
             std::cout << object_name(index, sub) << " written\n";

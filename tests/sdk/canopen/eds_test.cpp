@@ -489,6 +489,31 @@ TEST(EdsTools, CellvisorCoReadsByTheEdsAndDownloadsADcf) {
                  "cellvisor-co: node 6: SDO upload 0x2000:00 aborted by the node: object does not exist in the "
                  "object dictionary (0x06020000) [sdo_abort]\n");
 
+  // sdo write takes the type from the EDS and checks the value before anything is sent.
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo write 6 6083 0 5000");
+  EXPECT_EQ(rc, 0);
+  EXPECT_EQ(out, "0x6083:00 written\n");
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo read 6 6083 0");
+  EXPECT_EQ(out, "0x6083:00 profile acceleration = 5000 (0x00001388)\n");
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo write 6 6083 0 0 2>&1");
+  EXPECT_EQ(rc, 2);
+  EXPECT_EQ(out, "cellvisor-co: " + shipped_eds + ": 0x6083:00 profile acceleration: 0 is below LowLimit 1\n");
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo write 6 1018 1 7 2>&1");
+  EXPECT_EQ(rc, 2);
+  EXPECT_EQ(out, "cellvisor-co: 0x1018:01 vendor-ID is ro in " + shipped_eds + "; not written\n");
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo write 6 2000 0 7 2>&1");
+  EXPECT_EQ(rc, 2);
+  EXPECT_EQ(out, "cellvisor-co: 0x2000:00 is not in " + shipped_eds + "; give its TYPE before the VALUE\n");
+  std::tie(out, rc) = cotest::run_command(co + " sdo write 6 6083 0 7 2>&1");
+  EXPECT_NE(rc, 0);
+  EXPECT_NE(out.find("needs a TYPE"), std::string::npos) << out;
+  // A TYPE given is used as it is: the node itself refuses 0 (value range).
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo write 6 6083 0 u32 0 2>&1");
+  EXPECT_EQ(rc, 1);
+  EXPECT_NE(out.find("aborted by the node"), std::string::npos) << out;
+  std::tie(out, rc) = cotest::run_command(co + " --eds " + shipped_eds + " sdo read 6 6083 0");
+  EXPECT_EQ(out, "0x6083:00 profile acceleration = 5000 (0x00001388)\n");
+
   // TPDO2 remapped while the node is pre-operational, as a configuration tool's DCF asks.
   const std::string text = sim_dcf({{"1017", "200"},
                                     {"1801sub1", "$NODEID+0x280"},
