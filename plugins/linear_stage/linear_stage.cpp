@@ -9,7 +9,7 @@
 // (0x607D) are set to the stroke as well, so a drive never runs past it whatever it is told.
 #include <cellvisor/plugin.hpp>
 
-#include "cia402_axes.hpp"
+#include "axis_device.hpp"
 
 #include <cmath>
 #include <limits>
@@ -31,10 +31,15 @@ std::string mm_text(double mm) {
   return buf;
 }
 
-class LinearStage final : public cellvisor::Device {
+// While a move runs: its target.
+struct Move : cellvisor::axes::Job {
+  double target_mm = 0;
+  std::string station;
+};
+
+class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
  public:
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
-    ctx_ = &ctx;
     cellvisor::axes::check_known(config,
                                  {"type", "description", "on_fault", "bus", "node", "stroke_mm", "stations",
                                   "velocity_mm_s", "acceleration_mm_s2", "counts_per_mm", "following_error_mm",
@@ -91,8 +96,7 @@ class LinearStage final : public cellvisor::Device {
     bus.drive.move_timeout = cellvisor::from_seconds(timeout_s);
     cellvisor::axes::read_heartbeat(config, bus.drive);
     bus.simulation_tick = cellvisor::from_seconds(read_number(config, "simulation_tick_ms", 1, 0.1, 100, true) / 1000.0);
-    group_ = std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::vector{axis});
-    group_->on_fault([this](const Status& s) { on_drive_fault(s); });
+    set_group(ctx, std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::vector{axis}));
   }
 
   cellvisor::DeviceDescription describe() const override {
@@ -113,72 +117,9 @@ class LinearStage final : public cellvisor::Device {
     return d;
   }
 
-  void activate() override {
-    active_ = true;
-    faulted_ = false;
-    ready_ = false;
-    const auto activation = ++activation_;
-    group_->bring_up(cia402::Mode::profile_position, [this, activation](const Status& s) {
-      if (activation != activation_) return;
-      if (!s) {
-        report_fault(s.code, "activation failed: " + s.message);
-        return;
-      }
-      ready_ = true;
-      start_if_waiting();
-    });
-  }
-
-  void deactivate() override {
-    active_ = false;
-    ready_ = false;
-    ++activation_;
-    ++generation_;
-    group_->set_fault_reporting(false);
-    finish("cancelled", "device deactivated");
-    group_->disable([](const Status&) {});
-  }
-
-  void execute(cellvisor::Instruction instruction, cellvisor::Completion done) override {
-    if (instruction.name != "move")
-      return done(Outcome::failure("unknown_instruction", "linear_stage has no instruction " + instruction.name));
-    auto target = target_of(instruction.args);
-    if (!target.ok) return done(Outcome::failure(target.code, target.message));
-    if (stopped_) return done(Outcome::failure("emergency_stop", "the stage is emergency-stopped"));
-    if (faulted_) return done(Outcome::failure("device_fault", "the stage is in fault: " + fault_));
-    if (!active_) return done(Outcome::failure("inactive", "the stage is not active"));
-    if (running_) return done(Outcome::failure("busy", "the stage is already running instruction " +
-                                                          std::to_string(running_->id)));
-    running_ = Running{instruction.id, std::move(done), target.mm, target.station, false};
-    start_if_waiting();
-  }
-
-  void cancel(cellvisor::InstructionId id) override {
-    if (!running_ || running_->id != id) return;
-    finish("cancelled", "cancelled by the supervisor");
-    stop_axis();
-  }
-
-  void emergency_stop() override {
-    try {
-      stopped_ = true;
-      finish("emergency_stop", "emergency stop");
-      stop_axis();
-    } catch (...) {
-      // Nothing may escape an emergency stop; the drive's own reaction stands.
-    }
-  }
-
-  bool reset_fault() override {
-    stopped_ = false;
-    faulted_ = false;
-    fault_.clear();
-    return true;
-  }
-
   Json status() const override {
-    Json s = {{"ready", ready_}, {"emergency_stopped", stopped_}, {"stroke_mm", stroke_mm_}};
-    if (!fault_.empty()) s["fault"] = fault_;
+    Json s = base_status();
+    s["stroke_mm"] = stroke_mm_;
     if (group_ && group_->open()) {
       const auto& d = group_->drive(0);
       const double mm = d.position() / counts_per_mm_;
@@ -194,29 +135,20 @@ class LinearStage final : public cellvisor::Device {
   }
 
  private:
-  struct Target {
-    bool ok = true;
-    double mm = 0;
-    std::string station;
-    std::string code, message;
-  };
-  struct Running {
-    cellvisor::InstructionId id;
-    cellvisor::Completion done;
-    double target_mm;
-    std::string station;
-    bool started;
-  };
+  cia402::Mode mode() const override { return cia402::Mode::profile_position; }
+
+  std::optional<Outcome> accept(const cellvisor::Instruction& instruction, Move& move) override {
+    if (instruction.name != "move")
+      return Outcome::failure("unknown_instruction", "linear_stage has no instruction " + instruction.name);
+    return target_of(instruction.args, move);
+  }
 
   std::int32_t counts(double mm) const { return std::int32_t(std::lround(mm * counts_per_mm_)); }
 
-  Target target_of(const Json& args) const {
-    Target t;
-    auto refuse = [&t](std::string code, std::string message) {
-      t.ok = false;
-      t.code = std::move(code);
-      t.message = std::move(message);
-      return t;
+  // The move's target, or why there is none.
+  std::optional<Outcome> target_of(const Json& args, Move& t) const {
+    auto refuse = [](std::string code, std::string message) {
+      return std::optional<Outcome>(Outcome::failure(std::move(code), std::move(message)));
     };
     if (!args.is_object()) return refuse("invalid_args", "move takes an object with \"to\" or \"position_mm\"");
     const bool has_to = args.contains("to"), has_mm = args.contains("position_mm");
@@ -231,86 +163,31 @@ class LinearStage final : public cellvisor::Device {
         return refuse("unknown_station", "no station \"" + t.station + "\" (stations: " +
                                              (known.empty() ? "none configured" : known) + ")");
       }
-      t.mm = it->second;
-      return t;
+      t.target_mm = it->second;
+      return std::nullopt;
     }
     if (!args["position_mm"].is_number()) return refuse("invalid_args", "\"position_mm\" is a number");
-    t.mm = args["position_mm"].get<double>();
-    if (!(t.mm >= 0 && t.mm <= stroke_mm_))
-      return refuse("out_of_stroke", "target " + mm_text(t.mm) + " is outside the stroke [0, " +
+    t.target_mm = args["position_mm"].get<double>();
+    if (!(t.target_mm >= 0 && t.target_mm <= stroke_mm_))
+      return refuse("out_of_stroke", "target " + mm_text(t.target_mm) + " is outside the stroke [0, " +
                                          mm_text(stroke_mm_) + "] of " + ctx_->name() + "; nothing moved");
-    return t;
+    return std::nullopt;
   }
 
-  // Starts the waiting instruction once the drive is up and no stop is under way.
-  void start_if_waiting() {
-    if (!running_ || running_->started || !ready_ || stopping_ || faulted_ || stopped_) return;
-    running_->started = true;
-    const auto gen = ++generation_;
-    const auto id = running_->id;
-    auto& drive = group_->drive(0);
-    auto move = [this, gen, id] {
-      if (gen != generation_ || !running_ || running_->id != id) return;
-      const auto velocity = std::uint32_t(std::lround(velocity_mm_s_ * counts_per_mm_));
-      group_->drive(0).move_pp(counts(running_->target_mm), velocity, [this, gen](const Status& s) {
-        if (gen != generation_ || !running_) return;
-        if (!s) return finish(s.code, s.message);
-        Json result = {{"position_mm", group_->drive(0).position() / counts_per_mm_},
-                       {"target_mm", running_->target_mm}};
-        if (!running_->station.empty()) result["station"] = running_->station;
-        auto r = std::move(*running_);
-        running_.reset();
-        r.done(Outcome::success(std::move(result)));
-      });
-    };
-    if (drive.state() == cia402::State::operation_enabled) return move();
-    // After a quick stop the drive is switched off: enable it again first.
-    group_->enable(cia402::Mode::profile_position, [this, gen, move](const Status& s) {
-      if (gen != generation_ || !running_) return;
+  void begin(std::uint64_t gen) override {
+    const auto velocity = std::uint32_t(std::lround(velocity_mm_s_ * counts_per_mm_));
+    group_->drive(0).move_pp(counts(running_->target_mm), velocity, [this, gen](const Status& s) {
+      if (!current(gen)) return;
       if (!s) return finish(s.code, s.message);
-      move();
+      Json result = {{"position_mm", group_->drive(0).position() / counts_per_mm_},
+                     {"target_mm", running_->target_mm}};
+      if (!running_->station.empty()) result["station"] = running_->station;
+      succeed(std::move(result));
     });
   }
 
-  void stop_axis() {
-    ++generation_;
-    if (!group_ || !group_->open()) return;
-    stopping_ = true;
-    group_->quick_stop([this](const Status& s) {
-      stopping_ = false;
-      if (!s) ctx_->logger().warn("quick stop: " + s.message);
-      start_if_waiting();
-    });
-  }
-
-  void finish(const std::string& code, const std::string& message) {
-    if (!running_) return;
-    auto r = std::move(*running_);
-    running_.reset();
-    r.done(Outcome::failure(code, message));
-  }
-
-  void on_drive_fault(const Status& s) { report_fault(s.code, s.message); }
-
-  void report_fault(const std::string& code, const std::string& message) {
-    if (faulted_) return;
-    faulted_ = true;
-    ready_ = false;
-    fault_ = message;
-    ++generation_;
-    finish("device_fault", message);
-    ctx_->fault(code, message);
-  }
-
-  cellvisor::DeviceContext* ctx_ = nullptr;
-  std::unique_ptr<cellvisor::axes::AxisGroup> group_;
   std::map<std::string, double> stations_;
   double stroke_mm_ = 0, counts_per_mm_ = 100, velocity_mm_s_ = 500, acceleration_mm_s2_ = 1000;
-  std::optional<Running> running_;
-  std::uint64_t generation_ = 0;  // bumped by every stop, so a late completion of a stopped move is dropped
-  std::uint64_t activation_ = 0;  // likewise for a bring-up overtaken by deactivate() or a new activate()
-  bool active_ = false, ready_ = false, stopping_ = false, stopped_ = false, faulted_ = false;
-  std::string fault_;
 };
 
 }  // namespace

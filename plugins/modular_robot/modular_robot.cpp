@@ -16,7 +16,7 @@
 #include <cellvisor/kinematics/trajectory.hpp>
 #include <cellvisor/plugin.hpp>
 
-#include "cia402_axes.hpp"
+#include "axis_device.hpp"
 
 #include <cmath>
 #include <cstdio>
@@ -89,7 +89,23 @@ double csp_bits_per_second(std::size_t axes, double sync_hz) {
 
 constexpr double kMaxBusLoad = 0.75;
 
-class ModularRobot final : public cellvisor::Device {
+// One piece of a planned instruction: a trajectory to stream, or a gripper action.
+struct Segment {
+  std::string what;
+  kin::Trajectory trajectory;  // empty samples: a gripper action
+  bool close_gripper = false;
+};
+
+// While an instruction runs: its plan and how far it has got.
+struct Motion : cellvisor::axes::Job {
+  std::vector<Segment> program;
+  std::size_t segment = 0;
+  std::size_t sample = 0;      // next sample of the segment's trajectory to send
+  bool settling = false;       // every sample sent, waiting for the joints to arrive
+  std::unique_ptr<cellvisor::Timer> timer;  // settle timeout or gripper action
+};
+
+class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
  public:
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
@@ -184,8 +200,7 @@ class ModularRobot final : public cellvisor::Device {
         read_number(config, "simulation_tick_ms", std::max(1.0, std::floor(1000.0 / sync_hz_)), 0.1, 100, true) / 1000.0);
     bus.drive.sync_tpdo = true;
     cellvisor::axes::read_heartbeat(config, bus.drive);
-    group_ = std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::move(axes));
-    group_->on_fault([this](const Status& s) { report_fault(s.code, s.message); });
+    set_group(ctx, std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::move(axes)));
     group_->on_sync([this] { on_sync(); });
 
     kin::IkOptions ik;
@@ -222,81 +237,14 @@ class ModularRobot final : public cellvisor::Device {
     return d;
   }
 
-  void activate() override {
-    active_ = true;
-    faulted_ = false;
-    ready_ = false;
-    const auto activation = ++activation_;
-    group_->bring_up(cia402::Mode::cyclic_sync_position, [this, activation](const Status& s) {
-      if (activation != activation_) return;
-      if (!s) return report_fault(s.code, "activation failed: " + s.message);
-      ready_ = true;
-      start_if_waiting();
-    });
-  }
-
-  void deactivate() override {
-    active_ = false;
-    ready_ = false;
-    ++activation_;
-    group_->set_fault_reporting(false);
-    finish("cancelled", "device deactivated");
-    group_->disable([](const Status&) {});
-  }
-
-  void execute(cellvisor::Instruction instruction, cellvisor::Completion done) override {
-    static const char* known[] = {"move_joints", "move_to", "pick", "place", "shift"};
-    if (std::find_if(std::begin(known), std::end(known), [&](const char* k) { return instruction.name == k; }) ==
-        std::end(known))
-      return done(Outcome::failure("unknown_instruction", "modular_robot has no instruction " + instruction.name));
-    if (stopped_) return done(Outcome::failure("emergency_stop", ctx_->name() + " is emergency-stopped"));
-    if (faulted_) return done(Outcome::failure("device_fault", ctx_->name() + " is in fault: " + fault_));
-    if (!active_) return done(Outcome::failure("inactive", ctx_->name() + " is not active"));
-    if (running_)
-      return done(Outcome::failure("busy", ctx_->name() + " is already running " + running_->name + " (instruction " +
-                                               std::to_string(running_->id) + ")"));
-    running_ = Running{};
-    running_->id = instruction.id;
-    running_->name = instruction.name;
-    running_->args = std::move(instruction.args);
-    running_->done = std::move(done);
-    running_->started_at = ctx_->clock().now();
-    start_if_waiting();
-  }
-
-  void cancel(cellvisor::InstructionId id) override {
-    if (!running_ || running_->id != id) return;
-    finish("cancelled", "cancelled by the supervisor");
-    stop_axes();
-  }
-
-  void emergency_stop() override {
-    try {
-      stopped_ = true;
-      finish("emergency_stop", "emergency stop");
-      stop_axes();
-    } catch (...) {
-      // Nothing may escape an emergency stop; the drives' own reaction stands.
-    }
-  }
-
-  bool reset_fault() override {
-    stopped_ = false;
-    faulted_ = false;
-    fault_.clear();
-    return true;
-  }
-
   Json status() const override {
-    Json s = {{"ready", ready_},
-              {"emergency_stopped", stopped_},
-              {"gripper", gripper_closed_ ? "closed" : "open"},
-              {"model", model_.name()},
-              {"joints", Json::array()},
-              {"sync_hz", sync_hz_},
-              {"estimated_bus_load", bus_load_}};
+    Json s = base_status();
+    s["gripper"] = gripper_closed_ ? "closed" : "open";
+    s["model"] = model_.name();
+    s["joints"] = Json::array();
+    s["sync_hz"] = sync_hz_;
+    s["estimated_bus_load"] = bus_load_;
     for (const auto& j : model_.joints()) s["joints"].push_back(j.name);
-    if (!fault_.empty()) s["fault"] = fault_;
     if (group_ && group_->open()) {
       const auto q = measured();
       s["q"] = joints_json(q);
@@ -321,25 +269,6 @@ class ModularRobot final : public cellvisor::Device {
   }
 
  private:
-  // One piece of a planned instruction: a trajectory to stream, or a gripper action.
-  struct Segment {
-    std::string what;
-    kin::Trajectory trajectory;  // empty samples: a gripper action
-    bool close_gripper = false;
-  };
-  struct Running {
-    cellvisor::InstructionId id = 0;
-    std::string name;
-    Json args;
-    cellvisor::Completion done;
-    cellvisor::TimePoint started_at{};
-    bool started = false;
-    std::vector<Segment> program;
-    std::size_t segment = 0;
-    std::size_t sample = 0;      // next sample of the segment's trajectory to send
-    bool settling = false;       // every sample sent, waiting for the joints to arrive
-    std::unique_ptr<cellvisor::Timer> timer;  // settle timeout or gripper action
-  };
   struct Plan {
     std::vector<Segment> program;
     std::string code, message;  // a refusal
@@ -555,31 +484,24 @@ class ModularRobot final : public cellvisor::Device {
     return p;
   }
 
-  // Plans and starts the waiting instruction once the drives are up and no stop is under way.
-  void start_if_waiting() {
-    if (!running_ || running_->started || !ready_ || stopping_ || faulted_ || stopped_) return;
-    running_->started = true;
-    const auto gen = ++generation_;
-    const auto id = running_->id;
-    auto begin = [this, gen, id] {
-      if (gen != generation_ || !running_ || running_->id != id) return;
-      Plan p = plan(running_->name, running_->args);
-      if (!p.code.empty()) return finish(p.code, p.message);
-      running_->program = std::move(p.program);
-      running_->args = {{"target", p.target}};
-      running_->segment = 0;
-      begin_segment();
-    };
-    bool enabled = true;
-    for (std::size_t i = 0; i < group_->size(); ++i)
-      enabled = enabled && group_->drive(i).state() == cia402::State::operation_enabled && group_->drive(i).csp_active();
-    if (enabled) return begin();
-    // After a quick stop the drives are switched off: enable them again, streaming from where they stand.
-    group_->enable(cia402::Mode::cyclic_sync_position, [this, gen, begin](const Status& s) {
-      if (gen != generation_ || !running_) return;
-      if (!s) return finish(s.code, s.message);
-      begin();
-    });
+  cia402::Mode mode() const override { return cia402::Mode::cyclic_sync_position; }
+
+  std::optional<Outcome> accept(const cellvisor::Instruction& instruction, Motion&) override {
+    static const char* known[] = {"move_joints", "move_to", "pick", "place", "shift"};
+    if (std::find_if(std::begin(known), std::end(known), [&](const char* k) { return instruction.name == k; }) ==
+        std::end(known))
+      return Outcome::failure("unknown_instruction", "modular_robot has no instruction " + instruction.name);
+    return std::nullopt;
+  }
+
+  // Plans from where the joints stand, once the drives are up and enabled.
+  void begin(std::uint64_t) override {
+    Plan p = plan(running_->name, running_->args);
+    if (!p.code.empty()) return finish(p.code, p.message);
+    running_->program = std::move(p.program);
+    running_->args = {{"target", p.target}};
+    running_->segment = 0;
+    begin_segment();
   }
 
   void begin_segment() {
@@ -590,10 +512,10 @@ class ModularRobot final : public cellvisor::Device {
     r.settling = false;
     if (!seg.trajectory.samples.empty()) return;  // the SYNC handler streams it
     // A gripper action: simulated as a timed step.
-    const auto gen = generation_;
+    const auto gen = generation();
     r.timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
     r.timer->start_after(gripper_, [this, gen] {
-      if (gen != generation_ || !running_) return;
+      if (!current(gen)) return;
       gripper_closed_ = running_->program[running_->segment].close_gripper;
       ++running_->segment;
       begin_segment();
@@ -615,10 +537,10 @@ class ModularRobot final : public cellvisor::Device {
     const auto& goal = samples.back().q;
     if (!r.settling) {
       r.settling = true;
-      const auto gen = generation_;
+      const auto gen = generation();
       r.timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
       r.timer->start_after(settle_timeout_, [this, gen] {
-        if (gen != generation_ || !running_) return;
+        if (!current(gen)) return;
         const auto q = measured();
         const auto& g = running_->program[running_->segment].trajectory.samples.back().q;
         int worst = 0;
@@ -638,49 +560,15 @@ class ModularRobot final : public cellvisor::Device {
   }
 
   void complete() {
-    auto r = std::move(*running_);
-    running_.reset();
-    ++generation_;
     const auto q = measured();
-    Json result = r.args.value("target", Json::object());
+    Json result = running_->args.value("target", Json::object());
     result["q"] = joints_json(q);
     result["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
     result["gripper"] = gripper_closed_ ? "closed" : "open";
-    result["duration_s"] = cellvisor::to_seconds(ctx_->clock().now() - r.started_at);
-    r.done(Outcome::success(std::move(result)));
+    result["duration_s"] = cellvisor::to_seconds(ctx_->clock().now() - running_->started_at);
+    succeed(std::move(result));
   }
 
-  void stop_axes() {
-    ++generation_;
-    if (!group_ || !group_->open()) return;
-    stopping_ = true;
-    group_->quick_stop([this](const Status& s) {
-      stopping_ = false;
-      if (!s) ctx_->logger().warn("quick stop: " + s.message);
-      start_if_waiting();
-    });
-  }
-
-  void finish(const std::string& code, const std::string& message) {
-    if (!running_) return;
-    auto r = std::move(*running_);
-    running_.reset();
-    ++generation_;
-    r.done(Outcome::failure(code, message));
-  }
-
-  void report_fault(const std::string& code, const std::string& message) {
-    if (faulted_) return;
-    faulted_ = true;
-    ready_ = false;
-    fault_ = message;
-    finish("device_fault", message);
-    // The other axes stop too: a fault of one joint must not leave the others following a path.
-    stop_axes();
-    ctx_->fault(code, message);
-  }
-
-  cellvisor::DeviceContext* ctx_ = nullptr;
   std::unique_ptr<kin::ModuleCatalog> catalog_;
   std::unique_ptr<kin::AssemblyIncidenceMatrix> aim_;
   kin::RobotModel model_;
@@ -693,13 +581,7 @@ class ModularRobot final : public cellvisor::Device {
   double sync_hz_ = 250, bus_load_ = 0, counts_per_rad_ = 10000, counts_per_mm_ = 1000, tolerance_rad_ = 0.002;
   double approach_m_ = 0.1;
   cellvisor::Duration settle_timeout_{}, gripper_{};
-  std::unique_ptr<cellvisor::axes::AxisGroup> group_;
-  std::optional<Running> running_;
-  std::uint64_t generation_ = 0;  // bumped by every stop and completion, so late callbacks are dropped
-  std::uint64_t activation_ = 0;
-  bool active_ = false, ready_ = false, stopping_ = false, stopped_ = false, faulted_ = false;
   bool gripper_closed_ = false;
-  std::string fault_;
 };
 
 }  // namespace
