@@ -22,7 +22,9 @@ function(cellvisor_vm_test name)
   endforeach()
   add_test(NAME ${name} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run-in-vm.sh --timeout ${A_TIMEOUT}
            ${copies} $<TARGET_FILE:${A_TARGET}> ${A_ARGS})
-  set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${A_TIMEOUT} LABELS vm
+  # Alone: the emulated guest checks timing (heartbeats, SYNC), which a host busy with other
+  # tests would starve.
+  set_tests_properties(${name} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT ${A_TIMEOUT} LABELS vm RUN_SERIAL TRUE
                        ENVIRONMENT "CELLVISOR_VM_TIMEOUT=${A_TIMEOUT}")
 endfunction()
 

@@ -257,20 +257,22 @@ TEST_F(CanopenVm, MasterDrivesTheSimulatorProcess) {
   master->stop_sync();
 
   // cellvisor-co, a third process on the same interface.
-  auto [out, rc] = run_tool(co_path + " --bus " + bus_uri + " scan");
+  // Generous SDO and scan times: the guest is emulated, and the host may be busy.
+  const std::string co = co_path + " --bus " + bus_uri + " --timeout 5000";
+  auto [out, rc] = run_tool(co + " scan --wait 2000");
   EXPECT_EQ(rc, 0);
   EXPECT_EQ(out, "node 3: device type 0x00020192, vendor 0x00000CE1, product 0x00000402, revision 0x00010000, "
                  "serial 0x00000003, name \"cellvisor drive-sim\"\n");
-  std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " sdo read 3 1018 1 u32");
+  std::tie(out, rc) = run_tool(co + " sdo read 3 1018 1 u32");
   EXPECT_EQ(rc, 0);
   EXPECT_EQ(out, "0x1018:01 = 3297 (0x00000CE1)\n");
-  std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " drive 3 state");
+  std::tie(out, rc) = run_tool(co + " drive 3 state");
   EXPECT_EQ(rc, 0);
   EXPECT_TRUE(contains(out, "node 3: operation enabled")) << out;
 
   // With the simulator's EDS, sdo read takes each object's type and name from it.
   const std::string eds = beside_me("cellvisor-drive-sim.eds");
-  const std::string co_eds = co_path + " --bus " + bus_uri + " --eds " + eds;
+  const std::string co_eds = co + " --eds " + eds;
   std::tie(out, rc) = run_tool(co_eds + " sdo read 3 1018 1");
   EXPECT_EQ(out, "0x1018:01 vendor-ID = 3297 (0x00000CE1)\n");
   std::tie(out, rc) = run_tool(co_eds + " sdo read 3 607D 1");
@@ -281,7 +283,7 @@ TEST_F(CanopenVm, MasterDrivesTheSimulatorProcess) {
 
   // A DCF's values written by SDO, each one reported; read-only ones are left alone.
   const auto dcf = write_dcf(eds, "/tmp/axis.dcf", {{"6065", "30000"}, {"6083", "300000"}, {"1018sub1", "0x00000CE1"}});
-  std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " dcf 3 " + dcf + " 2>&1");
+  std::tie(out, rc) = run_tool(co + " dcf 3 " + dcf + " 2>&1");
   EXPECT_EQ(rc, 0) << out;
   EXPECT_TRUE(contains(out, ": 0x6065:00 following error window = 30000 (0x00007530)\n")) << out;
   EXPECT_TRUE(contains(out, ": 0x6083:00 profile acceleration = 300000 (0x000493E0)\n")) << out;
@@ -290,7 +292,7 @@ TEST_F(CanopenVm, MasterDrivesTheSimulatorProcess) {
   EXPECT_EQ(read(3, 0x6083, 0), 300000u);
   // The drive refuses 0x6081 above 0x607F: the download stops there, with the abort in words.
   const auto bad = write_dcf(eds, "/tmp/bad.dcf", {{"6065", "25000"}, {"6081", "300000"}, {"6083", "350000"}});
-  std::tie(out, rc) = run_tool(co_path + " --bus " + bus_uri + " dcf 3 " + bad + " 2>&1");
+  std::tie(out, rc) = run_tool(co + " dcf 3 " + bad + " 2>&1");
   EXPECT_EQ(rc, 1);
   EXPECT_TRUE(contains(out, ": 0x6065:00 following error window = 25000 (0x000061A8)\n")) << out;
   EXPECT_TRUE(contains(out, ": profile velocity: node 3: SDO download 0x6081:00 aborted by the node: value of parameter "
