@@ -50,6 +50,12 @@ endif()
 install(DIRECTORY cells/ DESTINATION ${CMAKE_INSTALL_DATADIR}/cellvisor/cells)
 
 include(CMakePackageConfigHelpers)
+# The installed package asks for Fast DDS only when cellvisor::dds was built.
+if(TARGET cellvisor_dds)
+  set(CELLVISOR_HAVE_DDS TRUE)
+else()
+  set(CELLVISOR_HAVE_DDS FALSE)
+endif()
 configure_package_config_file(cmake/cellvisorConfig.cmake.in
   ${CMAKE_BINARY_DIR}/cellvisorConfig.cmake
   INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/cellvisor)

@@ -24,7 +24,7 @@ done
 packages=(
   build-essential cmake ninja-build ccache pkg-config
   libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
-  libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev
+  libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev libfastrtps-dev libfastcdr-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
   openssl redis-server redis-tools chromium

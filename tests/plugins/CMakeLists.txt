@@ -25,3 +25,13 @@ if(TARGET modular_robot)
   target_include_directories(light_machining_modular_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   add_dependencies(light_machining_modular_test cellvisord modular_robot linear_stage sim_device)
 endif()
+
+if(TARGET dds_sensor)
+  # dds_sensor on real DDS traffic, in real time: its simulation, cellvisor-dds in another
+  # process, and cellvisord's event transitions.
+  cellvisor_gtest(dds_sensor_test SOURCES dds_sensor_test.cpp
+    LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen TIMEOUT 120)
+  add_dependencies(dds_sensor_test dds_sensor sim_device cellvisor-dds cellvisord)
+  target_link_options(dds_sensor_test PRIVATE -Wl,--dynamic-list-data)
+  target_include_directories(dds_sensor_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+endif()

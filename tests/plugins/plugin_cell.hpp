@@ -50,7 +50,7 @@ class PluginCell {
                       bool real_time = false)
       : clock(real_time ? static_cast<Clock&>(real_clock) : virtual_clock) {
     // Every plugin the test binary depends on; a missing one shows as "no plugin provides".
-    for (const char* p : {"linear_stage", "modular_robot", "sim_device"})
+    for (const char* p : {"linear_stage", "modular_robot", "sim_device", "dds_sensor"})
       if (std::filesystem::exists(plugin_file(p))) plugins.load(plugin_file(p));
     sup = std::make_unique<Supervisor>(io, clock, plugins, parse_cell(text, file));
     diagnostics = sup->prepare();

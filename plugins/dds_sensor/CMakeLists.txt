@@ -1,0 +1,5 @@
+if(NOT TARGET cellvisor_dds)
+  return()
+endif()
+cellvisor_add_plugin(dds_sensor dds_sensor.cpp)
+target_link_libraries(dds_sensor PRIVATE cellvisor::dds)

@@ -1,0 +1,15 @@
+# cellvisor::dds: Fast DDS participants for sensor topics (Reading samples), and cellvisor-dds.
+find_package(fastrtps 2.9 CONFIG QUIET)
+if(NOT fastrtps_FOUND)
+  message(STATUS "cellvisor: Fast DDS (libfastrtps-dev) not found; sdk/dds and dds_sensor are not built")
+  return()
+endif()
+cellvisor_add_library(dds src/reading.cpp src/participant.cpp)
+target_link_libraries(cellvisor_dds PUBLIC cellvisor::sdk PRIVATE fastrtps)
+
+find_package(CLI11 CONFIG REQUIRED)
+add_executable(cellvisor-dds tools/dds_tool.cpp)
+target_link_libraries(cellvisor-dds PRIVATE cellvisor::dds CLI11::CLI11)
+cellvisor_warnings(cellvisor-dds)
+install(TARGETS cellvisor-dds RUNTIME DESTINATION bin)
+install(FILES idl/Reading.idl DESTINATION ${CMAKE_INSTALL_DATADIR}/cellvisor/idl)
