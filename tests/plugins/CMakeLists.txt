@@ -34,4 +34,7 @@ if(TARGET dds_sensor)
   add_dependencies(dds_sensor_test dds_sensor sim_device cellvisor-dds cellvisord)
   target_link_options(dds_sensor_test PRIVATE -Wl,--dynamic-list-data)
   target_include_directories(dds_sensor_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  # As for dds_test (tests/sdk/dds): a mismatch inside libfastrtps that ASan would stop on.
+  set_property(TEST dds_sensor_test PROPERTY ENVIRONMENT_MODIFICATION
+               "ASAN_OPTIONS=string_append::new_delete_type_mismatch=0")
 endif()
