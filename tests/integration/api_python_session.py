@@ -8,14 +8,17 @@ tmp = tempfile.mkdtemp(prefix="cellvisor-api-py-")
 token = "python-operator"
 with open(os.path.join(tmp, "tokens"), "w") as f:
     f.write("operator %s python\n" % hashlib.sha256(token.encode()).hexdigest())
-err = open(os.path.join(tmp, "stderr"), "w+")
+# The daemon writes through its own descriptor; reading goes through another open of the file,
+# since seeking a descriptor it shares would move the daemon's write position too.
+err_path = os.path.join(tmp, "stderr")
+err = open(err_path, "w")
 proc = subprocess.Popen([daemon, cell, "--virtual-time", "--listen", "127.0.0.1:0",
                          "--tokens", os.path.join(tmp, "tokens")], stdout=subprocess.DEVNULL, stderr=err)
 try:
     port = None
     for _ in range(2000):
-        err.seek(0)
-        m = re.search(r"api listening on 127\.0\.0\.1:(\d+)", err.read())
+        with open(err_path) as r:
+            m = re.search(r"api listening on 127\.0\.0\.1:(\d+)", r.read())
         if m:
             port = int(m.group(1))
             break
