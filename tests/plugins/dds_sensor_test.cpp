@@ -75,37 +75,48 @@ TEST(DdsSensor, ItsSimulatedReadingsCrossTheThresholdAsEvents) {
 
 TEST(DdsSensor, ReadsAnotherProcessAndFaultsWhenItFallsSilent) {
   const std::string topic = test_topic("pub");
-  PluginCell cell(sensor_cell(eye_config(topic, R"(, "max_silence_s": 5)")),
+  // The silence is counted from activation, so it is long enough for another process's
+  // discovery on a busy machine.
+  PluginCell cell(sensor_cell(eye_config(topic, R"(, "max_silence_s": 8)")),
                   std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json", true);
   ASSERT_TRUE(cell.diagnostics.empty()) << cell.diagnostics[0].message;
   cell.bring_up_manual();
   auto waiting = cell.start("eye", "wait_until", {{"above", 2.0}});
+  // cellvisor-dds blocks until the reader matches, so each process runs beside the loop here.
+  auto publish = [&](const std::string& sensor, const std::string& values) {
+    const std::string scratch = ::testing::TempDir() + "/dds_pub_" + sensor;
+    std::remove((scratch + ".out").c_str());
+    const std::string cmd = kTool + " --domain " + std::to_string(test_domain()) + " pub " + topic +
+                            " --period-ms 20 --unit mm --quantity distance --wait-ms 20000 --sensor " + sensor + " " +
+                            values + " > " + scratch + ".out 2> " + scratch + ".err &";
+    EXPECT_EQ(std::system(cmd.c_str()), 0);
+    const bool done = cell.run_until(
+        [&] { return test::read_file(scratch + ".out").find("published") != std::string::npos; }, 30s);
+    EXPECT_TRUE(done) << sensor << ": " << test::read_file(scratch + ".err");
+    return test::read_file(scratch + ".out");
+  };
   // Readings of another sensor on the same topic are not this device's.
-  const std::string pub = kTool + " --domain " + std::to_string(test_domain()) + " pub " + topic +
-                          " --period-ms 20 --unit mm --quantity distance ";
-  auto other = test::run(pub + "--sensor cam2 9 9", ::testing::TempDir() + "/dds_other");
-  ASSERT_EQ(other.exit_code, 0) << other.err;
-  // cellvisor-dds blocks until the reader matches, so the process runs beside the loop here.
-  const std::string scratch = ::testing::TempDir() + "/dds_pub";
-  std::string cmd = pub + "--sensor cam1 1 2.5 1 > " + scratch + ".out 2> " + scratch + ".err &";
-  ASSERT_EQ(std::system(cmd.c_str()), 0);
-  ASSERT_TRUE(cell.run_until([&] { return waiting->has_value(); }, 20s));
+  EXPECT_EQ(publish("cam2", "9 9"), "cellvisor-dds: 2 reading(s) of cam2 published on \"" + topic + "\" to 1 reader(s)\n");
+  EXPECT_EQ(publish("cam1", "1 2.5 1"), "cellvisor-dds: 3 reading(s) of cam1 published on \"" + topic + "\" to 1 reader(s)\n");
+  ASSERT_TRUE(cell.run_until([&] { return waiting->has_value(); }, 10s));
   ASSERT_TRUE((*waiting)->ok) << (*waiting)->code << ": " << (*waiting)->message;
   EXPECT_EQ((*waiting)->result["value"], 2.5);
+  EXPECT_EQ((*waiting)->result["sensor"], "cam1");
   EXPECT_EQ((*waiting)->result["unit"], "mm");
   EXPECT_EQ((*waiting)->result["quantity"], "distance");
   EXPECT_EQ((*waiting)->result["sequence"], 2);
-  ASSERT_TRUE(cell.run_until([&] { return cell.status("eye")["readings"] == 3; }, 10s)) << cell.status("eye").dump();
+  // Every reading was acknowledged before cellvisor-dds said so: cam1's three, none of cam2's.
+  cell.run_for(100ms);
+  EXPECT_EQ(cell.status("eye")["readings"], 3) << cell.status("eye").dump();
   EXPECT_EQ(cell.status("eye")["last"]["value"], 1.0);
+  EXPECT_TRUE(cell.of_kind("device.fault").empty());
 
   // No reading for max_silence_s: a device fault.
-  ASSERT_TRUE(cell.run_until([&] { return !cell.of_kind("device.fault").empty(); }, 10s));
+  ASSERT_TRUE(cell.run_until([&] { return !cell.of_kind("device.fault").empty(); }, 15s));
   const auto fault = cell.of_kind("device.fault").front().data;
   EXPECT_EQ(fault["device"], "eye");
   EXPECT_NE(fault.dump().find("sensor_silent"), std::string::npos) << fault.dump();
-  EXPECT_NE(fault.dump().find("no reading of cam1"), std::string::npos) << fault.dump();
-  EXPECT_NE(test::read_file(scratch + ".out").find("3 reading(s) of cam1 published"), std::string::npos)
-      << test::read_file(scratch + ".err");
+  EXPECT_NE(fault.dump().find("no reading of cam1 on \\\"" + topic + "\\\" for 8 s"), std::string::npos) << fault.dump();
 }
 
 TEST(DdsSensor, ConfigurationErrorsAreLocated) {
