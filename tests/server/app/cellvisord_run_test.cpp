@@ -153,8 +153,12 @@ TEST(Cellvisord, SigtermStopsARunningCellCleanly) {
   // Real time, so the run is still going when the signal arrives.
   const std::string log = scratch("sigterm.jsonl");
   std::remove(log.c_str());
+  // The signal goes once the cell is executing (its handler is in place by then), however
+  // long the start takes on a busy machine; a daemon that never gets there is killed after 60 s.
   auto r = run("sh -c '" + kDaemon + " " + kCell + " --autostart --event-log " + log +
-                   " & pid=$!; sleep 1.5; kill -TERM $pid; wait $pid'",
+                   " & pid=$!; i=0; until grep -q Execute " + log +
+                   " 2>/dev/null || [ $i -ge 1200 ]; do sleep 0.05; i=$((i+1)); done; sleep 0.3; "
+                   "kill -TERM $pid; wait $pid'",
                scratch("sigterm"));
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.err.find("signal 15: stopping"), std::string::npos) << r.err;
