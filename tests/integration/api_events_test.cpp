@@ -16,6 +16,7 @@ std::vector<json> events_until(RawConnection& c, const std::string& state) {
     auto l = c.line(std::chrono::milliseconds(20000));
     if (!l) throw std::runtime_error("no event before " + state);
     json m = json::parse(*l);
+    if (m.value("method", "") == "lagged") throw std::runtime_error("lagged before " + state + ": " + m.dump());
     if (m.value("method", "") != "event") continue;
     out.push_back(m["params"]);
     if (m["params"]["kind"] == "state" && m["params"]["state"] == state) return out;
@@ -110,7 +111,9 @@ TEST(ApiEvents, ASubscriberThatStopsReadingLagsOnceAndResumesWithoutStallingAnyo
   ASSERT_TRUE(sub.contains("result")) << sub.dump();
   const std::uint64_t first = sub["result"]["seq"].get<std::uint64_t>() + 1;
 
-  RawConnection watcher(d.port());
+  // The watcher's kernel buffer holds the whole run (about 20 MB), so it never lags even when
+  // this process is descheduled for a while on a busy machine; its queue is 16 events too.
+  RawConnection watcher(d.port(), 48 << 20);
   login(watcher, kObserverToken);
   watcher.send(rpc(1, "events.subscribe").dump() + "\n");
   ASSERT_EQ(watcher.message()["result"]["seq"].get<std::uint64_t>() + 1, first);
