@@ -1,6 +1,7 @@
 // The EDS/DCF reader: the shipped EDS against the simulator's dictionary, the format's corners,
 // located errors, and a DCF downloaded into a simulated drive, frame by frame.
 #include "cell.hpp"
+#include "wire.hpp"
 
 #include <cellvisor/canopen/eds.hpp>
 
@@ -140,15 +141,7 @@ std::string error_of(const std::string& text) {
   return "no error";
 }
 
-std::string hex(const std::vector<std::uint8_t>& b) {
-  std::string s;
-  char buf[4];
-  for (auto x : b) {
-    std::snprintf(buf, sizeof buf, "%02X", x);
-    s += buf;
-  }
-  return s;
-}
+using wire::hex;
 
 }  // namespace
 
