@@ -210,22 +210,16 @@ void AxisGroup::enable(cia402::Mode mode, DoneHandler done) {
   canopen::run_parallel(std::move(all), std::move(done));
 }
 
-void AxisGroup::quick_stop(DoneHandler done) {
-  if (!master_) return done(Status::success());
-  std::vector<Step> all;
-  for (auto& d : drives_) {
-    d->stop_csp();
-    all.push_back([drive = d.get()](DoneHandler h) { drive->quick_stop(std::move(h)); });
-  }
-  canopen::run_parallel(std::move(all), std::move(done));
-}
+void AxisGroup::quick_stop(DoneHandler done) { stop_all(&canopen::Cia402Drive::quick_stop, std::move(done)); }
 
-void AxisGroup::disable(DoneHandler done) {
+void AxisGroup::disable(DoneHandler done) { stop_all(&canopen::Cia402Drive::disable, std::move(done)); }
+
+void AxisGroup::stop_all(void (canopen::Cia402Drive::*stop)(DoneHandler), DoneHandler done) {
   if (!master_) return done(Status::success());
   std::vector<Step> all;
   for (auto& d : drives_) {
     d->stop_csp();
-    all.push_back([drive = d.get()](DoneHandler h) { drive->disable(std::move(h)); });
+    all.push_back([drive = d.get(), stop](DoneHandler h) { (drive->*stop)(std::move(h)); });
   }
   canopen::run_parallel(std::move(all), std::move(done));
 }

@@ -95,6 +95,8 @@ class AxisGroup {
 
  private:
   void open_bus();
+  // Stops streaming, then runs `stop` on every drive at once.
+  void stop_all(void (canopen::Cia402Drive::*stop)(canopen::DoneHandler), canopen::DoneHandler done);
   canopen::Step boot_step(std::size_t i);
   canopen::Step parameter_step(std::size_t i);
   canopen::Step mode_step(std::size_t i, canopen::cia402::Mode mode);
