@@ -56,13 +56,7 @@ class ReadingType final : public fdds::TopicDataType {
     return true;
   }
   std::function<std::uint32_t()> getSerializedSizeProvider(void* data) override {
-    return [data] {
-      try {
-        return std::uint32_t(encode(*static_cast<Reading*>(data)).size());
-      } catch (const std::invalid_argument&) {
-        return std::uint32_t(0);
-      }
-    };
+    return [data] { return encoded_size(*static_cast<Reading*>(data)); };
   }
   void* createData() override { return new Reading(); }
   void deleteData(void* data) override { delete static_cast<Reading*>(data); }

@@ -78,13 +78,22 @@ class Reader {
 
 }  // namespace
 
-std::uint32_t reading_max_size() {
-  // header, three strings (length, bytes, NUL) with padding to 8 before the double, int64, uint32.
+namespace {
+
+// The encoded size for strings of these lengths: the header, three strings (length, bytes, NUL)
+// each aligned on 4, padding to 8 before the double, the int64 and the uint32.
+std::uint32_t size_for(std::size_t sensor, std::size_t quantity, std::size_t unit) {
   std::size_t n = 0;
-  for (std::size_t bound : {kSensorMax, kQuantityMax, kUnitMax}) n = (n + 3) / 4 * 4 + 4 + bound + 1;
+  for (std::size_t len : {sensor, quantity, unit}) n = (n + 3) / 4 * 4 + 4 + len + 1;
   n = (n + 7) / 8 * 8 + 8 + 8 + 4;
   return std::uint32_t(4 + n);
 }
+
+}  // namespace
+
+std::uint32_t reading_max_size() { return size_for(kSensorMax, kQuantityMax, kUnitMax); }
+
+std::uint32_t encoded_size(const Reading& r) { return size_for(r.sensor.size(), r.quantity.size(), r.unit.size()); }
 
 std::vector<std::uint8_t> encode(const Reading& r) {
   Writer w;

@@ -65,6 +65,7 @@ TEST(DdsReading, AgreesWithFastcdrBothWays) {
   for (const auto& r : samples) {
     const auto le = with_fastcdr(r, eprosima::fastcdr::Cdr::LITTLE_ENDIANNESS);
     EXPECT_EQ(encode(r), le) << r.sensor;
+    EXPECT_EQ(encoded_size(r), le.size()) << r.sensor;
     EXPECT_LE(le.size(), reading_max_size());
     EXPECT_EQ(decode(le.data(), le.size()), r);
     const auto be = with_fastcdr(r, eprosima::fastcdr::Cdr::BIG_ENDIANNESS);

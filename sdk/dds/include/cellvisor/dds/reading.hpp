@@ -23,6 +23,8 @@ struct Reading {
 inline constexpr const char* kReadingTypeName = "cellvisor::dds::Reading";
 // The largest serialized Reading, with the 4-byte encapsulation header.
 std::uint32_t reading_max_size();
+// The size encode(r) gives, without encoding (strings over their bound are not checked here).
+std::uint32_t encoded_size(const Reading& r);
 
 // Plain CDR, little-endian, with the encapsulation header (00 01 00 00); alignment counted from
 // after the header, 8-byte values on 8. Throws std::invalid_argument if a string is over its bound.
