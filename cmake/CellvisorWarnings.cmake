@@ -13,15 +13,20 @@ function(cellvisor_warnings target)
   endif()
 endfunction()
 
-# cellvisor_add_plugin(name SOURCES...): a device plugin as a MODULE library against the SDK only.
+# cellvisor_add_plugin(name [NO_INSTALL] SOURCES...): a device plugin as a MODULE library
+# against the SDK only, with default visibility so that it shares Boost.Asio's per-thread state
+# with the program that loads it (sdk/include/cellvisor/plugin.hpp).
 function(cellvisor_add_plugin name)
-  add_library(${name} MODULE ${ARGN})
+  cmake_parse_arguments(A "NO_INSTALL" "" "" ${ARGN})
+  add_library(${name} MODULE ${A_UNPARSED_ARGUMENTS})
   target_link_libraries(${name} PRIVATE cellvisor::sdk)
   set_target_properties(${name} PROPERTIES PREFIX "" OUTPUT_NAME "cellvisor_${name}"
-    LIBRARY_OUTPUT_DIRECTORY ${CELLVISOR_PLUGIN_OUTPUT_DIR}
-    CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+    LIBRARY_OUTPUT_DIRECTORY ${CELLVISOR_PLUGIN_OUTPUT_DIR})
   cellvisor_warnings(${name})
-  install(TARGETS ${name} LIBRARY DESTINATION ${CELLVISOR_PLUGIN_INSTALL_DIR})
+  if(NOT A_NO_INSTALL)
+    install(TARGETS ${name} LIBRARY DESTINATION ${CELLVISOR_PLUGIN_INSTALL_DIR})
+    set_property(GLOBAL APPEND PROPERTY CELLVISOR_PRODUCT_TARGETS ${name})
+  endif()
 endfunction()
 
 # cellvisor_add_library(part SOURCES...): the static library cellvisor_<part>, alias

@@ -7,5 +7,6 @@ project(hello_plugin LANGUAGES CXX)
 find_package(cellvisor 0.1 REQUIRED)
 
 # cellvisor_add_plugin() builds a MODULE library named cellvisor_<name>.so, linked to
-# cellvisor::sdk, with hidden visibility: only the plugin entry point is exported.
+# cellvisor::sdk, with default visibility so that the plugin shares Boost.Asio with cellvisord
+# (docs/plugin-guide.md, "One Asio in the process").
 cellvisor_add_plugin(hello hello.cpp)

@@ -1,4 +1,4 @@
-// The plugin entry point (SDK v1). A plugin is a shared library that exports one extern "C"
+// The plugin entry point (SDK v2). A plugin is a shared library that exports one extern "C"
 // function, named by kPluginEntrySymbol, returning a descriptor of the device types it makes:
 //
 //   #include <cellvisor/plugin.hpp>
@@ -6,8 +6,20 @@
 //   CELLVISOR_PLUGIN("my_grippers", "1.0.0", CELLVISOR_DEVICE_TYPE("gripper", Gripper))
 //
 // The loader checks abi_version before it reads anything else of the descriptor.
+//
+// One Asio for the whole process. A device runs its timers and sockets on the supervisor's
+// io_context, so the Asio code compiled into the plugin and the Asio code of the host that runs
+// the io_context must share Asio's per-thread state (the scheduler's call stack, kept in
+// template statics of the header-only library). The C++ ABI gives a process one copy of such
+// an entity only when every copy has default visibility and the host exports its own: so a
+// plugin is built without hidden visibility (cellvisor_add_plugin does this), the programs
+// that load plugins are linked with --export-dynamic (cellvisor::plugin_host carries it), and
+// the loader asks each plugin, through shares_host_asio, whether it sees the host's state,
+// refusing it with words when it does not. A plugin with a private copy would crash the host
+// the first time a socket operation completes.
 #pragma once
 
+#include <boost/asio/io_context.hpp>
 #include <cellvisor/device.hpp>
 #include <cellvisor/version.hpp>
 #include <cstddef>
@@ -16,7 +28,8 @@
 namespace cellvisor {
 
 // Bumped whenever Device, DeviceContext or the descriptor change incompatibly.
-inline constexpr std::uint32_t kPluginAbiVersion = 1;
+// 2: the descriptor gained shares_host_asio.
+inline constexpr std::uint32_t kPluginAbiVersion = 2;
 inline constexpr const char* kPluginEntrySymbol = "cellvisor_plugin_descriptor";
 
 struct DeviceType {
@@ -32,6 +45,9 @@ struct PluginDescriptor {
   const char* version;
   const DeviceType* types;
   std::size_t type_count;
+  // Called by the loader from a handler that `io` is running on this thread: true when the
+  // plugin's Asio sees that (the process has one Asio), false when it has a copy of its own.
+  bool (*shares_host_asio)(boost::asio::io_context& io);
 };
 
 using PluginEntry = const PluginDescriptor* (*)();
@@ -50,6 +66,8 @@ using PluginEntry = const PluginDescriptor* (*)();
     static const ::cellvisor::DeviceType types[] = {__VA_ARGS__};                          \
     static const ::cellvisor::PluginDescriptor descriptor{                                  \
         ::cellvisor::kPluginAbiVersion, ::cellvisor::kSdkVersion, plugin_name,              \
-        plugin_version, types, sizeof(types) / sizeof(types[0])};                           \
+        plugin_version, types, sizeof(types) / sizeof(types[0]),                            \
+        /* a lambda, so the plugin's own Asio answers, never an exported copy */            \
+        [](::boost::asio::io_context& io) { return io.get_executor().running_in_this_thread(); }}; \
     return &descriptor;                                                                     \
   }

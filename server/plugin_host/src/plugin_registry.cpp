@@ -1,8 +1,10 @@
-#include <cellvisor/server/plugin_registry.hpp>
 #include <dlfcn.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
+#include <cellvisor/server/plugin_registry.hpp>
 #include <cstring>
 #include <system_error>
 
@@ -15,6 +17,20 @@ PluginRegistry::~PluginRegistry() {
   // inter-plugin references (there should be none) valid as long as possible.
   for (auto it = handles_.rbegin(); it != handles_.rend(); ++it) dlclose(*it);
 }
+
+namespace {
+
+// Asks the plugin's Asio, from a handler this thread runs, whether it sees the loop running
+// (plugin.hpp: one Asio in the process).
+bool shares_asio(const PluginDescriptor& d) {
+  boost::asio::io_context io;
+  bool shared = false;
+  boost::asio::post(io, [&] { shared = d.shares_host_asio(io); });
+  io.run();
+  return shared;
+}
+
+}  // namespace
 
 const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
   const std::string where = file.string() + ": ";
@@ -47,10 +63,22 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
   if (d->abi_version != kPluginAbiVersion)
     throw fail("ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
                std::to_string(kPluginAbiVersion) + " (rebuild the plugin against this SDK)");
-  if (!d->name || !d->types || d->type_count == 0) throw fail("descriptor declares no device types");
+  if (!d->name || !d->types || d->type_count == 0)
+    throw fail("descriptor declares no device types");
+  if (!d->shares_host_asio)
+    throw fail("descriptor lacks shares_host_asio (declare it with CELLVISOR_PLUGIN)");
+  if (!shares_asio(*d))
+    throw fail(
+        "its Boost.Asio keeps a private copy of Asio's per-thread state, so its timers and sockets "
+        "would crash this process; build it with cellvisor_add_plugin (no version script or "
+        "-Bsymbolic that keeps its symbols to itself) and load it into a program linked with "
+        "--export-dynamic (docs/plugin-guide.md, \"One Asio in the process\")");
 
-  LoadedPlugin info{fs::absolute(file), d->name, d->version ? d->version : "",
-                    d->sdk_version ? d->sdk_version : "", {}};
+  LoadedPlugin info{fs::absolute(file),
+                    d->name,
+                    d->version ? d->version : "",
+                    d->sdk_version ? d->sdk_version : "",
+                    {}};
   for (std::size_t i = 0; i < d->type_count; ++i) {
     const DeviceType& t = d->types[i];
     if (!t.type || !*t.type || !t.create || !t.destroy)
@@ -63,7 +91,8 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
     info.types.emplace_back(t.type);
   }
   const std::size_t index = plugins_.size();
-  for (std::size_t i = 0; i < d->type_count; ++i) types_[d->types[i].type] = Entry{&d->types[i], index};
+  for (std::size_t i = 0; i < d->type_count; ++i)
+    types_[d->types[i].type] = Entry{&d->types[i], index};
   plugins_.push_back(std::move(info));
   handles_.push_back(handle);
   return plugins_.back();
@@ -77,7 +106,8 @@ std::vector<std::string> PluginRegistry::load_directories(const std::vector<fs::
     std::vector<fs::path> files;
     for (const auto& e : fs::directory_iterator(dir, ec)) {
       const auto name = e.path().filename().string();
-      if (e.path().extension() == ".so" && name.rfind("cellvisor_", 0) == 0) files.push_back(e.path());
+      if (e.path().extension() == ".so" && name.rfind("cellvisor_", 0) == 0)
+        files.push_back(e.path());
     }
     std::sort(files.begin(), files.end());
     for (const auto& f : files) {

@@ -1,10 +1,10 @@
 // The plugin loader against real shared libraries, each broken in one way, and the boundary
 // that turns a throwing plugin into a device fault instead of a crash.
+#include <gtest/gtest.h>
+
 #include <cellvisor/clocks.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cellvisor/server/supervisor.hpp>
-#include <gtest/gtest.h>
-
 #include <fstream>
 
 using namespace cellvisor;
@@ -12,7 +12,9 @@ using namespace cellvisor::server;
 
 namespace {
 
-std::string plugin(const std::string& name) { return std::string(TEST_PLUGIN_DIR) + "/cellvisor_test_" + name + ".so"; }
+std::string plugin(const std::string& name) {
+  return std::string(TEST_PLUGIN_DIR) + "/cellvisor_test_" + name + ".so";
+}
 
 std::string error_of(PluginRegistry& r, const std::string& file) {
   try {
@@ -49,7 +51,8 @@ TEST(PluginRegistry, RefusesAMissingFileNamingIt) {
 TEST(PluginRegistry, RefusesALibraryWithoutTheEntrySymbol) {
   PluginRegistry r;
   auto e = error_of(r, plugin("no_entry"));
-  EXPECT_NE(e.find(plugin("no_entry") + ": not a cellvisor plugin: no symbol cellvisor_plugin_descriptor"),
+  EXPECT_NE(e.find(plugin("no_entry") +
+                   ": not a cellvisor plugin: no symbol cellvisor_plugin_descriptor"),
             std::string::npos)
       << e;
 }
@@ -57,18 +60,33 @@ TEST(PluginRegistry, RefusesALibraryWithoutTheEntrySymbol) {
 TEST(PluginRegistry, RefusesAnAbiMismatch) {
   PluginRegistry r;
   auto e = error_of(r, plugin("wrong_abi"));
-  EXPECT_NE(e.find("ABI version " + std::to_string(kPluginAbiVersion + 1) + ", this cellvisord needs " +
-                   std::to_string(kPluginAbiVersion)),
+  EXPECT_NE(e.find("ABI version " + std::to_string(kPluginAbiVersion + 1) +
+                   ", this cellvisord needs " + std::to_string(kPluginAbiVersion)),
             std::string::npos)
       << e;
   EXPECT_FALSE(r.has_type("future"));
+}
+
+TEST(PluginRegistry, RefusesAPluginWithAPrivateCopyOfAsiosThreadState) {
+  PluginRegistry r;
+  auto e = error_of(r, plugin("hidden_asio"));
+  EXPECT_NE(e.find(plugin("hidden_asio") +
+                   ": its Boost.Asio keeps a private copy of Asio's per-thread state"),
+            std::string::npos)
+      << e;
+  EXPECT_NE(e.find("version script"), std::string::npos) << e;
+  EXPECT_FALSE(r.has_type("hidden"));
+  // The same source linked without the version script shares this program's Asio and loads.
+  EXPECT_NO_THROW(r.load(plugin("good")));
 }
 
 TEST(PluginRegistry, RefusesADuplicateTypeNamingBothFiles) {
   PluginRegistry r;
   r.load(plugin("good"));
   auto e = error_of(r, plugin("duplicate"));
-  EXPECT_NE(e.find(plugin("duplicate") + ": device type \"echo\" is already provided by "), std::string::npos) << e;
+  EXPECT_NE(e.find(plugin("duplicate") + ": device type \"echo\" is already provided by "),
+            std::string::npos)
+      << e;
   EXPECT_NE(e.find("cellvisor_test_good.so"), std::string::npos) << e;
   EXPECT_EQ(r.plugins().size(), 1u);
 }
@@ -86,8 +104,8 @@ TEST(PluginRegistry, LoadDirectoriesReportsEveryRefusalAndKeepsTheGoodOnes) {
   auto errors = r.load_directories({TEST_PLUGIN_DIR, "/does/not/exist"});
   EXPECT_TRUE(r.has_type("echo"));
   EXPECT_TRUE(r.has_type("throwing"));
-  // duplicate (after good, in name order), no_entry and wrong_abi are refused.
-  EXPECT_EQ(errors.size(), 3u);
+  // duplicate (after good, in name order), hidden_asio, no_entry and wrong_abi are refused.
+  EXPECT_EQ(errors.size(), 4u);
 }
 
 TEST(PluginRegistry, AThrowingFactoryIsAnErrorNotACrash) {
@@ -97,8 +115,9 @@ TEST(PluginRegistry, AThrowingFactoryIsAnErrorNotACrash) {
     r.create("unbuildable");
     FAIL();
   } catch (const PluginError& e) {
-    EXPECT_NE(std::string(e.what()).find("creating a \"unbuildable\" device threw: no memory for you"),
-              std::string::npos);
+    EXPECT_NE(
+        std::string(e.what()).find("creating a \"unbuildable\" device threw: no memory for you"),
+        std::string::npos);
   }
 }
 
@@ -128,6 +147,7 @@ TEST(PluginBoundary, AnExceptionFromExecuteBecomesADeviceFault) {
   bool fault_event = false;
   for (const auto& e : events)
     if (e.kind == "device.fault")
-      fault_event = e.data["message"].get<std::string>().find("servo amplifier on fire") != std::string::npos;
+      fault_event =
+          e.data["message"].get<std::string>().find("servo amplifier on fire") != std::string::npos;
   EXPECT_TRUE(fault_event);
 }
