@@ -42,6 +42,17 @@ add_subdirectory(server)
 add_subdirectory(plugins)
 add_subdirectory(web)
 
+# What scripts/demo.sh builds: the daemon, its client, the tools, the plugins and the dashboard;
+# the tests and benchmarks build with everything else.
+add_custom_target(cellvisor_product)
+get_property(product_plugins GLOBAL PROPERTY CELLVISOR_PRODUCT_TARGETS)
+foreach(t cellvisord cellctl cellvisor-canhub cellvisor-co cellvisor-drive-sim cellvisor-kin cellvisor-dds
+          cellvisor_web ${product_plugins})
+  if(TARGET ${t})
+    add_dependencies(cellvisor_product ${t})
+  endif()
+endforeach()
+
 if(CELLVISOR_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -12,6 +12,6 @@ while [ $# -gt 0 ]; do
     *) break ;;
   esac
 done
-scripts/setup.sh --build-dir "$build_dir" "${setup_args[@]}"
+scripts/setup.sh --tests --build-dir "$build_dir" "${setup_args[@]}"
 cd "$build_dir"
 ctest --output-on-failure -j"$(nproc)" "$@"
