@@ -143,6 +143,13 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
     return target_of(instruction.args, move);
   }
 
+  // A station that exists, a position within the stroke.
+  std::optional<std::string> check(const cellvisor::Instruction& instruction) override {
+    Move unused;
+    if (auto refusal = accept(instruction, unused)) return refusal->message;
+    return std::nullopt;
+  }
+
   std::int32_t counts(double mm) const { return std::int32_t(std::lround(mm * counts_per_mm_)); }
 
   // The move's target, or why there is none.

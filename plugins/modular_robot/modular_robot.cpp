@@ -418,9 +418,10 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return true;
   }
 
-  Plan plan(const std::string& name, const Json& args) {
+  // Plans from `from`, or from where the joints stand.
+  Plan plan(const std::string& name, const Json& args, const kin::JointVector* from = nullptr) {
     Plan p;
-    kin::JointVector q = measured();
+    kin::JointVector q = from ? *from : measured();
     for (int i = 0; i < model_.dof(); ++i)  // a reading a count beyond a limit is still the limit
       q[i] = std::clamp(q[i], model_.joint(i).lower, model_.joint(i).upper);
     auto refuse = [&p](std::string code, std::string message) {
@@ -491,6 +492,16 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     if (std::find_if(std::begin(known), std::end(known), [&](const char* k) { return instruction.name == k; }) ==
         std::end(known))
       return Outcome::failure("unknown_instruction", "modular_robot has no instruction " + instruction.name);
+    return std::nullopt;
+  }
+
+  // Every pose the instruction passes through (approach, target, retreat) in reach and within
+  // the joint limits, planned from the configured initial joint positions.
+  std::optional<std::string> check(const cellvisor::Instruction& instruction) override {
+    Motion unused;
+    if (auto refusal = accept(instruction, unused)) return refusal->message;
+    const Plan p = plan(instruction.name, instruction.args, &initial_q_);
+    if (!p.code.empty()) return p.message;
     return std::nullopt;
   }
 

@@ -78,3 +78,27 @@ TEST(LightMachiningModular, RunsToCompleteOnTheCanopenDevices) {
   EXPECT_EQ(done["stage.move"], 4);
   EXPECT_EQ(done["robotB.mill"], 4);
 }
+
+// Device::check at load: the devices check every instruction of the net before anything runs,
+// so a frame Robot A cannot reach, or a stage target outside the stroke, is refused by --check
+// with the transition named, instead of holding the cell when the rare path gets there.
+TEST(LightMachiningModular, CheckRefusesAFrameTheRobotCannotReach) {
+  auto ok = run(kDaemon + " " + kCell + " --check", scratch("check_ok"));
+  ASSERT_EQ(ok.exit_code, 0) << ok.err;
+  auto r = run(kDaemon + " " + kCell + " --check --set '/frames/fixture.pick/xyz=[2.5, 2.0, 0.1]'",
+               scratch("check_reach"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("/net/transitions/A_pick_raw/do/args"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("robotA.pick can never be carried out"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("out of reach"), std::string::npos) << r.err;
+  // Only the transitions that use the frame are named.
+  EXPECT_EQ(r.err.find("/net/transitions/A_place_stage/"), std::string::npos) << r.err;
+}
+
+TEST(LightMachiningModular, CheckRefusesAStageTargetOutsideTheStroke) {
+  auto r = run(kDaemon + " " + kCell + " --check --set '/net/transitions/S_to_B/do/args={\"position_mm\": 1800}'",
+               scratch("check_stroke"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("/net/transitions/S_to_B/do/args"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("outside the stroke [0, 1500"), std::string::npos) << r.err;
+}

@@ -159,6 +159,12 @@ class Device {
   // Stops all motion now, by the fastest safe means. Always accepted, in every state; every
   // running instruction completes with failure "emergency_stop".
   virtual void emergency_stop() = 0;
+  // Checks an instruction the cell's net will send, before anything runs (when the cell is
+  // loaded, and by `cellvisord --check`). Its arguments already match the instruction's schema;
+  // this is for what a schema cannot say: a frame out of reach, a station outside the stroke.
+  // Called after configure() and before activate(); must not move anything or need hardware.
+  // Returns why the instruction could never be carried out, or nothing.
+  virtual std::optional<std::string> check(const Instruction&) { return std::nullopt; }
   // Clears a latched fault after an operator reset; returns false if the fault persists.
   virtual bool reset_fault() { return true; }
 

@@ -381,9 +381,16 @@ std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput&
       }
       try {
         JsonSchema schema(spec->args_schema);
-        for (const auto& v : schema.validate(info.step->args))
+        const auto violations = schema.validate(info.step->args);
+        for (const auto& v : violations)
           out.push_back({file, transition_pointer(cell, t, "do/args") + v.pointer,
                          "argument of " + info.step->device + "." + spec->name + ": " + v.message});
+        if (violations.empty() && devices.check_instruction) {
+          if (auto why = devices.check_instruction(info.step->device,
+                                                   Instruction{0, info.step->instruction, info.step->args}))
+            out.push_back({file, transition_pointer(cell, t, "do/args"),
+                           info.step->device + "." + spec->name + " can never be carried out: " + *why});
+        }
       } catch (const std::invalid_argument& e) {
         out.push_back({file, transition_pointer(cell, t, "do/instruction"),
                        "device type " + d.type + " declares a bad schema for \"" + spec->name + "\": " + e.what()});

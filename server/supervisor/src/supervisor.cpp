@@ -175,6 +175,20 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
     }
     devices.push_back(std::move(slot));
   }
+  input.check_instruction = [&devices](const std::string& name,
+                                       const Instruction& instruction) -> std::optional<std::string> {
+    for (auto& slot : devices) {
+      if (slot->spec.name != name || !slot->device || slot->state != LifecycleState::inactive) continue;
+      try {
+        return slot->device->check(instruction);
+      } catch (const std::exception& e) {
+        return std::string("check() threw: ") + e.what();
+      } catch (...) {
+        return std::string("check() threw a non-standard exception");
+      }
+    }
+    return std::nullopt;
+  };
   auto out = std::move(input.device_errors);
   for (auto& d : check_bindings(cell, input)) out.push_back(std::move(d));
   return out;

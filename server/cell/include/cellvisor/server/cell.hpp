@@ -7,6 +7,7 @@
 #include <cellvisor/petri/net.hpp>
 #include <cellvisor/server/diagnostic.hpp>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <optional>
 #include <string>
@@ -84,6 +85,9 @@ Cell parse_cell(const std::string& text, const std::filesystem::path& file,
 struct DeviceCheckInput {
   std::map<std::string, DeviceDescription> described;  // devices that configured
   std::vector<Diagnostic> device_errors;                // devices that did not
+  // Device::check of a configured device: why an instruction (its args valid) can never be
+  // carried out, or nothing. Unset: instructions are checked against their schemas only.
+  std::function<std::optional<std::string>(const std::string& device, const Instruction&)> check_instruction;
 };
 
 // Checks the net's bindings against the devices: every `do` names a device and an instruction
