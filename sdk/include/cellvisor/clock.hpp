@@ -29,7 +29,8 @@ inline Duration from_seconds(double s) {
   return std::chrono::duration_cast<Duration>(std::chrono::duration<double>(s));
 }
 
-// Not thread-safe: a clock is used from the thread that runs the cell's io_context.
+// RealClock may be used from any thread (each device has its own in real time); VirtualClock
+// only from the supervisor's thread, where every device runs in virtual time.
 class Clock {
  public:
   virtual ~Clock() = default;

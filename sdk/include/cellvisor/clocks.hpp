@@ -7,13 +7,15 @@
 #include <boost/asio/steady_timer.hpp>
 #include <cellvisor/clock.hpp>
 #include <map>
+#include <mutex>
 #include <queue>
 #include <unordered_map>
 #include <vector>
 
 namespace cellvisor {
 
-// Real time: the steady clock, timers on Asio's steady_timer.
+// Real time: the steady clock, timers on Asio's steady_timer. Thread-safe: in real time each
+// device schedules its timers from its own thread.
 class RealClock final : public Clock {
  public:
   RealClock()
@@ -26,18 +28,23 @@ class RealClock final : public Clock {
 
   TimerId schedule(TimePoint deadline, boost::asio::any_io_executor ex,
                    std::function<void()> fn) override {
-    const TimerId id = ++next_id_;
     auto timer = std::make_shared<boost::asio::steady_timer>(ex);
     timer->expires_at(start_ + deadline.time_since_epoch());
+    std::lock_guard lock(mutex_);
+    const TimerId id = ++next_id_;
     timers_.emplace(id, timer);
     timer->async_wait([this, id, timer, fn = std::move(fn)](const boost::system::error_code& ec) {
       if (ec) return;  // cancelled
-      timers_.erase(id);
+      {
+        std::lock_guard erase_lock(mutex_);
+        timers_.erase(id);
+      }
       fn();
     });
     return id;
   }
   bool cancel(TimerId id) override {
+    std::lock_guard lock(mutex_);
     auto it = timers_.find(id);
     if (it == timers_.end()) return false;
     it->second->cancel();
@@ -52,13 +59,15 @@ class RealClock final : public Clock {
  private:
   std::chrono::steady_clock::time_point start_;
   std::chrono::system_clock::time_point start_system_;
+  std::mutex mutex_;
   std::unordered_map<TimerId, std::shared_ptr<boost::asio::steady_timer>> timers_;
   TimerId next_id_ = 0;
 };
 
 // Virtual time: the clock stands still while handlers are ready and jumps to the earliest
 // deadline when none is. Timers with equal deadlines run in the order they were scheduled,
-// so a simulation is deterministic.
+// so a simulation is deterministic. Not thread-safe: in virtual time the supervisor runs every
+// device on its own thread (not a thread per device), so the loop below sees all the work there is.
 class VirtualClock final : public Clock {
  public:
   explicit VirtualClock(std::chrono::system_clock::time_point epoch = std::chrono::system_clock::now())
