@@ -71,6 +71,11 @@ int main(int argc, char** argv) {
   app.add_flag("--virtual-time", virtual_time,
                "Run as a discrete-event simulation: simulated devices finish in virtual time");
   app.add_flag("--autostart", autostart, "Issue Start once the devices are active");
+  double watchdog_s = 2.0;
+  app.add_option("--watchdog", watchdog_s,
+                 "Seconds a call into a device may run before the device is faulted and abandoned")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   app.add_flag("--exit-when-complete", exit_when_complete,
                "Exit 0 when the cell reaches Complete, 1 if it ends Held or Aborted");
   app.add_flag("--progress", progress, "Print one line per step and state change on stdout, and a summary");
@@ -219,7 +224,10 @@ int main(int argc, char** argv) {
   api_options.web_root = web_root.empty() ? default_web_root() : std::filesystem::path(web_root);
 
   std::optional<Journal> journal;  // outlives the supervisor that records into it
-  Supervisor sup(io, *clock, plugins, std::move(*cell));
+  SupervisorOptions sup_options;
+  sup_options.watchdog = std::chrono::duration_cast<std::chrono::nanoseconds>(
+      std::chrono::duration<double>(watchdog_s));
+  Supervisor sup(io, *clock, plugins, std::move(*cell), sup_options);
   if (auto diags = sup.prepare(); !diags.empty()) {
     print_diagnostics(diags);
     return kBadCell;

@@ -1,6 +1,16 @@
 // The device contract (SDK v1). A device plugin implements Device; the supervisor owns the
-// lifecycle bookkeeping, calls every method from the device's strand, and catches anything a
-// device throws, turning it into a device fault named after the device.
+// lifecycle bookkeeping, calls every method on the device's executor (one call at a time, never
+// concurrently), times every call with a watchdog, and catches anything a device throws,
+// turning it into a device fault named after the device.
+//
+// Threads: in real time the executor is a thread of the device's own, so a device that spins
+// or blocks holds only itself, never the supervisor, the API or the other devices. A call that
+// has not returned within the watchdog limit (cellvisord --watchdog, 2 s by default) faults the
+// device with code "watchdog" and the device is abandoned: it gets no further call, what it
+// still reports is dropped, and its thread (which cannot be stopped) is left behind until the
+// process ends. In virtual time the executor is a strand on the supervisor's thread, so that the
+// discrete-event loop sees all the work there is; there a stuck call stalls the cell and the
+// watchdog can only log it.
 //
 // Lifecycle, kept by the host:
 //   unconfigured --configure()--> inactive --activate()--> active --deactivate()--> inactive
@@ -92,7 +102,7 @@ struct Outcome {
   }
 };
 
-// Called exactly once per execute(), on the device's strand.
+// Called exactly once per execute(), on the device's executor.
 using Completion = std::function<void(Outcome)>;
 
 enum class LogLevel { trace, debug, info, warn, error };
@@ -125,7 +135,9 @@ class DeviceContext {
   virtual ~DeviceContext() = default;
   // The device's name in the cell ("robotA").
   virtual const std::string& name() const = 0;
-  // The device's strand: every call into the device, and every completion, runs here.
+  // The device's executor: every call into the device, and every completion, runs here, never
+  // concurrently. Timers, socket I/O and handlers of the device's own belong here too: in real
+  // time it is the device's own thread, in virtual time a strand on the supervisor's.
   virtual boost::asio::any_io_executor executor() = 0;
   virtual Clock& clock() = 0;
   virtual Logger& logger() = 0;

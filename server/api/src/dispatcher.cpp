@@ -230,7 +230,10 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
   add("device.status", Role::Observer, strict_object({{"device", {{"type", "string"}}}}, {"device"}),
       [this](Session&, const Json& p, Reply reply) {
         try {
-          reply(Result::success(sup_.device_status_json(p["device"].get<std::string>())));
+          // Answered when the device's own thread gets to it: a device whose status() blocks holds
+          // only this request, until the watchdog abandons the device and answers it.
+          sup_.device_status(p["device"].get<std::string>(),
+                             [reply](Json status) { reply(Result::success(std::move(status))); });
         } catch (const std::out_of_range&) {
           reply(Result::failure(code::kUnknownDevice, "device.status: no device \"" + p["device"].get<std::string>() + "\"",
                                 {{"pointer", "/params/device"}}));

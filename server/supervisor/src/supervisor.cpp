@@ -1,9 +1,15 @@
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
+#include <cellvisor/server/device_thread.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <cellvisor/server/supervisor.hpp>
+#include <condition_variable>
 #include <cstdlib>
-#include <spdlog/spdlog.h>
+#include <cstring>
+#include <mutex>
 
 namespace cellvisor::server {
 
@@ -12,10 +18,50 @@ using packml::Mode;
 using packml::State;
 
 // ---------------------------------------------------------------------------------------------
+// The way back from a device to the supervisor's thread: what a device reports (completion,
+// event, fault) is posted through it. Closed when the device is destroyed or abandoned; from
+// then on nothing it sends arrives, even a handler already queued.
+struct Supervisor::Outbox : std::enable_shared_from_this<Outbox> {
+  explicit Outbox(boost::asio::io_context& io) : io_(io) {}
+
+  template <class F>
+  void post(F f) {
+    std::lock_guard lock(mutex_);
+    if (!open_) return;
+    boost::asio::post(io_, [self = shared_from_this(), f = std::move(f)]() mutable {
+      if (self->is_open()) f();
+    });
+  }
+  void close() {
+    std::lock_guard lock(mutex_);
+    open_ = false;
+  }
+  bool is_open() {
+    std::lock_guard lock(mutex_);
+    return open_;
+  }
+
+ private:
+  boost::asio::io_context& io_;
+  std::mutex mutex_;
+  bool open_ = true;
+};
+
 struct Supervisor::DeviceSlot {
   DeviceSpec spec;
   DevicePtr device{nullptr, nullptr};
+  std::unique_ptr<DeviceThread> thread;  // null: the device runs on the supervisor's thread
+  CallMonitor direct_monitor;            // the calls of a device without a thread
+  std::shared_ptr<Outbox> outbox;
+  std::uint64_t watch_id = 0;
+  bool abandoned = false;
+  std::string abandoned_why;
+  std::map<std::uint64_t, std::function<void(Json)>>
+      status_waiters;  // device.status not yet answered
+  std::uint64_t next_status = 1;
   std::unique_ptr<Context> context;
+
+  CallMonitor& monitor() { return thread ? thread->monitor() : direct_monitor; }
   LifecycleState state = LifecycleState::unconfigured;
   DeviceDescription description;
   std::string fault;
@@ -37,31 +83,33 @@ struct Supervisor::Step {
   std::function<void(Outcome)> manual_done;
 };
 
+// Called from the device's thread. It keeps what it needs (name, outbox) as copies: an
+// abandoned device's context outlives its slot.
 class Supervisor::Context final : public DeviceContext, public Logger {
  public:
-  // alive_ is the context's own: a device's event posted before a reload destroyed it is dropped.
   Context(Supervisor& sup, DeviceSlot& slot, const Cell& cell)
-      : sup_(sup), slot_(slot), cell_(&cell), strand_(boost::asio::make_strand(sup.io_)),
-        alive_(std::make_shared<bool>(true)) {}
+      : sup_(sup),
+        slot_(slot),
+        name_(slot.spec.name),
+        outbox_(slot.outbox),
+        cell_(&cell),
+        executor_(slot.thread ? boost::asio::any_io_executor(slot.thread->executor())
+                              : boost::asio::any_io_executor(boost::asio::make_strand(sup.io_))) {}
 
   // The cell whose paths and frames the device sees, once a reloaded cell has moved in place.
   void bind(const Cell& cell) { cell_ = &cell; }
 
-  const std::string& name() const override { return slot_.spec.name; }
-  boost::asio::any_io_executor executor() override { return strand_; }
+  const std::string& name() const override { return name_; }
+  boost::asio::any_io_executor executor() override { return executor_; }
   Clock& clock() override { return sup_.clock_; }
   Logger& logger() override { return *this; }
   void emit(std::string_view event, Json data) override {
-    std::weak_ptr<bool> alive = alive_;
-    boost::asio::post(sup_.io_, [this, alive, e = std::string(event), d = std::move(data)]() mutable {
-      if (alive.lock()) sup_.on_device_event(slot_, e, std::move(d));
-    });
+    outbox_->post([&sup = sup_, &slot = slot_, e = std::string(event),
+                   d = std::move(data)]() mutable { sup.on_device_event(slot, e, std::move(d)); });
   }
   void fault(std::string code, std::string message) override {
-    std::weak_ptr<bool> alive = alive_;
-    boost::asio::post(sup_.io_, [this, alive, code = std::move(code), message = std::move(message)] {
-      if (alive.lock()) sup_.on_device_fault(slot_, code, message);
-    });
+    outbox_->post([&sup = sup_, &slot = slot_, code = std::move(code),
+                   message = std::move(message)] { sup.on_device_fault(slot, code, message); });
   }
   std::filesystem::path resolve_path(std::string_view path) const override {
     std::filesystem::path p(path);
@@ -76,15 +124,16 @@ class Supervisor::Context final : public DeviceContext, public Logger {
     static constexpr spdlog::level::level_enum map[] = {spdlog::level::trace, spdlog::level::debug,
                                                         spdlog::level::info, spdlog::level::warn,
                                                         spdlog::level::err};
-    spdlog::log(map[static_cast<int>(level)], "[{}] {}", slot_.spec.name, message);
+    spdlog::log(map[static_cast<int>(level)], "[{}] {}", name_, message);
   }
 
  private:
   Supervisor& sup_;
   DeviceSlot& slot_;
+  const std::string name_;
+  std::shared_ptr<Outbox> outbox_;
   const Cell* cell_;
-  boost::asio::strand<boost::asio::io_context::executor_type> strand_;
-  std::shared_ptr<bool> alive_;
+  boost::asio::any_io_executor executor_;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -109,8 +158,16 @@ Json RunStatistics::to_json() const {
           {"steps_failed", steps_failed}, {"devices", d}};
 }
 
-Supervisor::Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins, Cell cell)
-    : io_(io), clock_(clock), plugins_(plugins), cell_(std::move(cell)), alive_(std::make_shared<bool>(true)) {
+Supervisor::Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins,
+                       Cell cell, SupervisorOptions options)
+    : io_(io),
+      clock_(clock),
+      plugins_(plugins),
+      options_(options),
+      threads_(!clock.is_virtual() && options.device_threads.value_or(true)),
+      watchdog_(std::make_unique<Watchdog>(options.watchdog)),
+      cell_(std::move(cell)),
+      alive_(std::make_shared<bool>(true)) {
   reset_net();
 }
 
@@ -118,14 +175,81 @@ Supervisor::~Supervisor() {
   alive_.reset();
   steps_.clear();
   // Devices go before their contexts, while the plugin libraries are still loaded.
-  for (auto& d : devices_) d->device.reset();
+  for (auto& d : devices_) retire(*d);
+  devices_.clear();
+  watchdog_.reset();
 }
 
+static std::string seconds_text(std::chrono::nanoseconds d) {
+  return fmt::format("{:.3g} s", to_seconds(d));
+}
+
+// Runs one call into a device and waits for it. f must capture by value only: after the
+// watchdog gives up on it, it may still run (or return) when the caller is long gone.
+template <class F>
+Supervisor::CallResult Supervisor::run_call(DeviceSlot& slot, const char* what, F f) {
+  if (!slot.thread) {
+    CallResult r{true, nullptr};
+    slot.direct_monitor.begin(what);
+    try {
+      f();
+    } catch (...) {
+      r.error = std::current_exception();
+    }
+    slot.direct_monitor.end();
+    return r;
+  }
+  struct Shared {
+    std::mutex mutex;
+    std::condition_variable cv;
+    bool done = false;
+    std::exception_ptr error;
+  };
+  auto shared = std::make_shared<Shared>();
+  slot.thread->post(what, [shared, f = std::move(f)]() mutable {
+    std::exception_ptr error;
+    try {
+      f();
+    } catch (...) {
+      error = std::current_exception();
+    }
+    std::lock_guard lock(shared->mutex);
+    shared->done = true;
+    shared->error = error;
+    shared->cv.notify_all();
+  });
+  // The same rule as the watchdog's: the call running on the device's thread (ours, or one
+  // before it) overran the limit. A call merely queued behind slow ones is waited for.
+  const auto limit = options_.watchdog;
+  const auto slice = std::clamp<std::chrono::nanoseconds>(limit / 20, std::chrono::milliseconds(1),
+                                                          std::chrono::milliseconds(50));
+  std::unique_lock lock(shared->mutex);
+  for (;;) {
+    if (shared->cv.wait_for(lock, slice, [&] { return shared->done; }))
+      return {true, shared->error};
+    const auto now = std::chrono::steady_clock::now();
+    std::optional<std::pair<std::string, std::chrono::nanoseconds>> overdue;
+    if (auto running = slot.thread->monitor().running(); running && now - running->since >= limit)
+      overdue.emplace(running->call, now - running->since);
+    else if (auto age = slot.thread->probe_age(); !running && age && *age >= limit)
+      overdue.emplace("a handler of its own (a timer, I/O or completion)", *age);
+    if (overdue) {
+      lock.unlock();
+      abandon(slot, overdue->first, overdue->second);
+      return {false, nullptr};
+    }
+  }
+}
+
+// Calls into a device and waits for it; anything it throws becomes a device fault.
 template <class F>
 bool Supervisor::guarded(DeviceSlot& slot, const char* what, F&& f) {
+  if (slot.abandoned || !slot.device) return false;
+  auto r = run_call(slot, what, std::forward<F>(f));
+  if (!r.returned) return false;
+  if (!r.error) return true;
   try {
-    f();
-    return true;
+    std::rethrow_exception(r.error);
   } catch (const ConfigError& e) {
     throw;
   } catch (const std::exception& e) {
@@ -136,6 +260,114 @@ bool Supervisor::guarded(DeviceSlot& slot, const char* what, F&& f) {
   return false;
 }
 
+// Calls into a device without waiting (execute, cancel, emergency stop). What it throws becomes
+// a device fault on the supervisor's thread, followed by on_throw. On the supervisor's thread
+// (virtual time) this is guarded() as it always was, so the order of events does not change.
+template <class F>
+void Supervisor::post_call(DeviceSlot& slot, const char* what, F f,
+                           std::function<void()> on_throw) {
+  if (slot.abandoned || !slot.device) return;
+  if (!slot.thread) {
+    if (!guarded(slot, what, std::move(f)) && on_throw) on_throw();
+    return;
+  }
+  slot.thread->post(what, [this, &slot, outbox = slot.outbox, what, f = std::move(f),
+                           on_throw = std::move(on_throw)]() mutable {
+    std::string error;
+    try {
+      f();
+      return;
+    } catch (const std::exception& e) {
+      error = std::string(what) + " threw: " + e.what();
+    } catch (...) {
+      error = std::string(what) + " threw a non-standard exception";
+    }
+    outbox->post([this, &slot, error = std::move(error), on_throw = std::move(on_throw)] {
+      on_device_fault(slot, "exception", error);
+      if (on_throw) on_throw();
+    });
+  });
+}
+
+// A device whose call did not return in time. A thread cannot be killed safely, so the device is
+// left where it is: it gets no more calls, what it reports is dropped, its running steps fail
+// with `watchdog`, and its thread, device object and plugin library stay until the process ends.
+void Supervisor::abandon(DeviceSlot& slot, const std::string& call,
+                         std::chrono::nanoseconds elapsed) {
+  if (slot.abandoned) return;
+  slot.abandoned = true;
+  slot.outbox->close();
+  watchdog_->unwatch(slot.watch_id);
+  slot.watch_id = 0;
+  const std::string message =
+      call + " did not return within " + seconds_text(options_.watchdog) + " (" +
+      seconds_text(elapsed) +
+      " so far); the device is abandoned: no more calls go to it and its thread is left "
+      "behind (restart cellvisord or reload the cell to get it back)";
+  slot.abandoned_why = call + " did not return within " + seconds_text(options_.watchdog);
+  spdlog::error("[{}] watchdog: {}", slot.spec.name, message);
+  on_device_fault(slot, "watchdog", message);
+  answer_status_waiters(slot, "status() not answered: the device was abandoned by the watchdog");
+  std::vector<InstructionId> running;
+  for (const auto& [id, step] : steps_)
+    if (step->device == &slot) running.push_back(id);
+  for (auto id : running)
+    on_step_done(id, Outcome::failure("watchdog", "device " + slot.spec.name +
+                                                      " abandoned: " + slot.abandoned_why));
+}
+
+void Supervisor::answer_status_waiters(DeviceSlot& slot, const std::string& why) {
+  auto waiters = std::move(slot.status_waiters);
+  slot.status_waiters.clear();
+  for (auto& [id, done] : waiters) done(status_json(slot, {{"error", why}}));
+}
+
+std::vector<std::string> Supervisor::abandoned_devices() const {
+  std::vector<std::string> out;
+  for (const auto& d : devices_)
+    if (d->abandoned) out.push_back(d->spec.name + ": " + d->abandoned_why);
+  return out;
+}
+
+// The end of a slot: its thread stopped and joined, then the device, then its context. A thread
+// that does not stop is stuck: it and everything it may still touch are kept until exit.
+void Supervisor::retire(DeviceSlot& slot) {
+  if (slot.outbox) slot.outbox->close();
+  if (slot.watch_id) watchdog_->unwatch(slot.watch_id);
+  slot.watch_id = 0;
+  if (alive_)
+    answer_status_waiters(slot, "status() not answered: the device was removed");
+  else
+    slot.status_waiters.clear();  // the supervisor is going: nobody is left to answer
+  if (slot.thread && !slot.abandoned &&
+      !slot.thread->stop(
+          std::chrono::duration_cast<std::chrono::milliseconds>(options_.watchdog))) {
+    slot.abandoned = true;
+    slot.abandoned_why = "its thread did not stop within " + seconds_text(options_.watchdog);
+  }
+  if (!slot.abandoned) {
+    slot.device.reset();
+    slot.context.reset();
+    slot.thread.reset();
+    return;
+  }
+  spdlog::warn(
+      "[{}] abandoned ({}): its thread is left running; the device and its plugin stay loaded "
+      "until exit",
+      slot.spec.name, slot.abandoned_why);
+  if (slot.device) {
+    // The plugin's own destroy function says which library the device's code is in.
+    const void* code = nullptr;
+    auto destroy = slot.device.get_deleter();
+    static_assert(sizeof destroy == sizeof code);
+    std::memcpy(&code, &destroy, sizeof code);
+    pin_library_of(code);
+  }
+  keep_until_exit(std::shared_ptr<void>(std::move(slot.device)));
+  keep_until_exit(std::shared_ptr<void>(std::move(slot.context)));
+  DeviceThread::bury(std::move(slot.thread));
+}
+
 std::vector<Diagnostic> Supervisor::prepare() { return create_devices(cell_, devices_); }
 
 std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& devices) {
@@ -144,7 +376,27 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
   for (const auto& spec : cell.devices) {
     auto slot = std::make_unique<DeviceSlot>();
     slot->spec = spec;
+    slot->outbox = std::make_shared<Outbox>(io_);
+    if (threads_) slot->thread = std::make_unique<DeviceThread>(spec.name);
     slot->context = std::make_unique<Context>(*this, *slot, cell);
+    {
+      DeviceSlot* s = slot.get();
+      auto report = [this, s, outbox = slot->outbox](const std::string& call,
+                                                     Watchdog::SteadyDuration elapsed) {
+        if (!threads_) {
+          // The device runs on the supervisor's thread, which is the one stuck: say so, nothing
+          // more.
+          spdlog::error(
+              "[{}] watchdog: {} has not returned after {}; the device runs on the supervisor's "
+              "thread "
+              "(virtual time), so the cell cannot answer until it does",
+              s->spec.name, call, seconds_text(elapsed));
+          return;
+        }
+        outbox->post([this, s, call, elapsed] { abandon(*s, call, elapsed); });
+      };
+      slot->watch_id = watchdog_->watch(slot->monitor(), slot->thread.get(), std::move(report));
+    }
     const std::string ptr = "/devices/" + pointer_token(spec.name);
     if (!plugins_.has_type(spec.type)) {
       std::string known;
@@ -157,8 +409,16 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
     }
     try {
       slot->device = plugins_.create(spec.type);
-      slot->device->configure(spec.config, *slot->context);
-      slot->description = slot->device->describe();
+      auto description = std::make_shared<DeviceDescription>();
+      auto r = run_call(
+          *slot, "configure()",
+          [dev = slot->device.get(), ctx = slot->context.get(), config = spec.config, description] {
+            dev->configure(config, *ctx);
+            *description = dev->describe();
+          });
+      if (!r.returned) throw std::runtime_error(slot->abandoned_why);
+      if (r.error) std::rethrow_exception(r.error);
+      slot->description = *description;
       slot->state = LifecycleState::inactive;
       input.described.emplace(spec.name, slot->description);
     } catch (const ConfigError& e) {
@@ -182,7 +442,7 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
 
 // Devices go before their contexts (a device may use its context until it is destroyed).
 void Supervisor::destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots) {
-  for (auto& d : slots) d->device.reset();
+  for (auto& d : slots) retire(*d);
   slots.clear();
 }
 
@@ -221,10 +481,15 @@ ReloadResult Supervisor::reload(Cell cell, Json analysis) {
   // The old devices are let go as at shutdown. A failure here is only logged: the device is
   // destroyed next, and its fault must not move the new cell.
   for (auto& d : devices_) {
-    if (!d->device || d->state != LifecycleState::active) continue;
-    try {
-      d->device->deactivate();
+    if (!d->device || d->abandoned || d->state != LifecycleState::active) continue;
+    auto call = run_call(*d, "deactivate()", [dev = d->device.get()] { dev->deactivate(); });
+    if (!call.returned) continue;  // abandoned, and said so
+    if (!call.error) {
       set_device_state(*d, LifecycleState::inactive);
+      continue;
+    }
+    try {
+      std::rethrow_exception(call.error);
     } catch (const std::exception& e) {
       spdlog::warn("[{}] deactivate() threw while the cell was reloaded: {}", d->spec.name, e.what());
     } catch (...) {
@@ -253,14 +518,18 @@ ReloadResult Supervisor::reload(Cell cell, Json analysis) {
 }
 
 bool Supervisor::activate(DeviceSlot& slot) {
-  if (!slot.device) return false;
+  if (!slot.device || slot.abandoned) return false;
   if (slot.state == LifecycleState::active) return true;
   if (slot.state == LifecycleState::fault) {
-    bool cleared = false;
-    if (!guarded(slot, "reset_fault()", [&] { cleared = slot.device->reset_fault(); }) || !cleared) return false;
+    auto cleared = std::make_shared<bool>(false);
+    if (!guarded(slot, "reset_fault()",
+                 [dev = slot.device.get(), cleared] { *cleared = dev->reset_fault(); }) ||
+        !*cleared)
+      return false;
     set_device_state(slot, LifecycleState::inactive);
   }
-  if (guarded(slot, "activate()", [&] { slot.device->activate(); }) && slot.state != LifecycleState::fault) {
+  if (guarded(slot, "activate()", [dev = slot.device.get()] { dev->activate(); }) &&
+      slot.state != LifecycleState::fault) {
     set_device_state(slot, LifecycleState::active);
     return true;
   }
@@ -279,11 +548,16 @@ void Supervisor::shut_down() {
   steps_.clear();
   for (auto& [id, step] : running) finish_step(*step, Outcome::failure("cancelled", "cellvisord is shutting down"));
   for (auto& d : devices_) {
-    if (d->device && d->state == LifecycleState::active) {
-      guarded(*d, "deactivate()", [&] { d->device->deactivate(); });
+    if (d->device && !d->abandoned && d->state == LifecycleState::active) {
+      guarded(*d, "deactivate()", [dev = d->device.get()] { dev->deactivate(); });
       if (d->state != LifecycleState::fault) set_device_state(*d, LifecycleState::inactive);
     }
   }
+  for (auto& d : devices_)
+    if (d->abandoned)
+      spdlog::warn(
+          "device \"{}\" was abandoned by the watchdog ({}); its thread is left behind at exit",
+          d->spec.name, d->abandoned_why);
   if (state_ != State::Stopped) enter(State::Stopped, "shutdown");
 }
 
@@ -354,12 +628,16 @@ void Supervisor::enter(State s, std::string reason) {
       if (!run_started_) run_started_ = clock_.now();
       break;
     case State::Aborting:
+      // Posted to every device at once: one that is stuck does not delay the others.
       for (auto& d2 : devices_)
-        if (d2->device) guarded(*d2, "emergency_stop()", [&] { d2->device->emergency_stop(); });
+        if (d2->device)
+          post_call(*d2, "emergency_stop()", [dev = d2->device.get()] { dev->emergency_stop(); });
       break;
     case State::Stopping:
       for (auto& [id, step] : steps_)
-        guarded(*step->device, "cancel()", [&] { step->device->device->cancel(id); });
+        if (step->device->device)
+          post_call(*step->device, "cancel()",
+                    [dev = step->device->device.get(), id = id] { dev->cancel(id); });
       break;
     case State::Complete:
       run_ended_ = clock_.now();
@@ -413,9 +691,10 @@ void Supervisor::check_state_complete() {
         if (d->state == LifecycleState::fault) {
           activate(*d);
         } else {
-          bool cleared = true;
-          guarded(*d, "reset_fault()", [&] { cleared = d->device->reset_fault(); });
-          if (!cleared) spdlog::warn("[{}] still reports a fault after clear", d->spec.name);
+          auto cleared = std::make_shared<bool>(true);
+          guarded(*d, "reset_fault()",
+                  [dev = d->device.get(), cleared] { *cleared = dev->reset_fault(); });
+          if (!*cleared) spdlog::warn("[{}] still reports a fault after clear", d->spec.name);
         }
       }
       enter(State::Stopped);
@@ -594,7 +873,7 @@ void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces) {
       auto it = steps_.find(id);
       if (it == steps_.end()) return;
       DeviceSlot& dev = *it->second->device;
-      guarded(dev, "cancel()", [&] { dev.device->cancel(id); });
+      if (dev.device) post_call(dev, "cancel()", [d = dev.device.get(), id] { d->cancel(id); });
       on_step_done(id, Outcome::failure("timeout", "no completion within " +
                                                        Json(*cell_.transitions[it->second->transition].step->timeout_s).dump() + " s"));
     });
@@ -602,18 +881,24 @@ void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces) {
   const InstructionId id = s.id;
   std::weak_ptr<bool> alive = alive_;
   auto done_once = std::make_shared<bool>(false);
-  Completion done = [this, alive, id, done_once, name = slot->spec.name](Outcome o) {
+  Completion done = [this, alive, id, done_once, name = slot->spec.name,
+                     outbox = slot->outbox](Outcome o) {
     if (*done_once) {
       spdlog::warn("[{}] completion of instruction {} called twice; ignored", name, id);
       return;
     }
     *done_once = true;
-    boost::asio::post(io_, [this, alive, id, o = std::move(o)]() mutable {
+    outbox->post([this, alive, id, o = std::move(o)]() mutable {
       if (alive.lock()) on_step_done(id, std::move(o));
     });
   };
-  if (!guarded(*slot, "execute()", [&] { slot->device->execute(Instruction{id, b.instruction, b.args}, done); }))
-    on_step_done(id, Outcome::failure("exception", "execute() threw"));
+  post_call(
+      *slot, "execute()",
+      [dev = slot->device.get(), instruction = Instruction{id, b.instruction, b.args},
+       done]() mutable { dev->execute(std::move(instruction), done); },
+      [this, alive, id] {
+        if (alive.lock()) on_step_done(id, Outcome::failure("exception", "execute() threw"));
+      });
 }
 
 void Supervisor::on_step_done(InstructionId id, Outcome outcome) {
@@ -734,7 +1019,8 @@ CommandResult Supervisor::estop(const std::string& reason) {
     enter(State::Aborting, "emergency stop: " + reason);  // stops every device
   } else {
     for (auto& d : devices_)
-      if (d->device) guarded(*d, "emergency_stop()", [&] { d->device->emergency_stop(); });
+      if (d->device)
+        post_call(*d, "emergency_stop()", [dev = d->device.get()] { dev->emergency_stop(); });
   }
   return {true, {}, state_};
 }
@@ -787,14 +1073,20 @@ CommandResult Supervisor::execute_manual(const std::string& device, const std::s
   if (slot->running++ == 0) slot->busy_since = clock_.now();
   std::weak_ptr<bool> alive = alive_;
   auto once = std::make_shared<bool>(false);
-  Completion c = [this, alive, id, once](Outcome o) {
+  Completion c = [this, alive, id, once, outbox = slot->outbox](Outcome o) {
     if (std::exchange(*once, true)) return;
-    boost::asio::post(io_, [this, alive, id, o = std::move(o)]() mutable {
+    outbox->post([this, alive, id, o = std::move(o)]() mutable {
       if (alive.lock()) on_step_done(id, std::move(o));
     });
   };
-  if (!guarded(*slot, "execute()", [&] { slot->device->execute(Instruction{id, instruction, std::move(args)}, c); }))
-    on_step_done(id, Outcome::failure("exception", "execute() threw"));
+  post_call(
+      *slot, "execute()",
+      [dev = slot->device.get(), ins = Instruction{id, instruction, std::move(args)}, c]() mutable {
+        dev->execute(std::move(ins), c);
+      },
+      [this, alive, id] {
+        if (alive.lock()) on_step_done(id, Outcome::failure("exception", "execute() threw"));
+      });
   return {true, {}, state_};
 }
 
@@ -883,21 +1175,56 @@ Json Supervisor::devices_json() const {
   return out;
 }
 
-Json Supervisor::device_status_json(const std::string& name) const {
-  const DeviceSlot* d = find_slot(name);
-  if (!d) throw std::out_of_range("no device \"" + name + "\"");
-  Json status = Json::object();
-  if (d->device) {
-    try {
-      status = d->device->status();
-    } catch (const std::exception& e) {
-      status = {{"error", std::string("status() threw: ") + e.what()}};
-    }
+// status() of a device, caught: what it throws is its answer, not a fault.
+static Json status_of(const Device& dev) {
+  try {
+    return dev.status();
+  } catch (const std::exception& e) {
+    return {{"error", std::string("status() threw: ") + e.what()}};
+  } catch (...) {
+    return {{"error", "status() threw a non-standard exception"}};
   }
-  Json j = {{"name", d->spec.name}, {"type", d->spec.type}, {"state", to_string(d->state)},
-            {"steps", d->steps}, {"running", d->running}, {"status", status}};
-  if (!d->fault.empty()) j["fault"] = d->fault;
+}
+
+Json Supervisor::status_json(const DeviceSlot& d, Json status) const {
+  Json j = {{"name", d.spec.name}, {"type", d.spec.type},  {"state", to_string(d.state)},
+            {"steps", d.steps},    {"running", d.running}, {"status", std::move(status)}};
+  if (!d.fault.empty()) j["fault"] = d.fault;
+  if (d.abandoned) j["abandoned"] = d.abandoned_why;
   return j;
+}
+
+Json Supervisor::device_status_json(const std::string& name) {
+  DeviceSlot* d = find_slot(name);
+  if (!d) throw std::out_of_range("no device \"" + name + "\"");
+  if (!d->device) return status_json(*d, Json::object());
+  if (d->abandoned)
+    return status_json(*d, {{"error", "abandoned by the watchdog: " + d->abandoned_why}});
+  auto status = std::make_shared<Json>(Json::object());
+  auto r = run_call(*d, "status()", [dev = d->device.get(), status] { *status = status_of(*dev); });
+  if (!r.returned)
+    return status_json(*d, {{"error", "abandoned by the watchdog: " + d->abandoned_why}});
+  return status_json(*d, *status);
+}
+
+void Supervisor::device_status(const std::string& name, std::function<void(Json)> done) {
+  DeviceSlot* d = find_slot(name);
+  if (!d) throw std::out_of_range("no device \"" + name + "\"");
+  if (!d->thread || !d->device || d->abandoned) {
+    done(device_status_json(name));
+    return;
+  }
+  const auto id = d->next_status++;
+  d->status_waiters.emplace(id, std::move(done));
+  d->thread->post("status()", [this, d, id, dev = d->device.get(), outbox = d->outbox] {
+    outbox->post([this, d, id, status = status_of(*dev)]() mutable {
+      auto it = d->status_waiters.find(id);
+      if (it == d->status_waiters.end()) return;
+      auto answer = std::move(it->second);
+      d->status_waiters.erase(it);
+      answer(status_json(*d, std::move(status)));
+    });
+  });
 }
 
 RunStatistics Supervisor::statistics() const {

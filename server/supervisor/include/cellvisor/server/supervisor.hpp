@@ -1,7 +1,11 @@
 // The supervisor: owns the cell's devices, its Petri net and its PackML state, dispatches task
 // transitions to devices, applies their completions, and tells subscribers everything that
-// happens. Everything runs on one io_context thread; devices are called on it and their
-// completions, events and faults are posted back to it, so no handler runs re-entrantly.
+// happens. The supervisor's own work runs on one io_context thread. In real time each device
+// runs on a thread of its own (DeviceThread): calls are posted there and timed by a watchdog,
+// and completions, events and faults are posted back to the supervisor's thread, so no handler
+// runs re-entrantly and a device that spins or blocks cannot hold the supervisor. In virtual
+// time the devices run on the supervisor's thread (the discrete-event loop must see all the
+// work to jump the clock deterministically); the watchdog then only detects and logs.
 #pragma once
 
 #include <boost/asio/io_context.hpp>
@@ -10,7 +14,10 @@
 #include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/packml.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
+#include <cellvisor/server/watchdog.hpp>
+#include <chrono>
 #include <deque>
+#include <exception>
 #include <functional>
 #include <map>
 #include <memory>
@@ -66,11 +73,22 @@ struct ReloadResult {
   std::uint64_t generation = 0;         // the cell's generation afterwards
 };
 
+struct SupervisorOptions {
+  // How long one call into a device may take before the device is faulted (`watchdog`) and
+  // abandoned (cellvisord --watchdog).
+  std::chrono::nanoseconds watchdog = std::chrono::seconds(2);
+  // A thread per device; default and only possible choice in real time: yes; in virtual time:
+  // no. False in real time runs devices on the supervisor's thread as in virtual time (for
+  // measuring what the threads cost; a stuck device then stalls the supervisor).
+  std::optional<bool> device_threads;
+};
+
 class Supervisor {
  public:
   using Subscriber = std::function<void(const Event&)>;
 
-  Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins, Cell cell);
+  Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins, Cell cell,
+             SupervisorOptions options = {});
   ~Supervisor();
   Supervisor(const Supervisor&) = delete;
   Supervisor& operator=(const Supervisor&) = delete;
@@ -120,8 +138,17 @@ class Supervisor {
   Json marking_json() const;
   Json describe_json() const;
   Json devices_json() const;
-  // Throws std::out_of_range for an unknown device.
-  Json device_status_json(const std::string& device) const;
+  // Throws std::out_of_range for an unknown device. Waits for the device's status() (at most
+  // the watchdog limit): device_status() is the one that never waits.
+  Json device_status_json(const std::string& device);
+  // The same, answered on the supervisor's thread once the device's status() returns (or at
+  // once for a device that cannot answer). Throws std::out_of_range for an unknown device.
+  void device_status(const std::string& device, std::function<void(Json)> done);
+  // Whether devices run on threads of their own (real time), and the watchdog limit.
+  bool device_threads() const { return threads_; }
+  std::chrono::nanoseconds watchdog_limit() const { return options_.watchdog; }
+  // Devices abandoned by the watchdog, with why ("spinner: execute() did not return ...").
+  std::vector<std::string> abandoned_devices() const;
   RunStatistics statistics() const;
 
   std::uint64_t subscribe(Subscriber s);
@@ -141,9 +168,22 @@ class Supervisor {
   struct DeviceSlot;
   class Context;
   struct Step;
+  struct Outbox;
+  struct CallResult {
+    bool returned = false;  // false: abandoned by the watchdog while waiting
+    std::exception_ptr error;
+  };
 
   std::vector<Diagnostic> create_devices(const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& out);
-  static void destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots);
+  void destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots);
+  void retire(DeviceSlot& slot);
+  template <class F>
+  CallResult run_call(DeviceSlot& slot, const char* what, F f);
+  template <class F>
+  void post_call(DeviceSlot& slot, const char* what, F f, std::function<void()> on_throw = {});
+  void abandon(DeviceSlot& slot, const std::string& call, std::chrono::nanoseconds elapsed);
+  void answer_status_waiters(DeviceSlot& slot, const std::string& why);
+  Json status_json(const DeviceSlot& d, Json status) const;
   void publish(std::string kind, Json data);
   void record(const Event& e);
   std::string unrecorded_refusal(const std::string& what) const;
@@ -171,6 +211,9 @@ class Supervisor {
   boost::asio::io_context& io_;
   Clock& clock_;
   const PluginRegistry& plugins_;
+  SupervisorOptions options_;
+  bool threads_ = false;
+  std::unique_ptr<Watchdog> watchdog_;
   Cell cell_;
   std::unique_ptr<petri::PetriNet> net_;
   std::vector<std::unique_ptr<DeviceSlot>> devices_;
