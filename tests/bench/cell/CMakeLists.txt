@@ -4,3 +4,10 @@ target_compile_definitions(bench_cell PRIVATE CELLVISOR_SOURCE_DIR="${PROJECT_SO
   CELLVISOR_PLUGIN_DIR="${CELLVISOR_PLUGIN_OUTPUT_DIR}")
 add_dependencies(bench_cell sim_device)
 cellvisor_warnings(bench_cell)
+
+add_executable(bench_device_thread device_thread_bench.cpp)
+find_package(spdlog REQUIRED)
+target_link_libraries(bench_device_thread PRIVATE cellvisor::supervisor spdlog::spdlog)
+target_compile_definitions(bench_device_thread PRIVATE STALL_PLUGIN="$<TARGET_FILE:test_plugin_stall>")
+add_dependencies(bench_device_thread test_plugin_stall)
+cellvisor_warnings(bench_device_thread)
