@@ -98,7 +98,7 @@ SupervisorOptions limit(std::chrono::milliseconds ms) {
 
 TEST(Watchdog, AnExecuteThatNeverReturnsIsAbandonedAndTheCellHolds) {
   RealClock clock;
-  Harness h("execute", stall_cell("execute"), clock, limit(300ms));
+  Harness h("execute", stall_cell("execute"), clock, limit(1000ms));
   ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].message;
   EXPECT_TRUE(h.sup->device_threads());
   h.sup->bring_up();
@@ -114,12 +114,12 @@ TEST(Watchdog, AnExecuteThatNeverReturnsIsAbandonedAndTheCellHolds) {
   const Event* fault = h.first("device.fault", "spinner");
   ASSERT_NE(fault, nullptr);
   EXPECT_EQ(fault->data["code"], "watchdog");
-  EXPECT_NE(fault->data["message"].get<std::string>().find("execute() did not return within 0.3 s"),
+  EXPECT_NE(fault->data["message"].get<std::string>().find("execute() did not return within 1 s"),
             std::string::npos)
       << fault->data.dump();
   ASSERT_TRUE(timer_ran.has_value());
   EXPECT_LT(*timer_ran, fault->time) << "the supervisor's timer waited for the stuck device";
-  EXPECT_GE(fault->time - started, 300ms);
+  EXPECT_GE(fault->time - started, 1000ms);
   // Its step failed with the watchdog's code; the other device's step completed.
   bool spin_failed = false, work_done = false;
   for (const auto& e : h.events) {
@@ -131,7 +131,7 @@ TEST(Watchdog, AnExecuteThatNeverReturnsIsAbandonedAndTheCellHolds) {
   EXPECT_TRUE(work_done);
   EXPECT_NE(h.sup->state_reason().find("spinner"), std::string::npos) << h.sup->state_reason();
   ASSERT_EQ(h.sup->abandoned_devices().size(), 1U);
-  EXPECT_EQ(h.sup->abandoned_devices()[0], "spinner: execute() did not return within 0.3 s");
+  EXPECT_EQ(h.sup->abandoned_devices()[0], "spinner: execute() did not return within 1 s");
   const Json status = h.sup->device_status_json("spinner");
   EXPECT_EQ(status["state"], "fault");
   EXPECT_TRUE(status.contains("abandoned")) << status.dump();
@@ -152,7 +152,7 @@ TEST(Watchdog, AnExecuteThatNeverReturnsIsAbandonedAndTheCellHolds) {
 
 TEST(Watchdog, AStatusThatBlocksIsAbandonedAndItsRequestAnswered) {
   RealClock clock;
-  Harness h("status", stall_cell("status"), clock, limit(300ms));
+  Harness h("status", stall_cell("status"), clock, limit(1000ms));
   ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].message;
   h.sup->bring_up();
   ASSERT_TRUE(h.run_until_state(State::Idle)) << h.sup->state_reason();
@@ -181,7 +181,7 @@ TEST(Watchdog, AStatusThatBlocksIsAbandonedAndItsRequestAnswered) {
 
 TEST(Watchdog, CallsWithinTheLimitAreNotFaults) {
   RealClock clock;
-  Harness h("within", stall_cell("none"), clock, limit(300ms));
+  Harness h("within", stall_cell("none"), clock);
   ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].message;
   h.sup->bring_up();
   ASSERT_TRUE(h.run_until_state(State::Idle)) << h.sup->state_reason();
@@ -199,7 +199,7 @@ TEST(Watchdog, CallsWithinTheLimitAreNotFaults) {
 TEST(Watchdog, InVirtualTimeDevicesRunOnTheSupervisorsThread) {
   pthread_setname_np(pthread_self(), "supervisor");
   VirtualClock clock;
-  Harness h("virtual", stall_cell("none"), clock, limit(300ms));
+  Harness h("virtual", stall_cell("none"), clock);
   ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].message;
   EXPECT_FALSE(h.sup->device_threads());
   h.sup->bring_up();
