@@ -35,3 +35,11 @@ target_compile_definitions(plugin_host_without_exports_test PRIVATE
   CELLVISOR_PLUGIN_REL_DIR="${CELLVISOR_PLUGIN_INSTALL_DIR}"
   TEST_PLUGIN_DIR="${CMAKE_CURRENT_BINARY_DIR}/socket_io_plugin")
 add_dependencies(plugin_host_without_exports_test test_socket_io)
+
+# A device that gets stuck on purpose (execute() spinning, status() blocking) for the watchdog's
+# tests, in a folder of its own so that only those tests load it.
+add_library(test_plugin_stall MODULE plugins/stall.cpp)
+target_link_libraries(test_plugin_stall PRIVATE cellvisor::sdk)
+set_target_properties(test_plugin_stall PROPERTIES PREFIX "" OUTPUT_NAME "cellvisor_test_stall"
+  LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/stall_plugin)
+cellvisor_warnings(test_plugin_stall)
