@@ -20,9 +20,9 @@ class BusCore {
   }
   // Observers hear of changes only, so a flapping link does not flood them with repeats.
   void set_state(BusState s, const std::string& detail) {
+    detail_ = detail;
     if (s == state_) return;
     state_ = s;
-    detail_ = detail;
     for (std::size_t i = 0; i < state_handlers_.size(); ++i) state_handlers_[i](s, detail);
   }
   BusState state() const { return state_; }

@@ -158,6 +158,7 @@ class LoggedBus final : public Bus {
   void on_receive(ReceiveHandler handler) override { inner_->on_receive(std::move(handler)); }
   void on_state(StateHandler handler) override { inner_->on_state(std::move(handler)); }
   BusState state() const override { return inner_->state(); }
+  std::string state_detail() const override { return inner_->state_detail(); }
   BusStatistics statistics() const override { return inner_->statistics(); }
   void close() override { inner_->close(); }
 

@@ -251,6 +251,7 @@ class SocketcanBus final : public Bus {
   void on_receive(ReceiveHandler handler) override { l_->core_.add_receiver(std::move(handler)); }
   void on_state(StateHandler handler) override { l_->core_.add_state_handler(std::move(handler)); }
   BusState state() const override { return l_->core_.state(); }
+  std::string state_detail() const override { return l_->core_.detail(); }
   BusStatistics statistics() const override { return l_->core_.stats; }
   void close() override { l_->close(); }
 

@@ -202,6 +202,7 @@ class SocketcandBus final : public Bus {
   void on_receive(ReceiveHandler handler) override { c_->core_.add_receiver(std::move(handler)); }
   void on_state(StateHandler handler) override { c_->core_.add_state_handler(std::move(handler)); }
   BusState state() const override { return c_->core_.state(); }
+  std::string state_detail() const override { return c_->core_.detail(); }
   BusStatistics statistics() const override { return c_->core_.stats; }
   void close() override { c_->close(); }
 

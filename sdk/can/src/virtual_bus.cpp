@@ -103,6 +103,7 @@ class VirtualBus final : public Bus {
   void on_receive(ReceiveHandler handler) override { core_.add_receiver(std::move(handler)); }
   void on_state(StateHandler handler) override { core_.add_state_handler(std::move(handler)); }
   BusState state() const override { return core_.state(); }
+  std::string state_detail() const override { return core_.detail(); }
   BusStatistics statistics() const override {
     BusStatistics s = core_.stats;
     if (options_.bitrate != 0 && wire_) s.load = wire_->load(clock_.now());

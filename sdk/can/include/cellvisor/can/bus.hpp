@@ -90,6 +90,9 @@ class Bus {
   virtual void on_receive(ReceiveHandler handler) = 0;
   virtual void on_state(StateHandler handler) = 0;
   virtual BusState state() const = 0;
+  // Why the bus is in its state, in words ("...: cannot connect to 127.0.0.1:29536: Connection
+  // refused; reconnecting in 0.4 s"), kept up to date even while the state stays the same.
+  virtual std::string state_detail() const { return {}; }
   virtual BusStatistics statistics() const = 0;
   virtual void close() = 0;
 };
