@@ -32,6 +32,10 @@ std::string ms_text(Duration d) {
   return std::to_string(std::chrono::duration_cast<std::chrono::milliseconds>(d).count()) + " ms";
 }
 std::string node_text(NodeId n) { return "node " + std::to_string(n); }
+// Error-warning and error-passive controllers still send and receive.
+bool carries_frames(can::BusState s) {
+  return s == can::BusState::active || s == can::BusState::error_warning || s == can::BusState::error_passive;
+}
 }  // namespace
 
 struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
@@ -71,6 +75,11 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
   std::array<std::unique_ptr<Heartbeat>, 128> hb{};
   std::array<std::optional<NmtState>, 128> states{};
   std::map<std::uint64_t, BootWaiter> boot_waiters;
+  struct BusWaiter {
+    std::unique_ptr<Timer> timer;
+    DoneHandler done;
+  };
+  std::map<std::uint64_t, BusWaiter> bus_waiters;
 
   Timer heartbeat_timer;
   Duration heartbeat_period{};
@@ -106,6 +115,16 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
 
   void post_failure(DoneHandler done, Status s) {
     boost::asio::post(ex, [done = std::move(done), s = std::move(s)] { done(s); });
+  }
+
+  void on_bus_state(can::BusState s) {
+    if (!carries_frames(s)) return;
+    auto waiters = std::move(bus_waiters);
+    bus_waiters.clear();
+    for (auto& [id, w] : waiters) {
+      w.timer->cancel();
+      w.done(Status::success());
+    }
   }
 
   // ---- receive ----
@@ -290,6 +309,9 @@ Master::Master(can::Bus& bus, Clock& clock, boost::asio::any_io_executor ex, Mas
   bus.on_receive([weak](const can::Frame& f) {
     if (auto self = weak.lock()) self->receive(f);
   });
+  bus.on_state([weak](can::BusState s, const std::string&) {
+    if (auto self = weak.lock()) self->on_bus_state(s);
+  });
 }
 
 Master::~Master() = default;
@@ -298,6 +320,22 @@ can::Bus& Master::bus() { return impl_->bus; }
 Clock& Master::clock() { return impl_->clock; }
 boost::asio::any_io_executor Master::executor() { return impl_->ex; }
 const MasterOptions& Master::options() const { return impl_->opt; }
+
+void Master::when_bus_open(DoneHandler done, Duration timeout) {
+  if (carries_frames(impl_->bus.state())) return done(Status::success());
+  const auto id = ++impl_->next_id;
+  auto timer = std::make_unique<Timer>(impl_->clock, impl_->ex);
+  timer->start_after(timeout, [impl = impl_.get(), id, timeout] {
+    auto it = impl->bus_waiters.find(id);
+    if (it == impl->bus_waiters.end()) return;
+    auto d = std::move(it->second.done);
+    impl->bus_waiters.erase(it);
+    std::string why = impl->bus.state_detail();
+    if (why.empty()) why = can::to_string(impl->bus.state());
+    d(Status::failure("bus", "bus " + impl->bus.uri() + " not open within " + ms_text(timeout) + " (" + why + ")"));
+  });
+  impl_->bus_waiters.emplace(id, Impl::BusWaiter{std::move(timer), std::move(done)});
+}
 
 void Master::nmt(NmtCommand command, NodeId node) {
   if (node != 0) check_node(node);

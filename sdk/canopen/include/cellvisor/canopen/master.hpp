@@ -74,6 +74,13 @@ class Master {
   boost::asio::any_io_executor executor();
   const MasterOptions& options() const;
 
+  // ---- the bus ----
+  // Completes once the bus carries frames (active, or error-warning/passive): at once if it
+  // does, else at its next such notification
+  // (a socketcand session that is still connecting or reconnecting drops what it is given, so
+  // a bring-up must not send before), or "bus" after timeout naming the bus and why it is down.
+  void when_bus_open(DoneHandler done, Duration timeout);
+
   // ---- NMT ----
   void nmt(NmtCommand command, NodeId node);  // node 0: all nodes
   // Completes with the node's next boot-up, or "boot_timeout" after timeout (0: options().boot_timeout).
