@@ -36,6 +36,40 @@ const char* command_name(std::uint16_t c) {
 }
 }  // namespace
 
+namespace {
+
+struct Signal {
+  PdoEntry entry;
+  const char* name;
+};
+const Signal kStatusword{{obj::statusword, 0, 16}, "statusword"};
+const Signal kPosition{{obj::position_actual, 0, 32}, "position actual"};
+const Signal kVelocity{{obj::velocity_actual, 0, 32}, "velocity actual"};
+const Signal kFollowingError{{obj::following_error_actual, 0, 32}, "following error actual"};
+const Signal kModeDisplay{{obj::modes_display, 0, 8}, "mode display"};
+
+std::string signal_text(const Signal& s) { return std::string(s.name) + " " + hex4(s.entry.index); }
+
+std::string signals_text(const std::vector<Signal>& v) {
+  std::string out;
+  for (const auto& s : v) out += (out.empty() ? "" : ", ") + signal_text(s);
+  return out;
+}
+
+// What the drive offers, found out before its PDOs are written.
+struct Offer {
+  std::vector<int> tpdos, rpdos;  // numbers 1..4 the drive has
+  const Eds* eds = nullptr;
+  bool present(std::uint16_t index) const { return !eds || eds->find(index, 0); }
+  bool mappable(std::uint16_t index) const {
+    if (!eds) return true;
+    const auto* e = eds->find(index, 0);
+    return e && e->pdo_mapping;
+  }
+};
+
+}  // namespace
+
 struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
   using Check = std::function<std::optional<Status>()>;
   struct Waiter {
@@ -44,7 +78,8 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
     DoneHandler done;
   };
 
-  Impl(Master& m, NodeId n, Cia402Options o) : master(m), node(n), opt(std::move(o)) {
+  Impl(Master& m, NodeId n, Cia402Options o)
+      : master(m), node(n), opt(std::move(o)), poll_timer(m.clock(), m.executor()) {
     label = opt.name.empty() ? "drive " + std::to_string(node) : "drive " + opt.name;
     label += " (node " + std::to_string(node) + ")";
     display_name = opt.name.empty() ? "drive " + std::to_string(node) : opt.name;
@@ -61,7 +96,22 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
   Mode mode_display = Mode::none;
   std::optional<Emergency> emcy;
   bool hb_lost = false;
-  bool tpdo1_seen = false;
+  bool status_seen = false;  // a statusword arrived (PDO or poll) since the last NMT start
+
+  // The feedback plan of the last configure().
+  struct Tpdo {
+    std::uint32_t cob;
+    PdoMapping mapping;
+  };
+  std::vector<Tpdo> tpdos;
+  std::vector<PdoEntry> polled;
+  std::optional<int> rpdo;      // the RPDO carrying the CSP set-point
+  std::string csp_refusal;      // why CSP cannot run, when there is no such RPDO
+  std::string plan_text;
+  std::vector<PdoConfig> pdo_configs;
+  bool has_mode_display = true;
+  Timer poll_timer;
+  unsigned poll_round = 0;
   bool csp = false;
   std::int32_t csp_target = 0;
 
@@ -94,35 +144,201 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
 
   void attach(const std::shared_ptr<Impl>& self) {
     std::weak_ptr<Impl> weak = self;
-    pdo_subs.push_back(master.on_pdo(cob::tpdo(1, node), [weak](const can::Frame& f) {
-      if (auto s = weak.lock(); s && f.len >= 2) s->on_statusword(std::uint16_t(f.data[0] | f.data[1] << 8));
-    }));
-    pdo_subs.push_back(master.on_pdo(cob::tpdo(2, node), [weak](const can::Frame& f) {
-      auto s = weak.lock();
-      if (!s || f.len < 8) return;
-      s->position = std::int32_t(from_le(std::span<const std::uint8_t>(f.data.data(), 4)));
-      s->velocity = std::int32_t(from_le(std::span<const std::uint8_t>(f.data.data() + 4, 4)));
-      s->updated();
-    }));
-    pdo_subs.push_back(master.on_pdo(cob::tpdo(3, node), [weak](const can::Frame& f) {
-      auto s = weak.lock();
-      if (!s || f.len < 5) return;
-      s->following_error = std::int32_t(from_le(std::span<const std::uint8_t>(f.data.data(), 4)));
-      s->mode_display = Mode(std::int8_t(f.data[4]));
-      s->updated();
-    }));
     event_sub = master.on_event([weak](const NodeEvent& e) {
       if (auto s = weak.lock()) s->on_event(e);
     });
     sync_sub = master.on_sync([weak](std::uint64_t) {
-      if (auto s = weak.lock(); s && s->csp) {
+      if (auto s = weak.lock(); s && s->csp && s->rpdo) {
         const auto bytes = le_bytes(std::uint32_t(s->csp_target), 4);
-        s->master.send_pdo(cob::rpdo(1, s->node), bytes);
+        s->master.send_pdo(cob::rpdo(*s->rpdo, s->node), bytes);
       }
     });
   }
 
+  // Subscribes to the TPDOs the plan configured, dropping those of an earlier configure().
+  void subscribe_tpdos() {
+    for (auto id : pdo_subs) master.remove_pdo_handler(id);
+    pdo_subs.clear();
+    std::weak_ptr<Impl> weak = shared_from_this();
+    for (const auto& t : tpdos)
+      pdo_subs.push_back(master.on_pdo(t.cob, [weak, mapping = t.mapping](const can::Frame& f) {
+        if (auto s = weak.lock()) s->on_tpdo(mapping, std::span<const std::uint8_t>(f.data.data(), f.len));
+      }));
+  }
+
+  // Stores one value of the feedback; true for the statusword (which on_statusword handles).
+  void store(std::uint16_t index, std::uint64_t raw) {
+    switch (index) {
+      case obj::position_actual: position = std::int32_t(std::uint32_t(raw)); break;
+      case obj::velocity_actual: velocity = std::int32_t(std::uint32_t(raw)); break;
+      case obj::following_error_actual: following_error = std::int32_t(std::uint32_t(raw)); break;
+      case obj::modes_display: mode_display = Mode(std::int8_t(std::uint8_t(raw))); break;
+      default: break;
+    }
+  }
+
+  void on_tpdo(const PdoMapping& mapping, std::span<const std::uint8_t> data) {
+    if (data.size() < mapping.bytes()) return;
+    const auto values = mapping.unpack(data);
+    std::optional<std::uint16_t> status;
+    for (std::size_t i = 0; i < values.size(); ++i) {
+      if (mapping.entries[i].index == obj::statusword) status = std::uint16_t(values[i]);
+      else store(mapping.entries[i].index, values[i]);
+    }
+    // The other values of the frame first, so a waiter woken by the statusword sees them.
+    if (status) on_statusword(*status);
+    else updated();
+  }
+
+  // One round of reading what no PDO carries, then the next after poll_ms.
+  void poll(unsigned round) {
+    if (round != poll_round || polled.empty()) return;
+    std::vector<detail::Step> reads;
+    std::weak_ptr<Impl> weak = shared_from_this();
+    for (const auto& e : polled)
+      reads.push_back([weak, e](DoneHandler d) {
+        auto self = weak.lock();
+        if (!self) return;
+        self->master.sdo_read(self->node, e.index, e.sub, [weak, e, d](const Status& st, std::uint64_t v) {
+          auto me = weak.lock();
+          if (!me) return;
+          // A failed read is not a fault of its own: a drive that is gone shows as a lost heartbeat.
+          if (st) {
+            if (e.index == obj::statusword) me->on_statusword(std::uint16_t(v));
+            else {
+              me->store(e.index, v);
+              me->updated();
+            }
+          }
+          d(Status::success());
+        });
+      });
+    detail::run_steps(std::move(reads), [weak, round](const Status&) {
+      auto self = weak.lock();
+      if (!self || round != self->poll_round) return;
+      self->poll_timer.start_after(std::chrono::milliseconds(std::max<std::uint16_t>(self->opt.poll_ms, 1)),
+                                   [weak, round] {
+                                     if (auto me = weak.lock()) me->poll(round);
+                                   });
+    });
+  }
+
+  // Lays the feedback out over the PDOs the drive has (see the header), and says so in words.
+  void plan(const Offer& offer) {
+    enum class Kind { on_change, cyclic, timed };
+    struct Group {
+      Kind kind;
+      std::vector<Signal> signals;
+    };
+    std::vector<Group> groups;
+    std::vector<Signal> to_poll;
+    const std::size_t k = std::min<std::size_t>(offer.tpdos.size(), 3);
+    if (k >= 3) {
+      groups = {{Kind::on_change, {kStatusword}}, {Kind::cyclic, {kPosition, kVelocity}},
+                {Kind::timed, {kFollowingError, kModeDisplay}}};
+    } else if (k == 2) {
+      groups = {{Kind::on_change, {kStatusword, kModeDisplay}}, {Kind::cyclic, {kPosition, kVelocity}}};
+      to_poll = {kFollowingError};
+    } else if (k == 1) {
+      groups = {{Kind::cyclic, {kStatusword, kPosition, kModeDisplay}}};
+      to_poll = {kVelocity, kFollowingError};
+    } else {
+      to_poll = {kStatusword, kPosition, kVelocity, kFollowingError, kModeDisplay};
+    }
+    std::vector<Signal> missing, unmappable;
+    auto keep = [&](const Signal& sig, bool for_pdo) {
+      if (!offer.present(sig.entry.index)) {
+        missing.push_back(sig);
+        return false;
+      }
+      if (for_pdo && !offer.mappable(sig.entry.index)) {
+        unmappable.push_back(sig);
+        return false;
+      }
+      return true;
+    };
+    std::vector<Signal> polled_signals;
+    for (const auto& sig : to_poll)
+      if (keep(sig, false)) polled_signals.push_back(sig);
+    pdo_configs.clear();
+    tpdos.clear();
+    std::string text;
+    const auto fb = opt.feedback_ms;
+    for (std::size_t g = 0; g < groups.size(); ++g) {
+      std::vector<Signal> mapped;
+      for (const auto& sig : groups[g].signals)
+        if (keep(sig, true)) mapped.push_back(sig);
+      if (mapped.empty()) continue;
+      PdoConfig c;
+      c.transmit = true;
+      c.number = offer.tpdos[g];
+      for (const auto& sig : mapped) c.mapping.entries.push_back(sig.entry);
+      std::string when;
+      switch (groups[g].kind) {
+        case Kind::on_change:
+          c.transmission_type = transmission::event_profile;
+          c.event_timer_ms = std::uint16_t(fb * 10);
+          when = "on change";
+          break;
+        case Kind::cyclic:
+          if (opt.sync_tpdo) {
+            c.transmission_type = transmission::every_sync;
+            when = "every SYNC";
+          } else {
+            c.transmission_type = transmission::event_profile;
+            c.inhibit_100us = std::uint16_t(fb * 10);
+            c.event_timer_ms = fb;
+            when = "every " + std::to_string(fb) + " ms";
+          }
+          break;
+        case Kind::timed:
+          c.transmission_type = transmission::event_profile;
+          c.inhibit_100us = std::uint16_t(fb * 10);
+          c.event_timer_ms = std::uint16_t(fb * 5);
+          when = "every " + std::to_string(fb * 5) + " ms";
+          break;
+      }
+      text += (text.empty() ? "" : "; ") + std::string("TPDO") + std::to_string(c.number) + " " + signals_text(mapped) +
+              " " + when;
+      tpdos.push_back({cob::tpdo(c.number, node), c.mapping});
+      pdo_configs.push_back(std::move(c));
+    }
+    for (const auto& sig : unmappable) polled_signals.push_back(sig);
+    polled.clear();
+    for (const auto& sig : polled_signals) polled.push_back(sig.entry);
+    if (!polled_signals.empty())
+      text += (text.empty() ? "" : "; ") + std::string("by SDO every ") + std::to_string(opt.poll_ms) +
+              " ms: " + signals_text(polled_signals);
+    std::string why = "the drive has " + std::to_string(offer.tpdos.size()) + " TPDO" +
+                      (offer.tpdos.size() == 1 ? "" : "s");
+    if (!unmappable.empty()) why += "; not PDO-mappable in the EDS: " + signals_text(unmappable);
+    if (!missing.empty()) why += "; not in the EDS, left out: " + signals_text(missing);
+    text += " (" + why + ")";
+    has_mode_display = offer.present(obj::modes_display);
+    // The CSP set-point: the first RPDO the drive has.
+    rpdo.reset();
+    csp_refusal.clear();
+    if (offer.rpdos.empty()) {
+      csp_refusal = "the drive has no RPDO";
+    } else if (!offer.present(obj::target_position) || !offer.mappable(obj::target_position)) {
+      csp_refusal = "target position 0x607A is not PDO-mappable in the EDS";
+    } else {
+      rpdo = offer.rpdos.front();
+      PdoConfig c;
+      c.transmit = false;
+      c.number = *rpdo;
+      c.transmission_type = transmission::every_sync;
+      c.mapping.entries.push_back({obj::target_position, 0, 32});
+      pdo_configs.push_back(std::move(c));
+      text += "; RPDO" + std::to_string(*rpdo) + " target position 0x607A at each SYNC";
+    }
+    if (!csp_refusal.empty()) text += "; no CSP: " + csp_refusal;
+    plan_text = std::move(text);
+  }
+
   void detach() {
+    ++poll_round;
+    poll_timer.cancel();
     for (auto id : pdo_subs) master.remove_pdo_handler(id);
     master.remove_event_handler(event_sub);
     master.remove_sync_handler(sync_sub);
@@ -137,7 +353,7 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
     const State before = state();
     const bool had = sw.has_value();
     sw = value;
-    tpdo1_seen = true;
+    status_seen = true;
     const State now = state();
     if (had && now != before && (now == State::fault || now == State::fault_reaction_active) &&
         before != State::fault && before != State::fault_reaction_active)
@@ -347,7 +563,26 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
              },
              d);
     }));
+    // The statusword with "target reached" can overtake the last position PDO: the position
+    // reported with the move is read from the drive, not taken from the feedback of before.
+    steps.push_back(self_step([](Impl& s, DoneHandler d) {
+      s.read_position([d](const Status& st, std::int32_t) { d(st); });
+    }));
     detail::run_steps(std::move(steps), std::move(done));
+  }
+
+  void read_position(std::function<void(const Status&, std::int32_t)> done) {
+    std::weak_ptr<Impl> weak = shared_from_this();
+    master.sdo_read(node, obj::position_actual, 0, [weak, done](const Status& s, std::uint64_t v) {
+      auto self = weak.lock();
+      if (!self) return;
+      if (!s)
+        return done(Status::failure(s.code, self->label + ": reading the position actual value: " + s.message,
+                                    s.abort_code),
+                    self->position);
+      self->position = std::int32_t(std::uint32_t(v));
+      done(s, self->position);
+    });
   }
 
   // While a PP move runs: done when the statusword bit is set (and, for target reached, the
@@ -383,6 +618,8 @@ void Cia402Drive::configure(DoneHandler done) {
   auto write = [&m, n](std::uint16_t i, std::uint8_t s, std::uint64_t v, std::size_t size) -> detail::Step {
     return [&m, n, i, s, v, size](DoneHandler d) { m.sdo_write(n, i, s, v, size, std::move(d)); };
   };
+  auto offer = std::make_shared<Offer>();
+  offer->eds = o.eds.get();
   std::vector<detail::Step> steps;
   steps.push_back([&m, n](DoneHandler d) {
     m.nmt(NmtCommand::enter_preoperational, n);
@@ -395,19 +632,45 @@ void Cia402Drive::configure(DoneHandler done) {
                             ? heartbeat_consumer_entry(m.options().node_id, o.master_heartbeat_timeout_ms)
                             : 0,
                         4));
-  const std::uint8_t fb_type = o.sync_tpdo ? transmission::every_sync : transmission::event_profile;
-  const auto fb_inhibit = std::uint16_t(o.feedback_ms * 10);
-  std::vector<PdoConfig> pdos;
-  pdos.push_back(PdoConfig{true, 1, 0, transmission::event_profile, 0, std::uint16_t(o.feedback_ms * 10),
-                           PdoMapping{{{obj::statusword, 0, 16}}}, true});
-  pdos.push_back(PdoConfig{true, 2, 0, fb_type, o.sync_tpdo ? std::uint16_t(0) : fb_inhibit,
-                           o.sync_tpdo ? std::uint16_t(0) : o.feedback_ms,
-                           PdoMapping{{{obj::position_actual, 0, 32}, {obj::velocity_actual, 0, 32}}}, true});
-  pdos.push_back(PdoConfig{true, 3, 0, transmission::event_profile, fb_inhibit, std::uint16_t(o.feedback_ms * 5),
-                           PdoMapping{{{obj::following_error_actual, 0, 32}, {obj::modes_display, 0, 8}}}, true});
-  pdos.push_back(PdoConfig{false, 1, 0, transmission::every_sync, 0, 0, PdoMapping{{{obj::target_position, 0, 32}}},
-                           true});
-  for (auto& p : pdos) steps.push_back([&m, n, p](DoneHandler d) { m.configure_pdo(n, p, std::move(d)); });
+  // Which PDOs there are: from the EDS, or by reading each one's COB-ID (one RPDO is all the
+  // plan uses, so that search stops at the first).
+  if (o.eds) {
+    for (int k = 1; k <= 4; ++k) {
+      if (o.eds->object(std::uint16_t(0x1800 + k - 1)) && o.eds->object(std::uint16_t(0x1A00 + k - 1)))
+        offer->tpdos.push_back(k);
+      if (o.eds->object(std::uint16_t(0x1400 + k - 1)) && o.eds->object(std::uint16_t(0x1600 + k - 1)))
+        offer->rpdos.push_back(k);
+    }
+  } else {
+    for (int k = 1; k <= 4; ++k)
+      for (const bool transmit : {true, false})
+        steps.push_back([&m, n, k, transmit, offer](DoneHandler d) {
+          auto& list = transmit ? offer->tpdos : offer->rpdos;
+          if (!transmit && !list.empty()) return d(Status::success());
+          const auto index = std::uint16_t((transmit ? 0x1800 : 0x1400) + k - 1);
+          m.sdo_read(n, index, 1, [offer, transmit, k, d, index](const Status& s, std::uint64_t) {
+            if (s) {
+              (transmit ? offer->tpdos : offer->rpdos).push_back(k);
+              return d(s);
+            }
+            if (s.code == "sdo_abort" && (s.abort_code == abort_code::no_object || s.abort_code == abort_code::no_subindex))
+              return d(Status::success());
+            d(Status::failure(s.code, "asking for " + std::string(index >= 0x1800 ? "TPDO" : "RPDO") +
+                                          std::to_string(k) + " (" + object_name(index, 1) + "): " + s.message,
+                              s.abort_code));
+          });
+        });
+  }
+  // The plan, then the PDOs it needs.
+  steps.push_back([&m, n, weak, offer](DoneHandler d) {
+    auto self = weak.lock();
+    if (!self) return;
+    self->plan(*offer);
+    std::vector<detail::Step> pdos;
+    for (const auto& p : self->pdo_configs)
+      pdos.push_back([&m, n, p](DoneHandler dd) { m.configure_pdo(n, p, std::move(dd)); });
+    detail::run_steps(std::move(pdos), d);
+  });
   auto read = [weak, &m, n](std::uint16_t index, std::function<void(Impl&, std::uint64_t)> store) -> detail::Step {
     return [weak, &m, n, index, store](DoneHandler d) {
       m.sdo_read(n, index, 0, [weak, store, d](const Status& s, std::uint64_t v) {
@@ -422,22 +685,33 @@ void Cia402Drive::configure(DoneHandler done) {
     s.position = std::int32_t(std::uint32_t(v));
     s.csp_target = s.position;
   }));
-  steps.push_back(read(obj::modes_display, [](Impl& s, std::uint64_t v) { s.mode_display = Mode(std::int8_t(v)); }));
+  steps.push_back([weak, read](DoneHandler d) {
+    auto self = weak.lock();
+    if (!self) return;
+    // A drive without a mode display (the EDS says so) shows the mode it was set to.
+    if (!self->has_mode_display) return d(Status::success());
+    read(obj::modes_display, [](Impl& s, std::uint64_t v) { s.mode_display = Mode(std::int8_t(v)); })(d);
+  });
   steps.push_back(read(obj::statusword, [](Impl& s, std::uint64_t v) { s.sw = std::uint16_t(v); }));
   steps.push_back([&m, n, weak](DoneHandler d) {
     auto self = weak.lock();
     if (!self) return;
-    self->tpdo1_seen = false;
+    self->subscribe_tpdos();
+    self->status_seen = false;
     m.nmt(NmtCommand::start, n);
     if (self->opt.heartbeat_ms && self->opt.heartbeat_timeout_ms)
       m.monitor_heartbeat(n, std::chrono::milliseconds(self->opt.heartbeat_timeout_ms));
     self->hb_lost = false;
-    // The statusword PDO proves the node is operational and its PDOs reach the master.
+    self->poll_timer.cancel();
+    self->poll(++self->poll_round);
+    // The statusword (PDO, or the first poll) proves the node is operational and its feedback
+    // reaches the master.
     self->wait([s = self.get()]() -> std::optional<Status> {
-      if (s->tpdo1_seen) return Status::success();
+      if (s->status_seen) return Status::success();
       return std::nullopt;
     }, self->opt.state_timeout, [s = self.get()] {
-      return s->fail("timeout", "no statusword PDO within " + ms_text(s->opt.state_timeout) + " after NMT start",
+      return s->fail("timeout", "no statusword within " + ms_text(s->opt.state_timeout) + " after NMT start (" +
+                                    s->plan_text + ")",
                      "0x1800/0x6041");
     }, d);
   });
@@ -489,7 +763,13 @@ void Cia402Drive::move_pp(std::int32_t target, std::uint32_t velocity, DoneHandl
   impl_->move_pp(target, velocity, std::move(done));
 }
 
+void Cia402Drive::read_position(std::function<void(const Status&, std::int32_t)> done) {
+  impl_->read_position(std::move(done));
+}
+
 void Cia402Drive::start_csp(DoneHandler done) {
+  if (!impl_->csp_refusal.empty())
+    return done(impl_->fail("refused", "cannot stream CSP set-points: " + impl_->csp_refusal, "0x1400/0x607A"));
   impl_->csp_target = impl_->position;
   impl_->set_mode(Mode::cyclic_sync_position, impl_->guard([done](Impl& self, const Status& s) {
     if (s) {
@@ -504,6 +784,7 @@ void Cia402Drive::set_target(std::int32_t position) { impl_->csp_target = positi
 void Cia402Drive::stop_csp() { impl_->csp = false; }
 bool Cia402Drive::csp_active() const { return impl_->csp; }
 
+const std::string& Cia402Drive::feedback_plan() const { return impl_->plan_text; }
 NodeId Cia402Drive::node() const { return impl_->node; }
 const std::string& Cia402Drive::name() const { return impl_->display_name; }
 cia402::State Cia402Drive::state() const { return impl_->state(); }

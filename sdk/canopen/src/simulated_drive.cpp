@@ -76,6 +76,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
   std::array<Timer, 4> inhibit_timers;
 
   void put(std::uint16_t index, std::uint64_t raw) { od.set(index, 0, raw); }
+  int tpdo_count() const { return std::clamp(opt.tpdo_count, 0, 4); }
 
   // ---------- object dictionary ----------
   void build_communication() {
@@ -102,7 +103,8 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
     od.add(0x1018, 4, "serial number", DataType::u32, Access::ro, opt.serial ? opt.serial : opt.node);
     for (int n = 0; n < 4; ++n) {
       add_pdo(false, n, n == 0 ? PdoMapping{{{obj::controlword, 0, 16}}} : PdoMapping{});
-      add_pdo(true, n, n == 0 ? PdoMapping{{{obj::statusword, 0, 16}}} : PdoMapping{});
+      // A reduced drive has only the first tpdo_count TPDOs: the others' objects do not exist.
+      if (n < tpdo_count()) add_pdo(true, n, n == 0 ? PdoMapping{{{obj::statusword, 0, 16}}} : PdoMapping{});
     }
   }
 
@@ -225,6 +227,9 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
       ticker.cancel();
     }
     build_communication();
+    for (const auto& r : opt.refused_writes)
+      if (auto* o = od.find(r.index, r.sub))
+        o->validate = [code = r.abort_code](std::span<const std::uint8_t>) -> std::uint32_t { return code; };
     consumer_timer.cancel();
     consumer_started = consumer_lost = false;
     for (auto& t : tpdo_timers) t.cancel();
@@ -356,7 +361,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
       demand = csp_target;
     }
     mirror();
-    for (int n = 0; n < 4; ++n) {
+    for (int n = 0; n < tpdo_count(); ++n) {
       const auto id = std::uint32_t(od.get(std::uint16_t(0x1800 + n), 1));
       const auto type = od.get(std::uint16_t(0x1800 + n), 2);
       if ((id & pdo_disabled) || type > 240) continue;
@@ -643,6 +648,7 @@ struct SimulatedDrive::Impl : std::enable_shared_from_this<SimulatedDrive::Impl>
   }
 
   bool event_tpdo(int n) const {
+    if (n >= tpdo_count()) return false;
     const auto id = std::uint32_t(od.get(std::uint16_t(0x1800 + n), 1));
     return !(id & pdo_disabled) && od.get(std::uint16_t(0x1800 + n), 2) >= 254;
   }

@@ -431,9 +431,11 @@ int main(int argc, char** argv) {
         o.master_heartbeat_timeout_ms = 0;  // the tool exits: the drive must not fault for its heartbeat
         o.heartbeat_timeout_ms = 0;
         o.sdo_timeout = std::chrono::milliseconds(timeout_ms);
+        if (eds) o.eds = std::make_shared<const Eds>(*eds);
         cia = std::make_unique<Cia402Drive>(m, node, o);
         run = [&, target] {
           cia->configure(tool.done_or_fail([&, target] {
+            std::cout << cia->name() << ": feedback " << cia->feedback_plan() << "\n";
             auto report = [&](const char* what) {
               return tool.done_or_fail([&, what] {
                 std::cout << cia->name() << ": " << what << ", " << cia402::to_string(cia->state()) << ", position "

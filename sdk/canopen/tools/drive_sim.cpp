@@ -30,10 +30,50 @@ int main(int argc, char** argv) {
   app.add_option("--max-velocity", max_velocity, "max profile velocity 0x607F, increments/s")->capture_default_str();
   app.add_option("--min-position", min_position, "software position limit 0x607D:1")->capture_default_str();
   app.add_option("--max-position", max_position, "software position limit 0x607D:2")->capture_default_str();
+  std::int32_t initial_position = 0;
+  app.add_option("--initial-position", initial_position, "where the drives stand at power-up, increments")
+      ->capture_default_str();
   app.add_option("--overcurrent-after", overcurrent_after, "inject an over-current fault after SECONDS (0: never)");
   app.add_flag("--refuse-enable", refuse_enable, "ignore 'enable operation' (stays switched on)");
   app.add_option("--can-log", log_file, "write every frame to FILE in candump log format");
+  int tpdos = 4;
+  app.add_option("--tpdos", tpdos, "TPDOs the drive has (0x1800..): fewer than 4 is a reduced PDO set")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 4));
+  std::vector<std::string> refused;
+  app.add_option("--refuse-write", refused,
+                 "INDEX:SUB[:ABORT] (hexadecimal): answer SDO writes of that object with the abort code "
+                 "(default 06090030, value out of range); repeat for several");
   CLI11_PARSE(app, argc, argv);
+
+  std::vector<SimulatedDriveOptions::RefusedWrite> refused_writes;
+  for (const auto& r : refused) {
+    SimulatedDriveOptions::RefusedWrite w;
+    const auto c1 = r.find(':');
+    const auto c2 = c1 == std::string::npos ? std::string::npos : r.find(':', c1 + 1);
+    try {
+      if (c1 == std::string::npos) throw std::invalid_argument("no sub-index");
+      std::size_t used = 0;
+      const std::string idx = r.substr(0, c1), sub = r.substr(c1 + 1, c2 == std::string::npos ? std::string::npos : c2 - c1 - 1);
+      const auto i = std::stoul(idx, &used, 16);
+      if (used != idx.size() || i > 0xFFFF) throw std::invalid_argument("index");
+      const auto sb = std::stoul(sub, &used, 16);
+      if (used != sub.size() || sb > 0xFF) throw std::invalid_argument("sub-index");
+      w.index = std::uint16_t(i);
+      w.sub = std::uint8_t(sb);
+      if (c2 != std::string::npos) {
+        const std::string code = r.substr(c2 + 1);
+        const auto a = std::stoull(code, &used, 16);
+        if (used != code.size() || a > 0xFFFFFFFFull) throw std::invalid_argument("abort code");
+        w.abort_code = std::uint32_t(a);
+      }
+    } catch (const std::exception&) {
+      std::cerr << "cellvisor-drive-sim: --refuse-write " << r
+                << ": expected INDEX:SUB[:ABORT] in hexadecimal, as in 6065:00:06090030\n";
+      return 2;
+    }
+    refused_writes.push_back(w);
+  }
 
   boost::asio::io_context io;
   RealClock clock;
@@ -50,6 +90,9 @@ int main(int argc, char** argv) {
       o.max_velocity = max_velocity;
       o.min_position = min_position;
       o.max_position = max_position;
+      o.tpdo_count = tpdos;
+      o.initial_position = initial_position;
+      o.refused_writes = refused_writes;
       drives.push_back(std::make_unique<SimulatedDrive>(*buses.back(), clock, io.get_executor(), o));
       drives.back()->set_refuse_enable(refuse_enable);
     }

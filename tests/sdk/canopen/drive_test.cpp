@@ -1,5 +1,9 @@
 #include "cell.hpp"
 
+#include <algorithm>
+#include <fstream>
+#include <sstream>
+
 using namespace cotest;
 using cia402::Mode;
 using cia402::State;
@@ -209,4 +213,146 @@ TEST(Cia402Drive, DriveStopsWhenTheMastersHeartbeatStops) {
   ASSERT_TRUE(move);
   EXPECT_FALSE(move->ok());
   EXPECT_TRUE(contains(move->message, "0x8130")) << move->message;
+}
+
+TEST(Cia402Drive, PositionReportedWithTargetReachedIsTheDrivesOwn) {
+  // Slow feedback PDOs: the last one before "target reached" is well behind the motor.
+  DriveCell cell({.feedback_ms = 100});
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->enable(d); }));
+  for (std::int32_t target : {20'000, 55'555, -3'000}) {
+    auto s = cell.await([&](DoneHandler d) { cell.drive->move_pp(target, 100'000, d); });
+    ASSERT_TRUE(s) << s.message;
+    // Right at completion, before any later PDO: the value the drive stands at.
+    EXPECT_EQ(cell.drive->position(), cell.sim->position());
+    EXPECT_NEAR(cell.drive->position(), target, 10);
+  }
+  std::optional<std::int32_t> read;
+  auto s = cell.await([&](DoneHandler d) {
+    cell.drive->read_position([&, d](const Status& st, std::int32_t p) {
+      read = p;
+      d(st);
+    });
+  });
+  ASSERT_TRUE(s) << s.message;
+  EXPECT_EQ(read, cell.sim->position());
+}
+
+namespace {
+
+// The frames of one bus, seen by one more node on it.
+struct Spy {
+  explicit Spy(VirtualCell& cell) : bus(can::open_bus(cell.uri, cell.io.get_executor(), cell.clock)) {
+    bus->on_receive([this](const can::Frame& f) { frames.push_back(f); });
+  }
+  // SDO requests to node 4 that write index:sub.
+  std::size_t writes(std::uint16_t index, std::uint8_t sub) const {
+    std::size_t n = 0;
+    for (const auto& f : frames)
+      if (f.id == 0x604 && (f.data[0] & 0xE0) == 0x20 && f.data[1] == (index & 0xFF) && f.data[2] == (index >> 8) &&
+          f.data[3] == sub)
+        ++n;
+    return n;
+  }
+  std::size_t count(std::uint32_t id) const {
+    return std::size_t(std::count_if(frames.begin(), frames.end(), [id](const can::Frame& f) { return f.id == id; }));
+  }
+  std::unique_ptr<can::Bus> bus;
+  std::vector<can::Frame> frames;
+};
+
+}  // namespace
+
+TEST(Cia402Drive, FullPdoSetKeepsTheStandardLayout) {
+  DriveCell cell;
+  EXPECT_EQ(cell.drive->feedback_plan(),
+            "TPDO1 statusword 0x6041 on change; TPDO2 position actual 0x6064, velocity actual 0x606C every 10 ms; "
+            "TPDO3 following error actual 0x60F4, mode display 0x6061 every 50 ms (the drive has 4 TPDOs); RPDO1 "
+            "target position 0x607A at each SYNC");
+}
+
+TEST(Cia402Drive, DriveWithTwoTpdosGetsWhatFitsAndThePollingOfTheRest) {
+  SimulatedDriveOptions so;
+  so.tpdo_count = 2;
+  DriveCell cell({}, so);
+  EXPECT_EQ(cell.drive->feedback_plan(),
+            "TPDO1 statusword 0x6041, mode display 0x6061 on change; TPDO2 position actual 0x6064, velocity actual "
+            "0x606C every 10 ms; by SDO every 50 ms: following error actual 0x60F4 (the drive has 2 TPDOs); RPDO1 "
+            "target position 0x607A at each SYNC");
+  Spy spy(cell);
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->enable(d); }));
+  auto s = cell.await([&](DoneHandler d) { cell.drive->move_pp(80'000, 100'000, d); });
+  ASSERT_TRUE(s) << s.message;
+  EXPECT_EQ(cell.drive->position(), cell.sim->position());
+  EXPECT_EQ(cell.drive->mode(), Mode::profile_position);  // from TPDO1 now
+  // CSP on the drive's RPDO1, the following error polled while the axis follows a ramp.
+  cell.master->start_sync(4ms);
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->start_csp(d); }));
+  std::int32_t worst = 0;
+  for (int i = 0; i < 250; ++i) {
+    cell.drive->set_target(80'000 + i * 200);
+    cell.run_for(4ms);
+    worst = std::max(worst, std::abs(cell.drive->following_error()));
+  }
+  cell.run_for(200ms);
+  EXPECT_NEAR(cell.sim->position(), 80'000 + 249 * 200, 10);
+  EXPECT_GT(worst, 0) << "the polled following error never arrived";
+  EXPECT_LE(cell.sim->missed_setpoints(), 1u);  // only the SYNC right after CSP started
+  // No TPDO3 frames, and the reads went to 0x60F4.
+  EXPECT_EQ(spy.count(0x384), 0u);
+  EXPECT_TRUE(cell.faults.empty());
+}
+
+TEST(Cia402Drive, DriveWithoutTpdosIsPolledAndStillMoves) {
+  SimulatedDriveOptions so;
+  so.tpdo_count = 0;
+  DriveCell cell({}, so);
+  EXPECT_EQ(cell.drive->feedback_plan(),
+            "by SDO every 50 ms: statusword 0x6041, position actual 0x6064, velocity actual 0x606C, following error "
+            "actual 0x60F4, mode display 0x6061 (the drive has 0 TPDOs); RPDO1 target position 0x607A at each SYNC");
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->enable(d); }));
+  auto s = cell.await([&](DoneHandler d) { cell.drive->move_pp(30'000, 100'000, d); });
+  ASSERT_TRUE(s) << s.message;
+  EXPECT_EQ(cell.drive->position(), cell.sim->position());
+  EXPECT_NEAR(cell.drive->position(), 30'000, 10);
+}
+
+TEST(Cia402Drive, TheEdsDecidesWhatMapsAndWhatIsThere) {
+  auto text = [] {
+    std::ifstream in(CELLVISOR_SOURCE_DIR "/sdk/canopen/data/cellvisor-drive-sim.eds");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }();
+  ASSERT_FALSE(text.empty());
+  // The following error is not mappable, and the EDS lists no TPDO4.
+  auto section = [&](const std::string& name) { return text.find("[" + name + "]"); };
+  const auto fe = section("60F4");
+  ASSERT_NE(fe, std::string::npos);
+  const auto map = text.find("PDOMapping=1", fe);
+  ASSERT_NE(map, std::string::npos);
+  text.replace(map, 12, "PDOMapping=0");
+  auto eds = std::make_shared<Eds>(parse_eds(text, "drive.eds"));
+  eds->objects.erase(0x1803);
+  eds->objects.erase(0x1A03);
+  DriveCell cell({.eds = eds});
+  EXPECT_EQ(cell.drive->feedback_plan(),
+            "TPDO1 statusword 0x6041 on change; TPDO2 position actual 0x6064, velocity actual 0x606C every 10 ms; "
+            "TPDO3 mode display 0x6061 every 50 ms; by SDO every 50 ms: following error actual 0x60F4 (the drive has 3 "
+            "TPDOs; not PDO-mappable in the EDS: following error actual 0x60F4); RPDO1 target position 0x607A at "
+            "each SYNC");
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->enable(d); }));
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->move_pp(10'000, 100'000, d); }));
+}
+
+TEST(Cia402Drive, NoRpdoMeansNoCspInWords) {
+  auto eds = std::make_shared<Eds>(read_eds(CELLVISOR_SOURCE_DIR "/sdk/canopen/data/cellvisor-drive-sim.eds"));
+  for (std::uint16_t i = 0x1400; i <= 0x1403; ++i) eds->objects.erase(i);
+  DriveCell cell({.eds = eds});
+  EXPECT_TRUE(contains(cell.drive->feedback_plan(), "; no CSP: the drive has no RPDO")) << cell.drive->feedback_plan();
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->enable(d); }));
+  auto s = cell.await([&](DoneHandler d) { cell.drive->start_csp(d); });
+  EXPECT_EQ(s.code, "refused");
+  EXPECT_TRUE(contains(s.message, "drive stage (node 4): cannot stream CSP set-points: the drive has no RPDO")) << s.message;
+  // Profile Position needs no PDO from the master.
+  ASSERT_TRUE(cell.await([&](DoneHandler d) { cell.drive->move_pp(5'000, 100'000, d); }));
 }

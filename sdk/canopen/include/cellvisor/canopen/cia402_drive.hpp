@@ -3,15 +3,22 @@
 // Synchronous Position set-points, and report state, position, velocity, following error and
 // faults. Every refusal or timeout is a Status naming the drive, its state and the object.
 //
-// PDO layout written by configure():
+// configure() first finds out which PDOs the drive has (from its EDS when one is given, else
+// by reading 0x1800.. and 0x1400.. by SDO; an abort 0x06020000 means "not there") and lays the
+// feedback out over them. With three TPDOs or more:
 //   TPDO1 statusword 0x6041                              on change (event timer as a keep-alive)
 //   TPDO2 position actual 0x6064, velocity actual 0x606C  every SYNC if sync_tpdo, else timed
 //   TPDO3 following error actual 0x60F4, mode display 0x6061   timed
-//   RPDO1 target position 0x607A                          latched at each SYNC (CSP)
+// with two, the mode display joins the statusword and the following error is polled by SDO;
+// with one, it carries statusword, position and mode display, the rest is polled; with none
+// everything is polled. An object the EDS marks as not PDO-mappable is polled too, one it
+// lacks is left out. feedback_plan() says in words what was chosen.
+//   RPDO (the first the drive has) target position 0x607A  latched at each SYNC (CSP only)
 // Controlword writes go by SDO: each one is confirmed and never repeated.
 #pragma once
 
 #include <cellvisor/canopen/cia402.hpp>
+#include <cellvisor/canopen/eds.hpp>
 #include <cellvisor/canopen/master.hpp>
 #include <memory>
 #include <optional>
@@ -31,6 +38,10 @@ struct Cia402Options {
   std::uint16_t feedback_ms = 10;           // TPDO2/3 period when not tied to SYNC
   bool sync_tpdo = false;                   // TPDO2 every SYNC (for CSP at a fixed cycle)
   std::optional<Duration> sdo_timeout;      // per-node SDO timeout; unset keeps the master's
+  // The drive's EDS: which PDOs it has and which objects map are taken from it instead of
+  // asked of the drive.
+  std::shared_ptr<const Eds> eds;
+  std::uint16_t poll_ms = 50;               // SDO polling period of what no PDO carries
 };
 
 class Cia402Drive {
@@ -51,8 +62,12 @@ class Cia402Drive {
   // Writes 0x6060 and waits for 0x6061 to confirm it.
   void set_mode(cia402::Mode mode, DoneHandler done);
   // Profile Position to an absolute target; velocity 0 keeps the drive's 0x6081. Completes at
-  // "target reached", or fails on a fault, a refusal or move_timeout.
+  // "target reached", with position() read from the drive (0x6064) at that moment, or fails on
+  // a fault, a refusal or move_timeout.
   void move_pp(std::int32_t target, std::uint32_t velocity, DoneHandler done);
+  // Reads the position actual value (0x6064) by SDO; position() is then that value. For a result
+  // that must name where the axis stands, not where the last feedback PDO saw it.
+  void read_position(std::function<void(const Status&, std::int32_t)> done);
   // Cyclic Synchronous Position: sets mode 8 and sends the set-point after every SYNC of the
   // master (which must run SYNC); the drive takes it at the following SYNC. The set-point
   // starts at the actual position.
@@ -60,6 +75,11 @@ class Cia402Drive {
   void set_target(std::int32_t position);
   void stop_csp();
   bool csp_active() const;
+
+  // How the last configure() laid out the feedback, in words: "TPDO1 statusword 0x6041 on
+  // change; TPDO2 ...; by SDO every 50 ms: following error actual 0x60F4 (the drive has 2
+  // TPDOs); RPDO1 target position 0x607A at each SYNC". Empty before configure().
+  const std::string& feedback_plan() const;
 
   NodeId node() const;
   const std::string& name() const;

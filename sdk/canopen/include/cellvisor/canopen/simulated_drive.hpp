@@ -32,6 +32,16 @@ struct SimulatedDriveOptions {
   std::int32_t max_position = 10'000'000;         // 0x607D:2
   std::int32_t initial_position = 0;
   bool record_sync = false;  // keep the arrival time of every SYNC (for jitter figures)
+  // TPDOs the drive has (0x1800.. and 0x1A00..), 0 to 4; fewer than 4 is a drive not exactly
+  // like ours, whose missing PDO parameters answer SDO abort 0x06020000.
+  int tpdo_count = 4;
+  // Fault injection: SDO writes to these objects are answered with the abort code.
+  struct RefusedWrite {
+    std::uint16_t index = 0;
+    std::uint8_t sub = 0;
+    std::uint32_t abort_code = 0x06090030;  // value range of parameter exceeded
+  };
+  std::vector<RefusedWrite> refused_writes;
 };
 
 class SimulatedDrive {
