@@ -44,7 +44,11 @@ double read_number(const Json& config, const std::string& key, double fallback, 
   return x;
 }
 
-void read_heartbeat(const Json& config, canopen::Cia402Options& options) {
+void read_heartbeat(const Json& config, canopen::Cia402Options& options, const Clock& clock) {
+  if (!clock.is_virtual()) {
+    options.heartbeat_timeout_ms = kRealTimeHeartbeatTimeoutMs;
+    options.master_heartbeat_timeout_ms = kRealTimeMasterHeartbeatTimeoutMs;
+  }
   options.heartbeat_ms = std::uint16_t(read_number(config, "heartbeat_ms", options.heartbeat_ms, 0, 10000));
   options.heartbeat_timeout_ms =
       std::uint16_t(read_number(config, "heartbeat_timeout_ms", options.heartbeat_timeout_ms, 0, 60000));
@@ -54,6 +58,34 @@ void read_heartbeat(const Json& config, canopen::Cia402Options& options) {
     throw ConfigError(config.contains("heartbeat_timeout_ms") ? "/heartbeat_timeout_ms" : "/heartbeat_ms",
                       "heartbeat_timeout_ms (" + std::to_string(options.heartbeat_timeout_ms) +
                           ") must be longer than heartbeat_ms (" + std::to_string(options.heartbeat_ms) + ")");
+  if (clock.is_virtual()) return;
+  // In real time on a machine that is not a real-time one, a heartbeat can be late by what the
+  // scheduler does to three processes (drive, hub, cellvisord): a timeout that does not cover it
+  // would stop the cell for nothing, so it is refused here rather than found out mid-run.
+  auto refuse = [](const std::string& key, unsigned value, unsigned period, const char* whose) {
+    throw ConfigError("/" + key, key + " " + std::to_string(value) + " is too short in real time: " + whose +
+                                     " heartbeat every " + std::to_string(period) + " ms can arrive up to " +
+                                     std::to_string(kRealTimeLatenessMs) +
+                                     " ms late on a loaded machine (docs/canopen.md, \"Real time\"); set " + key +
+                                     " to at least " + std::to_string(period + kRealTimeLatenessMs) +
+                                     ", or run the cell in virtual time");
+  };
+  if (options.heartbeat_ms && options.heartbeat_timeout_ms < options.heartbeat_ms + kRealTimeLatenessMs)
+    refuse("heartbeat_timeout_ms", options.heartbeat_timeout_ms, options.heartbeat_ms, "the drives'");
+  const unsigned master_period = unsigned(kMasterHeartbeatMs);
+  if (options.master_heartbeat_timeout_ms < master_period + kRealTimeLatenessMs)
+    refuse("master_heartbeat_timeout_ms", options.master_heartbeat_timeout_ms, master_period, "the master's");
+}
+
+void read_eds(const Json& config, DeviceContext& ctx, canopen::Cia402Options& options) {
+  if (!config.contains("eds")) return;
+  if (!config["eds"].is_string()) throw ConfigError("/eds", "expected a path to the drives' EDS file");
+  const auto path = ctx.resolve_path(config["eds"].get<std::string>());
+  try {
+    options.eds = std::make_shared<const canopen::Eds>(canopen::read_eds(path));
+  } catch (const std::exception& e) {
+    throw ConfigError("/eds", e.what());
+  }
 }
 
 void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type) {
@@ -68,10 +100,14 @@ AxisGroup::AxisGroup(DeviceContext& ctx, BusSettings bus, std::vector<AxisSettin
 
 AxisGroup::~AxisGroup() {
   // Drives unsubscribe from the master before it goes; simulated drives before their buses.
+  // The bus goes while the group is whole: closing it tells the state handler, which must not
+  // report that as a fault, nor find the fault handler already gone.
+  reporting_ = false;
   drives_.clear();
   master_.reset();
   sims_.clear();
   sim_buses_.clear();
+  bus_.reset();
 }
 
 void AxisGroup::open_bus() {
@@ -80,6 +116,14 @@ void AxisGroup::open_bus() {
   canopen::MasterOptions mo;
   mo.boot_timeout = settings_.boot_timeout;
   master_ = std::make_unique<canopen::Master>(*bus_, ctx_.clock(), ctx_.executor(), mo);
+  // A link that drops loses frames (set-points, heartbeats, SDO answers): the drives may have
+  // reacted on their own, so it is a fault; the operator's reset brings the axes up again.
+  bus_->on_state([this](can::BusState s, const std::string& detail) {
+    const bool down = s == can::BusState::disconnected || s == can::BusState::bus_off;
+    if (down && reporting_ && fault_handler_)
+      fault_handler_(Status::failure("bus", "bus " + settings_.uri + " " + can::to_string(s) +
+                                                (detail.empty() ? "" : ": " + detail)));
+  });
   // Registered before the drives' own handlers, so set-points chosen here go out this cycle.
   master_->on_sync([this](std::uint64_t) {
     if (sync_handler_) sync_handler_();
@@ -169,6 +213,18 @@ void AxisGroup::bring_up(cia402::Mode mode, DoneHandler done) {
   } catch (const std::exception& e) {
     return done(Status::failure("bus", e.what()));
   }
+  // Nothing is sent before the bus is open: a socketcand session still connecting, or
+  // reconnecting after a drop, would lose the NMT reset and the bring-up would wait in vain.
+  reporting_ = false;
+  master_->when_bus_open(
+      [this, mode, done = std::move(done)](const Status& s) mutable {
+        if (!s) return done(s);
+        bring_up_axes(mode, std::move(done));
+      },
+      settings_.boot_timeout);
+}
+
+void AxisGroup::bring_up_axes(cia402::Mode mode, DoneHandler done) {
   std::vector<Step> all;
   for (std::size_t i = 0; i < axes_.size(); ++i) {
     std::vector<Step> steps;
@@ -193,6 +249,9 @@ void AxisGroup::bring_up(cia402::Mode mode, DoneHandler done) {
                                     "drive " + d->name() + " (node " + std::to_string(d->node()) +
                                         ") failed right after enabling: " + cia402::to_string(st)));
     }
+    for (auto& d : drives_)
+      ctx_.logger().info("drive " + d->name() + " (node " + std::to_string(d->node()) + "): feedback " +
+                         d->feedback_plan());
     reporting_ = true;
     done(s);
   });

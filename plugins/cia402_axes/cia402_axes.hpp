@@ -17,6 +17,14 @@
 
 namespace cellvisor::axes {
 
+// The master's heartbeat period (BusSettings::master_heartbeat).
+inline constexpr int kMasterHeartbeatMs = 100;
+// In real time: how late a heartbeat may be on a loaded 2-core machine (canopen_hub_bench put the
+// largest gap at 300 ms idle and 620 ms beside a busy neighbour), and the timeouts that cover it.
+inline constexpr int kRealTimeLatenessMs = 700;
+inline constexpr std::uint16_t kRealTimeHeartbeatTimeoutMs = 1500;
+inline constexpr std::uint16_t kRealTimeMasterHeartbeatTimeoutMs = 2000;
+
 // One axis in the drive's units (increments, increments/s, increments/s^2).
 struct AxisSettings {
   std::string name;  // how messages name the drive: "robotA.j1"
@@ -36,7 +44,7 @@ struct BusSettings {
   Duration sync_period{};  // zero: the master sends no SYNC
   canopen::Cia402Options drive;  // name is set per axis
   Duration boot_timeout = std::chrono::seconds(5);
-  Duration master_heartbeat = std::chrono::milliseconds(100);
+  Duration master_heartbeat = std::chrono::milliseconds(kMasterHeartbeatMs);
   // Control period of the simulated drives; a longer one makes a long simulation cheaper.
   Duration simulation_tick = std::chrono::milliseconds(1);
   // Options of the buses opened (bit rate of a virtual bus's timing model; 0 turns it off).
@@ -56,7 +64,14 @@ double read_number(const Json& config, const std::string& key, double fallback, 
 // Reads the heartbeat settings both CANopen plugins take: heartbeat_ms (the drives' producer
 // time), heartbeat_timeout_ms (the master's consumer time, longer than heartbeat_ms) and
 // master_heartbeat_timeout_ms (the drives' consumer time of the master's 100 ms heartbeat).
-void read_heartbeat(const Json& config, canopen::Cia402Options& options);
+// Defaults: 350 and 500 ms in virtual time; in real time 1500 and 2000 ms, and shorter ones
+// than the heartbeat period plus kRealTimeLatenessMs are refused with ConfigError naming the
+// setting and the least it may be.
+void read_heartbeat(const Json& config, canopen::Cia402Options& options, const Clock& clock);
+
+// Reads the optional "eds" setting (a path, relative to the cell file, to the drives' EDS): the
+// PDOs they have and the objects that map are then taken from it. Throws ConfigError at "/eds".
+void read_eds(const Json& config, DeviceContext& ctx, canopen::Cia402Options& options);
 
 // Rejects settings outside `known` with ConfigError naming the first one.
 void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type);
@@ -68,7 +83,8 @@ class AxisGroup {
   AxisGroup(const AxisGroup&) = delete;
   AxisGroup& operator=(const AxisGroup&) = delete;
 
-  // Opens the bus the first time; then for every axis at once: boot-up (a simulated drive
+  // Opens the bus the first time and waits for it to carry frames (boot_timeout at most); then
+  // for every axis at once: boot-up (a simulated drive
   // powers on, a booted node is reset), Cia402Drive::configure, the motion parameters by SDO,
   // fault reset, enable and the mode (CSP starts streaming the actual position).
   void bring_up(canopen::cia402::Mode mode, canopen::DoneHandler done);
@@ -78,7 +94,8 @@ class AxisGroup {
   void quick_stop(canopen::DoneHandler done);
   void disable(canopen::DoneHandler done);
 
-  // Drive faults (EMCY, fault state, heartbeat lost) from the end of a successful bring-up
+  // Drive faults (EMCY, fault state, heartbeat lost) and the bus going down (disconnected,
+  // bus-off), from the end of a successful bring-up
   // until reporting is turned off (deactivation).
   void on_fault(std::function<void(const canopen::Status&)> handler) { fault_handler_ = std::move(handler); }
   void set_fault_reporting(bool on) { reporting_ = on; }
@@ -95,6 +112,7 @@ class AxisGroup {
 
  private:
   void open_bus();
+  void bring_up_axes(canopen::cia402::Mode mode, canopen::DoneHandler done);
   // Stops streaming, then runs `stop` on every drive at once.
   void stop_all(void (canopen::Cia402Drive::*stop)(canopen::DoneHandler), canopen::DoneHandler done);
   canopen::Step boot_step(std::size_t i);

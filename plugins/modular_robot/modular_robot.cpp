@@ -115,7 +115,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
          "sync_hz", "bitrate", "velocity_scale", "acceleration_scale", "acceleration_rad_s2", "counts_per_rad",
          "counts_per_mm", "tolerance_rad", "following_error_rad", "settle_timeout_s", "approach_mm", "gripper_s",
          "initial_q", "shift", "simulation_tick_ms", "heartbeat_ms", "heartbeat_timeout_ms",
-         "master_heartbeat_timeout_ms", "virtual_bus_timing"},
+         "master_heartbeat_timeout_ms", "eds", "virtual_bus_timing"},
         "modular_robot");
     load_model(config);
     cellvisor::axes::BusSettings bus;
@@ -199,7 +199,8 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     bus.simulation_tick = cellvisor::from_seconds(
         read_number(config, "simulation_tick_ms", std::max(1.0, std::floor(1000.0 / sync_hz_)), 0.1, 100, true) / 1000.0);
     bus.drive.sync_tpdo = true;
-    cellvisor::axes::read_heartbeat(config, bus.drive);
+    cellvisor::axes::read_heartbeat(config, bus.drive, ctx.clock());
+    cellvisor::axes::read_eds(config, ctx, bus.drive);
     set_group(ctx, std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::move(axes)));
     group_->on_sync([this] { on_sync(); });
 
@@ -255,7 +256,8 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
         drives.push_back({{"name", d.name()},
                           {"node", d.node()},
                           {"state", cia402::to_string(d.state())},
-                          {"following_error", d.following_error() / counts_per_unit(int(i))}});
+                          {"following_error", d.following_error() / counts_per_unit(int(i))},
+                          {"feedback", d.feedback_plan()}});
       }
       s["drives"] = drives;
       s["bus_load"] = group_->master().bus().statistics().load;
@@ -559,7 +561,23 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     begin_segment();
   }
 
+  // The joints reported are read from the drives once the motion has settled, not taken from
+  // the feedback PDOs of the SYNC before.
   void complete() {
+    const auto gen = generation();
+    std::vector<cellvisor::canopen::Step> reads;
+    for (std::size_t i = 0; i < group_->size(); ++i)
+      reads.push_back([this, i](cellvisor::canopen::DoneHandler d) {
+        group_->drive(i).read_position([d](const Status& s, std::int32_t) { d(s); });
+      });
+    cellvisor::canopen::run_parallel(std::move(reads), [this, gen](const Status& s) {
+      if (!current(gen)) return;
+      if (!s) return finish(s.code, s.message);
+      report_completion();
+    });
+  }
+
+  void report_completion() {
     const auto q = measured();
     Json result = running_->args.value("target", Json::object());
     result["q"] = joints_json(q);

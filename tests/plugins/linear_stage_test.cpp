@@ -216,3 +216,59 @@ TEST(LinearStage, MovesInRealTimeToo) {
   ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
   EXPECT_NEAR(out.result["position_mm"].get<double>(), 100.0, 0.5);
 }
+
+TEST(LinearStage, RunsOnADriveWithTwoTpdosAndReportsWhereItStands) {
+  const auto bus = unique_bus("stage");
+  PluginCell cell(stage_cell(bus, false));
+  auto& drive = cell.add_drive(bus, {.node = kNode, .tpdo_count = 2});
+  cell.bring_up_manual();
+  ASSERT_TRUE(cell.run_until([&] { return cell.status("stage")["ready"] == true; }, 10s));
+  EXPECT_TRUE(contains(cell.status("stage")["feedback"].get<std::string>(),
+                       "by SDO every 50 ms: following error actual 0x60F4 (the drive has 2 TPDOs)"))
+      << cell.status("stage")["feedback"];
+  for (double mm : {1500.0, 420.37, 0.0}) {
+    auto out = cell.execute("stage", "move", {{"position_mm", mm}});
+    ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+    // The position in the result is the drive's own at "target reached", not the last PDO's.
+    EXPECT_DOUBLE_EQ(out.result["position_mm"].get<double>(), drive.position() / 100.0);
+    EXPECT_NEAR(out.result["position_mm"].get<double>(), mm, 0.11);
+  }
+  EXPECT_TRUE(cell.of_kind("device.fault").empty());
+}
+
+TEST(LinearStage, AnAbortDuringBringUpIsADeviceFaultInWords) {
+  const auto bus = unique_bus("stage");
+  PluginCell cell(stage_cell(bus, false));
+  cell.add_drive(bus, {.node = kNode, .refused_writes = {{0x6065, 0, 0x06090030}}});
+  cell.sup->bring_up();
+  ASSERT_TRUE(cell.run_until([&] { return !cell.of_kind("device.fault").empty(); }, 10s));
+  const auto f = cell.of_kind("device.fault")[0];
+  EXPECT_EQ(f.data["device"], "stage");
+  EXPECT_EQ(f.data["code"], "sdo_abort");
+  EXPECT_EQ(f.data["message"],
+            "activation failed: drive stage: setting the following error window to 500: node 4: SDO download "
+            "0x6065:00 aborted by the node: invalid value for parameter (0x06090030)");
+  EXPECT_EQ(cell.status("stage")["ready"], false);
+}
+
+TEST(LinearStage, RealTimeRefusesHeartbeatTimeoutsTheMachineCannotKeep) {
+  auto first = [](const std::string& extra) {
+    PluginCell cell(stage_cell(unique_bus("stage"), true, extra), std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json",
+                    true);
+    return cell.diagnostics.empty() ? std::string("none")
+                                    : cell.diagnostics[0].pointer + ": " + cell.diagnostics[0].message;
+  };
+  // The defaults in real time cover a loaded machine.
+  EXPECT_EQ(first(""), "none");
+  EXPECT_EQ(first(R"(, "heartbeat_timeout_ms": 350)"),
+            "/devices/stage/heartbeat_timeout_ms: heartbeat_timeout_ms 350 is too short in real time: the drives' "
+            "heartbeat every 100 ms can arrive up to 700 ms late on a loaded machine (docs/canopen.md, \"Real time\"); "
+            "set heartbeat_timeout_ms to at least 800, or run the cell in virtual time");
+  EXPECT_EQ(first(R"(, "master_heartbeat_timeout_ms": 500)"),
+            "/devices/stage/master_heartbeat_timeout_ms: master_heartbeat_timeout_ms 500 is too short in real time: "
+            "the master's heartbeat every 100 ms can arrive up to 700 ms late on a loaded machine (docs/canopen.md, "
+            "\"Real time\"); set master_heartbeat_timeout_ms to at least 800, or run the cell in virtual time");
+  // In virtual time nothing is late: the short ones stand.
+  PluginCell virtual_cell(stage_cell(unique_bus("stage"), true, R"(, "heartbeat_timeout_ms": 350)"));
+  EXPECT_TRUE(virtual_cell.diagnostics.empty());
+}

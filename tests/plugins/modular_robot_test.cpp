@@ -67,7 +67,7 @@ struct RobotCell : PluginCell {
   std::vector<SeenFrame>* seen = nullptr;
   std::vector<canopen::SimulatedDrive*> test_drives;
 
-  explicit RobotCell(bool simulate, const std::string& extra = "", bool real_time = false)
+  explicit RobotCell(bool simulate, const std::string& extra = "", bool real_time = false, int tpdos = 4)
       : PluginCell(robot_cell(unique_bus("robot"), simulate, extra),
                    std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json", real_time) {
     EXPECT_TRUE(diagnostics.empty()) << diagnostics[0].pointer << ": " << diagnostics[0].message;
@@ -75,7 +75,8 @@ struct RobotCell : PluginCell {
     if (!simulate)
       for (int i = 0; i < kJoints; ++i)
         test_drives.push_back(&add_drive(bus, {.node = canopen::NodeId(i + 1),
-                                               .initial_position = std::int32_t(std::lround(kInitialQ[std::size_t(i)] * kCountsPerRad))}));
+                                               .initial_position = std::int32_t(std::lround(kInitialQ[std::size_t(i)] * kCountsPerRad)),
+                                               .tpdo_count = tpdos}));
     seen = &listen(bus);
     bring_up_manual();
     EXPECT_TRUE(run_until([&] { return status("robotA")["ready"] == true; }, 10s));
@@ -281,4 +282,22 @@ TEST(ModularRobot, MovesInRealTimeToo) {
   auto out = cell.execute("robotA", "move_joints", {{"q", goal}}, 30s);
   ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
   for (int i = 0; i < kJoints; ++i) EXPECT_NEAR(out.result["q"][std::size_t(i)].get<double>(), goal[std::size_t(i)], 0.002);
+}
+
+TEST(ModularRobot, RunsOnDrivesWithTwoTpdosAndReportsTheirOwnPositions) {
+  RobotCell cell(false, "", false, 2);
+  const auto st = cell.status("robotA");
+  ASSERT_EQ(st["drives"].size(), std::size_t(kJoints));
+  for (const auto& d : st["drives"])
+    EXPECT_NE(d["feedback"].get<std::string>().find("(the drive has 2 TPDOs)"), std::string::npos) << d["feedback"];
+  const std::vector<double> goal = {0.2, 0.7, 0.1, 1.1, -0.1, 0.7, 0.2};
+  auto out = cell.execute("robotA", "move_joints", {{"q", goal}});
+  ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+  for (int i = 0; i < kJoints; ++i) {
+    // Read from the drives at completion: exactly where each stands.
+    EXPECT_DOUBLE_EQ(out.result["q"][std::size_t(i)].get<double>(), cell.test_drives[std::size_t(i)]->position() / kCountsPerRad)
+        << "joint " << i;
+    EXPECT_NEAR(out.result["q"][std::size_t(i)].get<double>(), goal[std::size_t(i)], 0.002);
+  }
+  EXPECT_TRUE(cell.of_kind("device.fault").empty());
 }
