@@ -4,7 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 build=${CELLVISOR_BUILD_DIR:-build}
-for b in "$build"/bin/bench_* "$build"/bin/canopen_bench; do
+for b in "$build"/bin/bench_* "$build"/bin/canopen_bench "$build"/bin/canopen_hub_bench; do
   echo "== $(basename "$b")"
   "$b"
 done
