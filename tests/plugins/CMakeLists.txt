@@ -38,3 +38,20 @@ if(TARGET dds_sensor)
   set_property(TEST dds_sensor_test PROPERTY ENVIRONMENT_MODIFICATION
                "ASAN_OPTIONS=string_append::new_delete_type_mismatch=0")
 endif()
+
+if(TARGET modular_robot AND TARGET cellvisor-canhub AND TARGET cellvisor-drive-sim)
+  # The modular cell on a real socketcand bus: cellvisord, a cellvisor-canhub and eight
+  # cellvisor-drive-sim processes, in real time.
+  cellvisor_gtest(canopen_hub_cell_test SOURCES canopen_hub_cell_test.cpp
+    LIBS nlohmann_json::nlohmann_json TIMEOUT 300)
+  target_include_directories(canopen_hub_cell_test PRIVATE ${PROJECT_SOURCE_DIR}/tests
+                             ${PROJECT_SOURCE_DIR}/tests/sdk/canopen)
+  target_compile_definitions(canopen_hub_cell_test PRIVATE CELLVISOR_CANHUB="$<TARGET_FILE:cellvisor-canhub>"
+                             CELLVISOR_DRIVE_SIM="$<TARGET_FILE:cellvisor-drive-sim>")
+  add_dependencies(canopen_hub_cell_test cellvisord modular_robot linear_stage sim_device cellvisor-canhub
+                   cellvisor-drive-sim)
+endif()
+if(TARGET canopen_hub_cell_test)
+  # Real time against heartbeat timeouts: alone, not beside the rest of the suite.
+  set_tests_properties(canopen_hub_cell_test PROPERTIES RUN_SERIAL TRUE)
+endif()
