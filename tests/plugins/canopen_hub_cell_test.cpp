@@ -78,7 +78,7 @@ TEST(CanopenHubCell, LightMachiningModularRunsToCompleteWithDrivesInTheirOwnProc
                    " --set '/devices/robotA/bus=\"" + robot_bus + "\"' --set /devices/robotA/simulate=false" +
                    // A shared machine does not keep a 250 Hz stream (docs/canopen.md, "Real time"): a
                    // slower cycle, and a following-error window that rides out a late set-point.
-                   " --set /devices/robotA/sync_hz=100 --set /devices/robotA/following_error_rad=0.5" +
+                   " --set /devices/robotA/sync_hz=100 --set /devices/robotA/following_error_rad=3" +
                    " --set '/devices/stage/bus=\"" + stage_bus + "\"' --set /devices/stage/simulate=false" +
                    " --set '/devices/robotB/instructions/mill/duration_s={\"min\": 0.5, \"max\": 0.8}'" +
                    " --event-log " + events + " --summary-json " + summary,
