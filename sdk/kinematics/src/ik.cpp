@@ -1,10 +1,10 @@
 #include "cellvisor/kinematics/ik.hpp"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
+#include <bit>
 #include <ctime>
 #include <limits>
-
-#include <Eigen/Cholesky>
 
 #include "cellvisor/kinematics/kinematics.hpp"
 
@@ -27,6 +27,25 @@ std::uint64_t splitmix(std::uint64_t& s) {
   return z ^ (z >> 31);
 }
 
+// The restart generator's state for one solve: the option's seed mixed with every bit of the
+// target pose and of the seed vector, so equal problems draw equal restarts whatever was solved
+// before and on whichever thread.
+std::uint64_t solve_seed(std::uint64_t seed, const Pose& target, const JointVector& q) {
+  std::uint64_t h = seed;
+  auto mix = [&h](double x) {
+    if (x == 0.0) x = 0.0;  // -0 and +0 are the same problem
+    std::uint64_t bits = std::bit_cast<std::uint64_t>(x);
+    h ^= bits;
+    h = splitmix(h);
+  };
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) mix(target.R(r, c));
+    mix(target.p[r]);
+  }
+  for (int i = 0; i < q.size(); ++i) mix(q[i]);
+  return h;
+}
+
 // The budget counts the CPU time of this thread: on a loaded machine a preempted solve should
 // not give up early, and on an idle one it is the wall time.
 std::chrono::nanoseconds cpu_now() {
@@ -40,11 +59,14 @@ constexpr double kMaxStep = 0.6;
 
 }  // namespace
 
-double position_error(const Pose& a, const Pose& b) { return (a.p - b.p).norm(); }
-double orientation_error(const Pose& a, const Pose& b) { return log_so3(a.R.transpose() * b.R).norm(); }
+double position_error(const Pose& a, const Pose& b) {
+  return (a.p - b.p).norm();
+}
+double orientation_error(const Pose& a, const Pose& b) {
+  return log_so3(a.R.transpose() * b.R).norm();
+}
 
-IkSolver::IkSolver(const RobotModel& model, IkOptions options)
-    : model_(&model), options_(options), rng_state_(options.random_seed) {
+IkSolver::IkSolver(const RobotModel& model, IkOptions options) : model_(&model), options_(options) {
   closed_form_ = ClosedFormIk::detect(model);
 }
 
@@ -52,11 +74,11 @@ IkSolver::~IkSolver() = default;
 IkSolver::IkSolver(IkSolver&&) noexcept = default;
 IkSolver& IkSolver::operator=(IkSolver&&) noexcept = default;
 
-JointVector IkSolver::random_configuration() {
+JointVector IkSolver::random_configuration(std::uint64_t& rng_state) const {
   const int n = model_->dof();
   JointVector q(n);
   for (int i = 0; i < n; ++i) {
-    double u = static_cast<double>(splitmix(rng_state_) >> 11) * 0x1.0p-53;
+    double u = static_cast<double>(splitmix(rng_state) >> 11) * 0x1.0p-53;
     const Joint& j = model_->joint(i);
     q[i] = j.lower + u * (j.upper - j.lower);
   }
@@ -68,8 +90,8 @@ JointVector IkSolver::random_configuration() {
 // and the joint limits as a box: a joint whose step would cross its limit is placed on the
 // limit and the others re-solve the remaining error, instead of clamping one step after the
 // other and stalling against the limit.
-bool IkSolver::attempt(const Pose& target, JointVector& q, int max_iterations, int& iterations, double& pos_err,
-                       double& rot_err) const {
+bool IkSolver::attempt(const Pose& target, JointVector& q, int max_iterations, int& iterations,
+                       double& pos_err, double& rot_err) const {
   const RobotModel& m = *model_;
   const int n = m.dof();
   Pose T;
@@ -156,16 +178,18 @@ bool IkSolver::attempt(const Pose& target, JointVector& q, int max_iterations, i
   }
 }
 
-IkResult IkSolver::refine(const Pose& target, const JointVector& seed, int max_iterations) {
+IkResult IkSolver::refine(const Pose& target, const JointVector& seed, int max_iterations) const {
   IkResult r;
   r.q = seed;
-  for (int i = 0; i < model_->dof(); ++i) r.q[i] = std::clamp(r.q[i], model_->joint(i).lower, model_->joint(i).upper);
+  for (int i = 0; i < model_->dof(); ++i)
+    r.q[i] = std::clamp(r.q[i], model_->joint(i).lower, model_->joint(i).upper);
   r.attempts = 1;
-  r.converged = attempt(target, r.q, max_iterations, r.iterations, r.position_error, r.orientation_error);
+  r.converged =
+      attempt(target, r.q, max_iterations, r.iterations, r.position_error, r.orientation_error);
   return r;
 }
 
-IkResult IkSolver::solve(const Pose& target, const JointVector& seed) {
+IkResult IkSolver::solve(const Pose& target, const JointVector& seed) const {
   const auto start = cpu_now();
   const RobotModel& m = *model_;
   const bool nearest = options_.pick == IkOptions::Pick::nearest_to_seed;
@@ -199,10 +223,11 @@ IkResult IkSolver::solve(const Pose& target, const JointVector& seed) {
     }
   }
 
+  std::uint64_t rng = solve_seed(options_.random_seed, target, seed);
   int solutions = 0;
   for (int a = 0; a < options_.max_attempts; ++a) {
     if (a > 0 && cpu_now() - start > options_.time_budget) break;
-    JointVector q = a == 0 ? seed : random_configuration();
+    JointVector q = a == 0 ? seed : random_configuration(rng);
     if (a == 0)
       for (int i = 0; i < m.dof(); ++i) q[i] = std::clamp(q[i], m.joint(i).lower, m.joint(i).upper);
     double pe = 0, re = 0;

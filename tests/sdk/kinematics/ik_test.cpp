@@ -1,8 +1,11 @@
 // Inverse kinematics: success rate and validity of every solution on random reachable targets
 // from random seeds within limits; closed-form solutions all verified; nearest-to-seed picks.
+#include "cellvisor/kinematics/ik.hpp"
+
 #include <gtest/gtest.h>
 
-#include "cellvisor/kinematics/ik.hpp"
+#include <thread>
+
 #include "cellvisor/kinematics/kinematics.hpp"
 #include "test_support.hpp"
 
@@ -45,17 +48,19 @@ TEST_P(IkSuccess, RandomReachableTargetsFromRandomSeeds) {
     ASSERT_LE(orientation_error(got, target), 1e-6) << "case " << k;
   }
   double rate = static_cast<double>(converged) / c.targets;
-  std::printf("[ IK       ] %s: %d/%d converged (%.2f %%)\n", c.assembly, converged, c.targets, 100 * rate);
+  std::printf("[ IK       ] %s: %d/%d converged (%.2f %%)\n", c.assembly, converged, c.targets,
+              100 * rate);
   EXPECT_GE(rate, c.min_success);
 }
 
-INSTANTIATE_TEST_SUITE_P(Models, IkSuccess,
-                         ::testing::Values(Case{"serial7", 10000, 0.995, false}, Case{"arm6", 10000, 0.999, true},
-                                           Case{"arm6", 2000, 0.99, false}, Case{"scara4", 2000, 0.995, false},
-                                           Case{"stage1", 500, 1.0, false}),
-                         [](const auto& p) {
-                           return std::string(p.param.assembly) + (p.param.closed_form ? "_closed_form" : "_numerical");
-                         });
+INSTANTIATE_TEST_SUITE_P(
+    Models, IkSuccess,
+    ::testing::Values(Case{"serial7", 10000, 0.995, false}, Case{"arm6", 10000, 0.999, true},
+                      Case{"arm6", 2000, 0.99, false}, Case{"scara4", 2000, 0.995, false},
+                      Case{"stage1", 500, 1.0, false}),
+    [](const auto& p) {
+      return std::string(p.param.assembly) + (p.param.closed_form ? "_closed_form" : "_numerical");
+    });
 
 TEST(ClosedFormIk, DetectedForTheSphericalWristArmOnly) {
   std::string why;
@@ -147,3 +152,93 @@ TEST(IkSolver, TargetOnTheLimitIsSolvedWithoutLeavingIt) {
 }
 
 }  // namespace
+
+namespace {
+
+struct Problem {
+  Pose target;
+  JointVector seed;
+};
+
+// Random reachable targets from random seeds: many need restarts, which is where the order of
+// calls could leak into the answers.
+std::vector<Problem> problems(const RobotModel& m, int count, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::vector<Problem> out;
+  for (int k = 0; k < count; ++k) {
+    Pose target = forward_kinematics(m, random_q(m, rng));
+    out.push_back({target, random_q(m, rng)});
+  }
+  return out;
+}
+
+IkOptions attempt_bounded() {
+  IkOptions o;
+  o.use_closed_form = false;
+  o.time_budget = std::chrono::seconds(60);  // the attempt cap bounds every solve
+  return o;
+}
+
+void expect_same(const IkResult& a, const IkResult& b, std::size_t k) {
+  EXPECT_EQ(a.converged, b.converged) << "case " << k;
+  EXPECT_EQ(a.attempts, b.attempts) << "case " << k;
+  EXPECT_EQ(a.iterations, b.iterations) << "case " << k;
+  ASSERT_EQ(a.q.size(), b.q.size());
+  for (int i = 0; i < a.q.size(); ++i) EXPECT_EQ(a.q[i], b.q[i]) << "case " << k << " joint " << i;
+}
+
+}  // namespace
+
+TEST(IkSolver, ASolveIsTheSameWhateverWasSolvedBefore) {
+  RobotModel m = assembly_model("serial7");
+  const auto cases = problems(m, 150, 31);
+  const IkSolver forward(m, attempt_bounded()), backward(m, attempt_bounded());
+  std::vector<IkResult> in_order;
+  for (const auto& c : cases) in_order.push_back(forward.solve(c.target, c.seed));
+  std::vector<IkResult> reversed(cases.size());
+  for (std::size_t k = cases.size(); k-- > 0;)
+    reversed[k] = backward.solve(cases[k].target, cases[k].seed);
+  int restarted = 0;
+  for (std::size_t k = 0; k < cases.size(); ++k) {
+    expect_same(in_order[k], reversed[k], k);
+    // A fresh solver and a second call on the used one agree too.
+    expect_same(in_order[k], IkSolver(m, attempt_bounded()).solve(cases[k].target, cases[k].seed),
+                k);
+    expect_same(in_order[k], forward.solve(cases[k].target, cases[k].seed), k);
+    restarted += in_order[k].attempts > 1;
+  }
+  // The comparison means something only if restarts were drawn.
+  EXPECT_GT(restarted, 10);
+  // The option's seed is what the restarts depend on: another seed draws other restarts.
+  IkOptions other = attempt_bounded();
+  other.random_seed = 12345;
+  const IkSolver reseeded(m, other);
+  int differ = 0;
+  for (std::size_t k = 0; k < cases.size(); ++k)
+    if (in_order[k].attempts > 1)
+      differ += (reseeded.solve(cases[k].target, cases[k].seed).q - in_order[k].q).norm() > 1e-9;
+  EXPECT_GT(differ, 0);
+}
+
+TEST(IkSolver, ConcurrentSolvesOnOneSolverAgreeWithSerialOnes) {
+  RobotModel m = assembly_model("serial7");
+  const auto cases = problems(m, 120, 77);
+  const IkSolver solver(m, attempt_bounded());
+  std::vector<IkResult> serial;
+  for (const auto& c : cases) serial.push_back(solver.solve(c.target, c.seed));
+  constexpr int kThreads = 4;
+  std::vector<std::vector<IkResult>> got(kThreads, std::vector<IkResult>(cases.size()));
+  std::vector<std::thread> threads;
+  for (int t = 0; t < kThreads; ++t)
+    threads.emplace_back([&, t] {
+      // Each thread walks the cases from a different starting point, so the calls interleave.
+      for (std::size_t j = 0; j < cases.size(); ++j) {
+        std::size_t k = (j + static_cast<std::size_t>(t) * cases.size() / kThreads) % cases.size();
+        got[static_cast<std::size_t>(t)][k] = solver.solve(cases[k].target, cases[k].seed);
+      }
+    });
+  for (auto& th : threads) th.join();
+  for (int t = 0; t < kThreads; ++t)
+    for (std::size_t k = 0; k < cases.size(); ++k)
+      expect_same(serial[k], got[static_cast<std::size_t>(t)][k], k);
+}

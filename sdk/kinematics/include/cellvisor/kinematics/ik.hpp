@@ -2,9 +2,9 @@
 // solutions (Paden-Kahan subproblems) for structures that allow them.
 #pragma once
 
+#include <array>
 #include <chrono>
 #include <cstdint>
-#include <array>
 #include <memory>
 #include <optional>
 #include <string>
@@ -16,23 +16,26 @@ namespace cellvisor::kinematics {
 
 struct IkOptions {
   enum class Pick { first_found, nearest_to_seed };
-  double position_tolerance = 1e-6;     // m
-  double orientation_tolerance = 1e-6;  // rad
-  int max_iterations = 80;              // per attempt
-  int max_attempts = 200;               // the seed first, then random restarts
+  double position_tolerance = 1e-6;             // m
+  double orientation_tolerance = 1e-6;          // rad
+  int max_iterations = 80;                      // per attempt
+  int max_attempts = 200;                       // the seed first, then random restarts
   std::chrono::microseconds time_budget{5000};  // CPU time of the calling thread
   Pick pick = Pick::first_found;
-  int max_solutions = 8;                // nearest_to_seed stops after this many distinct solutions
-  std::uint64_t random_seed = 0x5eed;   // restarts are reproducible
-  bool use_closed_form = true;          // when the structure allows it
+  int max_solutions = 8;  // nearest_to_seed stops after this many distinct solutions
+  // The restarts of one solve are drawn from a generator seeded by this, the target and the
+  // seed vector: a solve is a pure function of its arguments and the options (only a
+  // time_budget that runs out can cut it short differently).
+  std::uint64_t random_seed = 0x5eed;
+  bool use_closed_form = true;  // when the structure allows it
 };
 
 struct IkResult {
   bool converged = false;
-  JointVector q;                 // best found (within limits), the seed if nothing better
-  double position_error = 0.0;   // m
+  JointVector q;                   // best found (within limits), the seed if nothing better
+  double position_error = 0.0;     // m
   double orientation_error = 0.0;  // rad
-  int iterations = 0;            // over all attempts
+  int iterations = 0;              // over all attempts
   int attempts = 0;
   bool closed_form = false;
 };
@@ -43,7 +46,9 @@ double orientation_error(const Pose& a, const Pose& b);
 
 class ClosedFormIk;
 
-// Keeps a reference to the model: the model must outlive the solver.
+// Keeps a reference to the model: the model must outlive the solver. solve() and refine() keep
+// no state between calls, so one solver may serve several threads at once (as long as nobody
+// changes its options meanwhile).
 class IkSolver {
  public:
   explicit IkSolver(const RobotModel& model, IkOptions options = {});
@@ -51,22 +56,22 @@ class IkSolver {
   IkSolver(IkSolver&&) noexcept;
   IkSolver& operator=(IkSolver&&) noexcept;
 
-  IkResult solve(const Pose& target, const JointVector& seed);
+  IkResult solve(const Pose& target, const JointVector& seed) const;
   // One damped Newton attempt from `seed`, no restarts (trajectory tracking).
-  IkResult refine(const Pose& target, const JointVector& seed, int max_iterations);
+  IkResult refine(const Pose& target, const JointVector& seed, int max_iterations) const;
 
   const RobotModel& model() const { return *model_; }
   IkOptions& options() { return options_; }
+  const IkOptions& options() const { return options_; }
   bool has_closed_form() const { return closed_form_ != nullptr; }
 
  private:
-  bool attempt(const Pose& target, JointVector& q, int max_iterations, int& iterations, double& pos_err,
-               double& rot_err) const;
-  JointVector random_configuration();
+  bool attempt(const Pose& target, JointVector& q, int max_iterations, int& iterations,
+               double& pos_err, double& rot_err) const;
+  JointVector random_configuration(std::uint64_t& rng_state) const;
 
   const RobotModel* model_;
   IkOptions options_;
-  std::uint64_t rng_state_;
   std::unique_ptr<ClosedFormIk> closed_form_;
 };
 
