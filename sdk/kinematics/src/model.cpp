@@ -9,7 +9,8 @@ namespace cellvisor::kinematics {
 
 using namespace detail;
 
-RobotModel::RobotModel(std::string name, std::vector<Joint> joints, Pose tool, Vector3 gravity, int tool_parent)
+RobotModel::RobotModel(std::string name, std::vector<Joint> joints, Pose tool, Vector3 gravity,
+                       int tool_parent)
     : name_(std::move(name)), joints_(std::move(joints)), tool_(tool), gravity_(gravity) {
   tool_parent_ = tool_parent == -2 ? dof() - 1 : tool_parent;
   for (int i = 0; i < dof(); ++i)
@@ -35,10 +36,12 @@ void RobotModel::refresh() {
     k.Q.col(0) = x;
     k.Q.col(1) = j.axis.cross(x);
     k.Q.col(2) = j.axis;
-    Matrix3 Qp = j.parent < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(j.parent)].Q;
+    Matrix3 Qp =
+        j.parent < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(j.parent)].Q;
     k.C = Pose{Qp.transpose(), Vector3::Zero()} * j.origin * Pose{k.Q, Vector3::Zero()};
   }
-  Matrix3 Qt = tool_parent_ < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(tool_parent_)].Q;
+  Matrix3 Qt =
+      tool_parent_ < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(tool_parent_)].Q;
   tool_kernel_ = Pose{Qt.transpose(), Vector3::Zero()} * tool_;
 }
 
@@ -55,12 +58,14 @@ void RobotModel::check(const std::string& where) const {
     const Joint& j = joint(i);
     std::string w = where + ": joint " + std::to_string(i) + " \"" + j.name + "\"";
     if (!names.insert(j.name).second) throw KinematicsError(w, "duplicate joint name");
-    if (j.parent >= i || j.parent < -1) throw KinematicsError(w, "parent must come before the joint");
+    if (j.parent >= i || j.parent < -1)
+      throw KinematicsError(w, "parent must come before the joint");
     if (std::abs(j.axis.norm() - 1.0) > 1e-9) throw KinematicsError(w, "axis is not a unit vector");
     if (!(j.lower < j.upper)) throw KinematicsError(w, "lower limit must be below the upper limit");
     if (j.link.mass < 0) throw KinematicsError(w, "negative mass");
   }
-  if (tool_parent_ < -1 || tool_parent_ >= dof()) throw KinematicsError(where, "tool parent out of range");
+  if (tool_parent_ < -1 || tool_parent_ >= dof())
+    throw KinematicsError(where, "tool parent out of range");
 }
 
 int RobotModel::find_joint(const std::string& name) const {
@@ -87,15 +92,67 @@ int RobotModel::first_violation(const JointVector& q, double tolerance) const {
   return -1;
 }
 
+namespace {
+
+// The units a model file may declare; the numbers are read as they stand, so only SI is
+// accepted (a file in millimetres or degrees is refused rather than read as metres and radians).
+struct UnitRule {
+  const char* quantity;
+  const char* unit;
+};
+constexpr UnitRule kUnits[] = {{"length", "m"}, {"angle", "rad"}, {"mass", "kg"}, {"time", "s"}};
+
+void check_format(const json& doc, const std::string& src) {
+  const json* f = optional_member(doc, "format");
+  if (!f) return;
+  std::string v = string(*f, src, "/format");
+  if (v == kModelFormat) return;
+  std::string why = "unsupported format \"" + v + "\"";
+  if (v.rfind("cellvisor-model/", 0) == 0) why += " (a different version of the model format)";
+  throw KinematicsError(at(src, "/format"),
+                        why + "; this version reads \"" + std::string(kModelFormat) + "\"");
+}
+
+void check_units(const json& doc, const std::string& src) {
+  const json* u = optional_member(doc, "units");
+  if (!u) return;
+  if (u->is_string()) {
+    if (u->get<std::string>() == "SI") return;
+    throw KinematicsError(at(src, "/units"),
+                          "unsupported units \"" + u->get<std::string>() +
+                              "\"; expected \"SI\" or an object such as {\"length\": \"m\"}");
+  }
+  if (!u->is_object())
+    throw KinematicsError(at(src, "/units"), "expected \"SI\" or an object of units per quantity");
+  for (auto it = u->begin(); it != u->end(); ++it) {
+    const std::string p = child("/units", it.key());
+    const UnitRule* rule = nullptr;
+    for (const auto& r : kUnits)
+      if (it.key() == r.quantity) rule = &r;
+    if (!rule)
+      throw KinematicsError(
+          at(src, p), "unknown quantity \"" + it.key() + "\" (known: length, angle, mass, time)");
+    std::string v = string(it.value(), src, p);
+    if (v != rule->unit)
+      throw KinematicsError(at(src, p), "unsupported " + it.key() + " unit \"" + v +
+                                            "\"; model files are in SI (\"" + rule->unit + "\")");
+  }
+}
+
+}  // namespace
+
 RobotModel RobotModel::from_json(const json& doc, const std::string& src) {
   require_object(doc, src, "");
+  check_format(doc, src);
+  check_units(doc, src);
   std::string name = string(member(doc, "name", src, ""), src, "/name");
   Vector3 gravity(0, 0, -9.81);
   if (auto* g = optional_member(doc, "gravity")) gravity = vec3(*g, src, "/gravity");
   const json& js = member(doc, "joints", src, "");
   if (!js.is_array()) throw KinematicsError(at(src, "/joints"), "expected an array");
   if (js.size() > static_cast<std::size_t>(kMaxJoints))
-    throw KinematicsError(at(src, "/joints"), "more than " + std::to_string(kMaxJoints) + " joints");
+    throw KinematicsError(at(src, "/joints"),
+                          "more than " + std::to_string(kMaxJoints) + " joints");
   std::vector<Joint> joints;
   std::set<std::string> names;
   for (std::size_t k = 0; k < js.size(); ++k) {
@@ -103,11 +160,16 @@ RobotModel RobotModel::from_json(const json& doc, const std::string& src) {
     const json& j = js[k];
     Joint jt;
     jt.name = string(member(j, "name", src, p), src, child(p, "name"));
-    if (!names.insert(jt.name).second) throw KinematicsError(at(src, child(p, "name")), "duplicate joint name \"" + jt.name + "\"");
+    if (!names.insert(jt.name).second)
+      throw KinematicsError(at(src, child(p, "name")), "duplicate joint name \"" + jt.name + "\"");
     std::string type = string(member(j, "type", src, p), src, child(p, "type"));
-    if (type == "revolute") jt.type = JointType::revolute;
-    else if (type == "prismatic") jt.type = JointType::prismatic;
-    else throw KinematicsError(at(src, child(p, "type")), "joint type must be \"revolute\" or \"prismatic\"");
+    if (type == "revolute")
+      jt.type = JointType::revolute;
+    else if (type == "prismatic")
+      jt.type = JointType::prismatic;
+    else
+      throw KinematicsError(at(src, child(p, "type")),
+                            "joint type must be \"revolute\" or \"prismatic\"");
     jt.parent = static_cast<int>(k) - 1;
     if (auto* par = optional_member(j, "parent")) {
       if (par->is_null()) {
@@ -117,14 +179,16 @@ RobotModel RobotModel::from_json(const json& doc, const std::string& src) {
         jt.parent = -2;
         for (std::size_t m = 0; m < joints.size(); ++m)
           if (joints[m].name == pn) jt.parent = static_cast<int>(m);
-        if (jt.parent == -2) throw KinematicsError(at(src, child(p, "parent")), "no earlier joint \"" + pn + "\"");
+        if (jt.parent == -2)
+          throw KinematicsError(at(src, child(p, "parent")), "no earlier joint \"" + pn + "\"");
       }
     }
     jt.origin = pose(member(j, "origin", src, p), src, child(p, "origin"));
     jt.axis = unit_vec3(member(j, "axis", src, p), src, child(p, "axis"));
     std::tie(jt.lower, jt.upper) = limits(member(j, "limits", src, p), src, child(p, "limits"));
     jt.link.mass = number(member(j, "mass", src, p), src, child(p, "mass"));
-    if (jt.link.mass < 0) throw KinematicsError(at(src, child(p, "mass")), "mass must not be negative");
+    if (jt.link.mass < 0)
+      throw KinematicsError(at(src, child(p, "mass")), "mass must not be negative");
     jt.link.com = vec3(member(j, "com", src, p), src, child(p, "com"));
     jt.link.about_com = inertia6(member(j, "inertia", src, p), src, child(p, "inertia"));
     joints.push_back(std::move(jt));
@@ -141,7 +205,8 @@ RobotModel RobotModel::from_json(const json& doc, const std::string& src) {
         tool_parent = -2;
         for (std::size_t m = 0; m < joints.size(); ++m)
           if (joints[m].name == pn) tool_parent = static_cast<int>(m);
-        if (tool_parent == -2) throw KinematicsError(at(src, "/tool/parent"), "no joint \"" + pn + "\"");
+        if (tool_parent == -2)
+          throw KinematicsError(at(src, "/tool/parent"), "no joint \"" + pn + "\"");
       }
     }
   }
@@ -181,8 +246,13 @@ json RobotModel::to_json() const {
     joints.push_back(std::move(o));
   }
   json tool = pose_json(tool_);
-  if (tool_parent_ != dof() - 1) tool["parent"] = tool_parent_ < 0 ? json(nullptr) : json(joint(tool_parent_).name);
-  return json{{"name", name_}, {"gravity", detail::to_json(gravity_)}, {"joints", joints}, {"tool", tool}};
+  if (tool_parent_ != dof() - 1)
+    tool["parent"] = tool_parent_ < 0 ? json(nullptr) : json(joint(tool_parent_).name);
+  json units = json::object();
+  for (const auto& r : kUnits) units[r.quantity] = r.unit;
+  return json{{"format", kModelFormat}, {"units", units},
+              {"name", name_},          {"gravity", detail::to_json(gravity_)},
+              {"joints", joints},       {"tool", tool}};
 }
 
 void RobotModel::save_file(const std::filesystem::path& path) const {

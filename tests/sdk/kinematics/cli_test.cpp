@@ -1,15 +1,14 @@
 // cellvisor-kin run as a real process: every sub-command's output checked against the library.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <array>
 #include <cstdio>
 #include <fstream>
 #include <iomanip>
-#include <unistd.h>
-#include <sys/wait.h>
-#include <sstream>
-
 #include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "cellvisor/kinematics/calibration.hpp"
 #include "cellvisor/kinematics/dynamics.hpp"
@@ -40,10 +39,13 @@ Process run(const std::string& args) {
   return {WEXITSTATUS(st), out};
 }
 
-std::string assembly(const std::string& name) { return (cells_dir() / "assemblies" / (name + ".json")).string(); }
+std::string assembly(const std::string& name) {
+  return (cells_dir() / "assemblies" / (name + ".json")).string();
+}
 
 std::filesystem::path temp(const std::string& name) {
-  return std::filesystem::temp_directory_path() / ("cellvisor_kin_cli_" + std::to_string(::getpid()) + "_" + name);
+  return std::filesystem::temp_directory_path() /
+         ("cellvisor_kin_cli_" + std::to_string(::getpid()) + "_" + name);
 }
 
 std::vector<std::vector<double>> csv(const std::string& text) {
@@ -68,10 +70,22 @@ TEST(CellvisorKin, ModelWritesTheGeneratedModelAndUrdf) {
   ASSERT_EQ(r.status, 0) << r.out;
   EXPECT_EQ(json::parse(r.out), assembly_model("serial7").to_json());
   auto path = temp("model.json");
-  r = run("model " + assembly("scara4") + " --catalog " + (cells_dir() / "modules" / "catalog.json").string() + " -o " + path.string());
+  r = run("model " + assembly("scara4") + " --catalog " +
+          (cells_dir() / "modules" / "catalog.json").string() + " -o " + path.string());
   ASSERT_EQ(r.status, 0) << r.out;
   RobotModel back = RobotModel::load_file(path);
   EXPECT_EQ(back.dof(), 4);
+  // The written model names its format and units, and a model in millimetres is refused.
+  json written = json::parse(std::ifstream(path));
+  EXPECT_EQ(written["format"], "cellvisor-model/1");
+  EXPECT_EQ(written["units"]["length"], "m");
+  written["units"]["length"] = "mm";
+  std::ofstream(path) << written.dump();
+  r = run("fk " + path.string() + " 0 0 0 0");
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.out.find(path.string() + "#/units/length: unsupported length unit \"mm\""),
+            std::string::npos)
+      << r.out;
   std::filesystem::remove(path);
   r = run("model --urdf " + assembly("stage1"));
   ASSERT_EQ(r.status, 0);
@@ -86,16 +100,19 @@ TEST(CellvisorKin, FkAndRneaMatchTheLibrary) {
   ASSERT_EQ(r.status, 0) << r.out;
   json j = json::parse(r.out);
   Pose T = forward_kinematics(m, q);
-  for (int k = 0; k < 3; ++k) EXPECT_NEAR(j["xyz"][static_cast<std::size_t>(k)].get<double>(), T.p[k], 1e-15);
+  for (int k = 0; k < 3; ++k)
+    EXPECT_NEAR(j["xyz"][static_cast<std::size_t>(k)].get<double>(), T.p[k], 1e-15);
   EXPECT_EQ(j["links"].size(), 7u);
-  r = run("rnea " + assembly("serial7") + " --q 0.1 -0.2 0.3 1.1 -0.5 0.7 0.2 --qd 0 0 0 0 0 0 0.5 --qdd 1 0 0 0 0 0 0");
+  r = run("rnea " + assembly("serial7") +
+          " --q 0.1 -0.2 0.3 1.1 -0.5 0.7 0.2 --qd 0 0 0 0 0 0 0.5 --qdd 1 0 0 0 0 0 0");
   ASSERT_EQ(r.status, 0) << r.out;
   JointVector qd = JointVector::Zero(7), qdd = JointVector::Zero(7);
   qd[6] = 0.5;
   qdd[0] = 1;
   JointVector tau = inverse_dynamics(m, q, qd, qdd);
   j = json::parse(r.out);
-  for (int k = 0; k < 7; ++k) EXPECT_NEAR(j["tau"][static_cast<std::size_t>(k)].get<double>(), tau[k], 1e-12);
+  for (int k = 0; k < 7; ++k)
+    EXPECT_NEAR(j["tau"][static_cast<std::size_t>(k)].get<double>(), tau[k], 1e-12);
 }
 
 TEST(CellvisorKin, IkSolvesEveryCaseOfTheCsv) {
@@ -154,7 +171,8 @@ TEST(CellvisorKin, CalibrateWritesTheCorrectedModel) {
       f << T.p.x() << "," << T.p.y() << "," << T.p.z() << "\n";
     }
   }
-  Process r = run("calibrate " + assembly("arm6") + " --data " + data.string() + " -o " + out.string());
+  Process r =
+      run("calibrate " + assembly("arm6") + " --data " + data.string() + " -o " + out.string());
   ASSERT_EQ(r.status, 0) << r.out;
   json j = json::parse(r.out);
   EXPECT_GT(j["rms_before_m"].get<double>(), 1e-3);
@@ -173,7 +191,8 @@ TEST(CellvisorKin, BenchPrintsOneJsonLine) {
   ASSERT_EQ(r.status, 0) << r.out;
   ASSERT_EQ(std::count(r.out.begin(), r.out.end(), '\n'), 1);
   json j = json::parse(r.out);
-  for (const char* k : {"fk_ns", "jacobian_ns", "rnea_ns", "ik_success", "ik_mean_us", "ik_median_us", "ik_p99_us"})
+  for (const char* k :
+       {"fk_ns", "jacobian_ns", "rnea_ns", "ik_success", "ik_mean_us", "ik_median_us", "ik_p99_us"})
     EXPECT_TRUE(j.contains(k)) << k;
   EXPECT_GT(j["fk_ns"].get<double>(), 0.0);
   EXPECT_GE(j["ik_success"].get<double>(), 0.99);
@@ -190,7 +209,9 @@ TEST(CellvisorKin, ErrorsNameTheFileAndExitNonZero) {
   Process r = run("fk " + bad.string() + " 0");
   std::filesystem::remove(bad);
   EXPECT_EQ(r.status, 1);
-  EXPECT_NE(r.out.find(bad.string() + "#/joints/0/axis: axis is not a unit vector"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find(bad.string() + "#/joints/0/axis: axis is not a unit vector"),
+            std::string::npos)
+      << r.out;
   r = run("fk " + assembly("serial7") + " 1 2");
   EXPECT_EQ(r.status, 1);
   EXPECT_NE(r.out.find("expected 7 values, got 2"), std::string::npos);

@@ -43,9 +43,10 @@ void expect_vec(const Vector3& a, const Vector3& b, double tol = 1e-12) {
 
 TEST(ModuleCatalog, HoldsThePaperFamiliesInBothSeries) {
   const auto& c = catalog();
-  for (const char* name : {"revolute-90", "revolute-70", "prismatic-90", "prismatic-70", "wrist-90", "wrist-70",
-                           "passive-rotary-70", "passive-pivot-70", "spherical-70", "gripper-70", "cylindrical-90-300",
-                           "tapered-90-70", "angular-70", "platform-90"})
+  for (const char* name :
+       {"revolute-90", "revolute-70", "prismatic-90", "prismatic-70", "wrist-90", "wrist-70",
+        "passive-rotary-70", "passive-pivot-70", "spherical-70", "gripper-70", "cylindrical-90-300",
+        "tapered-90-70", "angular-70", "platform-90"})
     ASSERT_NE(c.find(name), nullptr) << name;
   const ModuleSpec& wrist = *c.find("wrist-70");
   EXPECT_EQ(wrist.joints.size(), 2u);
@@ -76,7 +77,8 @@ TEST(ModuleCatalog, ErrorsNameFileAndPointer) {
     EXPECT_EQ(e.where(), "cat.json#/modules/gripper-70/ports/tcp/body");
   }
   doc = read_json(cells_dir() / "modules" / "catalog.json");
-  doc["modules"]["link-x"] = {{"family", "link"}, {"bodies", {{"a", {{"mass", 1}, {"inertia", {1, 1, 5, 0, 0, 0}}}}}},
+  doc["modules"]["link-x"] = {{"family", "link"},
+                              {"bodies", {{"a", {{"mass", 1}, {"inertia", {1, 1, 5, 0, 0, 0}}}}}},
                               {"ports", {{"in", {{"body", "a"}}}}}};
   try {
     ModuleCatalog::from_json(doc, "cat.json");
@@ -89,7 +91,8 @@ TEST(ModuleCatalog, ErrorsNameFileAndPointer) {
 
 TEST(AssemblyIncidenceMatrix, LoadsTheCellAssemblies) {
   for (const char* name : {"serial7", "scara4", "stage1", "branch2", "arm6"}) {
-    auto a = AssemblyIncidenceMatrix::load_file(cells_dir() / "assemblies" / (std::string(name) + ".json"));
+    auto a = AssemblyIncidenceMatrix::load_file(cells_dir() / "assemblies" /
+                                                (std::string(name) + ".json"));
     EXPECT_EQ(a.name(), name);
     Eigen::MatrixXi m = a.incidence();
     EXPECT_EQ(m.rows(), static_cast<Eigen::Index>(a.instances().size()));
@@ -103,39 +106,61 @@ TEST(AssemblyIncidenceMatrix, RefusesBadAssembliesWithLocatedErrors) {
   json base = read_json(cells_dir() / "assemblies" / "serial7.json");
   json d = base;
   d["connections"][3]["to"] = "upper_elbow.side";
-  EXPECT_EQ(assembly_error(d), "test.json#/connections/3/to: module \"angular-90\" (instance \"upper_elbow\") has no port \"side\"");
+  EXPECT_EQ(assembly_error(d),
+            "test.json#/connections/3/to: module \"angular-90\" (instance \"upper_elbow\") has no "
+            "port \"side\"");
   d = base;
   d["connections"][1]["from"] = "base.out";
-  EXPECT_EQ(assembly_error(d), "test.json#/connections/1/from: port \"base.out\" is already joined");
+  EXPECT_EQ(assembly_error(d),
+            "test.json#/connections/1/from: port \"base.out\" is already joined");
   d = base;
   d["modules"]["j9"] = "revolute-120";
   EXPECT_EQ(assembly_error(d).rfind("test.json#/modules/j9: no module \"revolute-120\"", 0), 0u);
   d = base;
   d["modules"]["extra"] = "cylindrical-70-100";
-  EXPECT_EQ(assembly_error(d), "test.json#/modules/extra: module instance is not connected to the root \"base\"");
+  EXPECT_EQ(assembly_error(d),
+            "test.json#/modules/extra: module instance is not connected to the root \"base\"");
   d = base;
   d["connections"][1] = {{"from", "shoulder.in"}, {"to", "shoulder.out"}};
   EXPECT_EQ(assembly_error(d), "test.json#/connections/1: a module cannot be joined to itself");
-  json loop = {{"assembly", "loop"}, {"root", "p1"},
-               {"modules", {{"p1", "platform-90"}, {"p2", "platform-90"}, {"a", "cylindrical-70-100"}, {"b", "cylindrical-70-100"}}},
-               {"connections", json::array({{{"from", "p1.left"}, {"to", "a.in"}}, {{"from", "a.out"}, {"to", "p2.left"}},
-                                            {{"from", "p1.right"}, {"to", "b.in"}}, {{"from", "b.out"}, {"to", "p2.right"}}})}};
+  json loop = {{"assembly", "loop"},
+               {"root", "p1"},
+               {"modules",
+                {{"p1", "platform-90"},
+                 {"p2", "platform-90"},
+                 {"a", "cylindrical-70-100"},
+                 {"b", "cylindrical-70-100"}}},
+               {"connections", json::array({{{"from", "p1.left"}, {"to", "a.in"}},
+                                            {{"from", "a.out"}, {"to", "p2.left"}},
+                                            {{"from", "p1.right"}, {"to", "b.in"}},
+                                            {{"from", "b.out"}, {"to", "p2.right"}}})}};
   EXPECT_EQ(assembly_error(loop),
-            "test.json#/connections/3: this connection closes a loop; declare \"parallel\": true for a closed-chain robot");
+            "test.json#/connections/3: this connection closes a loop; declare \"parallel\": true "
+            "for a closed-chain robot");
   d = base;
   d["connections"][1] = {{"from", "j1.out"}, {"to", "j2.in"}};
   d["connections"][2] = {{"from", "shoulder.in"}, {"to", "forearm.out"}};
-  EXPECT_NE(assembly_error(d).find("test.json#/connections/1: joint modules \"j1\" and \"j2\" are joined directly"), std::string::npos);
+  EXPECT_NE(assembly_error(d).find(
+                "test.json#/connections/1: joint modules \"j1\" and \"j2\" are joined directly"),
+            std::string::npos);
   d = base;
   d["tool"]["at"] = "wrist.out";
   EXPECT_EQ(assembly_error(d), "test.json#/tool/at: the tool port is joined to another module");
 }
 
 TEST(AssemblyIncidenceMatrix, ParallelAssembliesAreAcceptedButNotModelled) {
-  json d = {{"assembly", "loop"}, {"root", "base"}, {"parallel", true},
-            {"modules", {{"base", "platform-90"}, {"a", "passive-rotary-70"}, {"b", "passive-rotary-70"}, {"top", "platform-90"}}},
-            {"connections", json::array({{{"from", "base.left"}, {"to", "a.in"}}, {{"from", "base.right"}, {"to", "b.in"}},
-                                         {{"from", "a.out"}, {"to", "top.left"}}, {{"from", "b.out"}, {"to", "top.right"}}})}};
+  json d = {{"assembly", "loop"},
+            {"root", "base"},
+            {"parallel", true},
+            {"modules",
+             {{"base", "platform-90"},
+              {"a", "passive-rotary-70"},
+              {"b", "passive-rotary-70"},
+              {"top", "platform-90"}}},
+            {"connections", json::array({{{"from", "base.left"}, {"to", "a.in"}},
+                                         {{"from", "base.right"}, {"to", "b.in"}},
+                                         {{"from", "a.out"}, {"to", "top.left"}},
+                                         {{"from", "b.out"}, {"to", "top.right"}}})}};
   auto a = AssemblyIncidenceMatrix::from_json(d, catalog(), "loop.json");
   EXPECT_TRUE(a.parallel());
   EXPECT_THROW(generate_model(a), KinematicsError);
@@ -150,7 +175,8 @@ TEST(ModelGeneration, Stage1IsOnePrismaticJointDrivenByTheRotaryModule) {
   const Joint& s = m.joint(0);
   EXPECT_EQ(s.name, "slide");
   EXPECT_EQ(s.type, JointType::prismatic);
-  // Hand-derived: the carriage joint frame sits 80 mm above the rail datum, the axis along the rail.
+  // Hand-derived: the carriage joint frame sits 80 mm above the rail datum, the axis along the
+  // rail.
   expect_vec(s.origin.p, {0, 0, 0.08});
   EXPECT_LT((s.origin.R - Matrix3::Identity()).norm(), 1e-12);
   expect_vec(s.axis, {1, 0, 0});
@@ -213,7 +239,12 @@ TEST(ModelGeneration, Serial7MatchesHandDerivedFramesAndThePaperFigures) {
   double moving = 0;
   for (const auto& j : m.joints()) moving += j.link.mass;
   // Table 1: 16 kg without the base; the first housing stands on the base.
-  double arm = moving + catalog().find("revolute-90")->bodies[static_cast<std::size_t>(catalog().find("revolute-90")->body_index("housing"))].inertia.mass;
+  double arm =
+      moving +
+      catalog()
+          .find("revolute-90")
+          ->bodies[static_cast<std::size_t>(catalog().find("revolute-90")->body_index("housing"))]
+          .inertia.mass;
   EXPECT_NEAR(arm, 16.0, 0.5);
   // Reach from the shoulder (J2) to the tool, fully stretched: about 1.2 m.
   EXPECT_NEAR((tool.p - f[1].p).norm(), 1.2, 0.05);
@@ -234,25 +265,30 @@ TEST(ModelGeneration, BranchingRobotHasTwoBranchesFromTheTorso) {
 
 TEST(ModelGeneration, ReversedModuleKeepsTheDriveSense) {
   // A revolute module mounted with its flange on the base: the housing moves about the same line.
-  json d = {{"assembly", "rev"}, {"root", "base"},
+  json d = {{"assembly", "rev"},
+            {"root", "base"},
             {"modules", {{"base", "base-90"}, {"j", "revolute-90"}, {"g", "gripper-90"}}},
-            {"connections", json::array({{{"from", "base.out"}, {"to", "j.out"}}, {{"from", "j.in"}, {"to", "g.in"}}})},
+            {"connections", json::array({{{"from", "base.out"}, {"to", "j.out"}},
+                                         {{"from", "j.in"}, {"to", "g.in"}}})},
             {"tool", {{"at", "g.tcp"}}}};
   RobotModel m = generate_model(AssemblyIncidenceMatrix::from_json(d, catalog(), "rev.json"));
   ASSERT_EQ(m.dof(), 1);
   LinkFrames f;
   forward_kinematics(m, JointVector::Zero(1), f);
-  expect_vec(f[0].R * m.joint(0).axis, {0, 0, 1});  // the flange's +z faces down: housing turns about -(-z)
+  expect_vec(f[0].R * m.joint(0).axis,
+             {0, 0, 1});  // the flange's +z faces down: housing turns about -(-z)
   EXPECT_NEAR(m.joint(0).lower, -m.joint(0).upper, 1e-15);
 }
 
 TEST(ModelJson, RoundTripsExactlyAndIsTheDocumentedFormat) {
   RobotModel m = assembly_model("serial7");
   json j = m.to_json();
-  ASSERT_TRUE(j.contains("name") && j.contains("gravity") && j.contains("joints") && j.contains("tool"));
+  ASSERT_TRUE(j.contains("name") && j.contains("gravity") && j.contains("joints") &&
+              j.contains("tool"));
   EXPECT_EQ(j["joints"].size(), 7u);
   const json& j0 = j["joints"][0];
-  for (const char* k : {"name", "type", "origin", "axis", "limits", "mass", "com", "inertia"}) EXPECT_TRUE(j0.contains(k)) << k;
+  for (const char* k : {"name", "type", "origin", "axis", "limits", "mass", "com", "inertia"})
+    EXPECT_TRUE(j0.contains(k)) << k;
   EXPECT_FALSE(j0.contains("parent"));  // serial: implied
   EXPECT_EQ(j0["inertia"].size(), 6u);
   auto path = std::filesystem::temp_directory_path() / "cellvisor_kin_model_test.json";
@@ -288,8 +324,10 @@ TEST(ModelJson, HandWrittenModelLoadsWithTheUrdfRpyConvention) {
     "tool": {"xyz": [0, 0, 0.2], "rpy": [0, 0, 0]}})");
   RobotModel m = RobotModel::from_json(doc, "hand.json");
   Matrix3 R = m.joint(0).origin.R;
-  Matrix3 expected = (Eigen::AngleAxisd(0.3, Vector3::UnitZ()) * Eigen::AngleAxisd(0.2, Vector3::UnitY()) *
-                      Eigen::AngleAxisd(0.1, Vector3::UnitX())).toRotationMatrix();
+  Matrix3 expected =
+      (Eigen::AngleAxisd(0.3, Vector3::UnitZ()) * Eigen::AngleAxisd(0.2, Vector3::UnitY()) *
+       Eigen::AngleAxisd(0.1, Vector3::UnitX()))
+          .toRotationMatrix();
   EXPECT_LT((R - expected).norm(), 1e-15);
   EXPECT_LT((m.joint(0).origin.rpy() - Vector3(0.1, 0.2, 0.3)).norm(), 1e-14);
   doc["joints"][0]["limits"] = {1, -1};
@@ -297,7 +335,8 @@ TEST(ModelJson, HandWrittenModelLoadsWithTheUrdfRpyConvention) {
     RobotModel::from_json(doc, "hand.json");
     FAIL();
   } catch (const KinematicsError& e) {
-    EXPECT_EQ(std::string(e.what()), "hand.json#/joints/0/limits: lower limit must be below the upper limit");
+    EXPECT_EQ(std::string(e.what()),
+              "hand.json#/joints/0/limits: lower limit must be below the upper limit");
   }
   doc["joints"][0]["limits"] = {-1, 1};
   doc["joints"][0]["type"] = "spherical";
@@ -315,4 +354,69 @@ TEST(Urdf, ExportsEveryJointLinkAndTheTool) {
   EXPECT_NE(u.find("<parent link=\"wrist.roll_link\"/><child link=\"tool\"/>"), std::string::npos);
   EXPECT_NE(u.find("<cylinder radius=\"0.035\""), std::string::npos);
   EXPECT_NE(u.find("<inertia ixx="), std::string::npos);
+}
+
+namespace {
+
+std::string load_error(const json& doc) {
+  try {
+    RobotModel::from_json(doc, "units.json");
+  } catch (const KinematicsError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST(ModelJson, WritesItsFormatAndUnitsAndRefusesOthers) {
+  RobotModel m = assembly_model("scara4");
+  json j = m.to_json();
+  EXPECT_EQ(j["format"], "cellvisor-model/1");
+  EXPECT_EQ(j["units"], json({{"length", "m"}, {"angle", "rad"}, {"mass", "kg"}, {"time", "s"}}));
+  EXPECT_EQ(load_error(j), "");
+  // The SI spelled as one word, and a file without either field, load as before.
+  json si = j;
+  si["units"] = "SI";
+  EXPECT_EQ(load_error(si), "");
+  json bare = j;
+  bare.erase("units");
+  bare.erase("format");
+  EXPECT_EQ(load_error(bare), "");
+
+  // Millimetres would otherwise be read as metres: the robot a thousand times too large.
+  json mm = j;
+  mm["units"]["length"] = "mm";
+  EXPECT_EQ(
+      load_error(mm),
+      "units.json#/units/length: unsupported length unit \"mm\"; model files are in SI (\"m\")");
+  json deg = j;
+  deg["units"] = {{"angle", "deg"}};
+  EXPECT_EQ(
+      load_error(deg),
+      "units.json#/units/angle: unsupported angle unit \"deg\"; model files are in SI (\"rad\")");
+  json unknown = j;
+  unknown["units"]["force"] = "N";
+  EXPECT_EQ(
+      load_error(unknown),
+      "units.json#/units/force: unknown quantity \"force\" (known: length, angle, mass, time)");
+  json word = j;
+  word["units"] = "imperial";
+  EXPECT_EQ(load_error(word).rfind("units.json#/units: unsupported units \"imperial\"", 0), 0u)
+      << load_error(word);
+  json number = j;
+  number["units"]["mass"] = 1000;
+  EXPECT_EQ(load_error(number), "units.json#/units/mass: expected a string");
+
+  json v2 = j;
+  v2["format"] = "cellvisor-model/2";
+  EXPECT_EQ(load_error(v2),
+            "units.json#/format: unsupported format \"cellvisor-model/2\" (a different version of "
+            "the model "
+            "format); this version reads \"cellvisor-model/1\"");
+  json urdf = j;
+  urdf["format"] = "urdf";
+  EXPECT_EQ(
+      load_error(urdf),
+      "units.json#/format: unsupported format \"urdf\"; this version reads \"cellvisor-model/1\"");
 }

@@ -3,18 +3,20 @@
 // with the twist s_i in frame i: revolute (axis; 0), prismatic (0; axis), the axis through the
 // origin of frame i. Link i moves with joint i; its inertia is given in frame i. Joints are
 // ordered parents first. JSON format (SI units, exact):
-//   {"name", "gravity": [gx,gy,gz], "joints": [{"name", "type": "revolute"|"prismatic",
-//    "origin": {"xyz", "rpy"}, "axis", "limits": [lo,hi], "mass", "com",
+//   {"format": "cellvisor-model/1", "units": {"length": "m", "angle": "rad", "mass": "kg",
+//    "time": "s"}, "name", "gravity": [gx,gy,gz], "joints": [{"name", "type":
+//    "revolute"|"prismatic", "origin": {"xyz", "rpy"}, "axis", "limits": [lo,hi], "mass", "com",
 //    "inertia": [ixx,iyy,izz,ixy,ixz,iyz]}, ...], "tool": {"xyz", "rpy"}}
 // A joint whose parent is not the joint listed before it carries "parent": name (or null for
-// the base); a tool not on the last joint carries "parent" likewise.
+// the base); a tool not on the last joint carries "parent" likewise. "format" and "units" are
+// optional on reading; when present they must be these (units may also be the string "SI"):
+// any other value is refused with its JSON pointer, never read as if it were SI.
 #pragma once
 
 #include <filesystem>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json_fwd.hpp>
 
 #include "cellvisor/kinematics/catalog.hpp"
 #include "cellvisor/kinematics/pose.hpp"
@@ -23,18 +25,22 @@ namespace cellvisor::kinematics {
 
 class AssemblyIncidenceMatrix;
 
+// The "format" value a model file carries; readers refuse any other.
+inline constexpr const char* kModelFormat = "cellvisor-model/1";
+
 struct Joint {
   std::string name;
   JointType type = JointType::revolute;
-  int parent = -1;       // index of the parent joint, -1 = base
-  Pose origin;           // T_{parent,i}(0)
+  int parent = -1;  // index of the parent joint, -1 = base
+  Pose origin;      // T_{parent,i}(0)
   Vector3 axis = Vector3::UnitZ();
   double lower = 0.0;
   double upper = 0.0;
-  Inertia link;          // of link i, in frame i
+  Inertia link;  // of link i, in frame i
 
   Twist screw() const {  // s_i in frame i
-    return type == JointType::revolute ? Twist{axis, Vector3::Zero()} : Twist{Vector3::Zero(), axis};
+    return type == JointType::revolute ? Twist{axis, Vector3::Zero()}
+                                       : Twist{Vector3::Zero(), axis};
   }
   bool within_limits(double q, double tolerance = 0.0) const {
     return q >= lower - tolerance && q <= upper + tolerance;
@@ -57,7 +63,7 @@ struct JointKernel {
 
 // Drawing data kept from the assembly for URDF export (not part of the model JSON).
 struct Visual {
-  int link = -1;  // -1 = base
+  int link = -1;      // -1 = base
   Geometry geometry;  // origin in the link frame
 };
 
