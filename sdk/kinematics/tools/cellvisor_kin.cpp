@@ -1,15 +1,14 @@
 // cellvisor-kin: the kinematics library on the command line.
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
-#include <ctime>
 #include <cstdio>
+#include <ctime>
 #include <fstream>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
-
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 
 #include "cellvisor/kinematics/assembly.hpp"
 #include "cellvisor/kinematics/calibration.hpp"
@@ -33,13 +32,15 @@ RobotModel load_model(const std::string& path) {
   } catch (const json::parse_error& e) {
     throw KinematicsError(path, std::string("invalid JSON: ") + e.what());
   }
-  if (doc.is_object() && doc.contains("assembly")) return generate_model(AssemblyIncidenceMatrix::load_file(path));
+  if (doc.is_object() && doc.contains("assembly"))
+    return generate_model(AssemblyIncidenceMatrix::load_file(path));
   return RobotModel::from_json(doc, path);
 }
 
 JointVector to_joints(const RobotModel& m, const std::vector<double>& v, const std::string& what) {
   if (static_cast<int>(v.size()) != m.dof())
-    throw KinematicsError(what, "expected " + std::to_string(m.dof()) + " values, got " + std::to_string(v.size()));
+    throw KinematicsError(
+        what, "expected " + std::to_string(m.dof()) + " values, got " + std::to_string(v.size()));
   JointVector q(m.dof());
   for (int i = 0; i < m.dof(); ++i) q[i] = v[static_cast<std::size_t>(i)];
   return q;
@@ -52,7 +53,8 @@ json to_json(const JointVector& v) {
 }
 
 json pose_json(const Pose& p) {
-  return json{{"xyz", {p.p.x(), p.p.y(), p.p.z()}}, {"rpy", {p.rpy().x(), p.rpy().y(), p.rpy().z()}}};
+  return json{{"xyz", {p.p.x(), p.p.y(), p.p.z()}},
+              {"rpy", {p.rpy().x(), p.rpy().y(), p.rpy().z()}}};
 }
 
 std::vector<std::vector<double>> read_csv(const std::string& path) {
@@ -73,7 +75,8 @@ std::vector<std::vector<double>> read_csv(const std::string& path) {
         row.push_back(std::stod(cell, &used));
       } catch (const std::exception&) {
         if (rows.empty() && row.empty()) break;  // a header line
-        throw KinematicsError(path + ":" + std::to_string(number), "not a number: \"" + cell + "\"");
+        throw KinematicsError(path + ":" + std::to_string(number),
+                              "not a number: \"" + cell + "\"");
       }
     }
     if (!row.empty()) rows.push_back(std::move(row));
@@ -83,7 +86,8 @@ std::vector<std::vector<double>> read_csv(const std::string& path) {
 
 JointVector random_q(const RobotModel& m, std::mt19937_64& rng) {
   JointVector q(m.dof());
-  for (int i = 0; i < m.dof(); ++i) q[i] = std::uniform_real_distribution<double>(m.joint(i).lower, m.joint(i).upper)(rng);
+  for (int i = 0; i < m.dof(); ++i)
+    q[i] = std::uniform_real_distribution<double>(m.joint(i).lower, m.joint(i).upper)(rng);
   return q;
 }
 
@@ -107,10 +111,22 @@ json bench(const RobotModel& m, int targets, std::uint64_t seed) {
   for (int k = 0; k < 1024; ++k) qs.push_back(random_q(m, rng));
   volatile double sink = 0;
   const int calls = 200000;
-  double fk = ns_per_call([&](int k) { sink = sink + forward_kinematics(m, qs[static_cast<std::size_t>(k & 1023)]).p.x(); }, calls);
-  double jac = ns_per_call([&](int k) { sink = sink + tool_point_jacobian(m, qs[static_cast<std::size_t>(k & 1023)])(0, 0); }, calls);
+  double fk = ns_per_call(
+      [&](int k) {
+        sink = sink + forward_kinematics(m, qs[static_cast<std::size_t>(k & 1023)]).p.x();
+      },
+      calls);
+  double jac = ns_per_call(
+      [&](int k) {
+        sink = sink + tool_point_jacobian(m, qs[static_cast<std::size_t>(k & 1023)])(0, 0);
+      },
+      calls);
   JointVector qd = JointVector::Constant(m.dof(), 0.3), qdd = JointVector::Constant(m.dof(), -0.2);
-  double rnea = ns_per_call([&](int k) { sink = sink + inverse_dynamics(m, qs[static_cast<std::size_t>(k & 1023)], qd, qdd)[0]; }, calls);
+  double rnea = ns_per_call(
+      [&](int k) {
+        sink = sink + inverse_dynamics(m, qs[static_cast<std::size_t>(k & 1023)], qd, qdd)[0];
+      },
+      calls);
 
   IkSolver solver(m);
   std::vector<double> us;
@@ -123,32 +139,48 @@ json bench(const RobotModel& m, int targets, std::uint64_t seed) {
     IkResult r = solver.solve(target, s);
     us.push_back((cpu_ns() - t0) / 1e3);
     Pose got = forward_kinematics(m, r.q);
-    ok += r.converged && position_error(got, target) <= 1e-6 && orientation_error(got, target) <= 1e-6 && m.first_violation(r.q, 0.0) < 0;
+    ok += r.converged && position_error(got, target) <= 1e-6 &&
+          orientation_error(got, target) <= 1e-6 && m.first_violation(r.q, 0.0) < 0;
   }
   std::vector<double> sorted = us;
   std::sort(sorted.begin(), sorted.end());
   double mean = 0;
   for (double u : us) mean += u;
   mean /= std::max<std::size_t>(us.size(), 1);
-  auto pct = [&](double p) { return sorted.empty() ? 0.0 : sorted[std::min(sorted.size() - 1, static_cast<std::size_t>(p * static_cast<double>(sorted.size())))]; };
-  return json{{"model", m.name()},         {"dof", m.dof()},       {"fk_ns", fk},
-              {"jacobian_ns", jac},        {"rnea_ns", rnea},      {"ik_targets", targets},
+  auto pct = [&](double p) {
+    return sorted.empty()
+               ? 0.0
+               : sorted[std::min(sorted.size() - 1,
+                                 static_cast<std::size_t>(p * static_cast<double>(sorted.size())))];
+  };
+  return json{{"model", m.name()},
+              {"dof", m.dof()},
+              {"fk_ns", fk},
+              {"jacobian_ns", jac},
+              {"rnea_ns", rnea},
+              {"ik_targets", targets},
               {"ik_success", targets ? static_cast<double>(ok) / targets : 0.0},
-              {"ik_mean_us", mean},        {"ik_median_us", pct(0.5)}, {"ik_p99_us", pct(0.99)},
+              {"ik_mean_us", mean},
+              {"ik_median_us", pct(0.5)},
+              {"ik_p99_us", pct(0.99)},
               {"ik_closed_form", solver.has_closed_form()}};
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"cellvisor-kin: models of modular robots (catalog + assembly -> Local POE), FK, IK, dynamics, calibration"};
+  CLI::App app{
+      "cellvisor-kin: models of modular robots (catalog + assembly -> Local POE), FK, IK, "
+      "dynamics, calibration"};
   app.require_subcommand(1);
 
   std::string assembly, catalog, out;
   bool urdf = false;
   auto* model_cmd = app.add_subcommand("model", "generate the model JSON (or URDF) of an assembly");
-  model_cmd->add_option("assembly", assembly, "assembly JSON (cells/assemblies/*.json)")->required();
-  model_cmd->add_option("--catalog", catalog, "module catalog (default: the one the assembly names)");
+  model_cmd->add_option("assembly", assembly, "assembly JSON (cells/assemblies/*.json)")
+      ->required();
+  model_cmd->add_option("--catalog", catalog,
+                        "module catalog (default: the one the assembly names)");
   model_cmd->add_flag("--urdf", urdf, "write URDF instead of the model JSON");
   model_cmd->add_option("-o,--output", out, "output file (default: standard output)");
 
@@ -162,10 +194,12 @@ int main(int argc, char** argv) {
 
   std::string cases, mode = "first";
   int budget_us = 5000;
-  auto* ik_cmd = app.add_subcommand("ik", "solve IK cases: CSV rows of case, target joint vector, seed joint vector");
+  auto* ik_cmd = app.add_subcommand(
+      "ik", "solve IK cases: CSV rows of case, target joint vector, seed joint vector");
   ik_cmd->add_option("model", model_path, "model or assembly JSON")->required();
   ik_cmd->add_option("--cases", cases, "CSV file")->required();
-  ik_cmd->add_option("--pick", mode, "first or nearest")->check(CLI::IsMember({"first", "nearest"}));
+  ik_cmd->add_option("--pick", mode, "first or nearest")
+      ->check(CLI::IsMember({"first", "nearest"}));
   ik_cmd->add_option("--budget-us", budget_us, "time budget per case (CPU microseconds)");
 
   auto* rnea_cmd = app.add_subcommand("rnea", "inverse dynamics torques");
@@ -176,7 +210,8 @@ int main(int argc, char** argv) {
 
   std::string data;
   bool poses = false;
-  auto* cal_cmd = app.add_subcommand("calibrate", "identify the initial-pose errors from measurements");
+  auto* cal_cmd =
+      app.add_subcommand("calibrate", "identify the initial-pose errors from measurements");
   cal_cmd->add_option("model", model_path, "nominal model or assembly JSON")->required();
   cal_cmd->add_option("--data", data, "CSV rows: q..., x, y, z [, roll, pitch, yaw]")->required();
   cal_cmd->add_flag("--poses", poses, "rows carry the measured orientation too");
@@ -184,7 +219,8 @@ int main(int argc, char** argv) {
 
   int targets = 10000;
   std::uint64_t seed = 1;
-  auto* bench_cmd = app.add_subcommand("bench", "one JSON line: FK, Jacobian and RNEA ns/call, IK success and times");
+  auto* bench_cmd = app.add_subcommand(
+      "bench", "one JSON line: FK, Jacobian and RNEA ns/call, IK success and times");
   bench_cmd->add_option("model", model_path, "model or assembly JSON")->required();
   bench_cmd->add_option("--targets", targets, "random reachable IK targets");
   bench_cmd->add_option("--seed", seed, "random seed");
@@ -194,7 +230,8 @@ int main(int argc, char** argv) {
   try {
     if (*model_cmd) {
       std::unique_ptr<ModuleCatalog> cat;
-      if (!catalog.empty()) cat = std::make_unique<ModuleCatalog>(ModuleCatalog::load_file(catalog));
+      if (!catalog.empty())
+        cat = std::make_unique<ModuleCatalog>(ModuleCatalog::load_file(catalog));
       RobotModel m = generate_model(AssemblyIncidenceMatrix::load_file(assembly, cat.get()));
       std::string text = urdf ? to_urdf(m) : m.to_json().dump(2) + "\n";
       if (out.empty()) {
@@ -228,13 +265,17 @@ int main(int argc, char** argv) {
         const auto& row = rows[k];
         if (static_cast<int>(row.size()) != 1 + 2 * m.dof())
           throw KinematicsError(cases + ": case row " + std::to_string(k + 1),
-                                "expected 1 + 2 x " + std::to_string(m.dof()) + " values, got " + std::to_string(row.size()));
+                                "expected 1 + 2 x " + std::to_string(m.dof()) + " values, got " +
+                                    std::to_string(row.size()));
         JointVector qt(m.dof()), s(m.dof());
-        for (int i = 0; i < m.dof(); ++i) qt[i] = row[static_cast<std::size_t>(1 + i)], s[i] = row[static_cast<std::size_t>(1 + m.dof() + i)];
+        for (int i = 0; i < m.dof(); ++i)
+          qt[i] = row[static_cast<std::size_t>(1 + i)],
+          s[i] = row[static_cast<std::size_t>(1 + m.dof() + i)];
         Pose target = forward_kinematics(m, qt);
         auto t0 = std::chrono::steady_clock::now();
         IkResult r = solver.solve(target, s);
-        double us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
+        double us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0)
+                        .count();
         std::printf("%.17g,%d,%d,%.3f", row[0], r.converged ? 1 : 0, r.iterations, us);
         for (int i = 0; i < m.dof(); ++i) std::printf(",%.17g", r.q[i]);
         std::printf("\n");
@@ -253,7 +294,9 @@ int main(int argc, char** argv) {
       for (std::size_t k = 0; k < rows.size(); ++k) {
         const auto& row = rows[k];
         if (row.size() != width)
-          throw KinematicsError(data + ": row " + std::to_string(k + 1), "expected " + std::to_string(width) + " values, got " + std::to_string(row.size()));
+          throw KinematicsError(
+              data + ": row " + std::to_string(k + 1),
+              "expected " + std::to_string(width) + " values, got " + std::to_string(row.size()));
         CalibrationMeasurement c;
         c.q.resize(m.dof());
         for (int i = 0; i < m.dof(); ++i) c.q[i] = row[static_cast<std::size_t>(i)];
@@ -271,9 +314,17 @@ int main(int argc, char** argv) {
         const Vector6& d = r.parameters[static_cast<std::size_t>(i)];
         params[m.joint(i).name] = {d[0], d[1], d[2], d[3], d[4], d[5]};
       }
-      std::cout << json{{"measurements", meas.size()}, {"rms_before_m", r.rms_before}, {"rms_after_m", r.rms_after},
-                        {"max_before_m", r.max_before}, {"max_after_m", r.max_after}, {"iterations", r.iterations},
-                        {"rank", r.rank}, {"parameters", params}, {"output", out}}
+      const Vector6& t = r.tool_parameters;
+      std::cout << json{{"measurements", meas.size()},
+                        {"rms_before_m", r.rms_before},
+                        {"rms_after_m", r.rms_after},
+                        {"max_before_m", r.max_before},
+                        {"max_after_m", r.max_after},
+                        {"iterations", r.iterations},
+                        {"rank", r.rank},
+                        {"parameters", params},
+                        {"tool_parameters", {t[0], t[1], t[2], t[3], t[4], t[5]}},
+                        {"output", out}}
                        .dump()
                 << "\n";
     } else if (*bench_cmd) {
