@@ -1,5 +1,6 @@
 // Closed-form inverse kinematics by the Paden-Kahan subproblems, on the space-frame POE
 // T(q) = exp([S1] q1) ... exp([S6] q6) M obtained from the Local POE model at q = 0.
+#include <array>
 #include <cmath>
 #include <numbers>
 
@@ -26,7 +27,9 @@ std::optional<Vector3> intersection(const Line& a, const Line& b, double tol) {
   return a.point + t * a.dir;
 }
 
-double distance_to_line(const Vector3& p, const Line& l) { return (p - l.point).cross(l.dir).norm(); }
+double distance_to_line(const Vector3& p, const Line& l) {
+  return (p - l.point).cross(l.dir).norm();
+}
 
 // Subproblem 1: the angle that turns p onto q about the axis (w through r).
 double subproblem1(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q) {
@@ -35,53 +38,68 @@ double subproblem1(const Vector3& w, const Vector3& r, const Vector3& p, const V
   return std::atan2(w.dot(up.cross(vp)), up.dot(vp));
 }
 
+// Up to two answers of a subproblem, on the stack.
+template <class T>
+struct Two {
+  std::array<T, 2> v;
+  int count = 0;
+  void push(const T& x) { v[static_cast<std::size_t>(count++)] = x; }
+  const T* begin() const { return v.data(); }
+  const T* end() const { return v.data() + count; }
+};
+
 // Subproblem 2: exp(w1 t1) exp(w2 t2) p = q, axes meeting at r. Up to two (t1, t2).
-std::vector<std::pair<double, double>> subproblem2(const Vector3& w1, const Vector3& w2, const Vector3& r, const Vector3& p,
-                                                   const Vector3& q) {
+Two<std::pair<double, double>> subproblem2(const Vector3& w1, const Vector3& w2, const Vector3& r,
+                                           const Vector3& p, const Vector3& q) {
   Vector3 u = p - r, v = q - r;
   double c = w1.dot(w2);
   double den = c * c - 1.0;
   double alpha = (c * w2.dot(u) - w1.dot(v)) / den;
   double beta = (c * w1.dot(v) - w2.dot(u)) / den;
   Vector3 cr = w1.cross(w2);
-  double g2 = (u.squaredNorm() - alpha * alpha - beta * beta - 2 * alpha * beta * c) / cr.squaredNorm();
-  std::vector<std::pair<double, double>> out;
+  double g2 =
+      (u.squaredNorm() - alpha * alpha - beta * beta - 2 * alpha * beta * c) / cr.squaredNorm();
+  Two<std::pair<double, double>> out;
   if (g2 < -1e-9 * std::max(1.0, u.squaredNorm())) return out;
   double g = std::sqrt(std::max(g2, 0.0));
   for (double sign : {1.0, -1.0}) {
     Vector3 z = alpha * w1 + beta * w2 + sign * g * cr;
     Vector3 cpt = z + r;
-    out.emplace_back(subproblem1(w1, r, cpt, q), subproblem1(w2, r, p, cpt));
+    out.push({subproblem1(w1, r, cpt, q), subproblem1(w2, r, p, cpt)});
     if (g == 0.0) break;
   }
   return out;
 }
 
 // Subproblem 3: |exp(w t) p - q| = delta. Up to two t.
-std::vector<double> subproblem3(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q, double delta) {
+Two<double> subproblem3(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q,
+                        double delta) {
   Vector3 u = p - r, v = q - r;
   Vector3 up = u - w * w.dot(u), vp = v - w * w.dot(v);
   double d2 = delta * delta - std::pow(w.dot(p - q), 2);
   double nu = up.norm(), nv = vp.norm();
-  std::vector<double> out;
+  Two<double> out;
   if (nu < 1e-12 || nv < 1e-12) return out;
   double theta0 = std::atan2(w.dot(up.cross(vp)), up.dot(vp));
   double arg = (nu * nu + nv * nv - d2) / (2 * nu * nv);
   if (arg > 1.0 + 1e-9 || arg < -1.0 - 1e-9) return out;
   double phi = std::acos(std::clamp(arg, -1.0, 1.0));
-  out.push_back(theta0 + phi);
-  if (phi > 1e-12) out.push_back(theta0 - phi);
+  out.push(theta0 + phi);
+  if (phi > 1e-12) out.push(theta0 - phi);
   return out;
 }
 
-Pose screw_exp(const Twist& s, double t) { return exp_se3(s, t); }
+Pose screw_exp(const Twist& s, double t) {
+  return exp_se3(s, t);
+}
 
 }  // namespace
 
 ClosedFormIk::ClosedFormIk(const RobotModel& model) : model_(&model) {
   LinkFrames f;
   home_ = forward_kinematics(model, JointVector::Zero(model.dof()), f);
-  for (int i = 0; i < 6; ++i) screws_[static_cast<std::size_t>(i)] = f[i].transform(model.joint(i).screw());
+  for (int i = 0; i < 6; ++i)
+    screws_[static_cast<std::size_t>(i)] = f[i].transform(model.joint(i).screw());
 }
 
 std::unique_ptr<ClosedFormIk> ClosedFormIk::detect(const RobotModel& model, std::string* why) {
@@ -95,10 +113,12 @@ std::unique_ptr<ClosedFormIk> ClosedFormIk::detect(const RobotModel& model, std:
   LinkFrames f;
   forward_kinematics(model, JointVector::Zero(6), f);
   std::array<Line, 6> axes;
-  for (int i = 0; i < 6; ++i) axes[static_cast<std::size_t>(i)] = {f[i].p, f[i].R * model.joint(i).axis};
+  for (int i = 0; i < 6; ++i)
+    axes[static_cast<std::size_t>(i)] = {f[i].p, f[i].R * model.joint(i).axis};
   const double tol = 1e-9;
   auto wrist = intersection(axes[3], axes[4], tol);
-  if (!wrist || distance_to_line(*wrist, axes[5]) > tol) return no("the last three axes do not meet in one point");
+  if (!wrist || distance_to_line(*wrist, axes[5]) > tol)
+    return no("the last three axes do not meet in one point");
   if (axes[5].dir.cross(axes[4].dir).norm() < 1e-6) return no("wrist axes 5 and 6 are parallel");
   auto shoulder = intersection(axes[0], axes[1], tol);
   if (!shoulder) return no("the first two axes do not meet");
@@ -111,11 +131,17 @@ std::unique_ptr<ClosedFormIk> ClosedFormIk::detect(const RobotModel& model, std:
 }
 
 std::vector<JointVector> ClosedFormIk::solve(const Pose& target, double tolerance) const {
+  ClosedFormSolutions s;
+  solve(target, s, tolerance);
+  return {s.q.begin(), s.q.begin() + s.count};
+}
+
+void ClosedFormIk::solve(const Pose& target, ClosedFormSolutions& out, double tolerance) const {
+  out.count = 0;
   const RobotModel& m = *model_;
   const Pose g1 = target * home_.inverse();
   auto axis = [&](int i) { return screws_[static_cast<std::size_t>(i)].angular; };
   const Vector3 pw_target = g1 * wrist_;
-  std::vector<JointVector> out;
 
   // A point on axis 3 (the screw (w; v) with v = -w x r has r = w x v for unit w).
   const Vector3 r3 = axis(2).cross(screws_[2].linear);
@@ -144,14 +170,15 @@ std::vector<JointVector> ClosedFormIk::solve(const Pose& target, double toleranc
         }
         if (!inside) continue;
         Pose T = forward_kinematics(m, q);
-        if (position_error(T, target) > tolerance || orientation_error(T, target) > tolerance) continue;
+        if (position_error(T, target) > tolerance || orientation_error(T, target) > tolerance)
+          continue;
         bool duplicate = false;
-        for (const auto& s : out) duplicate = duplicate || (s - q).norm() < 1e-9;
-        if (!duplicate) out.push_back(q);
+        for (int k = 0; k < out.count; ++k)
+          duplicate = duplicate || (out.q[static_cast<std::size_t>(k)] - q).norm() < 1e-9;
+        if (!duplicate) out.q[static_cast<std::size_t>(out.count++)] = q;
       }
     }
   }
-  return out;
 }
 
 }  // namespace cellvisor::kinematics

@@ -208,8 +208,10 @@ IkResult IkSolver::solve(const Pose& target, const JointVector& seed) const {
   };
 
   if (options_.use_closed_form && closed_form_) {
-    auto sols = closed_form_->solve(target, 1e-9);
-    for (auto& s : sols) {
+    ClosedFormSolutions sols;
+    closed_form_->solve(target, sols, 1e-9);
+    for (int k = 0; k < sols.count; ++k) {
+      JointVector& s = sols.q[static_cast<std::size_t>(k)];
       // Polish to the last digits; the closed form is exact up to rounding.
       int it = 0;
       double pe = 0, re = 0;

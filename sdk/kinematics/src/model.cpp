@@ -1,5 +1,6 @@
 #include "cellvisor/kinematics/model.hpp"
 
+#include <cmath>
 #include <fstream>
 #include <set>
 
@@ -39,10 +40,77 @@ void RobotModel::refresh() {
     Matrix3 Qp =
         j.parent < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(j.parent)].Q;
     k.C = Pose{Qp.transpose(), Vector3::Zero()} * j.origin * Pose{k.Q, Vector3::Zero()};
+    k.mass = j.link.mass;
+    k.com = k.Q.transpose() * j.link.com;
+    k.inertia = k.Q.transpose() * j.link.about_com * k.Q;
+    // About the frame origin: [[Ic + m [c][c]^T, m [c]], [m [c]^T, m 1]].
+    Matrix3 cx = skew(k.com);
+    k.spatial_inertia.topLeftCorner<3, 3>() = k.inertia + k.mass * cx * cx.transpose();
+    k.spatial_inertia.topRightCorner<3, 3>() = k.mass * cx;
+    k.spatial_inertia.bottomLeftCorner<3, 3>() = k.mass * cx.transpose();
+    k.spatial_inertia.bottomRightCorner<3, 3>() = k.mass * Matrix3::Identity();
   }
   Matrix3 Qt =
       tool_parent_ < 0 ? Matrix3::Identity() : kernels_[static_cast<std::size_t>(tool_parent_)].Q;
   tool_kernel_ = Pose{Qt.transpose(), Vector3::Zero()} * tool_;
+  refresh_axis_chain();
+}
+
+void RobotModel::refresh_axis_chain() {
+  axis_chain_ = false;
+  const int n = dof();
+  if (!serial_ || n == 0) return;
+  // Frames i' at q = 0 in base coordinates.
+  std::vector<Pose> F(static_cast<std::size_t>(n));
+  for (int i = 0; i < n; ++i)
+    F[static_cast<std::size_t>(i)] = (i == 0 ? Pose{} : F[static_cast<std::size_t>(i - 1)]) *
+                                     kernels_[static_cast<std::size_t>(i)].C;
+  // Frames i'': z on axis i, origin at the foot of the common normal to axis i+1, x along it.
+  std::vector<Pose> G(F);
+  for (int i = 0; i + 1 < n; ++i) {
+    const Vector3 o0 = F[static_cast<std::size_t>(i)].p,
+                  z0 = F[static_cast<std::size_t>(i)].R.col(2);
+    const Vector3 o1 = F[static_cast<std::size_t>(i + 1)].p,
+                  z1 = F[static_cast<std::size_t>(i + 1)].R.col(2);
+    const Vector3 d = o1 - o0;
+    const Vector3 n01 = z0.cross(z1);
+    Vector3 foot = o0, x;
+    if (n01.norm() > 1e-9) {
+      x = n01.normalized();
+      foot = o0 + (d.cross(z1).dot(n01) / n01.squaredNorm()) * z0;
+    } else {
+      const Vector3 perp = d - z0 * z0.dot(d);
+      x = perp.norm() > 1e-12 ? Vector3(perp.normalized())
+                              : Vector3(F[static_cast<std::size_t>(i)].R.col(0));
+    }
+    Pose& g = G[static_cast<std::size_t>(i)];
+    g.R.col(0) = x;
+    g.R.col(1) = z0.cross(x);
+    g.R.col(2) = z0;
+    g.p = foot;
+  }
+  chain_start_ = G[0];
+  for (int i = 1; i < n; ++i) {
+    const Pose C = G[static_cast<std::size_t>(i - 1)].inverse() * G[static_cast<std::size_t>(i)];
+    JointKernel& k = kernels_[static_cast<std::size_t>(i)];
+    const double alpha = std::atan2(-C.R(1, 2), C.R(2, 2));
+    k.cos_alpha = std::cos(alpha);
+    k.sin_alpha = std::sin(alpha);
+    k.theta = std::atan2(-C.R(0, 1), C.R(0, 0));
+    k.cos_theta = std::cos(k.theta);
+    k.sin_theta = std::sin(k.theta);
+    k.a = C.p.x();
+    k.dh_d = -k.sin_alpha * C.p.y() + k.cos_alpha * C.p.z();
+    // The form holds by construction; check it, and keep the general chain where it does not.
+    const Pose rebuilt = Pose{rotation_about(Vector3::UnitX(), alpha), Vector3::Zero()} *
+                         Pose{Matrix3::Identity(), Vector3(k.a, 0, 0)} *
+                         Pose{rotation_about(Vector3::UnitZ(), k.theta), Vector3::Zero()} *
+                         Pose{Matrix3::Identity(), Vector3(0, 0, k.dh_d)};
+    if ((rebuilt.R - C.R).cwiseAbs().maxCoeff() > 1e-12 ||
+        (rebuilt.p - C.p).cwiseAbs().maxCoeff() > 1e-12 * std::max(1.0, C.p.norm()))
+      return;
+  }
+  axis_chain_ = true;
 }
 
 void RobotModel::set_origin(int joint, const Pose& origin) {

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
-#include <ctime>
 #include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -91,53 +90,56 @@ JointVector random_q(const RobotModel& m, std::mt19937_64& rng) {
   return q;
 }
 
-// Figures are CPU time of this thread: on a shared machine wall time mostly measures the others.
-double cpu_ns() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e9 + static_cast<double>(ts.tv_nsec);
-}
-
+// Wall time per call of one pass over `count` distinct samples (each configuration used once
+// per pass, as KDL's own benchmarks draw fresh joint values), the median of `rounds` passes.
 template <class F>
-double ns_per_call(F&& f, int calls) {
-  double t0 = cpu_ns();
-  for (int k = 0; k < calls; ++k) f(k);
-  return (cpu_ns() - t0) / calls;
+double ns_per_call(F&& f, std::size_t count, int rounds) {
+  std::vector<double> t;
+  for (int r = 0; r <= rounds; ++r) {
+    auto t0 = std::chrono::steady_clock::now();
+    for (std::size_t k = 0; k < count; ++k) f(k);
+    double ns =
+        std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - t0).count();
+    if (r > 0) t.push_back(ns / static_cast<double>(count));  // the first pass warms up
+  }
+  std::sort(t.begin(), t.end());
+  return t[t.size() / 2];
 }
 
-json bench(const RobotModel& m, int targets, std::uint64_t seed) {
+json bench(const RobotModel& m, int targets, std::uint64_t seed, std::size_t samples) {
   std::mt19937_64 rng(seed);
-  std::vector<JointVector> qs;
-  for (int k = 0; k < 1024; ++k) qs.push_back(random_q(m, rng));
+  std::vector<JointVector> qs, qds, qdds;
+  std::uniform_real_distribution<double> rate(-1.5, 1.5);
+  for (std::size_t k = 0; k < samples; ++k) {
+    qs.push_back(random_q(m, rng));
+    JointVector qd(m.dof()), qdd(m.dof());
+    for (int i = 0; i < m.dof(); ++i) qd[i] = rate(rng), qdd[i] = 2 * rate(rng);
+    qds.push_back(qd);
+    qdds.push_back(qdd);
+  }
   volatile double sink = 0;
-  const int calls = 200000;
-  double fk = ns_per_call(
-      [&](int k) {
-        sink = sink + forward_kinematics(m, qs[static_cast<std::size_t>(k & 1023)]).p.x();
-      },
-      calls);
+  const int rounds = 5;
+  double fk = ns_per_call([&](std::size_t k) { sink = sink + forward_kinematics(m, qs[k]).p.x(); },
+                          samples, rounds);
   double jac = ns_per_call(
-      [&](int k) {
-        sink = sink + tool_point_jacobian(m, qs[static_cast<std::size_t>(k & 1023)])(0, 0);
-      },
-      calls);
-  JointVector qd = JointVector::Constant(m.dof(), 0.3), qdd = JointVector::Constant(m.dof(), -0.2);
+      [&](std::size_t k) { sink = sink + tool_point_jacobian(m, qs[k])(0, 0); }, samples, rounds);
   double rnea = ns_per_call(
-      [&](int k) {
-        sink = sink + inverse_dynamics(m, qs[static_cast<std::size_t>(k & 1023)], qd, qdd)[0];
-      },
-      calls);
+      [&](std::size_t k) { sink = sink + inverse_dynamics(m, qs[k], qds[k], qdds[k])[0]; }, samples,
+      rounds);
+  double mass = ns_per_call([&](std::size_t k) { sink = sink + mass_matrix(m, qs[k])(0, 0); },
+                            samples, rounds);
 
-  IkSolver solver(m);
+  const IkSolver solver(m);
   std::vector<double> us;
   us.reserve(static_cast<std::size_t>(targets));
   int ok = 0;
   for (int k = 0; k < targets; ++k) {
     Pose target = forward_kinematics(m, random_q(m, rng));
     JointVector s = random_q(m, rng);
-    double t0 = cpu_ns();
+    auto t0 = std::chrono::steady_clock::now();
     IkResult r = solver.solve(target, s);
-    us.push_back((cpu_ns() - t0) / 1e3);
+    us.push_back(
+        std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count());
     Pose got = forward_kinematics(m, r.q);
     ok += r.converged && position_error(got, target) <= 1e-6 &&
           orientation_error(got, target) <= 1e-6 && m.first_violation(r.q, 0.0) < 0;
@@ -158,6 +160,9 @@ json bench(const RobotModel& m, int targets, std::uint64_t seed) {
               {"fk_ns", fk},
               {"jacobian_ns", jac},
               {"rnea_ns", rnea},
+              {"mass_matrix_ns", mass},
+              {"samples", samples},
+              {"timing", "wall time per call, median of 5 passes over distinct samples"},
               {"ik_targets", targets},
               {"ik_success", targets ? static_cast<double>(ok) / targets : 0.0},
               {"ik_mean_us", mean},
@@ -219,11 +224,15 @@ int main(int argc, char** argv) {
 
   int targets = 10000;
   std::uint64_t seed = 1;
-  auto* bench_cmd = app.add_subcommand(
-      "bench", "one JSON line: FK, Jacobian and RNEA ns/call, IK success and times");
+  std::size_t samples = 100000;
+  auto* bench_cmd = app.add_subcommand("bench",
+                                       "one JSON line: FK, Jacobian, RNEA and mass matrix ns/call "
+                                       "(wall time), IK success and times");
   bench_cmd->add_option("model", model_path, "model or assembly JSON")->required();
   bench_cmd->add_option("--targets", targets, "random reachable IK targets");
   bench_cmd->add_option("--seed", seed, "random seed");
+  bench_cmd->add_option("--samples", samples, "distinct joint configurations per timing pass")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{10000000}));
 
   CLI11_PARSE(app, argc, argv);
 
@@ -328,7 +337,7 @@ int main(int argc, char** argv) {
                        .dump()
                 << "\n";
     } else if (*bench_cmd) {
-      std::cout << bench(load_model(model_path), targets, seed).dump() << "\n";
+      std::cout << bench(load_model(model_path), targets, seed, samples).dump() << "\n";
     }
   } catch (const KinematicsError& e) {
     std::cerr << "cellvisor-kin: " << e.what() << "\n";

@@ -1,6 +1,6 @@
 find_package(orocos_kdl REQUIRED)
 add_executable(bench_kinematics kinematics_bench.cpp)
-target_link_libraries(bench_kinematics PRIVATE cellvisor::kinematics benchmark::benchmark ${orocos_kdl_LIBRARIES})
+target_link_libraries(bench_kinematics PRIVATE cellvisor::kinematics ${orocos_kdl_LIBRARIES})
 target_include_directories(bench_kinematics PRIVATE ${orocos_kdl_INCLUDE_DIRS} ${PROJECT_SOURCE_DIR}/tests/sdk/kinematics)
 target_compile_definitions(bench_kinematics PRIVATE CELLVISOR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 cellvisor_warnings(bench_kinematics)

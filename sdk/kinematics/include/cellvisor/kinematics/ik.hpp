@@ -46,6 +46,13 @@ double orientation_error(const Pose& a, const Pose& b);
 
 class ClosedFormIk;
 
+// The solutions of one closed-form solve, on the stack (an elbow arm with a spherical wrist has
+// at most 8).
+struct ClosedFormSolutions {
+  std::array<JointVector, 8> q;
+  int count = 0;
+};
+
 // Keeps a reference to the model: the model must outlive the solver. solve() and refine() keep
 // no state between calls, so one solver may serve several threads at once (as long as nobody
 // changes its options meanwhile).
@@ -84,6 +91,8 @@ class ClosedFormIk {
   // All solutions within the joint limits (revolute angles shifted by 2 pi into the limits when
   // possible), each checked by forward kinematics to `tolerance`.
   std::vector<JointVector> solve(const Pose& target, double tolerance = 1e-9) const;
+  // The same without allocating.
+  void solve(const Pose& target, ClosedFormSolutions& out, double tolerance = 1e-9) const;
 
   ClosedFormIk(const RobotModel& model);
 

@@ -3,17 +3,48 @@
 #pragma once
 
 #include <array>
+#include <memory>
+#include <type_traits>
 
 #include "cellvisor/kinematics/model.hpp"
 
 namespace cellvisor::kinematics {
 
-// T_{0,i}(q) of every link frame, index i = joint i.
-struct LinkFrames {
-  std::array<Pose, kMaxJoints> link;
+// T_{0,i}(q) of every link frame, index i = joint i. Only the model's joints are stored: the
+// frames are written in place by forward_kinematics, the unused capacity is never touched.
+class LinkFrames {
+ public:
+  LinkFrames() {}
+  LinkFrames(const LinkFrames& o) : count(0) { copy(o); }
+  LinkFrames& operator=(const LinkFrames& o) {
+    if (this != &o) copy(o);
+    return *this;
+  }
+  ~LinkFrames() {}
+
   int count = 0;
-  const Pose& operator[](int i) const { return link[static_cast<std::size_t>(i)]; }
+  const Pose& operator[](int i) const { return link_[i]; }
+  // Sets frame i (i <= count; i == count appends).
+  void set(int i, const Pose& T) {
+    if (i == count) {
+      std::construct_at(&link_[i], T);
+      ++count;
+    } else {
+      link_[i] = T;
+    }
+  }
+  void clear() { count = 0; }
+
+ private:
+  void copy(const LinkFrames& o) {
+    count = 0;
+    for (int i = 0; i < o.count; ++i) set(i, o[i]);
+  }
+  union {
+    Pose link_[kMaxJoints];  // constructed one by one by set()
+  };
 };
+static_assert(std::is_trivially_destructible_v<Pose>);
 
 // Tool pose T_{0,tool}(q).
 Pose forward_kinematics(const RobotModel& model, const JointVector& q);
@@ -27,7 +58,8 @@ Jacobian space_jacobian(const RobotModel& model, const JointVector& q);
 Jacobian body_jacobian(const RobotModel& model, const JointVector& q);
 // Jacobian of the tool centre point: rows (w; v) in base axes, v = velocity of the tool origin
 // (what an operator calls the Cartesian velocity; KDL's Jacobian with its halves swapped).
-Jacobian tool_point_jacobian(const RobotModel& model, const JointVector& q, Pose* tool_pose = nullptr);
+Jacobian tool_point_jacobian(const RobotModel& model, const JointVector& q,
+                             Pose* tool_pose = nullptr);
 // Space Jacobian of link frame `link` (only its ancestors have non-zero columns).
 Jacobian space_jacobian(const RobotModel& model, const JointVector& q, int link);
 

@@ -53,12 +53,27 @@ struct Joint {
 // For serial chains the joint frames are also re-expressed with the axis along z: with Q_i
 // the rotation taking z onto axis i, T_{0,n}(q) = C_1 Z(q_1) C_2 Z(q_2) ... C_n Z(q_n) C_tool,
 // C_i = Q_{i-1}^T T_{i-1,i}(0) Q_i, Z a rotation about (or translation along) z.
+//
+// Dynamics runs in these z-aligned frames too (the link's inertia re-expressed in them), and a
+// serial chain is also kept in the axis-to-axis form of modified Denavit-Hartenberg: frame i''
+// has z on axis i, its origin on the common normal to axis i+1 and x along that normal, so
+// T_{(i-1)'',i''}(q) = Rx(alpha) Tx(a) Rz(theta + q) Tz(d) (revolute; Tz(d + q) prismatic):
+// four scalar steps instead of a general pose product.
 struct JointKernel {
   Matrix3 R0, A, B;
   Vector3 p0, d;
   bool revolute = true;
   Matrix3 Q;  // z -> axis
   Pose C;     // Q_{parent}^T T_{parent,i}(0) Q_i
+  // Link i in frame i' = frame i * Q: mass, centre of mass, inertia about the centre of mass,
+  // and the spatial inertia about the origin, rows and columns (w; v).
+  double mass = 0.0;
+  Vector3 com = Vector3::Zero();
+  Matrix3 inertia = Matrix3::Zero();
+  Matrix6 spatial_inertia = Matrix6::Zero();
+  // Axis-to-axis step from frame (i-1)'' (unused for the first joint, see chain_start()).
+  double cos_alpha = 1.0, sin_alpha = 0.0, a = 0.0, theta = 0.0, dh_d = 0.0, cos_theta = 1.0,
+         sin_theta = 0.0;
 };
 
 // Drawing data kept from the assembly for URDF export (not part of the model JSON).
@@ -103,6 +118,9 @@ class RobotModel {
 
   const JointKernel& kernel(int i) const { return kernels_[static_cast<std::size_t>(i)]; }
   const Pose& tool_kernel() const { return tool_kernel_; }  // Q_{tool parent}^T T_tool
+  // Serial chains: T_{0,1''}(0), and whether the axis-to-axis form holds (to 1e-12).
+  bool has_axis_chain() const { return axis_chain_; }
+  const Pose& chain_start() const { return chain_start_; }
 
   std::vector<Visual>& visuals() { return visuals_; }
   const std::vector<Visual>& visuals() const { return visuals_; }
@@ -118,8 +136,12 @@ class RobotModel {
   Vector3 gravity_ = Vector3(0, 0, -9.81);
   bool serial_ = true;
   std::vector<Visual> visuals_;
+  void refresh_axis_chain();
+
   std::vector<JointKernel> kernels_;
   Pose tool_kernel_;
+  bool axis_chain_ = false;
+  Pose chain_start_;
 };
 
 // Model generation from catalog + AIM (the assembly's base pose becomes part of the first
