@@ -1,17 +1,16 @@
 // FK, Jacobian, RNEA and the mass matrix per call next to Orocos KDL in the same run, on the
 // same configurations (KDL built as kdl_parser builds it from a URDF: one segment per joint),
 // then IK success and time per solve over random reachable targets from random seeds within
-// limits. Times are wall time per call over a pass through many distinct samples (no sample
-// is repeated within a pass, so nothing is served from a warm cache of configurations), the
-// median of several passes, ours and KDL's passes interleaved. Figures are printed, never
-// asserted.
+// limits. Times are wall time per call over passes through many distinct samples (no sample
+// is repeated within a pass, so nothing is served from a warm cache of configurations), taken
+// in chunks of 1,000 samples with ours and KDL's chunks interleaved; the median chunk is
+// printed. Figures are printed, never asserted.
 //   bench_kinematics [--samples N] [--rounds R] [--ik-targets N]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <functional>
 #include <kdl/chaindynparam.hpp>
 #include <kdl/chainfksolverpos_recursive.hpp>
 #include <kdl/chainidsolver_recursive_newton_euler.hpp>
@@ -66,14 +65,16 @@ Samples make_samples(const RobotModel& m, std::size_t count) {
 
 volatile double g_sink = 0;
 
-// ns per call of one pass over every sample.
-double pass(std::size_t count, const std::function<double(std::size_t)>& call) {
+// ns per call over samples [begin, end), each used once.
+template <class F>
+double pass(std::size_t begin, std::size_t end, F&& call) {
   double acc = 0;
   auto t0 = Clock::now();
-  for (std::size_t k = 0; k < count; ++k) acc += call(k);
+  for (std::size_t k = begin; k < end; ++k) acc += call(k);
   auto t1 = Clock::now();
   g_sink = g_sink + acc;
-  return std::chrono::duration<double, std::nano>(t1 - t0).count() / static_cast<double>(count);
+  return std::chrono::duration<double, std::nano>(t1 - t0).count() /
+         static_cast<double>(end - begin);
 }
 
 double median(std::vector<double> v) {
@@ -81,17 +82,22 @@ double median(std::vector<double> v) {
   return v[v.size() / 2];
 }
 
-// Runs ours and KDL's passes alternately and prints one row.
-void row(const char* model, int dof, const char* what, std::size_t count, int rounds,
-         const std::function<double(std::size_t)>& ours,
-         const std::function<double(std::size_t)>& kdl, double max_diff) {
+// Ours and KDL's alternately, chunk by chunk of 1,000 distinct samples (about a millisecond, so
+// that on a shared machine most chunks run without being preempted; the median of all chunks
+// of all passes is printed), and one row.
+template <class A, class B>
+void row(const char* model, int dof, const char* what, std::size_t count, int rounds, A&& ours,
+         B&& kdl, double max_diff) {
+  constexpr std::size_t kChunk = 1000;
   std::vector<double> a, b;
-  pass(count, ours);  // warm-up of code and data
-  pass(count, kdl);
-  for (int r = 0; r < rounds; ++r) {
-    a.push_back(pass(count, ours));
-    b.push_back(pass(count, kdl));
-  }
+  pass(0, count, ours);  // warm-up of code and data
+  pass(0, count, kdl);
+  for (int r = 0; r < rounds; ++r)
+    for (std::size_t k = 0; k < count; k += kChunk) {
+      const std::size_t e = std::min(count, k + kChunk);
+      a.push_back(pass(k, e, ours));
+      b.push_back(pass(k, e, kdl));
+    }
   double ma = median(a), mb = median(b);
   std::printf("%-8s %3d  %-12s %10.1f %10.1f %8.2fx %12.2g\n", model, dof, what, ma, mb, mb / ma,
               max_diff);
@@ -282,8 +288,8 @@ int main(int argc, char** argv) {
   std::printf(
       "# cellvisor kinematics vs Orocos KDL (same process, same configurations): wall time per "
       "call over %zu\n"
-      "# distinct samples, median of %d passes, the two interleaved; load average %.2f at the "
-      "start\n",
+      "# distinct samples x %d passes, the median of 1,000-sample chunks, ours and KDL's chunks "
+      "interleaved;\n# load average %.2f at the start\n",
       samples, rounds, load_average());
   std::printf("%-8s %3s  %-12s %10s %10s %9s %12s\n", "model", "dof", "what", "ours_ns", "kdl_ns",
               "kdl/ours", "max_diff");
