@@ -3,18 +3,20 @@
 // with the twist s_i in frame i: revolute (axis; 0), prismatic (0; axis), the axis through the
 // origin of frame i. Link i moves with joint i; its inertia is given in frame i. Joints are
 // ordered parents first. JSON format (SI units, exact):
-//   {"name", "gravity": [gx,gy,gz], "joints": [{"name", "type": "revolute"|"prismatic",
-//    "origin": {"xyz", "rpy"}, "axis", "limits": [lo,hi], "mass", "com",
+//   {"format": "cellvisor-model/1", "units": {"length": "m", "angle": "rad", "mass": "kg",
+//    "time": "s"}, "name", "gravity": [gx,gy,gz], "joints": [{"name", "type":
+//    "revolute"|"prismatic", "origin": {"xyz", "rpy"}, "axis", "limits": [lo,hi], "mass", "com",
 //    "inertia": [ixx,iyy,izz,ixy,ixz,iyz]}, ...], "tool": {"xyz", "rpy"}}
 // A joint whose parent is not the joint listed before it carries "parent": name (or null for
-// the base); a tool not on the last joint carries "parent" likewise.
+// the base); a tool not on the last joint carries "parent" likewise. "format" and "units" are
+// optional on reading; when present they must be these (units may also be the string "SI"):
+// any other value is refused with its JSON pointer, never read as if it were SI.
 #pragma once
 
 #include <filesystem>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
-
-#include <nlohmann/json_fwd.hpp>
 
 #include "cellvisor/kinematics/catalog.hpp"
 #include "cellvisor/kinematics/pose.hpp"
@@ -23,18 +25,22 @@ namespace cellvisor::kinematics {
 
 class AssemblyIncidenceMatrix;
 
+// The "format" value a model file carries; readers refuse any other.
+inline constexpr const char* kModelFormat = "cellvisor-model/1";
+
 struct Joint {
   std::string name;
   JointType type = JointType::revolute;
-  int parent = -1;       // index of the parent joint, -1 = base
-  Pose origin;           // T_{parent,i}(0)
+  int parent = -1;  // index of the parent joint, -1 = base
+  Pose origin;      // T_{parent,i}(0)
   Vector3 axis = Vector3::UnitZ();
   double lower = 0.0;
   double upper = 0.0;
-  Inertia link;          // of link i, in frame i
+  Inertia link;  // of link i, in frame i
 
   Twist screw() const {  // s_i in frame i
-    return type == JointType::revolute ? Twist{axis, Vector3::Zero()} : Twist{Vector3::Zero(), axis};
+    return type == JointType::revolute ? Twist{axis, Vector3::Zero()}
+                                       : Twist{Vector3::Zero(), axis};
   }
   bool within_limits(double q, double tolerance = 0.0) const {
     return q >= lower - tolerance && q <= upper + tolerance;
@@ -47,17 +53,32 @@ struct Joint {
 // For serial chains the joint frames are also re-expressed with the axis along z: with Q_i
 // the rotation taking z onto axis i, T_{0,n}(q) = C_1 Z(q_1) C_2 Z(q_2) ... C_n Z(q_n) C_tool,
 // C_i = Q_{i-1}^T T_{i-1,i}(0) Q_i, Z a rotation about (or translation along) z.
+//
+// Dynamics runs in these z-aligned frames too (the link's inertia re-expressed in them), and a
+// serial chain is also kept in the axis-to-axis form of modified Denavit-Hartenberg: frame i''
+// has z on axis i, its origin on the common normal to axis i+1 and x along that normal, so
+// T_{(i-1)'',i''}(q) = Rx(alpha) Tx(a) Rz(theta + q) Tz(d) (revolute; Tz(d + q) prismatic):
+// four scalar steps instead of a general pose product.
 struct JointKernel {
   Matrix3 R0, A, B;
   Vector3 p0, d;
   bool revolute = true;
   Matrix3 Q;  // z -> axis
   Pose C;     // Q_{parent}^T T_{parent,i}(0) Q_i
+  // Link i in frame i' = frame i * Q: mass, centre of mass, inertia about the centre of mass,
+  // and the spatial inertia about the origin, rows and columns (w; v).
+  double mass = 0.0;
+  Vector3 com = Vector3::Zero();
+  Matrix3 inertia = Matrix3::Zero();
+  Matrix6 spatial_inertia = Matrix6::Zero();
+  // Axis-to-axis step from frame (i-1)'' (unused for the first joint, see chain_start()).
+  double cos_alpha = 1.0, sin_alpha = 0.0, a = 0.0, theta = 0.0, dh_d = 0.0, cos_theta = 1.0,
+         sin_theta = 0.0;
 };
 
 // Drawing data kept from the assembly for URDF export (not part of the model JSON).
 struct Visual {
-  int link = -1;  // -1 = base
+  int link = -1;      // -1 = base
   Geometry geometry;  // origin in the link frame
 };
 
@@ -97,6 +118,9 @@ class RobotModel {
 
   const JointKernel& kernel(int i) const { return kernels_[static_cast<std::size_t>(i)]; }
   const Pose& tool_kernel() const { return tool_kernel_; }  // Q_{tool parent}^T T_tool
+  // Serial chains: T_{0,1''}(0), and whether the axis-to-axis form holds (to 1e-12).
+  bool has_axis_chain() const { return axis_chain_; }
+  const Pose& chain_start() const { return chain_start_; }
 
   std::vector<Visual>& visuals() { return visuals_; }
   const std::vector<Visual>& visuals() const { return visuals_; }
@@ -112,8 +136,12 @@ class RobotModel {
   Vector3 gravity_ = Vector3(0, 0, -9.81);
   bool serial_ = true;
   std::vector<Visual> visuals_;
+  void refresh_axis_chain();
+
   std::vector<JointKernel> kernels_;
   Pose tool_kernel_;
+  bool axis_chain_ = false;
+  Pose chain_start_;
 };
 
 // Model generation from catalog + AIM (the assembly's base pose becomes part of the first
