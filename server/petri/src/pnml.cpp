@@ -5,6 +5,7 @@
 #include <charconv>
 #include <cstdio>
 #include <fstream>
+#include <optional>
 #include <pugixml.hpp>
 #include <set>
 #include <sstream>
@@ -19,6 +20,10 @@ constexpr const char* kPnmlNs = "http://www.pnml.org/version-2009/grammar/pnml";
 constexpr const char* kPtNet = "http://www.pnml.org/version-2009/grammar/ptnet";
 constexpr const char* kTool = "cellvisor";
 constexpr const char* kToolVersion = "1";
+constexpr std::uint64_t kMaxTokens = 0xffffffffull;
+// Pages nest; deeper than this is no model anyone draws, and the limit keeps the reader's
+// work and memory proportional to what it reports.
+constexpr std::size_t kMaxPageDepth = 64;
 
 // Element names without a namespace prefix: PNML files come both with a default namespace and
 // with a "pnml:" prefix.
@@ -65,13 +70,24 @@ std::string describe(std::string_view kind, std::string_view id) {
   return std::string(kind) + " id \"" + std::string(id) + "\"";
 }
 
+// Counts are 32-bit (Tokens); a number that does not fit is refused as out of range, not as
+// malformed, so the message says what is wrong with it.
 std::uint64_t parse_count(const std::string& text, const std::string& where, const char* what,
                           std::uint64_t min) {
+  const bool digits = !text.empty() && std::all_of(text.begin(), text.end(),
+                                                   [](char c) { return c >= '0' && c <= '9'; });
+  if (!digits) {
+    throw PnmlError("pnml: " + where + ": " + what + " \"" + text + "\" is not " +
+                    (min == 0 ? "a non-negative" : "a positive") +
+                    " integer (a P/T net counts plain tokens)");
+  }
   std::uint64_t v = 0;
-  const char* b = text.data();
-  const char* e = b + text.size();
-  auto [ptr, ec] = std::from_chars(b, e, v);
-  if (text.empty() || ec != std::errc() || ptr != e || v < min || v > 0xffffffffull) {
+  const auto [ptr, ec] = std::from_chars(text.data(), text.data() + text.size(), v);
+  if (ec == std::errc::result_out_of_range || v > kMaxTokens) {
+    throw PnmlError("pnml: " + where + ": " + what + " \"" + text + "\" is out of range (at most " +
+                    std::to_string(kMaxTokens) + ")");
+  }
+  if (ec != std::errc() || ptr != text.data() + text.size() || v < min) {
     throw PnmlError("pnml: " + where + ": " + what + " \"" + text + "\" is not " +
                     (min == 0 ? "a non-negative" : "a positive") +
                     " integer (a P/T net counts plain tokens)");
@@ -105,8 +121,8 @@ class Reader {
   Net read(const pugi::xml_document& doc) {
     pugi::xml_node root = doc.document_element();
     if (!root || local(root) != "pnml") {
-      throw PnmlError(std::string("pnml: the document element is <") +
-                      (root ? root.name() : "") + ">, not <pnml>");
+      throw PnmlError(std::string("pnml: the document element is <") + (root ? root.name() : "") +
+                      ">, not <pnml>");
     }
     std::vector<pugi::xml_node> nets;
     for (pugi::xml_node c : root.children()) {
@@ -123,7 +139,7 @@ class Reader {
       if (c.type() != pugi::node_element) continue;
       const std::string_view n = local(c);
       if (n == "page") {
-        page(c);
+        page(c, 1);
       } else if (n == "place" || n == "transition" || n == "arc" || n == "referencePlace" ||
                  n == "referenceTransition") {
         throw PnmlError("pnml: net \"" + net_id_ + "\": <" + std::string(n) +
@@ -139,8 +155,8 @@ class Reader {
   void check_type(const pugi::xml_node& net) {
     const std::string type = net.attribute("type").value();
     if (type.empty()) {
-      throw PnmlError("pnml: net \"" + net_id_ + "\" has no type attribute; expected \"" +
-                      kPtNet + "\"");
+      throw PnmlError("pnml: net \"" + net_id_ + "\" has no type attribute; expected \"" + kPtNet +
+                      "\"");
     }
     std::string t = type;
     if (t.size() > 5 && t.compare(t.size() - 5, 5, ".pntd") == 0) t.resize(t.size() - 5);
@@ -171,14 +187,19 @@ class Reader {
     }
   }
 
-  void page(const pugi::xml_node& pg) {
+  void page(const pugi::xml_node& pg, std::size_t depth) {
+    if (depth > kMaxPageDepth) {
+      throw PnmlError("pnml: page id \"" + std::string(pg.attribute("id").value()) +
+                      "\" is nested " + std::to_string(depth) + " pages deep; at most " +
+                      std::to_string(kMaxPageDepth) + " levels are read");
+    }
     claim(pg.attribute("id").value(), "page");
     for (pugi::xml_node c : pg.children()) {
       if (c.type() != pugi::node_element) continue;
       const std::string_view n = local(c);
       const std::string id = c.attribute("id").value();
       if (n == "page") {
-        page(c);
+        page(c, depth + 1);
       } else if (n == "place") {
         claim(id, "place");
         node_checks(c, describe("place", id));
@@ -209,6 +230,20 @@ class Reader {
     }
   }
 
+  // The arc kinds' spellings in the dialects cellvisor reads; empty when not one of them.
+  static std::optional<ArcKind> arc_kind(const std::string& kind) {
+    if (kind.empty() || kind == "normal" || kind == "regular" || kind == "ordinary") {
+      return ArcKind::normal;
+    }
+    if (kind == "inhibitor" || kind == "inhibitorarc" || kind == "inhibitor_arc" ||
+        kind == "tapninhibitor") {
+      return ArcKind::inhibitor;
+    }
+    if (kind == "read" || kind == "test" || kind == "readarc") return ArcKind::read;
+    if (kind == "fail") return ArcKind::fail;
+    return std::nullopt;
+  }
+
   RawArc arc(const pugi::xml_node& a, const std::string& id) {
     RawArc r;
     r.id = id;
@@ -218,37 +253,59 @@ class Reader {
     if (r.source.empty() || r.target.empty()) {
       throw PnmlError("pnml: " + where + " needs both a source and a target");
     }
-    std::string kind;
+    // Every place the arc's kind may be written: TAPAAL puts it in a type="..." attribute of
+    // the arc, PIPE and others in a <type>/<arctype> label or a tool's own element. They
+    // must agree; one that is not understood is refused rather than read as a normal arc.
+    std::vector<std::pair<std::string, std::string>> kinds;  // (spelling, where it was found)
+    if (pugi::xml_attribute ta = a.attribute("type"))
+      kinds.emplace_back(lower(trim(ta.value())), "attribute type");
+    bool weighted = false;
+    if (pugi::xml_attribute wa = a.attribute("weight")) {
+      r.weight = static_cast<Tokens>(parse_count(trim(wa.value()), where, "weight", 1));
+      weighted = true;
+    }
     for (pugi::xml_node c : a.children()) {
       if (c.type() != pugi::node_element) continue;
       const std::string_view n = local(c);
       if (n == "inscription") {
-        r.weight = static_cast<Tokens>(parse_count(label_text(c), where, "inscription", 1));
+        const auto w = static_cast<Tokens>(parse_count(label_text(c), where, "inscription", 1));
+        if (weighted && w != r.weight) {
+          throw PnmlError("pnml: " + where + ": the weight attribute says " +
+                          std::to_string(r.weight) + " but the inscription says " +
+                          std::to_string(w));
+        }
+        r.weight = w;
       } else if (n == "type" || n == "arctype" || n == "arcType") {
         // The arc-type label written by several editors (e.g. <type value="inhibitor"/>).
-        kind = lower(label_value(c));
+        kinds.emplace_back(lower(label_value(c)), "<" + std::string(n) + ">");
       } else if (n == "toolspecific") {
         for (pugi::xml_node t : c.children()) {
           const std::string_view tn = local(t);
-          if (tn == "type" || tn == "arctype" || tn == "arcType") kind = lower(label_value(t));
+          if (tn == "type" || tn == "arctype" || tn == "arcType") {
+            kinds.emplace_back(lower(label_value(t)), "<toolspecific><" + std::string(tn) + ">");
+          }
         }
       } else if (kHighLevel.count(n)) {
         high_level(c, where);
       }
     }
-    if (kind.empty() || kind == "normal" || kind == "regular" || kind == "ordinary") {
-      r.kind = ArcKind::normal;
-    } else if (kind == "inhibitor" || kind == "inhibitorarc" || kind == "inhibitor_arc") {
-      r.kind = ArcKind::inhibitor;
-    } else if (kind == "read" || kind == "test" || kind == "readarc") {
-      r.kind = ArcKind::read;
-    } else if (kind == "fail") {
-      r.kind = ArcKind::fail;
-    } else {
-      throw PnmlError("pnml: " + where + " has arc type \"" + kind +
-                      "\", which a Place/Transition net cannot represent (supported: normal, "
-                      "inhibitor, read)");
+    std::optional<ArcKind> kind;
+    std::string first;
+    for (const auto& [spelling, found] : kinds) {
+      const std::optional<ArcKind> k = arc_kind(spelling);
+      if (!k) {
+        throw PnmlError("pnml: " + where + " has arc type \"" + spelling +
+                        "\", which a Place/Transition net cannot represent (supported: normal, "
+                        "inhibitor, read)");
+      }
+      if (kind && *kind != *k) {
+        throw PnmlError("pnml: " + where + ": its " + found + " says \"" + spelling +
+                        "\" but its " + first + " says otherwise");
+      }
+      if (!kind) first = found;
+      kind = k;
     }
+    r.kind = kind.value_or(ArcKind::normal);
     return r;
   }
 
@@ -330,10 +387,18 @@ class Reader {
       trans_of[t.id] = static_cast<TransitionId>(ts.size());
       ts.push_back(std::move(tr));
     }
-    auto add_arc = [](std::vector<Arc>& v, PlaceId p, Tokens w) {
-      for (Arc& a : v) {
-        if (a.place == p) {
-          a.weight += w;  // parallel arcs add up
+    // Parallel arcs add up, in checked arithmetic: a sum beyond 32 bits is refused.
+    auto add_arc = [&](std::vector<Arc>& v, PlaceId p, Tokens w, const RawArc& a,
+                       const char* kind) {
+      for (Arc& x : v) {
+        if (x.place == p) {
+          if (x.weight > kMaxTokens - w) {
+            throw PnmlError("pnml: " + describe("arc", a.id) + ": the parallel " + kind +
+                            " arcs between \"" + a.source + "\" and \"" + a.target +
+                            "\" add up to " + std::to_string(std::uint64_t{x.weight} + w) +
+                            ", out of range (at most " + std::to_string(kMaxTokens) + ")");
+          }
+          x.weight += w;
           return;
         }
       }
@@ -347,8 +412,12 @@ class Reader {
       const bool st = trans_of.count(src) != 0;
       const bool dp = place_of.count(dst) != 0;
       const bool dt = trans_of.count(dst) != 0;
-      if (!sp && !st) throw PnmlError("pnml: " + where + ": source \"" + a.source + "\" is no place or transition");
-      if (!dp && !dt) throw PnmlError("pnml: " + where + ": target \"" + a.target + "\" is no place or transition");
+      if (!sp && !st)
+        throw PnmlError("pnml: " + where + ": source \"" + a.source +
+                        "\" is no place or transition");
+      if (!dp && !dt)
+        throw PnmlError("pnml: " + where + ": target \"" + a.target +
+                        "\" is no place or transition");
       if (sp == dp) {
         throw PnmlError("pnml: " + where + " joins two " + (sp ? "places" : "transitions") +
                         "; arcs run between a place and a transition");
@@ -357,24 +426,34 @@ class Reader {
         Transition& t = ts[trans_of[dst]];
         const PlaceId p = place_of[src];
         switch (a.kind) {
-          case ArcKind::normal: add_arc(t.in, p, a.weight); break;
-          case ArcKind::inhibitor: add_arc(t.inhibit, p, a.weight); break;
+          case ArcKind::normal:
+            add_arc(t.in, p, a.weight, a, "input");
+            break;
+          case ArcKind::inhibitor:
+            add_arc(t.inhibit, p, a.weight, a, "inhibitor");
+            break;
           case ArcKind::read:
-            add_arc(t.in, p, a.weight);
-            add_arc(t.out, p, a.weight);
+            add_arc(t.in, p, a.weight, a, "input");
+            add_arc(t.out, p, a.weight, a, "output");
             break;
           case ArcKind::fail:
-            throw PnmlError("pnml: " + where + ": a fail arc must run from a transition to a place");
+            throw PnmlError("pnml: " + where +
+                            ": a fail arc must run from a transition to a place");
         }
       } else {
         Transition& t = ts[trans_of[src]];
         const PlaceId p = place_of[dst];
         switch (a.kind) {
-          case ArcKind::normal: add_arc(t.out, p, a.weight); break;
-          case ArcKind::fail: add_arc(t.fail_out, p, a.weight); break;
+          case ArcKind::normal:
+            add_arc(t.out, p, a.weight, a, "output");
+            break;
+          case ArcKind::fail:
+            add_arc(t.fail_out, p, a.weight, a, "fail");
+            break;
           case ArcKind::inhibitor:
           case ArcKind::read:
-            throw PnmlError("pnml: " + where + ": an inhibitor or read arc must run from a place to a transition");
+            throw PnmlError("pnml: " + where +
+                            ": an inhibitor or read arc must run from a place to a transition");
         }
       }
     }
@@ -397,18 +476,19 @@ class Reader {
 };
 
 std::size_t line_of(std::string_view text, std::ptrdiff_t offset) {
-  const auto end = static_cast<std::size_t>(std::clamp<std::ptrdiff_t>(offset, 0, static_cast<std::ptrdiff_t>(text.size())));
-  return 1 + static_cast<std::size_t>(std::count(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(end), '\n'));
+  const auto end = static_cast<std::size_t>(
+      std::clamp<std::ptrdiff_t>(offset, 0, static_cast<std::ptrdiff_t>(text.size())));
+  return 1 + static_cast<std::size_t>(
+                 std::count(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(end), '\n'));
 }
 
 bool is_ncname(std::string_view s) {
   if (s.empty()) return false;
   auto start = [](unsigned char c) { return std::isalpha(c) || c == '_' || c >= 0x80; };
-  auto rest = [&](unsigned char c) {
-    return start(c) || std::isdigit(c) || c == '-' || c == '.';
-  };
+  auto rest = [&](unsigned char c) { return start(c) || std::isdigit(c) || c == '-' || c == '.'; };
   if (!start(static_cast<unsigned char>(s[0]))) return false;
-  return std::all_of(s.begin() + 1, s.end(), [&](char c) { return rest(static_cast<unsigned char>(c)); });
+  return std::all_of(s.begin() + 1, s.end(),
+                     [&](char c) { return rest(static_cast<unsigned char>(c)); });
 }
 
 std::string number(double v) {
@@ -524,7 +604,8 @@ std::string write_pnml(const Net& net, const PnmlOptions& options) {
     }
     if (tr.priority != 0 || tr.task) {
       pugi::xml_node ts = tool(x);
-      if (tr.priority != 0) ts.append_child("priority").text().set(std::to_string(tr.priority).c_str());
+      if (tr.priority != 0)
+        ts.append_child("priority").text().set(std::to_string(tr.priority).c_str());
       if (tr.task) ts.append_child("task").text().set("true");
     }
   }

@@ -10,7 +10,8 @@ namespace {
 
 const std::string kData = std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/petri/data/";
 
-void expect_same_arcs(const std::vector<Arc>& a, const std::vector<Arc>& b, const std::string& what) {
+void expect_same_arcs(const std::vector<Arc>& a, const std::vector<Arc>& b,
+                      const std::string& what) {
   ASSERT_EQ(a.size(), b.size()) << what;
   for (std::size_t i = 0; i < a.size(); ++i) {
     EXPECT_EQ(a[i].place, b[i].place) << what << " #" << i;
@@ -97,7 +98,8 @@ TEST(Pnml, RoundTripKeepsEveryFeature) {
   opt.place_positions["raw parts"] = {12.5, -3};
   opt.transition_positions["pick"] = {40, 8};
   const std::string xml = write_pnml(net, opt);
-  EXPECT_NE(xml.find(R"(type="http://www.pnml.org/version-2009/grammar/ptnet")"), std::string::npos);
+  EXPECT_NE(xml.find(R"(type="http://www.pnml.org/version-2009/grammar/ptnet")"),
+            std::string::npos);
   EXPECT_NE(xml.find(R"(<position x="12.5" y="-3" />)"), std::string::npos) << xml;
   EXPECT_NE(xml.find("<text>round trip</text>"), std::string::npos);
   const Net back_in = read_pnml(xml);
@@ -155,38 +157,47 @@ TEST(Pnml, RefusesAColouredNetNamingItsType) {
 }
 
 TEST(Pnml, RefusesWhatAPlaceTransitionNetCannotSay) {
-  EXPECT_EQ(error_of(ptnet(R"(<place id="p"><hlinitialMarking><text>x</text></hlinitialMarking></place>)")),
+  EXPECT_EQ(error_of(ptnet(
+                R"(<place id="p"><hlinitialMarking><text>x</text></hlinitialMarking></place>)")),
             "pnml: place id \"p\": <hlinitialMarking> is a high-level net construct that a "
             "Place/Transition net cannot represent");
   EXPECT_EQ(error_of(ptnet(R"(<place id="p"/><transition id="t"/>)"
                            R"(<arc id="a" source="p" target="t"><type value="reset"/></arc>)")),
             "pnml: arc id \"a\" has arc type \"reset\", which a Place/Transition net cannot "
             "represent (supported: normal, inhibitor, read)");
-  EXPECT_EQ(error_of(ptnet(R"(<transition id="t"><condition><text>x>1</text></condition></transition>)")),
-            "pnml: transition id \"t\": <condition> is a high-level net construct that a "
-            "Place/Transition net cannot represent");
-  EXPECT_EQ(error_of(ptnet(R"(<place id="p"><initialMarking><text>two</text></initialMarking></place>)")),
-            "pnml: place id \"p\": initialMarking \"two\" is not a non-negative integer (a P/T "
-            "net counts plain tokens)");
-  EXPECT_EQ(error_of(ptnet(R"(<place id="p"/><transition id="t"/>)"
-                           R"(<arc id="a" source="p" target="t"><inscription><text>0</text></inscription></arc>)")),
-            "pnml: arc id \"a\": inscription \"0\" is not a positive integer (a P/T net counts "
-            "plain tokens)");
+  EXPECT_EQ(
+      error_of(ptnet(R"(<transition id="t"><condition><text>x>1</text></condition></transition>)")),
+      "pnml: transition id \"t\": <condition> is a high-level net construct that a "
+      "Place/Transition net cannot represent");
+  EXPECT_EQ(
+      error_of(ptnet(R"(<place id="p"><initialMarking><text>two</text></initialMarking></place>)")),
+      "pnml: place id \"p\": initialMarking \"two\" is not a non-negative integer (a P/T "
+      "net counts plain tokens)");
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"/><transition id="t"/>)"
+          R"(<arc id="a" source="p" target="t"><inscription><text>0</text></inscription></arc>)")),
+      "pnml: arc id \"a\": inscription \"0\" is not a positive integer (a P/T net counts "
+      "plain tokens)");
   EXPECT_EQ(error_of(ptnet(R"(<place id="p"/><place id="q"/><arc id="a" source="p" target="q"/>)")),
             "pnml: arc id \"a\" joins two places; arcs run between a place and a transition");
-  EXPECT_EQ(error_of(ptnet(R"(<place id="p"/><transition id="t"/><arc id="a" source="p" target="x"/>)")),
-            "pnml: arc id \"a\": target \"x\" is no place or transition");
+  EXPECT_EQ(
+      error_of(ptnet(R"(<place id="p"/><transition id="t"/><arc id="a" source="p" target="x"/>)")),
+      "pnml: arc id \"a\": target \"x\" is no place or transition");
   EXPECT_EQ(error_of(ptnet(R"(<place id="p"/><transition id="p"/>)")),
             "pnml: id \"p\" is used twice (ids must be unique in a document)");
-  EXPECT_EQ(error_of(ptnet(R"(<place id="p"><name><text>x</text></name></place><place id="q"><name><text>x</text></name></place>)")),
-            "pnml: place id \"q\": name \"x\" is already used by another place (cellvisor "
-            "identifies nodes by name)");
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"><name><text>x</text></name></place><place id="q"><name><text>x</text></name></place>)")),
+      "pnml: place id \"q\": name \"x\" is already used by another place (cellvisor "
+      "identifies nodes by name)");
   EXPECT_EQ(error_of(ptnet(R"(<referencePlace id="r1" ref="r2"/><referencePlace id="r2" ref="r1"/>)"
                            R"(<transition id="t"/><arc id="a" source="r1" target="t"/>)")),
             "pnml: arc id \"a\": the reference nodes from \"r1\" form a cycle");
-  EXPECT_EQ(error_of("<pnml><net id=\"a\" type=\"http://www.pnml.org/version-2009/grammar/ptnet\"/>"
-                     "<net id=\"b\" type=\"http://www.pnml.org/version-2009/grammar/ptnet\"/></pnml>"),
-            "pnml: the document holds 2 nets; exactly one is expected");
+  EXPECT_EQ(
+      error_of("<pnml><net id=\"a\" type=\"http://www.pnml.org/version-2009/grammar/ptnet\"/>"
+               "<net id=\"b\" type=\"http://www.pnml.org/version-2009/grammar/ptnet\"/></pnml>"),
+      "pnml: the document holds 2 nets; exactly one is expected");
   EXPECT_EQ(error_of("<pnml><net id=\"a\"/></pnml>"),
             "pnml: net \"a\" has no type attribute; expected "
             "\"http://www.pnml.org/version-2009/grammar/ptnet\"");
@@ -225,4 +236,104 @@ TEST(Pnml, NetIdIsMadeAValidXmlId) {
   EXPECT_EQ(read_pnml(xml).place(0).name, "a");
   o.net_id = "light-machining";
   EXPECT_NE(write_pnml(net, o).find(R"(<net id="light-machining")"), std::string::npos);
+}
+
+TEST(Pnml, TapaalsInhibitorAttributeMakesAnInhibitorArc) {
+  // TAPAAL writes the arc's kind as an attribute. Read as a normal arc, "grow" would need two
+  // tokens in p and the net would be dead at once.
+  const Net net = read_pnml(ptnet(
+      R"(<place id="p"/><transition id="grow"/><transition id="shrink"/>)"
+      R"(<arc id="a1" source="p" target="grow" type="inhibitor"><inscription><text>2</text></inscription></arc>)"
+      R"(<arc id="a2" source="grow" target="p" type="normal"/>)"
+      R"(<arc id="a3" source="p" target="shrink"/>)"));
+  const Transition& grow = net.transition(*net.find_transition("grow"));
+  EXPECT_TRUE(grow.in.empty());
+  ASSERT_EQ(grow.inhibit.size(), 1u);
+  EXPECT_EQ(grow.inhibit[0].weight, 2u);
+  const AnalysisReport r = analyze(net);
+  EXPECT_EQ(r.state_space.states, 3u);  // p holds 0, 1 or 2
+  EXPECT_TRUE(r.state_space.complete);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(r.bounds[0].bound, Tokens{2});
+}
+
+TEST(Pnml, ArcKindsThatAreUnknownOrDisagreeAreRefused) {
+  EXPECT_EQ(error_of(ptnet(R"(<place id="p"/><transition id="t"/>)"
+                           R"(<arc id="a" source="p" target="t" type="transport"/>)")),
+            "pnml: arc id \"a\" has arc type \"transport\", which a Place/Transition net cannot "
+            "represent (supported: normal, inhibitor, read)");
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"/><transition id="t"/>)"
+          R"(<arc id="a" source="p" target="t" type="normal"><type value="inhibitor"/></arc>)")),
+      "pnml: arc id \"a\": its <type> says \"inhibitor\" but its attribute type says "
+      "otherwise");
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"/><transition id="t"/>)"
+          R"(<arc id="a" source="p" target="t" weight="2"><inscription><text>3</text></inscription></arc>)")),
+      "pnml: arc id \"a\": the weight attribute says 2 but the inscription says 3");
+  const Net net = read_pnml(ptnet(R"(<place id="p"/><transition id="t"/>)"
+                                  R"(<arc id="a" source="p" target="t" weight="4"/>)"));
+  EXPECT_EQ(net.transition(0).in.at(0).weight, 4u);
+}
+
+TEST(Pnml, NumbersBeyond32BitsAreOutOfRange) {
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"><initialMarking><text>4294967296</text></initialMarking></place>)")),
+      "pnml: place id \"p\": initialMarking \"4294967296\" is out of range (at most "
+      "4294967295)");
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"><initialMarking><text>123456789012345678901234567890</text></initialMarking></place>)")),
+      "pnml: place id \"p\": initialMarking \"123456789012345678901234567890\" is out of "
+      "range (at most 4294967295)");
+  EXPECT_EQ(
+      error_of(ptnet(
+          R"(<place id="p"/><transition id="t"/>)"
+          R"(<arc id="a" source="p" target="t"><inscription><text>18446744073709551616</text></inscription></arc>)")),
+      "pnml: arc id \"a\": inscription \"18446744073709551616\" is out of range (at most "
+      "4294967295)");
+  EXPECT_EQ(
+      error_of(ptnet(R"(<place id="p"><initialMarking><text>-1</text></initialMarking></place>)")),
+      "pnml: place id \"p\": initialMarking \"-1\" is not a non-negative integer (a P/T "
+      "net counts plain tokens)");
+  // The largest count is a count like any other.
+  const Net net = read_pnml(
+      ptnet(R"(<place id="p"><initialMarking><text>4294967295</text></initialMarking></place>)"));
+  EXPECT_EQ(net.place(0).initial, 4294967295u);
+}
+
+TEST(Pnml, ParallelArcWeightsAddInCheckedArithmetic) {
+  const std::string nodes = R"(<place id="p"/><transition id="t"/>)";
+  auto arc = [](const std::string& id, const std::string& w) {
+    return R"(<arc id=")" + id + R"(" source="p" target="t"><inscription><text>)" + w +
+           "</text></inscription></arc>";
+  };
+  EXPECT_EQ(error_of(ptnet(nodes + arc("a", "2147483648") + arc("b", "2147483648"))),
+            "pnml: arc id \"b\": the parallel input arcs between \"p\" and \"t\" add up to "
+            "4294967296, out of range (at most 4294967295)");
+  EXPECT_EQ(
+      error_of(ptnet(nodes + arc("a", "2147483648") + arc("b", "2147483647") + arc("c", "1"))),
+      "pnml: arc id \"c\": the parallel input arcs between \"p\" and \"t\" add up to "
+      "4294967296, out of range (at most 4294967295)");
+  const Net net = read_pnml(ptnet(nodes + arc("a", "2147483648") + arc("b", "2147483647")));
+  EXPECT_EQ(net.transition(0).in.at(0).weight, 4294967295u);
+}
+
+TEST(Pnml, DeeplyNestedPagesAreRefusedWithAnError) {
+  auto nested = [](int depth) {
+    std::string open;
+    std::string close;
+    for (int i = 0; i < depth; ++i) {
+      open += "<page id=\"pg" + std::to_string(i) + "\">";
+      close += "</page>";
+    }
+    return R"(<?xml version="1.0"?><pnml><net id="n" type="http://www.pnml.org/version-2009/grammar/ptnet">)" +
+           open + R"(<place id="deep"/>)" + close + "</net></pnml>";
+  };
+  EXPECT_EQ(error_of(nested(20000)),
+            "pnml: page id \"pg64\" is nested 65 pages deep; at most 64 levels are read");
+  EXPECT_EQ(read_pnml(nested(64)).place(0).name, "deep");
 }
