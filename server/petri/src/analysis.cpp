@@ -29,24 +29,38 @@ bool PartialMarking::matches(const Marking& m) const {
 
 std::string_view to_string(Limit l) {
   switch (l) {
-    case Limit::none: return "none";
-    case Limit::states: return "max states";
-    case Limit::seconds: return "max seconds";
-    case Limit::memory: return "max memory";
-    case Limit::cancelled: return "cancelled";
-    case Limit::invariants: return "max invariant rows";
-    case Limit::siphons: return "max siphon steps";
-    case Limit::reduction: return "the reduction (not preserved by it)";
+    case Limit::none:
+      return "none";
+    case Limit::states:
+      return "max states";
+    case Limit::seconds:
+      return "max seconds";
+    case Limit::memory:
+      return "max memory";
+    case Limit::cancelled:
+      return "cancelled";
+    case Limit::invariants:
+      return "max invariant rows";
+    case Limit::siphons:
+      return "max siphon steps";
+    case Limit::reduction:
+      return "the reduction (not preserved by it)";
+    case Limit::overflow:
+      return "token count overflow (more than 4294967295 tokens in a place)";
   }
   return "?";
 }
 
 std::string_view to_string(Verdict v) {
   switch (v) {
-    case Verdict::holds: return "holds";
-    case Verdict::violated: return "violated";
-    case Verdict::unknown: return "unknown";
-    case Verdict::not_applicable: return "not applicable";
+    case Verdict::holds:
+      return "holds";
+    case Verdict::violated:
+      return "violated";
+    case Verdict::unknown:
+      return "unknown";
+    case Verdict::not_applicable:
+      return "not applicable";
   }
   return "?";
 }
@@ -217,6 +231,14 @@ void decide_bounds(Context& x) {
   a.verdict = Verdict::unknown;
   a.limit = x.km ? (x.km->limit != Limit::none ? x.km->limit : x.graph_limit()) : x.graph_limit();
   a.detail = "the state space did not close within the limits";
+  const std::optional<PlaceId> over = x.g.overflow ? x.g.overflow
+                                      : x.km       ? x.km->overflow
+                                                   : std::nullopt;
+  if (over) {
+    a.limit = Limit::overflow;
+    a.detail = "place \"" + net.place(*over).name + "\" would hold more than 4294967295 tokens " +
+               "(token counts are 32 bits; the search stopped there)";
+  }
 }
 
 void decide_resources(Context& x, const std::vector<std::uint32_t>& first_over) {
@@ -253,7 +275,8 @@ void decide_resources(Context& x, const std::vector<std::uint32_t>& first_over) 
     if (b.bound && *b.bound <= 1) {
       if (how.find(b.method) == std::string::npos) how += (how.empty() ? "" : ", ") + b.method;
     } else if (x.invariant_bound[p] && *x.invariant_bound[p] <= 1) {
-      if (how.find("P-invariant") == std::string::npos) how += (how.empty() ? "" : ", ") + std::string("P-invariant");
+      if (how.find("P-invariant") == std::string::npos)
+        how += (how.empty() ? "" : ", ") + std::string("P-invariant");
     } else {
       all = false;
     }
@@ -453,8 +476,8 @@ void decide_liveness(Context& x) {
       for (TransitionId t = 0; t < nt; ++t) {
         if (not_live_at[t] == UINT32_MAX) continue;
         a.verdict = Verdict::violated;
-        a.detail = "transition \"" + net.transition(t).name +
-                   "\" can never fire again after the sequence";
+        a.detail =
+            "transition \"" + net.transition(t).name + "\" can never fire again after the sequence";
         witness(x, a, not_live_at[t]);
         return;
       }
@@ -465,9 +488,8 @@ void decide_liveness(Context& x) {
     if (commoner_applies && st.commoner != Verdict::unknown) {
       a.method = "Commoner's theorem (free-choice net)";
       a.verdict = st.commoner;
-      a.detail = st.commoner == Verdict::holds
-                     ? "every siphon contains an initially marked trap"
-                     : "a siphon without a marked trap can be emptied";
+      a.detail = st.commoner == Verdict::holds ? "every siphon contains an initially marked trap"
+                                               : "a siphon without a marked trap can be emptied";
       return;
     }
     if (!x.rep.dead_transitions.empty()) {
@@ -548,7 +570,7 @@ void decide_final(Context& x, const std::vector<char>& is_final) {
 AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
   AnalysisReport rep;
   detail::Budget budget(opt);
-  const CompiledNet c = detail::compile(net);
+  const CompiledNet c = detail::compile(net, budget);
   rep.bounds.resize(net.place_count());
   for (PlaceId p = 0; p < net.place_count(); ++p) rep.bounds[p].place = net.place(p).name;
   rep.transitions.resize(net.transition_count());
@@ -561,6 +583,22 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
         throw NetError("final marking: unknown place id " + std::to_string(p));
       }
     }
+  }
+
+  if (c.cut_short()) {
+    // Not even the net's actions fit the limits: nothing is decided, and each answer says why.
+    for (Answer* a : {&rep.bounded, &rep.deadlock_free, &rep.final_reachable, &rep.live,
+                      &rep.no_dead_transitions, &rep.resources_safe}) {
+      a->verdict = Verdict::unknown;
+      a->limit = c.limit;
+      a->detail = "the analysis stopped while compiling the net (" +
+                  std::to_string(net.place_count()) + " places, " +
+                  std::to_string(net.transition_count()) + " transitions)";
+    }
+    rep.state_space.limit = c.limit;
+    rep.structure.limit = c.limit;
+    rep.seconds = budget.elapsed();
+    return rep;
   }
 
   // The structure first: it is cheap and its invariants bound places the search cannot reach.

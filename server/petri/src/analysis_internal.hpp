@@ -6,13 +6,15 @@
 #include <cellvisor/petri/net.hpp>
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 namespace cellvisor::petri::detail {
 
-// Stands for "as many as wanted" in a coverability marking.
-constexpr Tokens kOmega = 0xffffffffu;
+// The most tokens a place can hold (Tokens is 32 bits). A firing that would put more there is
+// an overflow, reported as such: never wrapped, never taken as a special value.
+constexpr std::uint64_t kMaxTokens = 0xffffffffull;
 
 struct CapCheck {
   PlaceId place;
@@ -49,7 +51,10 @@ struct CompiledNet {
   bool has_capacities = false;
   bool ordinary = true;  // all weights 1
 
-  bool enabled(const Action& a, const Tokens* m) const {
+  // Works on 32-bit markings (the graph) and on 64-bit ones (the coverability tree, where
+  // omega is a value no count can take).
+  template <class Count>
+  bool enabled(const Action& a, const Count* m) const {
     for (const Arc& x : a.in) {
       if (m[x.place] < x.weight) return false;
     }
@@ -61,24 +66,35 @@ struct CompiledNet {
     }
     return true;
   }
-  // Applies the action in place; omega stays omega. Returns false if a count would overflow.
-  bool fire(const Action& a, Tokens* m) const {
+  // Applies the action in place. Returns the place whose count would exceed kMaxTokens, if
+  // any; m is then unchanged.
+  std::optional<PlaceId> fire(const Action& a, Tokens* m) const {
     for (const auto& [p, d] : a.delta) {
-      if (m[p] == kOmega) continue;
-      const std::int64_t v = std::int64_t{m[p]} + d;
-      if (v >= std::int64_t{kOmega}) return false;
-      m[p] = static_cast<Tokens>(v);
+      if (d > 0 && std::uint64_t{m[p]} + static_cast<std::uint64_t>(d) > kMaxTokens) return p;
     }
-    return true;
+    for (const auto& [p, d] : a.delta) m[p] = static_cast<Tokens>(std::int64_t{m[p]} + d);
+    return std::nullopt;
   }
+  // Appends the actions enabled at m, in id order, to `out`. Only the actions that read a
+  // marked place, or read none, are examined, so a large net with few tokens costs little.
+  void enabled_actions(const Tokens* m, std::vector<std::uint32_t>& out,
+                       std::vector<std::uint32_t>& stamp, std::uint32_t& epoch) const;
+
+  bool cut_short() const { return limit != Limit::none; }
+  Limit limit = Limit::none;  // compilation stopped by the budget: nothing else can be said
+  std::vector<std::uint32_t> sourceless;  // actions with no input arc, always candidates
 };
 
-CompiledNet compile(const Net& net);
+class Budget;
+// Compiles the net into actions, under the budget's time and memory limits (a huge net stops
+// here, with CompiledNet::limit set, rather than before the budget starts).
+CompiledNet compile(const Net& net, Budget& budget);
 
 // The limits shared by all phases of one analyze() call.
 class Budget {
  public:
-  explicit Budget(const AnalysisOptions& o) : options_(o), start_(std::chrono::steady_clock::now()) {}
+  explicit Budget(const AnalysisOptions& o)
+      : options_(o), start_(std::chrono::steady_clock::now()) {}
   double elapsed() const {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   }
@@ -86,6 +102,13 @@ class Budget {
   Limit step(std::string_view phase, std::size_t states, std::size_t edges, std::size_t bytes);
   // For searches that are not over states (invariants, siphons): time and cancellation only.
   Limit tick(std::string_view phase, std::size_t work, std::size_t edges = 0);
+  // Counts work done between two step()/tick() calls (e.g. arcs examined), so that a step
+  // that costs much gets the clock looked at sooner.
+  void charge(std::size_t units) { work_ += units; }
+  // The memory limit for one structure of `bytes`, checked outside a search.
+  Limit memory(std::size_t bytes) const {
+    return bytes > options_.max_memory_bytes ? Limit::memory : Limit::none;
+  }
   const AnalysisOptions& options() const { return options_; }
   bool cancelled() const { return cancelled_; }
 
@@ -93,6 +116,7 @@ class Budget {
   const AnalysisOptions& options_;
   std::chrono::steady_clock::time_point start_;
   std::size_t calls_ = 0;
+  std::size_t work_ = 0;
   bool cancelled_ = false;
   bool out_of_time_ = false;
   std::string_view phase_;
@@ -118,6 +142,7 @@ struct StateGraph {
   Limit limit = Limit::none;
   std::size_t peak_bytes = 0;
   std::optional<std::uint32_t> target;  // the state searched for, when one was given
+  std::optional<PlaceId> overflow;      // with Limit::overflow: the place that would overflow
 
   std::size_t size() const { return offset.size() - 1; }
   std::size_t edges() const { return edge_to.size(); }
@@ -159,14 +184,15 @@ struct CoverabilityResult {
   std::size_t nodes = 0;
   bool complete = false;
   Limit limit = Limit::none;
-  std::vector<Tokens> max_finite;   // per place, the most tokens in a node where it is finite
-  std::vector<char> omega;          // per place, omega in some node: unbounded
+  std::vector<Tokens> max_finite;       // per place, the most tokens in a node where it is finite
+  std::vector<char> omega;              // per place, omega in some node: unbounded
   std::vector<char> enabled_somewhere;  // per action
   // The first acceleration found: the firing sequence to the node that was pumped, and the
   // sequence that, repeated, grows the places in `omega`.
   std::vector<std::uint32_t> prefix;
   std::vector<std::uint32_t> pump;
   std::vector<PlaceId> pumped_places;
+  std::optional<PlaceId> overflow;  // a place whose count would pass kMaxTokens
 };
 
 CoverabilityResult coverability(const CompiledNet& net, Budget& budget);

@@ -10,7 +10,12 @@ namespace cellvisor::petri::detail {
 
 namespace {
 
-std::uint64_t hash_marking(const Tokens* m, std::size_t n) {
+// Tree markings are 64 bits wide: every count fits in 32, so omega is a value no count can
+// take (a place that really holds 4294967295 tokens is not "unbounded").
+using Count = std::uint64_t;
+constexpr Count kOmega = ~Count{0};
+
+std::uint64_t hash_marking(const Count* m, std::size_t n) {
   std::uint64_t h = 0x9e3779b97f4a7c15ull ^ n;
   for (std::size_t i = 0; i < n; ++i) {
     h ^= m[i] + 0x9e3779b97f4a7c15ull + (h << 6) + (h >> 2);
@@ -27,7 +32,7 @@ CoverabilityResult coverability(const CompiledNet& net, Budget& budget) {
   CoverabilityResult r;
   const std::size_t np = net.places;
   const std::size_t width = std::max<std::size_t>(np, 1);
-  std::vector<Tokens> marks;
+  std::vector<Count> marks;
   std::vector<std::uint32_t> parent;
   std::vector<std::uint32_t> via;
   std::vector<std::uint32_t> slots(1024, 0);
@@ -51,12 +56,12 @@ CoverabilityResult coverability(const CompiledNet& net, Budget& budget) {
   };
   // Appends m as a new node unless an identical node exists anywhere in the tree: such a node
   // would only repeat the subtree already built.
-  auto insert = [&](const Tokens* m, std::uint32_t from, std::uint32_t action) -> bool {
+  auto insert = [&](const Count* m, std::uint32_t from, std::uint32_t action) -> bool {
     if ((used + 1) * 2 > slots.size()) grow();
     const std::size_t mask = slots.size() - 1;
     std::size_t i = hash_marking(m, np) & mask;
     for (; slots[i] != 0; i = (i + 1) & mask) {
-      if (std::memcmp(at(slots[i] - 1), m, np * sizeof(Tokens)) == 0) return false;
+      if (std::memcmp(at(slots[i] - 1), m, np * sizeof(Count)) == 0) return false;
     }
     const auto id = static_cast<std::uint32_t>(parent.size());
     marks.insert(marks.end(), m, m + width);
@@ -68,7 +73,7 @@ CoverabilityResult coverability(const CompiledNet& net, Budget& budget) {
       if (m[p] == kOmega) {
         r.omega[p] = 1;
       } else {
-        r.max_finite[p] = std::max(r.max_finite[p], m[p]);
+        r.max_finite[p] = std::max(r.max_finite[p], static_cast<Tokens>(m[p]));
       }
     }
     return true;
@@ -83,33 +88,43 @@ CoverabilityResult coverability(const CompiledNet& net, Budget& budget) {
     return actions;
   };
 
-  Marking m0 = net.net->initial_marking();
-  m0.resize(width, 0);
+  std::vector<Count> m0(width, 0);
+  for (PlaceId p = 0; p < np; ++p) m0[p] = net.net->place(p).initial;
   insert(m0.data(), 0, 0);
-  Marking cur(width);
-  Marking next(width);
+  std::vector<Count> cur(width);
+  std::vector<Count> next(width);
   std::vector<PlaceId> strict;
   for (std::uint32_t s = 0; s < parent.size(); ++s) {
-    const std::size_t mem = marks.capacity() * sizeof(Tokens) + slots.capacity() * 4 +
-                            parent.capacity() * 8;
+    const std::size_t mem =
+        marks.capacity() * sizeof(Count) + slots.capacity() * 4 + parent.capacity() * 8;
+    budget.charge(net.actions.size());
     const Limit lim = budget.step("coverability", parent.size(), 0, mem);
     if (lim != Limit::none) {
       r.limit = lim;
       break;
     }
-    std::memcpy(cur.data(), at(s), width * sizeof(Tokens));
+    std::memcpy(cur.data(), at(s), width * sizeof(Count));
     for (std::uint32_t a = 0; a < net.actions.size(); ++a) {
       const Action& act = net.actions[a];
       if (!net.enabled(act, cur.data())) continue;
       r.enabled_somewhere[a] = 1;
       next = cur;
-      if (!net.fire(act, next.data())) {
-        r.limit = Limit::memory;
-        break;
+      for (const auto& [p, d] : act.delta) {
+        if (next[p] == kOmega) continue;
+        if (d < 0) {
+          next[p] -= static_cast<Count>(-d);  // enabled: never below zero
+        } else if (next[p] + static_cast<Count>(d) > kMaxTokens) {
+          r.limit = Limit::overflow;
+          r.overflow = p;
+          break;
+        } else {
+          next[p] += static_cast<Count>(d);
+        }
       }
+      if (r.limit != Limit::none) break;
       // Accelerate against every ancestor the new marking strictly covers.
       for (std::uint32_t anc = s;; anc = parent[anc]) {
-        const Tokens* ma = at(anc);
+        const Count* ma = at(anc);
         bool covers = true;
         strict.clear();
         for (std::size_t p = 0; p < np && covers; ++p) {

@@ -34,7 +34,8 @@ void check_arcs(const std::string& tname, const std::vector<Arc>& arcs, const ch
     for (std::size_t j = 0; j < i; ++j) {
       if (arcs[j].place == a.place) {
         throw NetError("transition " + quoted(tname) + ": place " + quoted(places[a.place].name) +
-                       " appears twice among its " + kind + " arcs (use one arc with the summed weight)");
+                       " appears twice among its " + kind +
+                       " arcs (use one arc with the summed weight)");
       }
     }
   }
@@ -67,7 +68,8 @@ PlaceId Net::add_place(Place p) {
     throw NetError("place " + quoted(p.name) + ": initial tokens " + std::to_string(p.initial) +
                    " exceed the capacity " + std::to_string(*p.capacity));
   }
-  if (places_.size() >= 0xffffffffu) throw NetError("place " + quoted(p.name) + ": too many places");
+  if (places_.size() >= 0xffffffffu)
+    throw NetError("place " + quoted(p.name) + ": too many places");
   const auto id = static_cast<PlaceId>(places_.size());
   place_index_.emplace(p.name, id);
   places_.push_back(std::move(p));
@@ -129,7 +131,9 @@ Marking Net::initial_marking() const {
   return m;
 }
 
-const std::vector<TransitionId>& Net::dependents(PlaceId p) const { return dependents_.at(p); }
+const std::vector<TransitionId>& Net::dependents(PlaceId p) const {
+  return dependents_.at(p);
+}
 
 // ---------------------------------------------------------------------------------------------
 // PetriNet::RankSet
@@ -183,8 +187,8 @@ std::uint32_t PetriNet::RankSet::next(std::uint32_t after) const {
     if (wi < level.size()) {
       const std::uint64_t w = level[wi] & (~std::uint64_t{0} << (pos & 63));
       if (w != 0) {
-        std::uint32_t idx = static_cast<std::uint32_t>(wi << 6) +
-                            static_cast<std::uint32_t>(std::countr_zero(w));
+        std::uint32_t idx =
+            static_cast<std::uint32_t>(wi << 6) + static_cast<std::uint32_t>(std::countr_zero(w));
         while (l-- > 0) {
           idx = (idx << 6) | static_cast<std::uint32_t>(std::countr_zero(levels_[l][idx]));
         }
@@ -281,9 +285,13 @@ void PetriNet::reserve_outputs(TransitionId t, bool take) {
   }
 }
 
-const char* PetriNet::name_of(TransitionId t) const { return net_->transitions_[t].name.c_str(); }
+const char* PetriNet::name_of(TransitionId t) const {
+  return net_->transitions_[t].name.c_str();
+}
 
-bool PetriNet::is_enabled(TransitionId t) const { return t < enabled_.size() && enabled_[t] != 0; }
+bool PetriNet::is_enabled(TransitionId t) const {
+  return t < enabled_.size() && enabled_[t] != 0;
+}
 
 std::vector<TransitionId> PetriNet::enabled() const {
   std::vector<TransitionId> out;

@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cstring>
+#include <optional>
 
 #include "analysis_internal.hpp"
 
@@ -45,12 +46,21 @@ Action make_action(const Net& net, TransitionId id, bool fail) {
     }
     a.caps.push_back({o.place, in, o.weight, *cap});
   }
-  std::vector<std::int64_t> d(net.place_count(), 0);
-  for (const Arc& x : a.in) d[x.place] -= x.weight;
-  for (const Arc& x : a.out) d[x.place] += x.weight;
-  for (PlaceId p = 0; p < d.size(); ++p) {
-    if (d[p] != 0) a.delta.emplace_back(p, d[p]);
+  // The effect by place, from the sparse arc lists (never a vector over all places: that
+  // would make compiling O(places x transitions)).
+  for (const Arc& x : a.in) a.delta.emplace_back(x.place, -std::int64_t{x.weight});
+  for (const Arc& x : a.out) a.delta.emplace_back(x.place, std::int64_t{x.weight});
+  std::sort(a.delta.begin(), a.delta.end());
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < a.delta.size(); ++i) {
+    if (k > 0 && a.delta[k - 1].first == a.delta[i].first) {
+      a.delta[k - 1].second += a.delta[i].second;
+    } else {
+      a.delta[k++] = a.delta[i];
+    }
   }
+  a.delta.resize(k);
+  std::erase_if(a.delta, [](const auto& pd) { return pd.second == 0; });
   return a;
 }
 
@@ -223,23 +233,65 @@ class StubbornSets {
 
 }  // namespace
 
-CompiledNet compile(const Net& net) {
+CompiledNet compile(const Net& net, Budget& budget) {
   CompiledNet c;
   c.net = &net;
   c.places = net.place_count();
+  // What the per-place lists cost before any action is added; then each action's share.
+  std::size_t bytes = c.places * (4 * sizeof(std::vector<std::uint32_t>) + 1);
+  if (const Limit lim = budget.memory(bytes); lim != Limit::none) {
+    c.limit = lim;
+    return c;
+  }
   c.consumers.resize(c.places);
   c.producers.resize(c.places);
   c.inhibited.resize(c.places);
   c.capped.resize(c.places);
   c.upper_read.assign(c.places, 0);
-  for (PlaceId p = 0; p < c.places; ++p) c.has_capacities = c.has_capacities || net.place(p).capacity;
+  for (PlaceId p = 0; p < c.places; ++p)
+    c.has_capacities = c.has_capacities || net.place(p).capacity;
   for (TransitionId t = 0; t < net.transition_count(); ++t) {
-    add_action(c, make_action(net, t, false));
-    if (net.transition(t).task && !net.transition(t).fail_out.empty()) {
-      add_action(c, make_action(net, t, true));
+    const Transition& tr = net.transition(t);
+    const std::size_t arcs = tr.in.size() + tr.out.size() + tr.inhibit.size() + tr.fail_out.size();
+    bytes += 2 * sizeof(Action) + tr.name.size() + 64 * 2 + arcs * (sizeof(Arc) + 16 + 8) * 2;
+    budget.charge(arcs + 1);
+    Limit lim = budget.memory(bytes);
+    if (lim == Limit::none) lim = budget.tick("compile", t);
+    if (lim != Limit::none) {
+      c.limit = lim;
+      return c;
     }
+    add_action(c, make_action(net, t, false));
+    if (tr.task && !tr.fail_out.empty()) add_action(c, make_action(net, t, true));
+  }
+  for (std::uint32_t a = 0; a < c.actions.size(); ++a) {
+    if (c.actions[a].in.empty()) c.sourceless.push_back(a);
   }
   return c;
+}
+
+void CompiledNet::enabled_actions(const Tokens* m, std::vector<std::uint32_t>& out,
+                                  std::vector<std::uint32_t>& stamp, std::uint32_t& epoch) const {
+  out.clear();
+  if (stamp.size() != actions.size()) {
+    stamp.assign(actions.size(), 0);
+    epoch = 0;
+  }
+  if (++epoch == 0) {
+    std::fill(stamp.begin(), stamp.end(), 0);
+    epoch = 1;
+  }
+  auto consider = [&](std::uint32_t a) {
+    if (stamp[a] == epoch) return;
+    stamp[a] = epoch;
+    if (enabled(actions[a], m)) out.push_back(a);
+  };
+  for (std::uint32_t a : sourceless) consider(a);
+  for (std::size_t p = 0; p < places; ++p) {
+    if (m[p] == 0) continue;
+    for (std::uint32_t a : consumers[p]) consider(a);
+  }
+  std::sort(out.begin(), out.end());
 }
 
 Limit Budget::step(std::string_view phase, std::size_t states, std::size_t edges,
@@ -253,9 +305,12 @@ Limit Budget::step(std::string_view phase, std::size_t states, std::size_t edges
 Limit Budget::tick(std::string_view phase, std::size_t states, std::size_t edges) {
   if (cancelled_) return Limit::cancelled;
   if (out_of_time_) return Limit::seconds;
-  if ((++calls_ & 255) == 0 && elapsed() > options_.max_seconds) {
-    out_of_time_ = true;
-    return Limit::seconds;
+  if ((++calls_ & 255) == 0 || work_ >= (std::size_t{1} << 16)) {
+    work_ = 0;
+    if (elapsed() > options_.max_seconds) {
+      out_of_time_ = true;
+      return Limit::seconds;
+    }
   }
   const std::size_t every = std::max<std::size_t>(1, options_.progress_every);
   if (phase != phase_) {
@@ -323,7 +378,11 @@ StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const M
   g.symmetric = symmetry != nullptr;
   const std::size_t np = net.places;
   StateTable table(g);
-  StubbornSets stubborn(net);
+  // Built only when it is used: its conflict lists can be large on a dense net.
+  std::optional<StubbornSets> stubborn;
+  if (reduced) stubborn.emplace(net);
+  std::vector<std::uint32_t> stamp;
+  std::uint32_t epoch = 0;
 
   Marking cur(np);
   Marking next(np);
@@ -371,19 +430,18 @@ StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const M
       break;
     }
     g.decode(s, cur.data());
-    enabled.clear();
-    for (std::uint32_t a = 0; a < net.actions.size(); ++a) {
-      if (net.enabled(net.actions[a], cur.data())) enabled.push_back(a);
-    }
+    net.enabled_actions(cur.data(), enabled, stamp, epoch);
+    budget.charge(np + enabled.size());
     const std::vector<std::uint32_t>* succ = &enabled;
     if (reduced && enabled.size() > 1) {
-      stubborn.choose(cur.data(), enabled, follow);
+      stubborn->choose(cur.data(), enabled, follow);
       succ = &follow;
     }
     for (std::uint32_t a : *succ) {
       next = cur;
-      if (!net.fire(net.actions[a], next.data())) {
-        g.limit = Limit::memory;  // a token count beyond 32 bits: the net is running away
+      if (const auto over = net.fire(net.actions[a], next.data())) {
+        g.limit = Limit::overflow;  // a token count beyond 32 bits: never wrapped
+        g.overflow = over;
         break;
       }
       if (symmetry != nullptr) symmetry->canonicalize(next.data());

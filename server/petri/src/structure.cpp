@@ -14,9 +14,15 @@ namespace {
 
 using Bits = std::vector<std::uint64_t>;
 
-Bits make_bits(std::size_t n) { return Bits((n + 63) / 64, 0); }
-void set_bit(Bits& b, std::size_t i) { b[i >> 6] |= std::uint64_t{1} << (i & 63); }
-bool test_bit(const Bits& b, std::size_t i) { return (b[i >> 6] >> (i & 63)) & 1; }
+Bits make_bits(std::size_t n) {
+  return Bits((n + 63) / 64, 0);
+}
+void set_bit(Bits& b, std::size_t i) {
+  b[i >> 6] |= std::uint64_t{1} << (i & 63);
+}
+bool test_bit(const Bits& b, std::size_t i) {
+  return (b[i >> 6] >> (i & 63)) & 1;
+}
 bool subset_of(const Bits& a, const Bits& b) {
   for (std::size_t i = 0; i < a.size(); ++i) {
     if ((a[i] & ~b[i]) != 0) return false;
@@ -43,9 +49,8 @@ std::int64_t gcd64(std::int64_t a, std::int64_t b) {
 
 // Minimal-support semi-positive solutions y >= 0 of y^T A = 0, with A given as rows x cols.
 // Returns false if cut short (too many rows, or a coefficient too large for 64 bits).
-bool farkas(const std::vector<std::vector<std::int64_t>>& a, std::size_t cols,
-            std::size_t max_rows, Budget& budget, std::vector<std::vector<std::int64_t>>& out,
-            Limit& limit) {
+bool farkas(const std::vector<std::vector<std::int64_t>>& a, std::size_t cols, std::size_t max_rows,
+            Budget& budget, std::vector<std::vector<std::int64_t>>& out, Limit& limit) {
   const std::size_t n = a.size();
   std::vector<Row> rows;
   rows.reserve(n);
@@ -221,8 +226,8 @@ class MinimalSets {
       if (!test_bit(s, q)) continue;
       for (std::uint32_t a : need_[q]) {
         const auto& choices = pick_[a];
-        const bool met = std::any_of(choices.begin(), choices.end(),
-                                     [&](PlaceId p) { return test_bit(s, p); });
+        const bool met =
+            std::any_of(choices.begin(), choices.end(), [&](PlaceId p) { return test_bit(s, p); });
         if (met) continue;
         for (PlaceId p : choices) {
           if (p < seed_) continue;
@@ -279,8 +284,7 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
   if (dense_ok) {
     std::vector<std::vector<std::int64_t>> ys;
     Limit lim = Limit::none;
-    out.p_invariants_complete =
-        farkas(c, na, budget.options().max_invariant_rows, budget, ys, lim);
+    out.p_invariants_complete = farkas(c, na, budget.options().max_invariant_rows, budget, ys, lim);
     if (lim != Limit::none) out.limit = lim;
     std::vector<char> covered(np, 0);
     for (const auto& y : ys) {
@@ -345,8 +349,7 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
   constexpr std::size_t kMaxSiphonPlaces = 4096;
   constexpr std::size_t kMaxSiphonBytes = std::size_t{64} << 20;
   const std::size_t per_step = ((np + 63) / 64) * 8 + 64;
-  const std::size_t steps =
-      std::min(budget.options().max_siphon_steps, kMaxSiphonBytes / per_step);
+  const std::size_t steps = std::min(budget.options().max_siphon_steps, kMaxSiphonBytes / per_step);
   if (np <= kMaxSiphonPlaces) {
     Limit lim = Limit::none;
     MinimalSets ms(np, net.producers, inputs, steps, budget);

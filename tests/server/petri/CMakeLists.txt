@@ -7,7 +7,7 @@ cellvisor_gtest(test_petri_net
 cellvisor_gtest(test_petri_analysis
   SOURCES test_analysis.cpp
   LIBS cellvisor::petri
-  TIMEOUT 120
+  TIMEOUT 300
   LABELS petri)
 
 cellvisor_gtest(test_petri_pnml

@@ -1,8 +1,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <cstdio>
 #include <cellvisor/petri/analysis.hpp>
+#include <cstdio>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <set>
@@ -28,7 +28,9 @@ TransitionId trans(Net& n, const std::string& name, std::vector<Arc> in, std::ve
   return n.add_transition(std::move(t));
 }
 
-std::string s(int i) { return std::to_string(i); }
+std::string s(int i) {
+  return std::to_string(i);
+}
 
 // Dijkstra's philosophers: each takes the left fork, then the right one, eats and puts both
 // back. With `fixed`, the last philosopher reaches for the right fork first, which breaks the
@@ -54,8 +56,7 @@ Net philosophers(int n, bool fixed) {
     const bool swap = fixed && i == n - 1;
     const PlaceId second = swap ? fork(i) : fork(i + 1);
     trans(net, "take_second" + s(i), {{one(i), 1}, {second, 1}}, {{eat(i), 1}});
-    trans(net, "release" + s(i), {{eat(i), 1}},
-          {{think(i), 1}, {fork(i), 1}, {fork(i + 1), 1}});
+    trans(net, "release" + s(i), {{eat(i), 1}}, {{think(i), 1}, {fork(i), 1}, {fork(i + 1), 1}});
   }
   return net;
 }
@@ -188,8 +189,8 @@ TEST(Analysis, MutualExclusionIsProvedByAPInvariantWithoutTheStateSpace) {
   opt.coverability = false;
   const AnalysisReport r = analyze(net, opt);
   EXPECT_FALSE(r.state_space.complete);
-  ASSERT_TRUE(has_invariant(r.structure.p_invariants,
-                            {{"mutex", 1}, {"critical0", 1}, {"critical1", 1}}));
+  ASSERT_TRUE(
+      has_invariant(r.structure.p_invariants, {{"mutex", 1}, {"critical0", 1}, {"critical1", 1}}));
   for (const Invariant& inv : r.structure.p_invariants) {
     if (inv.weights.size() == 3) {
       EXPECT_EQ(inv.tokens, 1);
@@ -527,10 +528,12 @@ TEST(AnalysisProperty, InvariantsAnnihilateTheIncidenceMatrix) {
       ++seen_p;
       for (TransitionId t = 0; t < net.transition_count(); ++t) {
         std::vector<std::string> routes{net.transition(t).name};
-        if (!net.transition(t).fail_out.empty()) routes.push_back(net.transition(t).name + " (fail)");
+        if (!net.transition(t).fail_out.empty())
+          routes.push_back(net.transition(t).name + " (fail)");
         for (const auto& route : routes) {
           std::int64_t sum = 0;
-          for (const auto& [pname, w] : inv.weights) sum += w * effect(route, *net.find_place(pname));
+          for (const auto& [pname, w] : inv.weights)
+            sum += w * effect(route, *net.find_place(pname));
           ASSERT_EQ(sum, 0) << "round " << round << " " << route;
         }
       }
@@ -709,7 +712,8 @@ TEST(AnalysisSymmetry, IdenticalWorkpiecesAreStoredOncePerOrbit) {
   const Net net = identical_workpieces(n);
   AnalysisOptions full;
   PartialMarking all_done;
-  for (int i = 0; i < n; ++i) all_done.tokens.emplace_back(*net.find_place("w" + s(i) + ".done"), 1);
+  for (int i = 0; i < n; ++i)
+    all_done.tokens.emplace_back(*net.find_place("w" + s(i) + ".done"), 1);
   full.final_markings.push_back(all_done);
   AnalysisOptions sym = full;
   sym.symmetry = true;
@@ -853,7 +857,8 @@ TEST(AnalysisSymmetryProperty, RandomSymmetricNetsGiveTheFullGraphsAnswers) {
     // Combined with the stubborn sets the deadlock answer still stands.
     AnalysisOptions both = sym;
     both.reduction = true;
-    ASSERT_EQ(analyze(net, both).deadlock_free.verdict, a.deadlock_free.verdict) << "round " << round;
+    ASSERT_EQ(analyze(net, both).deadlock_free.verdict, a.deadlock_free.verdict)
+        << "round " << round;
   }
   // Nets with one or two markings have nothing to merge; most others do.
   EXPECT_GT(reduced, (150 - small) * 2 / 3) << found << " with symmetries, " << small << " tiny";
@@ -876,4 +881,106 @@ TEST(AnalysisSymmetry, IsolatedAndAsymmetricPlacesAreHandled) {
   EXPECT_EQ(r.state_space.states, f.state_space.states);  // nothing reachable to merge
   for (PlaceId p = 0; p < net.place_count(); ++p) EXPECT_EQ(r.bounds[p].bound, f.bounds[p].bound);
   EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+}
+
+TEST(AnalysisEdge, TheLargestTokenCountIsACountNotOmega) {
+  // 4294967295 tokens on a place is a marking like any other: the coverability tree (built
+  // here because the graph is reduced) must not read it as omega.
+  Net net;
+  const PlaceId big = place(net, "big", 4294967295u);
+  const PlaceId a = place(net, "a", 1);
+  const PlaceId b = place(net, "b");
+  trans(net, "look", {{big, 1}, {a, 1}}, {{big, 1}, {b, 1}});
+  trans(net, "back", {{b, 1}}, {{a, 1}});
+  AnalysisOptions opt;
+  opt.reduction = true;
+  const AnalysisReport r = analyze(net, opt);
+  ASSERT_TRUE(r.coverability.built);
+  EXPECT_TRUE(r.coverability.complete);
+  EXPECT_EQ(r.bounded.verdict, Verdict::holds) << r.to_text();
+  EXPECT_FALSE(r.bounds[big].unbounded);
+  EXPECT_EQ(r.bounds[big].bound, Tokens{4294967295u});
+  EXPECT_TRUE(r.bounds[big].exact);
+  EXPECT_EQ(r.to_text().find("\"\""), std::string::npos) << r.to_text();
+}
+
+TEST(AnalysisEdge, ATokenCountBeyond32BitsIsAnOverflowWithThePlaceNamed) {
+  // A bounded net whose one firing would put 2^32 tokens on "full": neither the graph nor the
+  // tree may wrap the count, and neither may call it a memory limit.
+  Net net;
+  const PlaceId full = place(net, "full", 4294967295u);
+  const PlaceId one = place(net, "one", 1);
+  trans(net, "add", {{one, 1}}, {{full, 1}});
+  const AnalysisReport r = analyze(net);
+  EXPECT_EQ(r.state_space.limit, Limit::overflow);
+  EXPECT_FALSE(r.state_space.complete);
+  ASSERT_TRUE(r.coverability.built);
+  EXPECT_EQ(r.coverability.limit, Limit::overflow);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::unknown);
+  EXPECT_EQ(r.deadlock_free.limit, Limit::overflow);
+  // Bounded it is, by its P-invariant full + one = 2^32, which needs no search.
+  EXPECT_EQ(r.bounded.verdict, Verdict::holds);
+  EXPECT_EQ(r.bounded.method, "P-invariants");
+  const std::string text = r.to_text();
+  EXPECT_NE(text.find("cut short by token count overflow"), std::string::npos) << text;
+  EXPECT_EQ(text.find("max memory"), std::string::npos) << text;
+
+  // A producer that would pass 2^32 and nothing else to bound it: the answer names the place.
+  Net producer;
+  const PlaceId idle = place(producer, "idle", 1);
+  const PlaceId buffer = place(producer, "buffer", 4294967290u);
+  trans(producer, "produce", {{idle, 1}}, {{idle, 1}, {buffer, 1}});
+  AnalysisOptions opt;
+  opt.coverability = false;
+  const AnalysisReport p = analyze(producer, opt);
+  EXPECT_EQ(p.state_space.states, 6u);
+  EXPECT_EQ(p.bounded.verdict, Verdict::unknown);
+  EXPECT_EQ(p.bounded.limit, Limit::overflow);
+  EXPECT_EQ(p.bounded.detail,
+            "place \"buffer\" would hold more than 4294967295 tokens (token counts are 32 bits; "
+            "the search stopped there)");
+  EXPECT_EQ(p.bounds[buffer].seen, 4294967295u);
+}
+
+namespace {
+
+// One token running round a ring of n places and n transitions.
+Net ring(std::uint32_t n) {
+  Net net;
+  for (std::uint32_t i = 0; i < n; ++i) place(net, "p" + s(static_cast<int>(i)), i == 0 ? 1 : 0);
+  for (std::uint32_t i = 0; i < n; ++i) {
+    trans(net, "t" + s(static_cast<int>(i)), {{i, 1}}, {{(i + 1) % n, 1}});
+  }
+  return net;
+}
+
+}  // namespace
+
+TEST(AnalysisEdge, AMillionPlaceRingRespectsTheMemoryAndTimeBudgets) {
+  const Net net = ring(1'000'000);
+  {
+    // Compiling the net's actions is under the budget too: 32 MiB do not hold them.
+    AnalysisOptions opt;
+    opt.max_memory_bytes = std::size_t{32} << 20;
+    const AnalysisReport r = analyze(net, opt);
+    EXPECT_FALSE(r.state_space.built);
+    EXPECT_EQ(r.state_space.limit, Limit::memory);
+    for (const Answer* a : {&r.bounded, &r.deadlock_free, &r.live, &r.final_reachable}) {
+      EXPECT_EQ(a->verdict, Verdict::unknown);
+      EXPECT_EQ(a->limit, Limit::memory);
+      EXPECT_NE(a->detail.find("while compiling the net (1000000 places"), std::string::npos)
+          << a->detail;
+    }
+  }
+  {
+    AnalysisOptions opt;
+    opt.max_seconds = 1;
+    const AnalysisReport r = analyze(net, opt);
+    EXPECT_EQ(r.deadlock_free.verdict, Verdict::unknown);
+    EXPECT_EQ(r.deadlock_free.limit, Limit::seconds) << r.to_text();
+    EXPECT_EQ(r.live.limit, Limit::seconds);
+    // The budget, not the net's size, decides how long it takes (before, compiling alone was
+    // O(places x transitions) and ran for minutes).
+    EXPECT_LT(r.seconds, 15.0);
+  }
 }

@@ -36,15 +36,26 @@ struct PartialMarking {
 };
 
 // What stopped a search early. `reduction`: the answer needs the full graph, and the graph
-// was built with the stubborn-set reduction, which does not preserve it.
-enum class Limit { none, states, seconds, memory, cancelled, invariants, siphons, reduction };
+// was built with the stubborn-set reduction, which does not preserve it. `overflow`: a firing
+// would put more than 4294967295 tokens on one place (counts are 32 bits and never wrap).
+enum class Limit {
+  none,
+  states,
+  seconds,
+  memory,
+  cancelled,
+  invariants,
+  siphons,
+  reduction,
+  overflow
+};
 std::string_view to_string(Limit l);
 
 struct AnalysisProgress {
   std::string_view phase;  // "reachability", "coverability", "invariants", "siphons"
   std::size_t states = 0;  // states (or tree nodes) so far in this phase
   std::size_t edges = 0;
-  double seconds = 0;      // since analyze() began
+  double seconds = 0;  // since analyze() began
 };
 
 struct AnalysisOptions {
@@ -81,9 +92,9 @@ std::string_view to_string(Verdict v);
 // One answered question.
 struct Answer {
   Verdict verdict = Verdict::unknown;
-  std::string method;      // how it was decided, e.g. "reachability graph", "P-invariant"
+  std::string method;         // how it was decided, e.g. "reachability graph", "P-invariant"
   Limit limit = Limit::none;  // what cut it short, when the verdict is unknown
-  std::string detail;      // one readable sentence
+  std::string detail;         // one readable sentence
   // For a violation that a run can show: the shortest firing sequence from the initial
   // marking (transition names) and the marking it reaches (places with tokens).
   std::vector<std::string> counterexample;
@@ -161,12 +172,12 @@ struct AnalysisReport {
   std::vector<std::string> dead_transitions;  // proved dead
   StructureReport structure;
 
-  Answer bounded;           // every place bounded
-  Answer deadlock_free;     // no reachable dead marking other than a final one
-  Answer final_reachable;   // a final marking is reachable from every reachable marking
-  Answer live;              // every transition live
+  Answer bounded;          // every place bounded
+  Answer deadlock_free;    // no reachable dead marking other than a final one
+  Answer final_reachable;  // a final marking is reachable from every reachable marking
+  Answer live;             // every transition live
   Answer no_dead_transitions;
-  Answer resources_safe;    // resource places never hold more than one token
+  Answer resources_safe;  // resource places never hold more than one token
   double seconds = 0;
 
   nlohmann::json to_json() const;

@@ -32,12 +32,12 @@ struct Place {
 
 struct Transition {
   std::string name;
-  std::vector<Arc> in;       // consumed on fire (or on start, for a task)
-  std::vector<Arc> out;      // produced on fire (or on complete, for a task)
-  std::vector<Arc> inhibit;  // enabled only while tokens(place) < weight
-  std::vector<Arc> fail_out; // produced when a task fails, if any are declared
-  int priority = 0;          // higher first; ties go to declaration order
-  bool task = false;         // two-phase: start() then complete() or fail()
+  std::vector<Arc> in;        // consumed on fire (or on start, for a task)
+  std::vector<Arc> out;       // produced on fire (or on complete, for a task)
+  std::vector<Arc> inhibit;   // enabled only while tokens(place) < weight
+  std::vector<Arc> fail_out;  // produced when a task fails, if any are declared
+  int priority = 0;           // higher first; ties go to declaration order
+  bool task = false;          // two-phase: start() then complete() or fail()
 };
 
 class NetError : public std::runtime_error {
@@ -81,7 +81,7 @@ class Net {
   std::map<std::string, PlaceId, std::less<>> place_index_;
   std::map<std::string, TransitionId, std::less<>> transition_index_;
   std::vector<std::vector<CapacityCheck>> capacity_checks_;  // per transition
-  std::vector<std::vector<TransitionId>> dependents_;  // per place, kept up to date by add_*
+  std::vector<std::vector<TransitionId>> dependents_;        // per place, kept up to date by add_*
 };
 
 enum class FailRoute { fail_arcs, fault };
@@ -151,10 +151,10 @@ class PetriNet {
   std::vector<std::uint32_t> in_flight_;
   std::uint32_t total_in_flight_ = 0;
   std::vector<char> enabled_;
-  std::vector<TransitionId> order_;      // all transitions sorted by (priority desc, id)
-  std::vector<std::uint32_t> rank_;      // position of each transition in order_
-  RankSet enabled_plain_;                // ranks of enabled non-task transitions
-  RankSet enabled_tasks_;                // ranks of enabled task transitions
+  std::vector<TransitionId> order_;  // all transitions sorted by (priority desc, id)
+  std::vector<std::uint32_t> rank_;  // position of each transition in order_
+  RankSet enabled_plain_;            // ranks of enabled non-task transitions
+  RankSet enabled_tasks_;            // ranks of enabled task transitions
 };
 
 }  // namespace cellvisor::petri
