@@ -74,6 +74,7 @@ PlaceId Net::add_place(Place p) {
   place_index_.emplace(p.name, id);
   places_.push_back(std::move(p));
   dependents_.emplace_back();
+  conditions_.emplace_back();
   return id;
 }
 
@@ -107,6 +108,41 @@ TransitionId Net::add_transition(Transition t) {
   for (const Arc& a : t.inhibit) add_unique(dependents_[a.place], id);
   for (const CapacityCheck& c : caps) add_unique(dependents_[c.place], id);
 
+  // The flat form the engine fires from.
+  Code code{};
+  code.task = t.task;
+  code.take_begin = static_cast<std::uint32_t>(effects_.size());
+  for (const Arc& a : t.in) {
+    const Tokens back = weight_on(t.out, a.place);
+    if (back < a.weight) effects_.push_back({a.place, a.weight - back});
+  }
+  code.give_begin = static_cast<std::uint32_t>(effects_.size());
+  for (const Arc& a : t.out) {
+    const Tokens taken = weight_on(t.in, a.place);
+    if (taken < a.weight) effects_.push_back({a.place, a.weight - taken});
+  }
+  code.effect_end = static_cast<std::uint32_t>(effects_.size());
+  auto flat = [&](const std::vector<Arc>& arcs, std::uint32_t& begin, std::uint32_t& end) {
+    begin = static_cast<std::uint32_t>(arcs_.size());
+    arcs_.insert(arcs_.end(), arcs.begin(), arcs.end());
+    end = static_cast<std::uint32_t>(arcs_.size());
+  };
+  flat(t.in, code.in_begin, code.in_end);
+  flat(t.out, code.out_begin, code.out_end);
+  flat(t.fail_out, code.fail_begin, code.fail_end);
+  for (const Arc& a : t.in) conditions_[a.place].push_back({id, CondKind::input, a.weight});
+  for (const Arc& a : t.inhibit)
+    conditions_[a.place].push_back({id, CondKind::inhibitor, a.weight});
+  for (const CapacityCheck& c : caps) {
+    const std::uint64_t room = std::uint64_t{c.capacity} + c.in;
+    if (room < c.out) {
+      ++code.never;
+    } else {
+      conditions_[c.place].push_back({id, CondKind::capacity, room - c.out});
+    }
+  }
+  code_.push_back(code);
+
   transition_index_.emplace(t.name, id);
   transitions_.push_back(std::move(t));
   capacity_checks_.push_back(std::move(caps));
@@ -139,63 +175,38 @@ const std::vector<TransitionId>& Net::dependents(PlaceId p) const {
 // PetriNet::RankSet
 
 void PetriNet::RankSet::reset(std::size_t n) {
-  levels_.clear();
+  words_.clear();
+  levels_ = 0;
   std::size_t words = std::max<std::size_t>(1, (n + 63) / 64);
   for (;;) {
-    levels_.emplace_back(words, 0);
+    level_begin_[levels_++] = static_cast<std::uint32_t>(words_.size());
+    words_.resize(words_.size() + words, 0);
     if (words == 1) break;
     words = (words + 63) / 64;
   }
-}
-
-void PetriNet::RankSet::insert(std::uint32_t r) {
-  for (auto& level : levels_) {
-    std::uint64_t& w = level[r >> 6];
-    const bool was_empty = w == 0;
-    w |= std::uint64_t{1} << (r & 63);
-    if (!was_empty) return;
-    r >>= 6;
-  }
-}
-
-void PetriNet::RankSet::erase(std::uint32_t r) {
-  for (auto& level : levels_) {
-    std::uint64_t& w = level[r >> 6];
-    w &= ~(std::uint64_t{1} << (r & 63));
-    if (w != 0) return;
-    r >>= 6;
-  }
-}
-
-std::uint32_t PetriNet::RankSet::first() const {
-  const std::uint64_t top = levels_.back()[0];
-  if (top == 0) return npos;
-  std::uint32_t idx = static_cast<std::uint32_t>(std::countr_zero(top));
-  for (std::size_t l = levels_.size() - 1; l-- > 0;) {
-    idx = (idx << 6) | static_cast<std::uint32_t>(std::countr_zero(levels_[l][idx]));
-  }
-  return idx;
+  level_begin_[levels_] = static_cast<std::uint32_t>(words_.size());
 }
 
 std::uint32_t PetriNet::RankSet::next(std::uint32_t after) const {
   // Walk up until a level has a set bit right of the current position, then down to the leaf.
   std::uint32_t pos = after + 1;
-  std::size_t l = 0;
+  std::uint32_t l = 0;
   for (;;) {
-    const auto& level = levels_[l];
+    const std::size_t size = level_begin_[l + 1] - level_begin_[l];
     const std::size_t wi = pos >> 6;
-    if (wi < level.size()) {
-      const std::uint64_t w = level[wi] & (~std::uint64_t{0} << (pos & 63));
+    if (wi < size) {
+      const std::uint64_t w = words_[level_begin_[l] + wi] & (~std::uint64_t{0} << (pos & 63));
       if (w != 0) {
         std::uint32_t idx =
             static_cast<std::uint32_t>(wi << 6) + static_cast<std::uint32_t>(std::countr_zero(w));
         while (l-- > 0) {
-          idx = (idx << 6) | static_cast<std::uint32_t>(std::countr_zero(levels_[l][idx]));
+          idx = (idx << 6) |
+                static_cast<std::uint32_t>(std::countr_zero(words_[level_begin_[l] + idx]));
         }
         return idx;
       }
     }
-    if (l + 1 == levels_.size()) return npos;
+    if (l + 1 == levels_) return npos;
     pos = static_cast<std::uint32_t>(wi + 1);
     ++l;
   }
@@ -215,7 +226,6 @@ PetriNet::PetriNet(const Net& net, Marking marking) : net_(&net), marking_(std::
   }
   reserved_.assign(np, 0);
   in_flight_.assign(nt, 0);
-  enabled_.assign(nt, 0);
   order_.resize(nt);
   std::iota(order_.begin(), order_.end(), TransitionId{0});
   std::stable_sort(order_.begin(), order_.end(), [&](TransitionId a, TransitionId b) {
@@ -225,64 +235,68 @@ PetriNet::PetriNet(const Net& net, Marking marking) : net_(&net), marking_(std::
   for (std::size_t r = 0; r < nt; ++r) rank_[order_[r]] = static_cast<std::uint32_t>(r);
   enabled_plain_.reset(nt);
   enabled_tasks_.reset(nt);
-  for (TransitionId t = 0; t < nt; ++t) set_enabled(t, check_enabled(t));
-}
-
-bool PetriNet::check_enabled(TransitionId t) const {
-  const Transition& tr = net_->transitions_[t];
-  for (const Arc& a : tr.in) {
-    if (marking_[a.place] < a.weight) return false;
+  fire_.resize(nt);
+  for (TransitionId t = 0; t < nt; ++t) {
+    const Net::Code& c = net.code_[t];
+    fire_[t] = {c.take_begin, c.give_begin, c.effect_end, c.task ? 1u : 0u};
+    (c.task ? has_tasks_ : has_plain_) = true;
   }
-  for (const Arc& a : tr.inhibit) {
-    if (marking_[a.place] >= a.weight) return false;
+  cond_begin_.reserve(np + 1);
+  cond_begin_.push_back(0);
+  for (PlaceId p = 0; p < np; ++p) {
+    for (const Net::Condition& c : net.conditions_[p]) {
+      Cond k{c.bound, rank_[c.transition], net.code_[c.transition].task ? kTask : 0};
+      switch (c.kind) {
+        case Net::CondKind::input:
+          break;
+        case Net::CondKind::inhibitor:
+          k.flags |= kInvert;
+          break;
+        case Net::CondKind::capacity:  // M + R <= bound, i.e. not M + R >= bound + 1
+          k.threshold = c.bound + 1;
+          k.flags |= kInvert | kUsesReserved;
+          break;
+      }
+      conds_.push_back(k);
+    }
+    cond_begin_.push_back(static_cast<std::uint32_t>(conds_.size()));
   }
-  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
-    // In 64 bits so that neither the sum nor the difference can wrap.
-    const std::uint64_t after = std::uint64_t{marking_[c.place]} + reserved_[c.place] + c.out;
-    if (after > std::uint64_t{c.capacity} + c.in) return false;
-  }
-  return true;
-}
-
-void PetriNet::set_enabled(TransitionId t, bool on) {
-  if (static_cast<bool>(enabled_[t]) == on) return;
-  enabled_[t] = on ? 1 : 0;
-  RankSet& set = net_->transitions_[t].task ? enabled_tasks_ : enabled_plain_;
-  if (on) {
-    set.insert(rank_[t]);
-  } else {
-    set.erase(rank_[t]);
-  }
-}
-
-void PetriNet::refresh_place(PlaceId p) {
-  for (TransitionId d : net_->dependents_[p]) set_enabled(d, check_enabled(d));
-}
-
-void PetriNet::refresh_arcs(const std::vector<Arc>& arcs) {
-  for (const Arc& a : arcs) refresh_place(a.place);
-}
-
-void PetriNet::refresh_capacity_outputs(TransitionId t) {
-  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) refresh_place(c.place);
-}
-
-void PetriNet::consume(const Transition& t) {
-  for (const Arc& a : t.in) marking_[a.place] -= a.weight;
-}
-
-void PetriNet::produce(const std::vector<Arc>& arcs) {
-  for (const Arc& a : arcs) marking_[a.place] += a.weight;
-}
-
-void PetriNet::reserve_outputs(TransitionId t, bool take) {
-  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
-    if (take) {
-      reserved_[c.place] += c.out;
-    } else {
-      reserved_[c.place] -= c.out;
+  unmet_.resize(nt);
+  for (TransitionId t = 0; t < nt; ++t) unmet_[rank_[t]] = net.code_[t].never;
+  for (PlaceId p = 0; p < np; ++p) {
+    for (std::uint32_t i = cond_begin_[p]; i < cond_begin_[p + 1]; ++i) {
+      const Cond& c = conds_[i];
+      const bool met = (std::uint64_t{marking_[p]} >= c.threshold) != ((c.flags & kInvert) != 0);
+      if (!met) ++unmet_[c.rank];
     }
   }
+  for (TransitionId t = 0; t < nt; ++t) {
+    if (unmet_[rank_[t]] == 0)
+      (net.code_[t].task ? enabled_tasks_ : enabled_plain_).insert(rank_[t]);
+  }
+}
+
+void PetriNet::set_reserved(PlaceId p, Tokens r) {
+  const std::uint64_t r0 = reserved_[p];
+  reserved_[p] = r;
+  const std::uint64_t m = marking_[p];
+  const Cond* c = conds_.data() + cond_begin_[p];
+  const Cond* end = conds_.data() + cond_begin_[p + 1];
+  for (; c != end; ++c) {
+    if (!(c->flags & kUsesReserved)) continue;
+    const bool before = m + r0 >= c->threshold;
+    const bool after = m + r >= c->threshold;
+    if (before != after) changed(*c, after != ((c->flags & kInvert) != 0));
+  }
+}
+
+void PetriNet::add_tokens(PlaceId p, Tokens w, const char* op, TransitionId t) {
+  if (marking_[p] > 0xffffffffu - w) {
+    throw NetError(std::string(op) + ": transition \"" + name_of(t) + "\" would put " +
+                   std::to_string(std::uint64_t{marking_[p]} + w) + " tokens on place \"" +
+                   net_->places_[p].name + "\" (at most 4294967295)");
+  }
+  set_marking(p, marking_[p] + w);
 }
 
 const char* PetriNet::name_of(TransitionId t) const {
@@ -290,7 +304,7 @@ const char* PetriNet::name_of(TransitionId t) const {
 }
 
 bool PetriNet::is_enabled(TransitionId t) const {
-  return t < enabled_.size() && enabled_[t] != 0;
+  return t < unmet_.size() && unmet_[rank_[t]] == 0;
 }
 
 std::vector<TransitionId> PetriNet::enabled() const {
@@ -309,88 +323,103 @@ std::vector<TransitionId> PetriNet::enabled() const {
   return out;
 }
 
-std::optional<TransitionId> PetriNet::next_enabled() const {
-  const std::uint32_t r = std::min(enabled_plain_.first(), enabled_tasks_.first());
-  if (r == RankSet::npos) return std::nullopt;
-  return order_[r];
-}
-
 std::optional<TransitionId> PetriNet::next_enabled(bool want_task) const {
   const std::uint32_t r = want_task ? enabled_tasks_.first() : enabled_plain_.first();
   if (r == RankSet::npos) return std::nullopt;
   return order_[r];
 }
 
-void PetriNet::fire(TransitionId t) {
-  if (t >= enabled_.size()) {
-    throw NetError("fire: unknown transition id " + std::to_string(t));
-  }
-  const Transition& tr = net_->transitions_[t];
-  if (tr.task) {
+void PetriNet::fire_error(TransitionId t, std::uint32_t effect) const {
+  if (t >= fire_.size()) throw NetError("fire: unknown transition id " + std::to_string(t));
+  if (fire_[t].task) {
     throw NetError(std::string("fire: transition \"") + name_of(t) +
                    "\" is a task; use start() and then complete() or fail()");
   }
-  if (!enabled_[t]) {
+  if (unmet_[rank_[t]] != 0) {
     throw NetError(std::string("fire: transition \"") + name_of(t) + "\" is not enabled");
   }
-  consume(tr);
-  produce(tr.out);
-  refresh_arcs(tr.in);
-  refresh_arcs(tr.out);
+  const Net::Effect& e = net_->effects_[effect];
+  throw NetError(std::string("fire: transition \"") + name_of(t) + "\" would put " +
+                 std::to_string(std::uint64_t{marking_[e.place]} + e.amount) +
+                 " tokens on place \"" + net_->places_[e.place].name + "\" (at most 4294967295)");
 }
 
 void PetriNet::start(TransitionId t) {
-  if (t >= enabled_.size()) {
+  if (t >= unmet_.size()) {
     throw NetError("start: unknown transition id " + std::to_string(t));
   }
-  const Transition& tr = net_->transitions_[t];
-  if (!tr.task) {
+  const Net::Code& code = net_->code_[t];
+  if (!code.task) {
     throw NetError(std::string("start: transition \"") + name_of(t) +
                    "\" is not a task; use fire()");
   }
-  if (!enabled_[t]) {
+  if (unmet_[rank_[t]] != 0) {
     throw NetError(std::string("start: transition \"") + name_of(t) + "\" is not enabled");
   }
-  consume(tr);
-  reserve_outputs(t, true);
+  const Arc* arcs = net_->arcs_.data();
+  for (std::uint32_t i = code.in_begin; i < code.in_end; ++i) {
+    const PlaceId p = arcs[i].place;
+    set_marking(p, marking_[p] - arcs[i].weight);
+  }
+  // Enabled, so each reservation fits the capacity, which is 32 bits.
+  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
+    set_reserved(c.place, reserved_[c.place] + c.out);
+  }
   ++in_flight_[t];
   ++total_in_flight_;
-  refresh_arcs(tr.in);
-  refresh_capacity_outputs(t);
 }
 
 void PetriNet::complete(TransitionId t) {
-  if (t >= enabled_.size()) {
+  if (t >= unmet_.size()) {
     throw NetError("complete: unknown transition id " + std::to_string(t));
   }
   if (in_flight_[t] == 0) {
     throw NetError(std::string("complete: transition \"") + name_of(t) +
                    "\" has no started occurrence in flight");
   }
-  const Transition& tr = net_->transitions_[t];
+  const Net::Code& code = net_->code_[t];
+  const Arc* arcs = net_->arcs_.data();
+  for (std::uint32_t i = code.out_begin; i < code.out_end; ++i) {
+    if (marking_[arcs[i].place] > 0xffffffffu - arcs[i].weight) {
+      add_tokens(arcs[i].place, arcs[i].weight, "complete", t);  // throws, nothing moved
+    }
+  }
   --in_flight_[t];
   --total_in_flight_;
-  reserve_outputs(t, false);
-  produce(tr.out);
-  refresh_arcs(tr.out);
+  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
+    set_reserved(c.place, reserved_[c.place] - c.out);
+  }
+  for (std::uint32_t i = code.out_begin; i < code.out_end; ++i) {
+    const PlaceId p = arcs[i].place;
+    set_marking(p, marking_[p] + arcs[i].weight);
+  }
 }
 
 FailRoute PetriNet::fail(TransitionId t) {
-  if (t >= enabled_.size()) {
+  if (t >= unmet_.size()) {
     throw NetError("fail: unknown transition id " + std::to_string(t));
   }
   if (in_flight_[t] == 0) {
     throw NetError(std::string("fail: transition \"") + name_of(t) +
                    "\" has no started occurrence in flight");
   }
-  const Transition& tr = net_->transitions_[t];
+  const Net::Code& code = net_->code_[t];
+  const Arc* arcs = net_->arcs_.data();
+  for (std::uint32_t i = code.fail_begin; i < code.fail_end; ++i) {
+    if (marking_[arcs[i].place] > 0xffffffffu - arcs[i].weight) {
+      add_tokens(arcs[i].place, arcs[i].weight, "fail", t);  // throws, nothing moved
+    }
+  }
   --in_flight_[t];
   --total_in_flight_;
-  reserve_outputs(t, false);
-  refresh_capacity_outputs(t);
-  if (tr.fail_out.empty()) return FailRoute::fault;
-  produce(tr.fail_out);
-  refresh_arcs(tr.fail_out);
+  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
+    set_reserved(c.place, reserved_[c.place] - c.out);
+  }
+  if (code.fail_begin == code.fail_end) return FailRoute::fault;
+  for (std::uint32_t i = code.fail_begin; i < code.fail_end; ++i) {
+    const PlaceId p = arcs[i].place;
+    set_marking(p, marking_[p] + arcs[i].weight);
+  }
   return FailRoute::fail_arcs;
 }
 

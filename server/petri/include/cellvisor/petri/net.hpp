@@ -2,6 +2,8 @@
 // devices and tells the engine what happened; the engine says what may happen next.
 #pragma once
 
+#include <algorithm>
+#include <bit>
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -76,18 +78,49 @@ class Net {
     Tokens capacity;
   };
 
+  // What enabling asks of one place, for one transition: an input arc (M >= bound), an
+  // inhibitor arc (M < bound) or a capacity (M + R <= bound, R being what started tasks will
+  // deliver). PetriNet keeps, per transition, the number of these that fail, so a change of
+  // one place costs a look at its own conditions only.
+  enum class CondKind : std::uint32_t { input, inhibitor, capacity };
+  struct Condition {
+    TransitionId transition;
+    CondKind kind;
+    std::uint64_t bound;
+  };
+  // A place and how many tokens one firing takes from it or gives to it (never zero).
+  struct Effect {
+    PlaceId place;
+    Tokens amount;
+  };
+  // Per transition, ranges into the flat arrays below, so the firing path reads contiguous
+  // memory and never the Transition's own vectors.
+  struct Code {
+    std::uint32_t take_begin, give_begin, effect_end;  // into effects_ (fire): takes, then gives
+    std::uint32_t in_begin, in_end;                    // into arcs_ (start)
+    std::uint32_t out_begin, out_end;                  // into arcs_ (complete)
+    std::uint32_t fail_begin, fail_end;                // into arcs_ (fail)
+    std::uint32_t never;                               // capacities no marking can satisfy
+    bool task;
+  };
+
   std::vector<Place> places_;
   std::vector<Transition> transitions_;
   std::map<std::string, PlaceId, std::less<>> place_index_;
   std::map<std::string, TransitionId, std::less<>> transition_index_;
   std::vector<std::vector<CapacityCheck>> capacity_checks_;  // per transition
   std::vector<std::vector<TransitionId>> dependents_;        // per place, kept up to date by add_*
+  std::vector<std::vector<Condition>> conditions_;           // per place
+  std::vector<Code> code_;                                   // per transition
+  std::vector<Effect> effects_;
+  std::vector<Arc> arcs_;
 };
 
 enum class FailRoute { fail_arcs, fault };
 
-// A net and its current marking. The enabled set is maintained incrementally: a firing
-// re-examines only the transitions that share a place with the fired one.
+// A net and its current marking. The enabled set is maintained incrementally: a change of a
+// place's count updates the conditions on that place only (a count per transition of the
+// conditions that fail), and the enabled transitions sit in rank sets in conflict order.
 class PetriNet {
  public:
   explicit PetriNet(const Net& net);  // the net must outlive this object
@@ -118,7 +151,7 @@ class PetriNet {
 
  private:
   // A set of ranks (positions in conflict-resolution order) with find-first in O(log64 n):
-  // each level keeps one bit per non-empty word of the level below.
+  // each level keeps one bit per non-empty word of the level below; all levels in one array.
   class RankSet {
    public:
     void reset(std::size_t n);
@@ -130,17 +163,33 @@ class PetriNet {
     static constexpr std::uint32_t npos = 0xffffffffu;
 
    private:
-    std::vector<std::vector<std::uint64_t>> levels_;  // levels_[0] holds the ranks themselves
+    std::vector<std::uint64_t> words_;
+    std::uint32_t level_begin_[7] = {};  // level l is words_[level_begin_[l], level_begin_[l+1])
+    std::uint32_t levels_ = 0;
   };
 
-  void consume(const Transition& t);
-  void produce(const std::vector<Arc>& arcs);
-  bool check_enabled(TransitionId t) const;
-  void refresh_place(PlaceId p);
-  void refresh_arcs(const std::vector<Arc>& arcs);
-  void refresh_capacity_outputs(TransitionId t);
-  void set_enabled(TransitionId t, bool on);
-  void reserve_outputs(TransitionId t, bool take);
+  // Net::Condition in a branch-free form: met iff ((M + (R & uses_reserved)) >= threshold)
+  // != invert, with the transition's kind beside it so an update never looks elsewhere.
+  struct Cond {
+    std::uint64_t threshold;
+    std::uint32_t rank;   // of the transition it belongs to
+    std::uint32_t flags;  // kInvert | kUsesReserved | kTask
+  };
+  // What fire() reads of a transition: its effects' range in Net::effects_.
+  struct FireCode {
+    std::uint32_t take_begin, give_begin, end;
+    std::uint32_t task;
+  };
+  static constexpr std::uint32_t kInvert = 1;
+  static constexpr std::uint32_t kUsesReserved = 2;
+  static constexpr std::uint32_t kTask = 4;
+
+  // Set the count (or the reservation) of place p and update the conditions on it.
+  void set_marking(PlaceId p, Tokens m);
+  void set_reserved(PlaceId p, Tokens r);
+  void changed(const Cond& c, bool now_met);
+  void add_tokens(PlaceId p, Tokens w, const char* op, TransitionId t);
+  [[noreturn]] void fire_error(TransitionId t, std::uint32_t effect) const;
   const char* name_of(TransitionId t) const;
 
   const Net* net_;
@@ -150,11 +199,99 @@ class PetriNet {
   Marking reserved_;
   std::vector<std::uint32_t> in_flight_;
   std::uint32_t total_in_flight_ = 0;
-  std::vector<char> enabled_;
+  std::vector<std::uint32_t> unmet_;       // per rank: conditions that fail; enabled at 0
+  std::vector<FireCode> fire_;             // per transition
+  std::vector<std::uint32_t> cond_begin_;  // per place, into conds_ (its conditions, flat)
+  std::vector<Cond> conds_;
   std::vector<TransitionId> order_;  // all transitions sorted by (priority desc, id)
   std::vector<std::uint32_t> rank_;  // position of each transition in order_
   RankSet enabled_plain_;            // ranks of enabled non-task transitions
   RankSet enabled_tasks_;            // ranks of enabled task transitions
+  bool has_tasks_ = false;
+  bool has_plain_ = false;
 };
+
+// ---------------------------------------------------------------------------------------------
+// The firing path, inline: next_enabled() and fire() are what a dispatch loop calls per step.
+
+inline void PetriNet::RankSet::insert(std::uint32_t r) {
+  for (std::uint32_t l = 0; l < levels_; ++l) {
+    std::uint64_t& w = words_[level_begin_[l] + (r >> 6)];
+    const bool was_empty = w == 0;
+    w |= std::uint64_t{1} << (r & 63);
+    if (!was_empty) return;
+    r >>= 6;
+  }
+}
+
+inline void PetriNet::RankSet::erase(std::uint32_t r) {
+  for (std::uint32_t l = 0; l < levels_; ++l) {
+    std::uint64_t& w = words_[level_begin_[l] + (r >> 6)];
+    w &= ~(std::uint64_t{1} << (r & 63));
+    if (w != 0) return;
+    r >>= 6;
+  }
+}
+
+inline std::uint32_t PetriNet::RankSet::first() const {
+  const std::uint64_t top = words_[level_begin_[levels_ - 1]];
+  if (top == 0) return npos;
+  std::uint32_t idx = static_cast<std::uint32_t>(std::countr_zero(top));
+  for (std::uint32_t l = levels_ - 1; l-- > 0;) {
+    idx = (idx << 6) | static_cast<std::uint32_t>(std::countr_zero(words_[level_begin_[l] + idx]));
+  }
+  return idx;
+}
+
+inline void PetriNet::changed(const Cond& c, bool now_met) {
+  std::uint32_t& u = unmet_[c.rank];
+  RankSet& set = (c.flags & kTask) ? enabled_tasks_ : enabled_plain_;
+  if (now_met) {
+    if (--u == 0) set.insert(c.rank);
+  } else {
+    if (u++ == 0) set.erase(c.rank);
+  }
+}
+
+inline void PetriNet::set_marking(PlaceId p, Tokens m) {
+  const std::uint64_t m0 = marking_[p];
+  marking_[p] = m;
+  const Cond* c = conds_.data() + cond_begin_[p];
+  const Cond* end = conds_.data() + cond_begin_[p + 1];
+  for (; c != end; ++c) {
+    const std::uint64_t r = (c->flags & kUsesReserved) ? reserved_[p] : 0;
+    const bool before = m0 + r >= c->threshold;
+    const bool after = m + r >= c->threshold;
+    if (before != after) changed(*c, after != ((c->flags & kInvert) != 0));
+  }
+}
+
+inline std::optional<TransitionId> PetriNet::next_enabled() const {
+  const std::uint32_t r = !has_tasks_   ? enabled_plain_.first()
+                          : !has_plain_ ? enabled_tasks_.first()
+                                        : std::min(enabled_plain_.first(), enabled_tasks_.first());
+  if (r == RankSet::npos) return std::nullopt;
+  return order_[r];
+}
+
+inline void PetriNet::fire(TransitionId t) {
+  if (t >= fire_.size()) [[unlikely]]
+    fire_error(t, 0);
+  const FireCode code = fire_[t];
+  if (code.task || unmet_[rank_[t]] != 0) [[unlikely]]
+    fire_error(t, 0);
+  const Net::Effect* e = net_->effects_.data();
+  // Gives are checked before anything moves, so an overflow leaves the marking as it was.
+  for (std::uint32_t i = code.give_begin; i < code.end; ++i) {
+    if (marking_[e[i].place] > 0xffffffffu - e[i].amount) [[unlikely]]
+      fire_error(t, i);
+  }
+  for (std::uint32_t i = code.take_begin; i < code.give_begin; ++i) {
+    set_marking(e[i].place, marking_[e[i].place] - e[i].amount);
+  }
+  for (std::uint32_t i = code.give_begin; i < code.end; ++i) {
+    set_marking(e[i].place, marking_[e[i].place] + e[i].amount);
+  }
+}
 
 }  // namespace cellvisor::petri
