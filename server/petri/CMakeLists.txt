@@ -12,3 +12,9 @@ cellvisor_add_library(petri
   src/pnml.cpp)
 target_compile_features(cellvisor_petri PUBLIC cxx_std_20)
 target_link_libraries(cellvisor_petri PUBLIC nlohmann_json::nlohmann_json PRIVATE pugixml::pugixml)
+
+# Coverage instrumentation for the libFuzzer target in tests/fuzz/petri (clang only; the
+# CELLVISOR_FUZZ option is declared in sdk/can).
+if(CELLVISOR_FUZZ AND CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  target_compile_options(cellvisor_petri PRIVATE -fsanitize=fuzzer-no-link,address,undefined)
+endif()

@@ -15,3 +15,7 @@ cellvisor_gtest(test_petri_pnml
   LIBS cellvisor::petri
   TIMEOUT 60
   LABELS petri)
+
+# tests/CMakeLists.txt does not descend into tests/fuzz; the PNML fuzz target's corpus test
+# is built from here.
+add_subdirectory(${PROJECT_SOURCE_DIR}/tests/fuzz/petri ${PROJECT_BINARY_DIR}/tests/fuzz/petri)
