@@ -602,7 +602,7 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
   }
 
   // The structure first: it is cheap and its invariants bound places the search cannot reach.
-  detail::structure(c, budget, rep.structure);
+  detail::structure_cheap(c, budget, rep.structure);
   std::vector<std::optional<Tokens>> inv_bound(net.place_count());
   for (const Invariant& inv : rep.structure.p_invariants) {
     for (const auto& [name, w] : inv.weights) {
@@ -638,16 +638,26 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
   rep.state_space.seconds = budget.elapsed() - t0;
   rep.state_space.memory_bytes = g.peak_bytes;
 
-  Context x{net, c, opt, budget, rep, g, &sym, std::nullopt, std::move(inv_bound)};
+  // The coverability tree before the costly structure: it is the cheaper of the two.
+  std::optional<CoverabilityResult> km;
   if (opt.coverability && (!g.complete || g.reduced) && !budget.cancelled()) {
     const double t1 = budget.elapsed();
-    x.km = detail::coverability(c, budget);
+    km = detail::coverability(c, budget);
     rep.coverability.built = true;
-    rep.coverability.nodes = x.km->nodes;
-    rep.coverability.complete = x.km->complete;
-    rep.coverability.limit = x.km->limit;
+    rep.coverability.nodes = km->nodes;
+    rep.coverability.complete = km->complete;
+    rep.coverability.limit = km->limit;
     rep.coverability.seconds = budget.elapsed() - t1;
   }
+  // The costly structure, now that the graph says whether it is needed.
+  if (g.complete && !g.reduced && !g.symmetric) {
+    budget.phase_deadline(
+        std::max(opt.structure_min_seconds, opt.structure_time_factor * rep.state_space.seconds));
+  }
+  detail::structure_costly(c, budget, rep.structure);
+  budget.end_phase_deadline();
+
+  Context x{net, c, opt, budget, rep, g, &sym, std::move(km), std::move(inv_bound)};
 
   // One pass over the explored states for the marking-local questions.
   std::vector<std::uint32_t> first_over(net.place_count(), UINT32_MAX);

@@ -110,6 +110,17 @@ class Budget {
     return bytes > options_.max_memory_bytes ? Limit::memory : Limit::none;
   }
   const AnalysisOptions& options() const { return options_; }
+  // A deadline for the phases that follow, `seconds` from now, within the overall one; a phase
+  // it stops reports Limit::seconds. end_phase_deadline() lifts it.
+  void phase_deadline(double seconds) {
+    phase_deadline_ = elapsed() + seconds;
+    phase_out_of_time_ = seconds <= 0;
+    work_ = std::size_t{1} << 16;  // the next tick looks at the clock
+  }
+  void end_phase_deadline() {
+    phase_deadline_ = -1;
+    phase_out_of_time_ = false;
+  }
   bool cancelled() const { return cancelled_; }
 
  private:
@@ -117,6 +128,8 @@ class Budget {
   std::chrono::steady_clock::time_point start_;
   std::size_t calls_ = 0;
   std::size_t work_ = 0;
+  double phase_deadline_ = -1;
+  bool phase_out_of_time_ = false;
   bool cancelled_ = false;
   bool out_of_time_ = false;
   std::string_view phase_;
@@ -197,6 +210,9 @@ struct CoverabilityResult {
 
 CoverabilityResult coverability(const CompiledNet& net, Budget& budget);
 
-void structure(const CompiledNet& net, Budget& budget, StructureReport& out);
+// The structure in two parts: the cheap one (P-invariants, which bound places, free choice)
+// before the state space, the costly one (T-invariants, siphons, traps, Commoner) after it.
+void structure_cheap(const CompiledNet& net, Budget& budget, StructureReport& out);
+void structure_costly(const CompiledNet& net, Budget& budget, StructureReport& out);
 
 }  // namespace cellvisor::petri::detail

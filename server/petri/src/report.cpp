@@ -1,5 +1,6 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <utility>
 
 #include "cellvisor/petri/analysis.hpp"
 
@@ -140,6 +141,15 @@ nlohmann::json AnalysisReport::to_json() const {
                     {"commoner", std::string(to_string(structure.commoner))}};
   if (structure.limit != Limit::none) {
     j["structure"]["cut_short_by"] = std::string(to_string(structure.limit));
+    json cut = json::object();
+    const std::pair<const char*, Limit> phases[] = {{"p_invariants", structure.p_invariants_limit},
+                                                    {"t_invariants", structure.t_invariants_limit},
+                                                    {"siphons", structure.siphons_limit},
+                                                    {"traps", structure.traps_limit}};
+    for (const auto& [name, lim] : phases) {
+      if (lim != Limit::none) cut[name] = std::string(to_string(lim));
+    }
+    j["structure"]["cut_short"] = std::move(cut);
   }
   j["seconds"] = seconds;
   return j;
@@ -187,7 +197,11 @@ std::string AnalysisReport::to_text() const {
     s += "\n";
   }
   if (!dead_transitions.empty()) s += "\nDead transitions: " + join(dead_transitions) + "\n";
-  s += "\nP-invariants" + std::string(structure.p_invariants_complete ? "" : " (incomplete)") +
+  auto state = [](bool complete, Limit lim) {
+    if (lim != Limit::none) return " (cut short by " + std::string(to_string(lim)) + ")";
+    return std::string(complete ? "" : " (incomplete)");
+  };
+  s += "\nP-invariants" + state(structure.p_invariants_complete, structure.p_invariants_limit) +
        ":\n";
   for (const Invariant& inv : structure.p_invariants) {
     s += "  ";
@@ -197,8 +211,8 @@ std::string AnalysisReport::to_text() const {
     }
     s += " = " + std::to_string(inv.tokens) + "\n";
   }
-  s += "T-invariants" + std::string(structure.t_invariants_complete ? "" : " (incomplete)") +
-       ":\n";
+  s +=
+      "T-invariants" + state(structure.t_invariants_complete, structure.t_invariants_limit) + ":\n";
   for (const Invariant& inv : structure.t_invariants) {
     s += "  ";
     for (std::size_t i = 0; i < inv.weights.size(); ++i) {
@@ -207,9 +221,9 @@ std::string AnalysisReport::to_text() const {
     }
     s += "\n";
   }
-  s += "Siphons" + std::string(structure.siphons_complete ? "" : " (incomplete)") + ": " +
+  s += "Siphons" + state(structure.siphons_complete, structure.siphons_limit) + ": " +
        std::to_string(structure.siphons.size()) + " minimal";
-  s += "; traps" + std::string(structure.traps_complete ? "" : " (incomplete)") + ": " +
+  s += "; traps" + state(structure.traps_complete, structure.traps_limit) + ": " +
        std::to_string(structure.traps.size()) + " minimal\n";
   for (const auto& sp : structure.siphons_without_marked_trap) {
     s += "  siphon without a marked trap: {" + join(sp) + "}\n";

@@ -304,11 +304,16 @@ Limit Budget::step(std::string_view phase, std::size_t states, std::size_t edges
 
 Limit Budget::tick(std::string_view phase, std::size_t states, std::size_t edges) {
   if (cancelled_) return Limit::cancelled;
-  if (out_of_time_) return Limit::seconds;
+  if (out_of_time_ || phase_out_of_time_) return Limit::seconds;
   if ((++calls_ & 255) == 0 || work_ >= (std::size_t{1} << 16)) {
     work_ = 0;
-    if (elapsed() > options_.max_seconds) {
+    const double now = elapsed();
+    if (now > options_.max_seconds) {
       out_of_time_ = true;
+      return Limit::seconds;
+    }
+    if (phase_deadline_ >= 0 && now > phase_deadline_) {
+      phase_out_of_time_ = true;
       return Limit::seconds;
     }
   }

@@ -148,6 +148,14 @@ bool farkas(const std::vector<std::vector<std::int64_t>>& a, std::size_t cols, s
           limit = Limit::invariants;
           return false;
         }
+        // The rows held are the memory of this phase; each combination cost a pass over them.
+        budget.charge(next.size() + cols + n);
+        Limit lim = budget.memory((next.size() + rows.size()) * ((cols + n) * 8 + sizeof(Row)));
+        if (lim == Limit::none) lim = budget.tick("invariants", next.size());
+        if (lim != Limit::none) {
+          limit = lim;
+          return false;
+        }
       }
       const Limit lim = budget.tick("invariants", next.size());
       if (lim != Limit::none) {
@@ -210,7 +218,8 @@ class MinimalSets {
       limit_ = Limit::siphons;
       return;
     }
-    if ((steps_ & 1023) == 0) {
+    budget_.charge(found_.size() + n_ / 64 + 1);
+    if ((steps_ & 63) == 0) {
       const Limit lim = budget_.tick("siphons", steps_);
       if (lim != Limit::none) {
         ok_ = false;
@@ -264,65 +273,47 @@ std::vector<std::string> place_names(const Net& net, const Bits& s) {
 
 }  // namespace
 
-void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
+namespace {
+
+// The incidence matrix, dense (places x actions), or empty when it would be too large: past
+// this size its memory, not its arithmetic, would decide, so large nets are left to the
+// state-space search.
+std::vector<std::vector<std::int64_t>> incidence(const CompiledNet& net, Budget& budget,
+                                                 Limit& limit) {
+  const std::size_t np = net.places;
+  const std::size_t na = net.actions.size();
+  constexpr std::size_t kMaxDenseEntries = std::size_t{1} << 22;
+  std::vector<std::vector<std::int64_t>> c;
+  if ((np + na) * (np + na) > kMaxDenseEntries) {
+    limit = Limit::memory;
+    return c;
+  }
+  if (const Limit lim = budget.memory(np * na * 8 * 2); lim != Limit::none) {
+    limit = lim;
+    return c;
+  }
+  c.assign(np, std::vector<std::int64_t>(na, 0));
+  for (std::size_t a = 0; a < na; ++a) {
+    for (const auto& [p, d] : net.actions[a].delta) c[p][a] = d;
+  }
+  return c;
+}
+
+void note(StructureReport& out, Limit& phase, Limit lim) {
+  phase = lim;
+  if (lim != Limit::none && out.limit == Limit::none) out.limit = lim;
+}
+
+}  // namespace
+
+void structure_cheap(const CompiledNet& net, Budget& budget, StructureReport& out) {
   const Net& n = *net.net;
   const std::size_t np = net.places;
   const std::size_t na = net.actions.size();
   const Marking m0 = n.initial_marking();
-  // The Farkas rows are dense; past this size their memory, not their arithmetic, would
-  // decide, so large nets are left to the state-space search.
-  constexpr std::size_t kMaxDenseEntries = std::size_t{1} << 22;
-  const bool dense_ok = (np + na) * (np + na) <= kMaxDenseEntries;
-  std::vector<std::vector<std::int64_t>> c;
-  if (dense_ok) c.assign(np, std::vector<std::int64_t>(na, 0));
-  for (std::size_t a = 0; a < na && dense_ok; ++a) {
-    for (const auto& [p, d] : net.actions[a].delta) c[p][a] = d;
-  }
-  if (!dense_ok) out.limit = Limit::memory;
-
-  // P-invariants: y^T C = 0.
-  if (dense_ok) {
-    std::vector<std::vector<std::int64_t>> ys;
-    Limit lim = Limit::none;
-    out.p_invariants_complete = farkas(c, na, budget.options().max_invariant_rows, budget, ys, lim);
-    if (lim != Limit::none) out.limit = lim;
-    std::vector<char> covered(np, 0);
-    for (const auto& y : ys) {
-      Invariant inv;
-      for (PlaceId p = 0; p < np; ++p) {
-        if (y[p] == 0) continue;
-        inv.weights.emplace_back(n.place(p).name, y[p]);
-        inv.tokens += y[p] * std::int64_t{m0[p]};
-        covered[p] = 1;
-      }
-      out.p_invariants.push_back(std::move(inv));
-    }
-    out.covered_by_p_invariants =
-        std::all_of(covered.begin(), covered.end(), [](char x) { return x != 0; });
-  }
-  // T-invariants: C x = 0, i.e. x^T C^T = 0.
-  if (dense_ok) {
-    std::vector<std::vector<std::int64_t>> ct(na, std::vector<std::int64_t>(np, 0));
-    for (std::size_t p = 0; p < np; ++p) {
-      for (std::size_t a = 0; a < na; ++a) ct[a][p] = c[p][a];
-    }
-    std::vector<std::vector<std::int64_t>> xs;
-    Limit lim = Limit::none;
-    out.t_invariants_complete =
-        farkas(ct, np, budget.options().max_invariant_rows, budget, xs, lim);
-    if (lim != Limit::none) out.limit = lim;
-    for (const auto& x : xs) {
-      Invariant inv;
-      for (std::size_t a = 0; a < na; ++a) {
-        if (x[a] != 0) inv.weights.emplace_back(net.actions[a].name, x[a]);
-      }
-      out.t_invariants.push_back(std::move(inv));
-    }
-  }
-
-  // Free choice (extended): actions sharing an input place have the same preset.
   out.ordinary = net.ordinary && !net.has_inhibitors && !net.has_capacities;
   {
+    // Free choice (extended): actions sharing an input place have the same preset.
     bool fc = true;
     std::vector<std::vector<PlaceId>> pre(na);
     for (std::size_t a = 0; a < na; ++a) {
@@ -335,7 +326,63 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
     }
     out.free_choice = fc;
   }
+  // P-invariants: y^T C = 0.
+  Limit lim = Limit::none;
+  const std::vector<std::vector<std::int64_t>> c = incidence(net, budget, lim);
+  if (c.empty() && np > 0) {
+    note(out, out.p_invariants_limit, lim);
+    return;
+  }
+  std::vector<std::vector<std::int64_t>> ys;
+  out.p_invariants_complete = farkas(c, na, budget.options().max_invariant_rows, budget, ys, lim);
+  note(out, out.p_invariants_limit, lim);
+  std::vector<char> covered(np, 0);
+  for (const auto& y : ys) {
+    Invariant inv;
+    for (PlaceId p = 0; p < np; ++p) {
+      if (y[p] == 0) continue;
+      inv.weights.emplace_back(n.place(p).name, y[p]);
+      inv.tokens += y[p] * std::int64_t{m0[p]};
+      covered[p] = 1;
+    }
+    out.p_invariants.push_back(std::move(inv));
+  }
+  out.covered_by_p_invariants =
+      std::all_of(covered.begin(), covered.end(), [](char x) { return x != 0; });
+}
 
+void structure_costly(const CompiledNet& net, Budget& budget, StructureReport& out) {
+  const Net& n = *net.net;
+  const std::size_t np = net.places;
+  const std::size_t na = net.actions.size();
+  const Marking m0 = n.initial_marking();
+  // T-invariants: C x = 0, i.e. x^T C^T = 0.
+  {
+    Limit lim = Limit::none;
+    std::vector<std::vector<std::int64_t>> ct;
+    {
+      const std::vector<std::vector<std::int64_t>> c = incidence(net, budget, lim);
+      if (!c.empty() || np == 0) {
+        ct.assign(na, std::vector<std::int64_t>(np, 0));
+        for (std::size_t p = 0; p < np; ++p) {
+          for (std::size_t a = 0; a < na; ++a) ct[a][p] = c[p][a];
+        }
+      }
+    }
+    if (lim == Limit::none) {
+      std::vector<std::vector<std::int64_t>> xs;
+      out.t_invariants_complete =
+          farkas(ct, np, budget.options().max_invariant_rows, budget, xs, lim);
+      for (const auto& x : xs) {
+        Invariant inv;
+        for (std::size_t a = 0; a < na; ++a) {
+          if (x[a] != 0) inv.weights.emplace_back(net.actions[a].name, x[a]);
+        }
+        out.t_invariants.push_back(std::move(inv));
+      }
+    }
+    note(out, out.t_invariants_limit, lim);
+  }
   // Siphons and traps.
   std::vector<std::vector<PlaceId>> inputs(na);
   std::vector<std::vector<PlaceId>> outputs(na);
@@ -351,16 +398,21 @@ void structure(const CompiledNet& net, Budget& budget, StructureReport& out) {
   const std::size_t per_step = ((np + 63) / 64) * 8 + 64;
   const std::size_t steps = std::min(budget.options().max_siphon_steps, kMaxSiphonBytes / per_step);
   if (np <= kMaxSiphonPlaces) {
-    Limit lim = Limit::none;
-    MinimalSets ms(np, net.producers, inputs, steps, budget);
-    out.siphons_complete = ms.run(siphons, lim);
-    if (lim != Limit::none) out.limit = lim;
-    MinimalSets mt(np, net.consumers, outputs, steps, budget);
-    lim = Limit::none;
-    out.traps_complete = mt.run(traps, lim);
-    if (lim != Limit::none) out.limit = lim;
+    Limit lim = budget.memory(steps * per_step);
+    if (lim == Limit::none) {
+      MinimalSets ms(np, net.producers, inputs, steps, budget);
+      out.siphons_complete = ms.run(siphons, lim);
+    }
+    note(out, out.siphons_limit, lim);
+    lim = budget.memory(steps * per_step);
+    if (lim == Limit::none) {
+      MinimalSets mt(np, net.consumers, outputs, steps, budget);
+      out.traps_complete = mt.run(traps, lim);
+    }
+    note(out, out.traps_limit, lim);
   } else {
-    out.limit = Limit::siphons;
+    note(out, out.siphons_limit, Limit::siphons);
+    note(out, out.traps_limit, Limit::siphons);
   }
   for (const Bits& s : siphons) out.siphons.push_back(place_names(n, s));
   for (const Bits& t : traps) out.traps.push_back(place_names(n, t));

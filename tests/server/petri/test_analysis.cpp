@@ -379,10 +379,16 @@ TEST(Analysis, LimitsAndCancellationAreReported) {
   EXPECT_GE(calls, 2);
   EXPECT_EQ(c.state_space.limit, Limit::cancelled);
   EXPECT_EQ(c.live.limit, Limit::cancelled);
-  // Deadlock freedom needs no graph here: the net is ordinary and its siphons keep marked traps.
-  EXPECT_EQ(c.deadlock_free.verdict, Verdict::holds);
-  EXPECT_EQ(c.deadlock_free.method, "siphon-trap condition (ordinary net)");
+  // Cancelled means stopped: the siphons and traps that could have proved deadlock freedom
+  // (they run after the graph) are cut short too, and say so.
+  EXPECT_EQ(c.deadlock_free.verdict, Verdict::unknown);
+  EXPECT_EQ(c.deadlock_free.limit, Limit::cancelled);
+  EXPECT_EQ(c.structure.siphons_limit, Limit::cancelled);
+  EXPECT_EQ(c.structure.traps_limit, Limit::cancelled);
   EXPECT_FALSE(c.coverability.built);
+  // The P-invariants ran before the graph and are whole.
+  EXPECT_EQ(c.structure.p_invariants_limit, Limit::none);
+  EXPECT_TRUE(c.structure.p_invariants_complete);
 }
 
 TEST(Analysis, ReportsAsJsonAndText) {
@@ -982,5 +988,64 @@ TEST(AnalysisEdge, AMillionPlaceRingRespectsTheMemoryAndTimeBudgets) {
     // The budget, not the net's size, decides how long it takes (before, compiling alone was
     // O(places x transitions) and ran for minutes).
     EXPECT_LT(r.seconds, 15.0);
+  }
+}
+
+TEST(AnalysisBudget, EachStructuralPhaseReportsTheLimitThatCutIt) {
+  const Net net = philosophers(6, true);
+  {
+    AnalysisOptions opt;
+    opt.max_siphon_steps = 5;
+    const AnalysisReport r = analyze(net, opt);
+    EXPECT_TRUE(r.state_space.complete);
+    EXPECT_EQ(r.structure.siphons_limit, Limit::siphons);
+    EXPECT_EQ(r.structure.traps_limit, Limit::siphons);
+    EXPECT_FALSE(r.structure.siphons_complete);
+    EXPECT_EQ(r.structure.p_invariants_limit, Limit::none);
+    EXPECT_EQ(r.structure.t_invariants_limit, Limit::none);
+    // The complete graph still decides everything.
+    EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+    const std::string text = r.to_text();
+    EXPECT_NE(text.find("Siphons (cut short by max siphon steps)"), std::string::npos) << text;
+    EXPECT_EQ(r.to_json()["structure"]["cut_short"]["siphons"], "max siphon steps");
+  }
+  {
+    AnalysisOptions opt;
+    opt.max_invariant_rows = 1;
+    const AnalysisReport r = analyze(net, opt);
+    EXPECT_EQ(r.structure.p_invariants_limit, Limit::invariants);
+    EXPECT_EQ(r.structure.t_invariants_limit, Limit::invariants);
+    EXPECT_NE(r.to_text().find("T-invariants (cut short by max invariant rows)"),
+              std::string::npos);
+  }
+  {
+    // The Farkas rows of a 300-place ring need more than 200 KiB: the memory budget cuts the
+    // invariants, and the graph (300 small states) still completes.
+    Net ring;
+    for (int i = 0; i < 300; ++i) place(ring, "p" + s(i), i == 0 ? 1 : 0);
+    for (int i = 0; i < 300; ++i) {
+      trans(ring, "t" + s(i), {{static_cast<PlaceId>(i), 1}},
+            {{static_cast<PlaceId>((i + 1) % 300), 1}});
+    }
+    AnalysisOptions opt;
+    opt.max_memory_bytes = 200 << 10;
+    const AnalysisReport r = analyze(ring, opt);
+    EXPECT_EQ(r.structure.p_invariants_limit, Limit::memory);
+    EXPECT_EQ(r.structure.t_invariants_limit, Limit::memory);
+    EXPECT_TRUE(r.state_space.complete);
+    EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+    EXPECT_EQ(r.to_json()["structure"]["cut_short"]["t_invariants"], "max memory");
+  }
+  {
+    // Past a complete graph the costly phases get a deadline of their own.
+    AnalysisOptions opt;
+    opt.structure_time_factor = 0;
+    opt.structure_min_seconds = 0;
+    const AnalysisReport r = analyze(net, opt);
+    EXPECT_TRUE(r.state_space.complete);
+    EXPECT_EQ(r.structure.t_invariants_limit, Limit::seconds);
+    EXPECT_EQ(r.structure.siphons_limit, Limit::seconds);
+    EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds);
+    EXPECT_EQ(r.live.verdict, Verdict::holds);
   }
 }

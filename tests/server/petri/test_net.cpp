@@ -100,15 +100,25 @@ TEST(PetriNetValidation, RejectsBadTransitionsNamingThem) {
   const PlaceId a = place(n, "a", 1);
   const PlaceId b = place(n, "b");
   trans(n, "move", {{a, 1}}, {{b, 1}});
-  EXPECT_EQ(error_of([&] { trans(n, "move", {{a, 1}}, {}); }),
+  EXPECT_EQ(error_of([&] {
+              trans(n, "move", {{a, 1}}, {});
+            }),
             "transition \"move\": duplicate name");
-  EXPECT_EQ(error_of([&] { trans(n, "lost", {{7, 1}}, {}); }),
+  EXPECT_EQ(error_of([&] {
+              trans(n, "lost", {{7, 1}}, {});
+            }),
             "transition \"lost\": input arc #0 names unknown place id 7 (the net has 2 places)");
-  EXPECT_EQ(error_of([&] { trans(n, "light", {{a, 0}}, {}); }),
+  EXPECT_EQ(error_of([&] {
+              trans(n, "light", {{a, 0}}, {});
+            }),
             "transition \"light\": input arc to place \"a\" has weight 0");
-  EXPECT_EQ(error_of([&] { trans(n, "light", {}, {{b, 0}}); }),
+  EXPECT_EQ(error_of([&] {
+              trans(n, "light", {}, {{b, 0}});
+            }),
             "transition \"light\": output arc to place \"b\" has weight 0");
-  EXPECT_EQ(error_of([&] { trans(n, "twice", {{a, 1}, {a, 2}}, {}); }),
+  EXPECT_EQ(error_of([&] {
+              trans(n, "twice", {{a, 1}, {a, 2}}, {});
+            }),
             "transition \"twice\": place \"a\" appears twice among its input arcs (use one arc "
             "with the summed weight)");
   Transition t;
@@ -317,7 +327,8 @@ TEST(PetriNetTask, StartIsRefusedForPlainAndDisabledTransitions) {
   const TransitionId t = trans(n, "plain", {}, {{a, 1}});
   const TransitionId k = task(n, "job", {{a, 1}}, {});
   PetriNet pn(n);
-  EXPECT_EQ(error_of([&] { pn.start(t); }), "start: transition \"plain\" is not a task; use fire()");
+  EXPECT_EQ(error_of([&] { pn.start(t); }),
+            "start: transition \"plain\" is not a task; use fire()");
   EXPECT_EQ(error_of([&] { pn.start(k); }), "start: transition \"job\" is not enabled");
   EXPECT_EQ(error_of([&] { pn.fire(99); }), "fire: unknown transition id 99");
 }
@@ -329,8 +340,7 @@ TEST(PetriNetTask, ConcurrentOccurrencesOfOneTask) {
   const PlaceId parts = place(n, "parts", 3);
   const PlaceId robots = place(n, "robots.idle", 2);
   const PlaceId done = place(n, "done");
-  const TransitionId work =
-      task(n, "work", {{parts, 1}, {robots, 1}}, {{done, 1}, {robots, 1}});
+  const TransitionId work = task(n, "work", {{parts, 1}, {robots, 1}}, {{done, 1}, {robots, 1}});
   PetriNet pn(n);
   pn.start(work);
   EXPECT_TRUE(pn.is_enabled(work));
@@ -359,8 +369,8 @@ TEST(PetriNetTask, FailRoutesToFailArcsOrReportsAFault) {
   const PlaceId idle = place(n, "idle", 1);
   const PlaceId ok = place(n, "ok");
   const PlaceId scrap = place(n, "scrap");
-  const TransitionId drill = task(n, "drill", {{raw, 1}, {idle, 1}}, {{ok, 1}, {idle, 1}},
-                                  {{scrap, 1}, {idle, 1}});
+  const TransitionId drill =
+      task(n, "drill", {{raw, 1}, {idle, 1}}, {{ok, 1}, {idle, 1}}, {{scrap, 1}, {idle, 1}});
   const TransitionId weld = task(n, "weld", {{raw, 1}}, {{ok, 1}});
   PetriNet pn(n);
   pn.start(drill);
@@ -397,7 +407,8 @@ TEST(PetriNetLarge, RingOfTenThousandTransitions) {
     pn.fire(*t);
     ++fired[*t];
     if (step % 20000 == 0) {
-      ASSERT_EQ(pn.enabled(), enabled_from_scratch(n, pn.marking(), std::vector<std::uint32_t>(kN)));
+      ASSERT_EQ(pn.enabled(),
+                enabled_from_scratch(n, pn.marking(), std::vector<std::uint32_t>(kN)));
     }
   }
   std::uint64_t total = 0;
@@ -454,7 +465,8 @@ TEST(PetriNetProperty, IncrementalEnabledSetEqualsRecomputation) {
       ASSERT_EQ(pn.next_enabled(),
                 expected.empty() ? std::nullopt : std::optional<TransitionId>(expected.front()));
       for (TransitionId t = 0; t < nt; ++t) {
-        ASSERT_EQ(pn.is_enabled(t), std::find(expected.begin(), expected.end(), t) != expected.end());
+        ASSERT_EQ(pn.is_enabled(t),
+                  std::find(expected.begin(), expected.end(), t) != expected.end());
         ASSERT_EQ(pn.in_flight(t), in_flight[t]);
       }
       // Either finish a running task occurrence or begin something enabled.
@@ -490,4 +502,34 @@ TEST(PetriNetProperty, IncrementalEnabledSetEqualsRecomputation) {
       }
     }
   }
+}
+
+TEST(PetriNetOverflow, AFiringPast32BitsIsRefusedWithWordsAndChangesNothing) {
+  Net net;
+  Place full;
+  full.name = "full";
+  full.initial = 4294967295u;
+  net.add_place(full);
+  Place one;
+  one.name = "one";
+  one.initial = 1;
+  net.add_place(one);
+  Transition add;
+  add.name = "add";
+  add.in = {{1, 1}};
+  add.out = {{0, 1}};
+  net.add_transition(add);
+  PetriNet pn(net);
+  ASSERT_TRUE(pn.is_enabled(0));
+  try {
+    pn.fire(0);
+    FAIL() << "the count wrapped";
+  } catch (const NetError& e) {
+    EXPECT_STREQ(e.what(),
+                 "fire: transition \"add\" would put 4294967296 tokens on place \"full\" (at most "
+                 "4294967295)");
+  }
+  EXPECT_EQ(pn.tokens(0), 4294967295u);
+  EXPECT_EQ(pn.tokens(1), 1u);
+  EXPECT_TRUE(pn.is_enabled(0));
 }

@@ -84,6 +84,12 @@ struct AnalysisOptions {
   bool coverability = true;
   std::size_t max_invariant_rows = 20'000;  // Farkas algorithm working rows
   std::size_t max_siphon_steps = 200'000;   // siphon and trap enumeration search steps
+  // T-invariants, siphons and traps run after the state space. When the full graph is
+  // complete they decide nothing it has not, so they get at most this many times the graph's
+  // time (and at least structure_min_seconds) and are reported cut short by max seconds past
+  // it; when the graph is not complete they have the rest of max_seconds.
+  double structure_time_factor = 10;
+  double structure_min_seconds = 0.5;
 };
 
 enum class Verdict { holds, violated, unknown, not_applicable };
@@ -161,7 +167,12 @@ struct StructureReport {
   std::vector<std::vector<std::string>> siphons_without_marked_trap;
   // Every siphon contains an initially marked trap (Commoner's condition).
   Verdict commoner = Verdict::unknown;
-  Limit limit = Limit::none;  // what cut a structural computation short
+  Limit limit = Limit::none;  // what cut a structural computation short (the first one)
+  // Each phase's own: none when it ran to the end.
+  Limit p_invariants_limit = Limit::none;
+  Limit t_invariants_limit = Limit::none;
+  Limit siphons_limit = Limit::none;
+  Limit traps_limit = Limit::none;
 };
 
 struct AnalysisReport {
