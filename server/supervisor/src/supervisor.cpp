@@ -435,17 +435,26 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
     }
     devices.push_back(std::move(slot));
   }
-  input.check_instruction = [&devices](const std::string& name,
-                                       const Instruction& instruction) -> std::optional<std::string> {
+  // On the device's own thread and under its watchdog, as configure() ran.
+  input.check_instruction = [this, &devices](const std::string& name,
+                                             const Instruction& instruction) -> std::optional<std::string> {
     for (auto& slot : devices) {
       if (slot->spec.name != name || !slot->device || slot->state != LifecycleState::inactive) continue;
-      try {
-        return slot->device->check(instruction);
-      } catch (const std::exception& e) {
-        return std::string("check() threw: ") + e.what();
-      } catch (...) {
-        return std::string("check() threw a non-standard exception");
+      auto answer = std::make_shared<std::optional<std::string>>();
+      auto r = run_call(*slot, "check()", [dev = slot->device.get(), instruction, answer] {
+        *answer = dev->check(instruction);
+      });
+      if (!r.returned) return slot->abandoned_why;
+      if (r.error) {
+        try {
+          std::rethrow_exception(r.error);
+        } catch (const std::exception& e) {
+          return std::string("check() threw: ") + e.what();
+        } catch (...) {
+          return std::string("check() threw a non-standard exception");
+        }
       }
+      return *answer;
     }
     return std::nullopt;
   };
