@@ -8,6 +8,7 @@
 #include <cellvisor/server/journal.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cellvisor/server/supervisor.hpp>
+#include <cmath>
 #include <fstream>
 #include <iostream>
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -101,6 +102,7 @@ int main(int argc, char** argv) {
   std::string tokens_file;
   bool no_api = false;
   long long idle_s = api_options.idle_timeout.count();
+  double line_s = api_options.line_timeout.count() / 1000.0, login_s = api_options.login_timeout.count() / 1000.0;
   app.add_option("--listen", api_options.listen, "Serve the control API on HOST:PORT (repeatable; [::1]:PORT for IPv6, "
                                                  "port 0 picks one)")
       ->default_str("127.0.0.1:7450")
@@ -119,6 +121,19 @@ int main(int argc, char** argv) {
   app.add_option("--tls-key", api_options.tls_key, "PEM private key of --tls-cert");
   app.add_option("--max-line-bytes", api_options.max_line_bytes, "Longest request line accepted")->capture_default_str();
   app.add_option("--max-connections", api_options.max_connections, "Most API connections at once")->capture_default_str();
+  app.add_option("--max-connections-per-address", api_options.max_connections_per_address,
+                 "Most API connections at once from one IP address (0: no limit)")
+      ->capture_default_str();
+  app.add_option("--reserved-connections", api_options.reserved_connections,
+                 "Connections let in past the limits when their first line is a session.login that succeeds")
+      ->capture_default_str();
+  app.add_option("--line-timeout", line_s, "Seconds to finish a request line once begun (0: no limit)")
+      ->check(CLI::Range(0.0, 86400.0))
+      ->capture_default_str();
+  app.add_option("--login-timeout", login_s,
+                 "Seconds after connecting by which a connection must have logged in (0: no limit)")
+      ->check(CLI::Range(0.0, 86400.0))
+      ->capture_default_str();
   app.add_option("--idle-timeout", idle_s, "Seconds without a request before a connection is closed (0: never)")
       ->capture_default_str();
   app.add_option("--event-queue", api_options.event_queue_limit,
@@ -216,6 +231,8 @@ int main(int argc, char** argv) {
     }
   }
   api_options.idle_timeout = std::chrono::seconds(idle_s);
+  api_options.line_timeout = std::chrono::milliseconds(std::llround(line_s * 1000));
+  api_options.login_timeout = std::chrono::milliseconds(std::llround(login_s * 1000));
   api_options.web_root = web_root.empty() ? default_web_root() : std::filesystem::path(web_root);
 
   std::optional<Journal> journal;  // outlives the supervisor that records into it

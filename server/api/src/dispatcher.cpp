@@ -42,9 +42,11 @@ Json EventFilter::to_json() const {
   return {{"kinds", kinds}, {"devices", devices}, {"transitions", transitions}};
 }
 
-std::string reply_text(const Json& id, const Result& r) {
+std::string reply_text(const Json& id, const Result& r) { return reply_with_id_text(dump(id), r); }
+
+std::string reply_with_id_text(std::string_view id_text, const Result& r) {
   std::string s = "{\"jsonrpc\":\"2.0\",\"id\":";
-  s += dump(id);
+  s += id_text;
   if (r.ok) {
     s += ",\"result\":";
     s += dump(r.value);
@@ -78,6 +80,117 @@ std::size_t nesting_depth(std::string_view text, std::size_t limit) {
   return deepest;
 }
 
+namespace {
+
+// Walks JSON text that has already parsed, so it only needs to find where things end.
+struct IdScanner {
+  std::string_view t;
+  std::size_t i = 0;
+
+  bool done() const { return i >= t.size(); }
+  void space() {
+    while (i < t.size() && (t[i] == ' ' || t[i] == '\t' || t[i] == '\n' || t[i] == '\r')) ++i;
+  }
+  void skip_string() {  // at '"': to just past the closing quote
+    for (++i; i < t.size();) {
+      const char c = t[i++];
+      if (c == '\\')
+        ++i;
+      else if (c == '"')
+        return;
+    }
+  }
+  void skip_value() {
+    if (done()) return;
+    if (t[i] == '"') return skip_string();
+    if (t[i] == '{' || t[i] == '[') {
+      std::size_t depth = 0;
+      while (i < t.size()) {
+        const char c = t[i];
+        if (c == '"') {
+          skip_string();
+          continue;
+        }
+        if (c == '{' || c == '[')
+          ++depth;
+        else if ((c == '}' || c == ']') && --depth == 0) {
+          ++i;
+          return;
+        }
+        ++i;
+      }
+      return;
+    }
+    while (i < t.size() && t[i] != ',' && t[i] != ']' && t[i] != '}' && t[i] != ' ' &&
+           t[i] != '\t' && t[i] != '\n' && t[i] != '\r')
+      ++i;
+  }
+  static bool is_id_key(std::string_view key) {  // key with its quotes
+    if (key == "\"id\"") return true;
+    if (key.find('\\') == std::string_view::npos) return false;
+    try {
+      const Json k = Json::parse(key);
+      return k.is_string() && k.get_ref<const std::string&>() == "id";
+    } catch (const Json::exception&) {
+      return false;
+    }
+  }
+  // At '{': to just past the matching '}'; the text of the last "id" member if it is a number.
+  std::string object_id() {
+    std::string id;
+    ++i;
+    for (;;) {
+      space();
+      if (done() || t[i] != '"') break;
+      const std::size_t k = i;
+      skip_string();
+      const bool is_id = is_id_key(t.substr(k, i - k));
+      space();
+      if (done() || t[i] != ':') break;
+      ++i;
+      space();
+      const std::size_t v = i;
+      skip_value();
+      if (is_id)
+        id = v < t.size() && (t[v] == '-' || (t[v] >= '0' && t[v] <= '9'))
+                 ? std::string(t.substr(v, i - v))
+                 : "";
+      space();
+      if (done() || t[i] != ',') break;
+      ++i;
+    }
+    if (!done() && t[i] == '}') ++i;
+    return id;
+  }
+};
+
+}  // namespace
+
+std::vector<std::string> raw_numeric_ids(std::string_view text) {
+  IdScanner s{text};
+  if (text.starts_with("\xEF\xBB\xBF")) s.i = 3;  // the parser skips a byte-order mark
+  s.space();
+  if (s.done()) return {};
+  if (text[s.i] == '{') return {s.object_id()};
+  std::vector<std::string> ids;
+  if (text[s.i] != '[') return ids;
+  ++s.i;
+  for (;;) {
+    s.space();
+    if (s.done() || text[s.i] == ']') break;
+    if (text[s.i] == '{') {
+      ids.push_back(s.object_id());
+    } else {
+      s.skip_value();
+      ids.emplace_back();
+    }
+    s.space();
+    if (s.done() || text[s.i] != ',') break;
+    ++s.i;
+  }
+  return ids;
+}
+
 // ---------------------------------------------------------------------------------------------
 Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, const ApiOptions& options, bool tls)
     : sup_(supervisor), plugins_(plugins), options_(options), tls_(tls) {
@@ -90,7 +203,11 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
                            {"anonymous_observer", options_.allow_anonymous_observer},
                            {"limits", {{"max_line_bytes", options_.max_line_bytes},
                                        {"max_connections", options_.max_connections},
+                                       {"max_connections_per_address", options_.max_connections_per_address},
+                                       {"reserved_connections", options_.reserved_connections},
                                        {"idle_timeout_s", options_.idle_timeout.count()},
+                                       {"line_timeout_s", options_.line_timeout.count() / 1000.0},
+                                       {"login_timeout_s", options_.login_timeout.count() / 1000.0},
                                        {"event_queue_limit", options_.event_queue_limit}}},
                            {"methods", method_names()}}));
   });
@@ -179,19 +296,9 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           reply(Result::failure(code::kNotAvailable, "cell.reload: this server cannot reload its cell"));
           return;
         }
-        ParameterOverrides params;
+        ParameterOverrides params;  // check_integers has made sure each is a 64-bit integer
         if (auto it = p.find("params"); it != p.end())
-          for (const auto& [name, value] : it->items()) {
-            // The schema lets 6.0 and 1e300 pass as integers; only integers in range are taken.
-            constexpr auto kMax = static_cast<std::uint64_t>(std::numeric_limits<long long>::max());
-            if (!value.is_number_integer() || (value.is_number_unsigned() && value.get<std::uint64_t>() > kMax)) {
-              const std::string ptr = "/params/params/" + pointer_token(name);
-              reply(Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": expected a 64-bit integer",
-                                    {{"pointer", ptr}}));
-              return;
-            }
-            params[name] = value.get<long long>();
-          }
+          for (const auto& [name, value] : it->items()) params[name] = value.get<long long>();
         spdlog::info("api: {}: cell.reload", s.peer);
         options_.reload(params, [this, reply](ReloadResult r) { reply(reload_result(r)); });
       });
@@ -317,7 +424,9 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
     reply(Result::success({{"subscribed", false}, {"was_subscribed", was}}));
   });
 
-  const Json seq = {{"type", "integer"}, {"minimum", 0}}, seconds = {{"type", "number"}, {"minimum", 0}};
+  // Cell-clock seconds become 64-bit nanoseconds: a billion seconds (31 years) is far inside.
+  const Json seq = {{"type", "integer"}, {"minimum", 0}},
+             seconds = {{"type", "number"}, {"minimum", 0}, {"maximum", 1e9}};
   add("journal.query", Role::Observer,
       strict_object({{"run", {{"type", "integer"}, {"minimum", 1}}}, {"since", seq}, {"until", seq},
                      {"kinds", kStringArray}, {"devices", kStringArray}, {"transitions", kStringArray},
@@ -432,99 +541,223 @@ std::optional<Result> Dispatcher::check_params(const Method& m, const Json& para
                                {{"pointer", "/params/" + k}});
   }
   auto violations = m.validator->validate(params);
-  if (violations.empty()) return std::nullopt;
+  if (violations.empty()) return check_integers(m.schema, params, "/params");
   const std::string ptr = "/params" + violations[0].pointer;
   return Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": " + violations[0].message,
                          {{"pointer", ptr}});
 }
 
-void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::string_view line) {
-  if (nesting_depth(line, kMaxDepth) > kMaxDepth) {
-    session->send_reply(reply_text(nullptr, Result::failure(code::kParseError, "parse error: arrays and objects nest deeper than " +
-                                                                                  std::to_string(kMaxDepth) + " levels")));
-    return;
+std::optional<Result> Dispatcher::check_integers(const Json& schema, const Json& value,
+                                                 const std::string& pointer) const {
+  if (!schema.is_object()) return std::nullopt;
+  if (value.is_number() && schema.value("type", "") == "integer") {
+    constexpr auto kMax = static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max());
+    if (!value.is_number_integer() ||
+        (value.is_number_unsigned() && value.get<std::uint64_t>() > kMax))
+      return Result::failure(
+          code::kInvalidParams,
+          "invalid params at " + pointer + ": expected a 64-bit integer, got " + dump(value),
+          {{"pointer", pointer}});
+    return std::nullopt;
   }
+  if (value.is_object()) {
+    const auto props = schema.find("properties");
+    const auto extra = schema.find("additionalProperties");
+    for (const auto& [k, v] : value.items()) {
+      const Json* sub = nullptr;
+      if (props != schema.end() && props->contains(k))
+        sub = &(*props)[k];
+      else if (extra != schema.end())
+        sub = &*extra;
+      if (sub)
+        if (auto bad = check_integers(*sub, v, pointer + "/" + pointer_token(k))) return bad;
+    }
+  } else if (value.is_array()) {
+    if (const auto items = schema.find("items"); items != schema.end())
+      for (std::size_t i = 0; i < value.size(); ++i)
+        if (auto bad = check_integers(*items, value[i], pointer + "/" + std::to_string(i)))
+          return bad;
+  }
+  return std::nullopt;
+}
+
+bool Dispatcher::is_login(std::string_view line) {
+  if (nesting_depth(line, kMaxDepth) > kMaxDepth) return false;
+  try {
+    const Json doc = Json::parse(line);
+    const auto m = doc.is_object() ? doc.find("method") : doc.end();
+    return doc.is_object() && m != doc.end() && m->is_string() &&
+           m->get_ref<const std::string&>() == "session.login";
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::string_view line) {
+  std::weak_ptr<Session> weak = session;
+  // In request order, unless the line is or holds a device.execute (see handle_document).
+  auto ordered = [weak, place = session->take_reply_place()](std::string r) {
+    if (auto s = weak.lock()) s->fill_reply_place(place, std::move(r));
+  };
+  auto once = std::make_shared<bool>(false);
+  std::function<void(std::string)> out = [ordered, once](std::string r) {
+    if (!std::exchange(*once, true)) ordered(std::move(r));
+  };
+  auto fail = [&](int code, std::string message, Json data = {}) {
+    out(reply_text(nullptr, Result::failure(code, std::move(message), std::move(data))));
+  };
+  if (nesting_depth(line, kMaxDepth) > kMaxDepth)
+    return fail(code::kParseError, "parse error: arrays and objects nest deeper than " +
+                                       std::to_string(kMaxDepth) + " levels");
   Json doc;
+  // Every exception of the JSON library is the client's input, never the end of the server:
+  // a syntax error, and just as well a number out of range (1e400) or bad UTF-8.
   try {
     doc = Json::parse(line);
   } catch (const Json::parse_error& e) {
-    session->send_reply(reply_text(nullptr, Result::failure(code::kParseError, std::string("parse error: ") + e.what(),
-                                                            {{"byte", e.byte}})));
-    return;
+    return fail(code::kParseError, std::string("parse error: ") + e.what(), {{"byte", e.byte}});
+  } catch (const Json::exception& e) {
+    return fail(code::kParseError, std::string("parse error: ") + e.what());
+  } catch (const std::exception& e) {
+    spdlog::warn("api: {}: a request line could not be read: {}", session->peer, e.what());
+    return fail(code::kInternalError,
+                std::string("internal error reading the request: ") + e.what());
   }
-  if (!doc.is_array()) {
+  try {
+    handle_document(session, doc, line, out);
+  } catch (const std::exception& e) {
+    spdlog::error("api: {}: request failed: {}", session->peer, e.what());
+    fail(code::kInternalError, std::string("internal error: ") + e.what());
+  }
+}
+
+void Dispatcher::handle_document(const std::shared_ptr<Session>& session, const Json& doc,
+                                 std::string_view line,
+                                 const std::function<void(std::string)>& ordered) {
+  // device.execute is answered when the device finishes, possibly minutes later: its reply (or
+  // its batch's) does not hold up the replies to later requests, which keep their order.
+  auto executes = [](const Json& r) {
+    const auto m = r.is_object() ? r.find("method") : r.end();
+    return r.is_object() && m != r.end() && m->is_string() &&
+           m->get_ref<const std::string&>() == "device.execute";
+  };
+  bool unordered = executes(doc);
+  if (doc.is_array())
+    for (const auto& r : doc) unordered = unordered || executes(r);
+  std::function<void(std::string)> out = ordered;
+  if (unordered) {
+    ordered({});  // gives its place up at once
     std::weak_ptr<Session> weak = session;
-    process(session, doc, [weak](std::string r) {
+    out = [weak](std::string r) {
       if (auto s = weak.lock(); s && !r.empty() && s->open()) s->send_reply(std::move(r));
-    });
+    };
+  }
+  const std::vector<std::string> ids = raw_numeric_ids(line);
+  if (!doc.is_array()) {
+    process(session, doc, ids.size() == 1 ? std::string_view(ids[0]) : std::string_view(), out);
     return;
   }
   if (doc.empty()) {
-    session->send_reply(reply_text(nullptr, Result::failure(code::kInvalidRequest, "invalid request: an empty batch")));
+    out(reply_text(nullptr,
+                   Result::failure(code::kInvalidRequest, "invalid request: an empty batch")));
     return;
   }
   struct Batch {
     std::vector<std::string> replies;
     std::size_t pending;
-    std::weak_ptr<Session> session;
+    std::function<void(std::string)> out;
   };
-  auto batch = std::make_shared<Batch>(Batch{{}, doc.size(), session});
-  for (const auto& request : doc) {
-    process(session, request, [batch](std::string r) {
-      if (!r.empty()) batch->replies.push_back(std::move(r));
-      if (--batch->pending > 0 || batch->replies.empty()) return;
-      auto s = batch->session.lock();
-      if (!s || !s->open()) return;
-      std::string out = "[";
-      for (std::size_t i = 0; i < batch->replies.size(); ++i) {
-        if (i) out += ',';
-        out += batch->replies[i];
-      }
-      out += ']';
-      s->send_reply(std::move(out));
-    });
+  auto batch = std::make_shared<Batch>(Batch{{}, doc.size(), out});
+  for (std::size_t i = 0; i < doc.size(); ++i) {
+    process(session, doc[i],
+            ids.size() == doc.size() ? std::string_view(ids[i]) : std::string_view(),
+            [batch](std::string r) {
+              if (!r.empty()) batch->replies.push_back(std::move(r));
+              if (--batch->pending > 0) return;
+              std::string text;
+              if (!batch->replies.empty()) {
+                text = "[";
+                for (std::size_t j = 0; j < batch->replies.size(); ++j) {
+                  if (j) text += ',';
+                  text += batch->replies[j];
+                }
+                text += ']';
+              }
+              batch->out(std::move(text));
+            });
   }
 }
 
-void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& req, std::function<void(std::string)> done) {
-  auto invalid = [&](const Json& id, std::string why) {
-    done(reply_text(id, Result::failure(code::kInvalidRequest, "invalid request: " + std::move(why))));
+void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& req,
+                         std::string_view raw_id, std::function<void(std::string)> done_once) {
+  // Exactly one answer per request, whatever throws where.
+  auto answered = std::make_shared<bool>(false);
+  std::function<void(std::string)> done = [done_once, answered](std::string r) {
+    if (!std::exchange(*answered, true)) done_once(std::move(r));
   };
-  if (!req.is_object()) return invalid(nullptr, "a request is a JSON object");
+  try {
+    process_checked(session, req, raw_id, done);
+  } catch (const Json::exception& e) {
+    spdlog::warn("api: {}: a request's params could not be read: {}", session->peer, e.what());
+    done(reply_text(nullptr, Result::failure(code::kInvalidParams,
+                                             std::string("invalid params: ") + e.what())));
+  } catch (const std::exception& e) {
+    spdlog::error("api: {}: request failed: {}", session->peer, e.what());
+    done(reply_text(nullptr, Result::failure(code::kInternalError,
+                                             std::string("internal error: ") + e.what())));
+  }
+}
+
+void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const Json& req,
+                                 std::string_view raw_id,
+                                 const std::function<void(std::string)>& done) {
+  auto invalid = [&](std::string_view id, std::string why) {
+    done(reply_with_id_text(
+        id, Result::failure(code::kInvalidRequest, "invalid request: " + std::move(why))));
+  };
+  if (!req.is_object()) return invalid("null", "a request is a JSON object");
   const auto id_it = req.find("id");
   const bool notification = id_it == req.end();
   Json id = nullptr;
   if (!notification) {
     if (!id_it->is_string() && !id_it->is_number() && !id_it->is_null())
-      return invalid(nullptr, "\"id\" must be a string, a number or null");
+      return invalid("null", "\"id\" must be a string, a number or null");
     id = *id_it;
   }
+  const std::string id_text = id.is_number() && !raw_id.empty() ? std::string(raw_id) : dump(id);
   const auto v = req.find("jsonrpc");
   if (v == req.end() || !v->is_string() || v->get_ref<const std::string&>() != "2.0")
-    return invalid(id, "\"jsonrpc\" must be \"2.0\"");
+    return invalid(id_text, "\"jsonrpc\" must be \"2.0\"");
   const auto m = req.find("method");
-  if (m == req.end() || !m->is_string()) return invalid(id, "\"method\" must be a string");
+  if (m == req.end() || !m->is_string()) return invalid(id_text, "\"method\" must be a string");
   for (const auto& [k, val] : req.items())
-    if (k != "jsonrpc" && k != "method" && k != "params" && k != "id") return invalid(id, "unknown member \"" + k + "\"");
+    if (k != "jsonrpc" && k != "method" && k != "params" && k != "id")
+      return invalid(id_text, "unknown member \"" + k + "\"");
   static const Json kNoParams = Json::object();
   const Json* params = &kNoParams;
   if (auto p = req.find("params"); p != req.end()) {
     if (p->is_array()) {
       if (!notification)
-        done(reply_text(id, Result::failure(code::kInvalidParams, "invalid params at /params: cellvisor methods take "
-                                                                  "named params (an object)",
-                                            {{"pointer", "/params"}})));
-      else done({});
+        done(reply_with_id_text(id_text,
+                                Result::failure(code::kInvalidParams,
+                                                "invalid params at /params: cellvisor methods take "
+                                                "named params (an object)",
+                                                {{"pointer", "/params"}})));
+      else
+        done({});
       return;
     }
-    if (!p->is_object()) return invalid(id, "\"params\" must be an object or an array");
+    if (!p->is_object()) return invalid(id_text, "\"params\" must be an object or an array");
     params = &*p;
   }
-  auto finish = [done, id, notification](Result r) { done(notification ? std::string() : reply_text(id, r)); };
+  auto finish = [done, id_text, notification](Result r) {
+    done(notification ? std::string() : reply_with_id_text(id_text, r));
+  };
   const std::string& name = m->get_ref<const std::string&>();
   auto it = methods_.find(name);
   if (it == methods_.end())
-    return finish(Result::failure(code::kMethodNotFound, "method not found: \"" + name + "\"", {{"method", name}}));
+    return finish(Result::failure(code::kMethodNotFound, "method not found: \"" + name + "\"",
+                                  {{"method", name}}));
   if (auto denied = check_access(name, it->second, *session)) return finish(std::move(*denied));
   if (auto bad = check_params(it->second, *params)) return finish(std::move(*bad));
   auto once = std::make_shared<bool>(false);
@@ -534,6 +767,10 @@ void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& re
   };
   try {
     it->second.handler(*session, *params, reply);
+  } catch (const Json::exception& e) {
+    // A value the schema let through and the handler could not take (a type or a range).
+    spdlog::warn("api: {}: {}: params not usable: {}", session->peer, name, e.what());
+    reply(Result::failure(code::kInvalidParams, "invalid params of " + name + ": " + e.what()));
   } catch (const std::exception& e) {
     spdlog::error("api: {}: {} threw: {}", session->peer, name, e.what());
     reply(Result::failure(code::kInternalError, "internal error in " + name + ": " + e.what()));

@@ -7,6 +7,7 @@
 #include <functional>
 #include <memory>
 #include <string_view>
+#include <vector>
 #include <unordered_map>
 
 #include "session.hpp"
@@ -28,6 +29,13 @@ struct Result {
 
 // The JSON text of a reply or error object.
 std::string reply_text(const Json& id, const Result& r);
+// The same with the id already as JSON text (a number exactly as the client wrote it).
+std::string reply_with_id_text(std::string_view id_text, const Result& r);
+// For each request of a line (one, or one per element of a batch), the id's text as the
+// client wrote it if it is a number, else empty. JSON-RPC wants the id back as sent, and a
+// number such as 123456789012345678901234567890, 2^64, -0 or 1.50 does not survive a double.
+// `text` must be JSON that has parsed.
+std::vector<std::string> raw_numeric_ids(std::string_view text);
 // How deep arrays and objects nest in `text`, counting stops once past `limit`.
 std::size_t nesting_depth(std::string_view text, std::size_t limit);
 
@@ -40,6 +48,9 @@ class Dispatcher {
   // One line from a client; every reply goes out through session->send_reply, possibly later.
   void handle_line(const std::shared_ptr<Session>& session, std::string_view line);
   std::vector<std::string> method_names() const;
+  // Whether a line is one session.login request (not a batch): what a connection past the
+  // limits may send first.
+  static bool is_login(std::string_view line);
 
  private:
   using Handler = std::function<void(Session&, const Json& params, Reply)>;
@@ -52,9 +63,17 @@ class Dispatcher {
   };
 
   void add(const std::string& name, Role role, Json schema, Handler h, bool any_token = false);
-  void process(const std::shared_ptr<Session>& session, const Json& request, std::function<void(std::string)> done);
+  void handle_document(const std::shared_ptr<Session>& session, const Json& doc, std::string_view line,
+                       const std::function<void(std::string)>& out);
+  void process(const std::shared_ptr<Session>& session, const Json& request, std::string_view raw_id,
+               std::function<void(std::string)> done);
+  void process_checked(const std::shared_ptr<Session>& session, const Json& request, std::string_view raw_id,
+                       const std::function<void(std::string)>& done);
   std::optional<Result> check_access(const std::string& name, const Method& m, const Session& s) const;
   std::optional<Result> check_params(const Method& m, const Json& params) const;
+  // Where the schema says "integer": a JSON integer that fits 64 bits signed (the validator
+  // also lets 6.0 and 1e300 pass, and 2^63 does not fit what the handlers read).
+  std::optional<Result> check_integers(const Json& schema, const Json& value, const std::string& pointer) const;
   Result reload_result(const ReloadResult& r) const;
 
   Supervisor& sup_;

@@ -61,8 +61,8 @@ std::optional<std::filesystem::path> file_for(const std::filesystem::path& root,
 class WsConnection final : public ConnectionBase {
  public:
   WsConnection(ApiServer::Impl& server, beast::tcp_stream stream, http::request<http::empty_body> req,
-               std::string peer_name)
-      : ConnectionBase(server, stream.get_executor(), std::move(peer_name)),
+               std::string peer_name, std::string address)
+      : ConnectionBase(server, stream.get_executor(), std::move(peer_name), std::move(address)),
         ws_(std::move(stream)),
         req_(std::move(req)),
         max_message_(server.options.max_line_bytes) {}
@@ -181,12 +181,17 @@ class WsConnection final : public ConnectionBase {
 // One HTTP connection until it closes or becomes a WebSocket.
 class HttpSession : public std::enable_shared_from_this<HttpSession> {
  public:
-  HttpSession(ApiServer::Impl& server, tcp::socket socket, std::string peer_name)
-      : server_(&server), stream_(std::move(socket)), peer_(std::move(peer_name)) {}
+  HttpSession(ApiServer::Impl& server, tcp::socket socket, std::string peer_name, std::string address)
+      : server_(&server), stream_(std::move(socket)), peer_(std::move(peer_name)), address_(std::move(address)) {
+    ++server.http_per_address[address_];
+  }
+  ~HttpSession() { leave(); }
+  const std::string& address() const { return address_; }
 
   void start() { read(); }
 
   void detach() {
+    leave();
     server_ = nullptr;
     error_code ec;
     stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
@@ -198,7 +203,10 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     parser_.emplace();
     parser_->header_limit(kMaxHeaderBytes);
     parser_->body_limit(0);
-    stream_.expires_after(kRequestTimeout);
+    // A request's head must come within the line deadline, as a request line must.
+    const auto line = server_->options.line_timeout;
+    if (line.count() > 0) stream_.expires_after(std::min<std::chrono::steady_clock::duration>(line, kRequestTimeout));
+    else stream_.expires_after(kRequestTimeout);
     http::async_read(stream_, buffer_, *parser_,
                      [self = shared_from_this()](const error_code& ec, std::size_t) { self->on_read(ec); });
   }
@@ -240,9 +248,12 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
       return respond(req, text_response(req, http::status::forbidden, "origin not allowed\n"), true);
     }
     ApiServer::Impl& server = *server_;
-    server.http_sessions.erase(shared_from_this());
+    leave();
+    auto self = shared_from_this();  // alive until this function returns
+    server.http_sessions.erase(self);
     server_ = nullptr;
-    server.admit(std::make_shared<WsConnection>(server, std::move(stream_), std::move(req), peer_ + " (ws)"));
+    server.admit(
+        std::make_shared<WsConnection>(server, std::move(stream_), std::move(req), peer_ + " (ws)", address_));
   }
 
   http::response<http::string_body> text_response(const http::request<http::empty_body>& req, http::status s,
@@ -307,13 +318,23 @@ class HttpSession : public std::enable_shared_from_this<HttpSession> {
     error_code ec;
     stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
     stream_.close();
+    leave();
     if (server_) server_->http_sessions.erase(shared_from_this());
     server_ = nullptr;
   }
 
+  // Gives back its place in the per-address count of HTTP connections (once).
+  void leave() {
+    if (!server_ || left_) return;
+    left_ = true;
+    auto it = server_->http_per_address.find(address_);
+    if (it != server_->http_per_address.end() && --it->second == 0) server_->http_per_address.erase(it);
+  }
+
   ApiServer::Impl* server_;
   beast::tcp_stream stream_;
-  std::string peer_;
+  std::string peer_, address_;
+  bool left_ = false;
   beast::flat_buffer buffer_;
   std::optional<http::request_parser<http::empty_body>> parser_;
 };
@@ -329,13 +350,17 @@ void ApiServer::Impl::check_web_root() {
 void ApiServer::Impl::on_http_accept(tcp::socket socket) {
   error_code ec;
   socket.set_option(tcp::no_delay(true), ec);
-  std::string peer = peer_name(socket);
-  if (http_sessions.size() >= options.max_connections) {
-    spdlog::warn("api: {}: http refused, {} requests already open", peer, http_sessions.size());
+  std::string peer = peer_name(socket), address = peer_address(socket);
+  const auto here = http_per_address.find(address);
+  const std::size_t per_limit = options.max_connections_per_address;
+  if (http_sessions.size() >= options.max_connections ||
+      (per_limit > 0 && here != http_per_address.end() && here->second >= per_limit)) {
+    spdlog::warn("api: {}: http refused, {} requests already open ({} from {})", peer, http_sessions.size(),
+                 here == http_per_address.end() ? 0 : here->second, address);
     socket.close(ec);
     return;
   }
-  auto s = std::make_shared<HttpSession>(*this, std::move(socket), std::move(peer));
+  auto s = std::make_shared<HttpSession>(*this, std::move(socket), std::move(peer), std::move(address));
   http_sessions.insert(s);
   s->start();
 }

@@ -1,4 +1,5 @@
 #include <boost/asio/ip/v6_only.hpp>
+#include <algorithm>
 #include <cellvisor/server/api/endpoint.hpp>
 
 #include "connection.hpp"
@@ -81,28 +82,93 @@ std::string peer_name(const tcp::socket& socket) {
   error_code ec;
   const auto ep = socket.remote_endpoint(ec);
   if (ec) return "?";
-  return (ep.address().is_v6() ? "[" + ep.address().to_string() + "]" : ep.address().to_string()) + ":" +
-         std::to_string(ep.port());
+  return (ep.address().is_v6() ? "[" + ep.address().to_string() + "]" : ep.address().to_string()) +
+         ":" + std::to_string(ep.port());
+}
+
+std::string peer_address(const tcp::socket& socket) {
+  error_code ec;
+  const auto ep = socket.remote_endpoint(ec);
+  return ec ? "?" : ep.address().to_string();
 }
 
 void ApiServer::Impl::on_accept(tcp::socket socket) {
   error_code ec;
   socket.set_option(tcp::no_delay(true), ec);
-  std::string peer = peer_name(socket);
-  if (tls) admit(std::make_shared<TlsConnection>(*this, std::move(socket), *tls, std::move(peer)));
-  else admit(std::make_shared<PlainConnection>(*this, std::move(socket), std::move(peer)));
+  std::string peer = peer_name(socket), address = peer_address(socket);
+  if (tls)
+    admit(std::make_shared<TlsConnection>(*this, std::move(socket), *tls, std::move(peer),
+                                          std::move(address)));
+  else
+    admit(std::make_shared<PlainConnection>(*this, std::move(socket), std::move(peer),
+                                            std::move(address)));
 }
 
 void ApiServer::Impl::admit(const std::shared_ptr<ConnectionBase>& c) {
-  const bool refuse = connections.size() >= options.max_connections;
-  if (refuse) {
-    spdlog::warn("api: {}: refused, {} connections already", c->peer, connections.size());
-    c->server_ = nullptr;
-  } else {
-    connections.insert(c.get());
-  }
+  connections.insert(c.get());
   spdlog::debug("api: {}: connected", c->peer);
-  c->start(refuse);
+  const std::size_t per_limit = options.max_connections_per_address;
+  auto from_here = per_address.find(c->address());
+  const std::size_t here = from_here == per_address.end() ? 0 : from_here->second;
+  if (normal_in_use < options.max_connections && (per_limit == 0 || here < per_limit)) {
+    c->slot_ = ConnectionBase::Slot::Normal;
+    ++normal_in_use;
+    ++per_address[c->address()];
+    c->start();
+    return;
+  }
+  const std::string why =
+      normal_in_use >= options.max_connections
+          ? std::to_string(normal_in_use) + " connections already"
+          : std::to_string(here) + " connections from " + c->address() + " already";
+  if (options.reserved_connections > 0 && reserved_in_use >= options.reserved_connections &&
+      !probation.empty()) {
+    // Every reserved slot is taken: the oldest connection still on probation makes room, so
+    // that connections opened only to sit there cannot keep an operator's login out.
+    ConnectionBase* oldest = probation.front();
+    spdlog::warn("api: {}: on probation, makes room for a newer connection", oldest->peer);
+    oldest->refuse(code::kServerBusy,
+                   oldest->busy_message() + "; a newer connection took this reserved slot");
+  }
+  if (reserved_in_use < options.reserved_connections) {
+    spdlog::warn(
+        "api: {}: over the limits ({}); on probation: only a session.login that succeeds gets in",
+        c->peer, why);
+    c->slot_ = ConnectionBase::Slot::Probation;
+    ++reserved_in_use;
+    probation.push_back(c.get());
+    c->start();
+    return;
+  }
+  spdlog::warn("api: {}: refused, {}", c->peer, why);
+  c->start(c->busy_message());
+}
+
+void ApiServer::Impl::promote(ConnectionBase* c) {
+  if (c->slot_ != ConnectionBase::Slot::Probation) return;
+  probation.erase(std::find(probation.begin(), probation.end(), c));
+  c->slot_ = ConnectionBase::Slot::Reserved;
+}
+
+void ApiServer::Impl::release(ConnectionBase* c) {
+  switch (c->slot_) {
+    case ConnectionBase::Slot::Normal: {
+      --normal_in_use;
+      auto it = per_address.find(c->address());
+      if (it != per_address.end() && --it->second == 0) per_address.erase(it);
+      break;
+    }
+    case ConnectionBase::Slot::Probation:
+      probation.erase(std::find(probation.begin(), probation.end(), c));
+      --reserved_in_use;
+      break;
+    case ConnectionBase::Slot::Reserved:
+      --reserved_in_use;
+      break;
+    case ConnectionBase::Slot::None:
+      break;
+  }
+  c->slot_ = ConnectionBase::Slot::None;
 }
 
 void ApiServer::Impl::on_event(const Event& e) {
@@ -130,6 +196,9 @@ void ApiServer::Impl::stop() {
   stop_http();
   auto open = connections;
   connections.clear();
+  per_address.clear();
+  probation.clear();
+  normal_in_use = reserved_in_use = 0;
   for (ConnectionBase* c : open) c->detach();
 }
 

@@ -15,6 +15,7 @@ inline constexpr int kForbidden = -32002;         // the connection's role is to
 inline constexpr int kLoginFailed = -32003;       // unknown token
 inline constexpr int kServerBusy = -32004;        // connection limit reached (sent, then closed)
 inline constexpr int kLineTooLong = -32005;       // request line over the limit (sent, then closed)
+inline constexpr int kTooSlow = -32006;           // a line or the login not finished in time (sent, then closed)
 inline constexpr int kInvalidState = -32010;      // command not valid in the cell's state
 inline constexpr int kManualModeRequired = -32011;
 inline constexpr int kUnknownDevice = -32012;

@@ -25,10 +25,21 @@ namespace cellvisor::server::api {
 struct ApiOptions {
   std::vector<std::string> listen{"127.0.0.1:7450"};  // HOST:PORT each; port 0 picks a free one
   std::size_t max_line_bytes = 1 << 20;  // a longer request line is refused and the connection closed
-  std::size_t max_connections = 1024;    // one more is told "server busy" and closed
+  // Connections at once, and from one IP address at once. A connection past either limit may
+  // still take one of `reserved_connections` slots if its first line is a session.login that
+  // succeeds (an operator's way in to press e-stop while the slots are taken); anything else
+  // is told "server busy" and closed.
+  std::size_t max_connections = 1024;
+  std::size_t max_connections_per_address = 64;  // 0: no limit per address
+  std::size_t reserved_connections = 8;          // 0: none
   // Wall-clock seconds without a request after which a connection is closed (0: never).
   // Connections with an event subscription are exempt: watching is not idling.
   std::chrono::seconds idle_timeout{900};
+  // A request line begun must end within line_timeout, and a connection must have logged in
+  // within login_timeout of connecting (not with allow_anonymous_observer, whose observers
+  // never log in); past either it is told why and closed. Zero: no deadline.
+  std::chrono::milliseconds line_timeout{5000};
+  std::chrono::milliseconds login_timeout{10000};
   // Event notifications queued for one connection before it is told it lagged and misses
   // events until its queue has drained to half.
   std::size_t event_queue_limit = 4096;
