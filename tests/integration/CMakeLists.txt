@@ -2,7 +2,7 @@
 
 # The control API against a running cellvisord (files api_*).
 set(API_IT_DEPS cellvisord sim_device)
-foreach(t methods wire events limits http)
+foreach(t methods wire events limits http hostile)
   cellvisor_gtest(api_${t}_test SOURCES api_${t}_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration api)
   add_dependencies(api_${t}_test ${API_IT_DEPS})
 endforeach()

@@ -98,3 +98,28 @@ TEST(ApiFilter, KindsDevicesTransitions) {
   EXPECT_TRUE(robot_load.matches(step));
   EXPECT_FALSE(robot_load.matches(state));
 }
+
+TEST(ApiReply, RawNumericIdsAreTheClientsText) {
+  using V = std::vector<std::string>;
+  EXPECT_EQ(raw_numeric_ids(R"({"jsonrpc":"2.0","id":123456789012345678901234567890,"method":"m"})"),
+            V{"123456789012345678901234567890"});
+  EXPECT_EQ(raw_numeric_ids(R"( { "id" : -0 , "method":"m"} )"), V{"-0"});
+  EXPECT_EQ(raw_numeric_ids(R"({"method":"m","params":{"id":5},"id":1.50})"), V{"1.50"});
+  EXPECT_EQ(raw_numeric_ids(R"({"id":"7","method":"m"})"), V{""});
+  EXPECT_EQ(raw_numeric_ids(R"({"id":null})"), V{""});
+  EXPECT_EQ(raw_numeric_ids(R"({"id":1,"id":"x"})"), V{""});  // the last one counts, as for the parser
+  EXPECT_EQ(raw_numeric_ids(R"({"id":"x","id":2E3})"), V{"2E3"});
+  EXPECT_EQ(raw_numeric_ids(R"({"\u0069d":4})"), V{"4"});
+  EXPECT_EQ(raw_numeric_ids(R"({"i\"d":4,"x":"\"id\":9"})"), V{""});
+  EXPECT_EQ(raw_numeric_ids("\xEF\xBB\xBF{\"id\":3}"), V{"3"});
+  EXPECT_EQ(raw_numeric_ids(R"([{"id":1},42,{"x":[{"id":9}]},{"id":18446744073709551616},[]])"),
+            (V{"1", "", "", "18446744073709551616", ""}));
+  EXPECT_EQ(raw_numeric_ids("[]"), V{});
+  EXPECT_EQ(raw_numeric_ids("7"), V{});
+}
+
+TEST(ApiReply, ReplyWithIdTextKeepsTheIdAsGiven) {
+  EXPECT_EQ(reply_with_id_text("1.50", Result::success(true)), R"({"jsonrpc":"2.0","id":1.50,"result":true})");
+  EXPECT_EQ(reply_text(nullptr, Result::failure(-32700, "parse error")),
+            R"({"jsonrpc":"2.0","id":null,"error":{"code":-32700,"message":"parse error"}})");
+}
