@@ -20,7 +20,8 @@ while [ $# -gt 0 ]; do
 done
 
 # Build and runtime dependencies, then what the tests use (KDL as an independent reference,
-# python-can as an independent CAN peer, QEMU for the real-SocketCAN test in a VM).
+# python-can as an independent CAN peer, QEMU for the real-SocketCAN test in a VM, clang and
+# its libFuzzer runtime for tests/fuzz/run.sh).
 packages=(
   build-essential cmake ninja-build ccache pkg-config
   libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
@@ -28,6 +29,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
   openssl redis-server redis-tools chromium
+  clang libclang-rt-dev
 )
 # The dashboard's browser test runs on Node.js with npm packages; a machine without Node.js
 # gets Debian's.
