@@ -38,7 +38,8 @@ TEST(ApiEvents, TwoHundredSubscribersSeeTheSameSequenceWithoutGaps) {
     rl.rlim_cur = std::min<rlim_t>(1024, rl.rlim_max);
     setrlimit(RLIMIT_NOFILE, &rl);
   }
-  Daemon d({"--virtual-time", "--param", "workpieces=5"});
+  // All from loopback, one address: past the default per-address limit of 64.
+  Daemon d({"--virtual-time", "--param", "workpieces=5", "--max-connections-per-address", "256"});
   constexpr int kClients = 200;
   std::vector<std::unique_ptr<RawConnection>> clients;
   for (int i = 0; i < kClients; ++i) {

@@ -214,6 +214,26 @@ TEST_F(ApiHttp, WebSocketAndTcpSubscribersSeeTheSameRun) {
   EXPECT_EQ(std::vector<std::uint64_t>(at, ws_seq.end()), tcp_seq);
 }
 
+TEST_F(ApiHttp, NumbersOutOfRangeOnTheWebSocketAreParseErrors) {
+  Ws ws(port_);
+  for (const std::string text : {R"({"jsonrpc":"2.0","id":1e400,"method":"server.info"})",
+                                 R"({"jsonrpc":"2.0","id":1,"method":"server.info","params":{"x":-1e999}})",
+                                 R"({"jsonrpc":"2.0","id":1,"method":"server.info","params":{"a":[0,1e400]}})",
+                                 R"([{"jsonrpc":"2.0","id":1,"method":"server.info","params":{"a":{"b":[1e400]}}}])"}) {
+    ws.send(text);
+    json r = json::parse(ws.receive());
+    EXPECT_EQ(r["error"]["code"], code::kParseError) << text << " -> " << r.dump();
+    EXPECT_TRUE(r["id"].is_null());
+  }
+  // A numeric id comes back as it was written, here too.
+  ws.send(R"({"jsonrpc":"2.0","id":123456789012345678901234567890,"method":"server.info"})");
+  EXPECT_TRUE(ws.receive().starts_with(R"({"jsonrpc":"2.0","id":123456789012345678901234567890,"result")"));
+  EXPECT_EQ(ws.call(2, "server.info")["result"]["server"], "cellvisord");
+  EXPECT_TRUE(daemon_->running());
+  Ws again(port_);
+  EXPECT_EQ(again.call(3, "server.info")["id"], 3);
+}
+
 TEST_F(ApiHttp, WebSocketFromAForeignPageIsRefused) {
   try {
     Ws ws(port_, "http://evil.example");

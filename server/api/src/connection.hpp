@@ -284,6 +284,7 @@ class ConnectionBase : public Session, public std::enable_shared_from_this<Conne
 
   void resume() {
     paused_ = false;
+    if (closed_ || closing_) return;
     // Lines already buffered are handled before new bytes are read.
     on_read({}, 0);
   }

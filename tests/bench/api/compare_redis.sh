@@ -28,7 +28,7 @@ trap cleanup EXIT
 free_port() { /usr/bin/python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
 "$build/bin/cellvisord" cells/light-machining.json --listen 127.0.0.1:0 --allow-anonymous-observer \
-  --log-level warn 2>"$run/cellvisord.err" >/dev/null &
+  --max-connections-per-address 0 --log-level warn 2>"$run/cellvisord.err" >/dev/null &
 pids+=($!)
 for _ in $(seq 500); do grep -q "api listening" "$run/cellvisord.err" && break; sleep 0.01; done
 api_port=$(sed -n 's/.*api listening on 127\.0\.0\.1:\([0-9]*\).*/\1/p' "$run/cellvisord.err" | head -1)
