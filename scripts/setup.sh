@@ -33,11 +33,12 @@ packages=(
 )
 # What the tests use: Google Test and Benchmark, KDL as an independent reference, python-can as
 # an independent CAN peer, QEMU for the real-SocketCAN test in a VM, Redis as the API's anchor,
-# Chromium for the dashboard's browser test (on Node.js with npm packages).
+# Chromium for the dashboard's browser test (on Node.js with npm packages), clang and its
+# libFuzzer runtime for tests/fuzz/run.sh.
 if [ "$tests" = 1 ]; then
   packages+=(libgtest-dev libgmock-dev libbenchmark-dev
     liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
-    openssl redis-server redis-tools chromium)
+    openssl redis-server redis-tools chromium clang libclang-rt-dev)
   command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm)
 fi
 
