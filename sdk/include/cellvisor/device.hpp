@@ -134,7 +134,9 @@ class DeviceContext {
   // Reports a fault the device cannot recover from by itself; the supervisor moves the device
   // to fault and the cell to Held or Aborted by its rules.
   virtual void fault(std::string code, std::string message) = 0;
-  // A path from the cell file, resolved against the cell file's folder.
+  // A path from the cell file, resolved against the cell file's folder. Throws (naming the file)
+  // for a path through a symlink that leaves that folder. Read the file with
+  // read_input_file() (<cellvisor/files.hpp>): regular files only, up to a size limit.
   virtual std::filesystem::path resolve_path(std::string_view path) const = 0;
   // A named frame of the cell ({"xyz": [..], "rpy": [..]}), if the cell defines it.
   virtual std::optional<Json> frame(std::string_view name) const = 0;

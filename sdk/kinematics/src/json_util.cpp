@@ -1,8 +1,7 @@
 #include "json_util.hpp"
 
+#include <cellvisor/files.hpp>
 #include <cmath>
-#include <fstream>
-#include <sstream>
 
 #include <Eigen/Eigenvalues>
 
@@ -106,14 +105,16 @@ json pose_json(const Pose& p) { return json{{"xyz", to_json(p.p)}, {"rpy", to_js
 json inertia_json(const Matrix3& I) { return json::array({I(0, 0), I(1, 1), I(2, 2), I(0, 1), I(0, 2), I(1, 2)}); }
 
 json read_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw KinematicsError(path, "cannot open file");
-  std::stringstream ss;
-  ss << in.rdbuf();
+  std::string text;
   try {
-    return json::parse(ss.str());
+    text = read_input_file(path);
+  } catch (const InputFileError& e) {
+    throw KinematicsError(path, e.reason());
+  }
+  try {
+    return json::parse(text);
   } catch (const json::parse_error& e) {
-    throw KinematicsError(path, std::string("invalid JSON: ") + e.what());
+    throw KinematicsError(path, "invalid JSON: " + without_quoted_input(e.what()));
   }
 }
 
