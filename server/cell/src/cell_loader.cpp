@@ -1,7 +1,10 @@
-#include <cellvisor/server/cell.hpp>
+#include <algorithm>
+#include <cellvisor/files.hpp>
 #include <cellvisor/petri/pnml.hpp>
+#include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/json_schema.hpp>
-#include <fstream>
+#include <cmath>
+#include <limits>
 #include <regex>
 #include <sstream>
 
@@ -19,10 +22,6 @@ class Collector {
   explicit Collector(std::string file) : file_(std::move(file)) {}
   void add(std::string pointer, std::string message) {
     diags_.push_back({file_, std::move(pointer), std::move(message)});
-  }
-  bool empty() const { return diags_.empty(); }
-  void throw_if_any() {
-    if (!diags_.empty()) throw CellError(std::move(diags_));
   }
   std::vector<Diagnostic>& diags() { return diags_; }
 
@@ -50,15 +49,17 @@ const JsonSchema& cell_schema() {
 }
 
 // Replaces every string that is exactly "${name}" by the parameter's value.
-void substitute(OJson& node, const std::string& pointer, const std::map<std::string, long long>& params,
-                Collector& out) {
+void substitute(OJson& node, const std::string& pointer,
+                const std::map<std::string, long long>& params, Collector& out) {
   static const std::regex whole(R"(^\$\{([A-Za-z_][A-Za-z0-9_]*)\}$)");
   if (node.is_string()) {
     const auto& s = node.get_ref<const std::string&>();
     if (s.find("${") == std::string::npos) return;
     std::smatch m;
     if (!std::regex_match(s, m, whole)) {
-      out.add(pointer, "\"" + s + "\": a parameter reference must be the whole string, like \"${workpieces}\"");
+      out.add(
+          pointer,
+          "\"" + s + "\": a parameter reference must be the whole string, like \"${workpieces}\"");
       return;
     }
     auto it = params.find(m[1].str());
@@ -75,18 +76,19 @@ void substitute(OJson& node, const std::string& pointer, const std::map<std::str
   }
 }
 
-std::optional<std::pair<double, double>> position_of(const OJson& j) {
-  if (!j.contains("position")) return std::nullopt;
-  return std::make_pair(j["position"][0].get<double>(), j["position"][1].get<double>());
-}
-
 // A net whose structure comes from a PNML file: its places and transitions, in file order, in
 // the cell's own form, with what the cell file adds (kinds, descriptions, device bindings).
 OJson net_from_pnml(const OJson& net, const fs::path& dir, Collector& out) {
   const std::string file = net["pnml"].get<std::string>();
   petri::Net pn;
   try {
-    pn = petri::read_pnml_file((fs::path(file).is_absolute() ? fs::path(file) : dir / file).string());
+    const fs::path path = resolve_named_file(dir, file);
+    const std::string text = read_input_file(path);
+    try {
+      pn = petri::read_pnml(text);
+    } catch (const std::exception& e) {
+      throw InputFileError(path, e.what());
+    }
   } catch (const std::exception& e) {
     out.add("/net/pnml", e.what());
     return {};
@@ -116,9 +118,10 @@ OJson net_from_pnml(const OJson& net, const fs::path& dir, Collector& out) {
     if (tr.priority != 0) j["priority"] = tr.priority;
     transitions[tr.name] = std::move(j);
   }
-  if (net.contains("places"))
+  if (net.contains("places") && net["places"].is_object())
     for (auto& [name, extra] : net["places"].items()) {
       const std::string ptr = "/net/places/" + pointer_token(name);
+      if (!extra.is_object()) continue;  // the schema says so
       if (!places.contains(name)) {
         out.add(ptr, "no place \"" + name + "\" in " + file);
         continue;
@@ -130,9 +133,10 @@ OJson net_from_pnml(const OJson& net, const fs::path& dir, Collector& out) {
           places[name][k] = v;
       }
     }
-  if (net.contains("transitions"))
+  if (net.contains("transitions") && net["transitions"].is_object())
     for (auto& [name, extra] : net["transitions"].items()) {
       const std::string ptr = "/net/transitions/" + pointer_token(name);
+      if (!extra.is_object()) continue;
       if (!transitions.contains(name)) {
         out.add(ptr, "no transition \"" + name + "\" in " + file);
         continue;
@@ -175,29 +179,172 @@ std::string transition_pointer(const Cell& cell, petri::TransitionId t, const st
   return p;
 }
 
-Cell load_cell(const fs::path& file, const ParameterOverrides& overrides, const CellPatches& patches) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) throw CellError({{file.string(), "", "cannot read the cell file"}});
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return parse_cell(ss.str(), file, overrides, patches);
+namespace {
+
+bool is_within(const fs::path& p, const fs::path& folder) {
+  return std::mismatch(folder.begin(), folder.end(), p.begin(), p.end()).first == folder.end();
+}
+
+}  // namespace
+
+fs::path resolve_named_file(const fs::path& folder, std::string_view path) {
+  const fs::path named(path);
+  const fs::path full = named.is_absolute() ? named : folder / named;
+  std::error_code ec;
+  const fs::path real_folder = fs::weakly_canonical(folder.empty() ? fs::path(".") : folder, ec);
+  if (ec) return full;  // the folder itself is gone; opening the file says so
+  // Walk the path as the kernel will, one component at a time, noting whether a symlink is on it.
+  fs::path at = named.is_absolute() ? named.root_path() : real_folder;
+  bool via_symlink = false;
+  for (const auto& part : named.relative_path()) {
+    if (part.empty() || part == ".") continue;
+    if (part == "..") {
+      at = at.parent_path();
+      continue;
+    }
+    fs::path next = at / part;
+    if (fs::is_symlink(fs::symlink_status(next, ec))) {
+      via_symlink = true;
+      next = fs::weakly_canonical(next, ec);
+      if (ec) return full;
+    }
+    at = std::move(next);
+  }
+  if (via_symlink && !is_within(at, real_folder))
+    throw InputFileError(full, "leads through a symlink to " + at.string() +
+                                   ", outside the cell's folder " + real_folder.string() +
+                                   " (a symlink a cell names must stay inside that folder)");
+  return full;
+}
+
+fs::path Cell::resolve(std::string_view path) const {
+  return resolve_named_file(directory(), path);
+}
+
+CellDraft inspect_cell_file(const fs::path& file, const ParameterOverrides& overrides,
+                            const CellPatches& patches) {
+  std::string text;
+  try {
+    text = read_input_file(file);
+  } catch (const InputFileError& e) {
+    CellDraft draft;
+    draft.diagnostics.push_back({file.string(), "", "cannot read the cell file: " + e.reason()});
+    return draft;
+  }
+  return inspect_cell(text, file, overrides, patches);
+}
+
+Cell load_cell(const fs::path& file, const ParameterOverrides& overrides,
+               const CellPatches& patches) {
+  CellDraft draft = inspect_cell_file(file, overrides, patches);
+  if (!draft.diagnostics.empty()) throw CellError(std::move(draft.diagnostics));
+  return std::move(draft.cell);
 }
 
 Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOverrides& overrides,
                 const CellPatches& patches) {
+  CellDraft draft = inspect_cell(text, file, overrides, patches);
+  if (!draft.diagnostics.empty()) throw CellError(std::move(draft.diagnostics));
+  return std::move(draft.cell);
+}
+
+namespace {
+
+// True if a diagnostic among the first `count` is at `pointer` or inside it.
+bool diagnosed(const std::vector<Diagnostic>& ds, std::size_t count, const std::string& pointer) {
+  for (std::size_t i = 0; i < count && i < ds.size(); ++i) {
+    const std::string& p = ds[i].pointer;
+    if (p.rfind(pointer, 0) == 0 && (p.size() == pointer.size() || p[pointer.size()] == '/'))
+      return true;
+    // A problem with a whole object ("missing member") also covers what is inside it.
+    if (pointer.rfind(p, 0) == 0 && (p.size() == pointer.size() || pointer[p.size()] == '/') &&
+        !p.empty())
+      return true;
+  }
+  return false;
+}
+
+constexpr auto kMaxTokens = std::numeric_limits<petri::Tokens>::max();
+
+// A token count or arc weight: an integer (2.0 is one too, as JSON Schema says) that fits.
+std::optional<petri::Tokens> tokens_of(const OJson& v) {
+  if (v.is_number_unsigned()) {
+    if (v.get<std::uint64_t>() > kMaxTokens) return std::nullopt;
+    return static_cast<petri::Tokens>(v.get<std::uint64_t>());
+  }
+  if (v.is_number_integer()) {  // a substituted parameter is a signed integer
+    const auto i = v.get<std::int64_t>();
+    if (i < 0 || static_cast<std::uint64_t>(i) > kMaxTokens) return std::nullopt;
+    return static_cast<petri::Tokens>(i);
+  }
+  if (v.is_number_float()) {
+    const double d = v.get<double>();
+    if (d >= 0 && d <= kMaxTokens && d == std::floor(d)) return static_cast<petri::Tokens>(d);
+  }
+  return std::nullopt;
+}
+
+// The schema only says "an integer >= 0" (negative or fractional counts are its to report); the
+// net holds 32-bit counts.
+void check_count(const OJson& v, const std::string& pointer, Collector& out) {
+  if (!v.is_number() || tokens_of(v)) return;
+  const double d = v.get<double>();
+  if (d > kMaxTokens && d == std::floor(d))
+    out.add(pointer, v.dump() + " is out of range (at most " + std::to_string(kMaxTokens) + ")");
+}
+
+std::optional<std::pair<double, double>> position_of(const OJson& j) {
+  auto it = j.find("position");
+  if (it == j.end() || !it->is_array() || it->size() != 2 || !(*it)[0].is_number() ||
+      !(*it)[1].is_number())
+    return std::nullopt;
+  return std::make_pair((*it)[0].get<double>(), (*it)[1].get<double>());
+}
+
+std::string string_at(const OJson& j, const char* key, std::string fallback = "") {
+  auto it = j.find(key);
+  return it != j.end() && it->is_string() ? it->get<std::string>() : fallback;
+}
+
+std::string join(const std::vector<std::string>& items) {
+  std::string s;
+  for (const auto& i : items) s += (s.empty() ? "" : ", ") + i;
+  return s;
+}
+
+std::vector<std::string> keys_of(const OJson& j) {
+  std::vector<std::string> out;
+  if (j.is_object())
+    for (auto& [k, v] : j.items()) out.push_back(k);
+  return out;
+}
+
+}  // namespace
+
+// The checks go as far as the document allows: a mistake found by the schema leaves that part
+// out (or at its default) and the rest is checked on, so one run reports every independent
+// problem. Only a file that is not a JSON object stops at once.
+CellDraft inspect_cell(const std::string& text, const fs::path& file,
+                       const ParameterOverrides& overrides, const CellPatches& patches) {
+  CellDraft draft;
   Collector out(file.string());
+  auto finish = [&] {
+    draft.diagnostics = std::move(out.diags());
+    return std::move(draft);
+  };
   OJson doc;
   try {
     doc = OJson::parse(text);
   } catch (const OJson::parse_error& e) {
-    std::string what = e.what();
+    std::string what = without_quoted_input(e.what());
     if (auto pos = what.find("syntax error"); pos != std::string::npos) what = what.substr(pos);
-    out.add("", "not valid JSON (" + line_column(text, e.byte == 0 ? 0 : e.byte - 1) + "): " + what);
-    out.throw_if_any();
+    out.add("",
+            "not valid JSON (" + line_column(text, e.byte == 0 ? 0 : e.byte - 1) + "): " + what);
+    return finish();
   }
   if (!doc.is_object()) {
     out.add("", "a cell file holds one JSON object");
-    out.throw_if_any();
+    return finish();
   }
   for (const auto& [pointer, value] : patches) {
     try {
@@ -209,10 +356,9 @@ Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOv
       out.add(pointer, std::string("cannot set this value: ") + e.what());
     }
   }
-  out.throw_if_any();
 
   // Parameters first: they are substituted before the schema sees the document.
-  Cell cell;
+  Cell& cell = draft.cell;
   cell.file = file;
   if (doc.contains("parameters") && doc["parameters"].is_object()) {
     for (auto& [name, spec] : doc["parameters"].items()) {
@@ -223,142 +369,256 @@ Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOv
       }
       long long v = spec["default"].get<long long>();
       if (auto it = overrides.find(name); it != overrides.end()) v = it->second;
-      if (spec.contains("minimum") && spec["minimum"].is_number_integer() && v < spec["minimum"].get<long long>())
-        out.add(ptr, "value " + std::to_string(v) + " is below the minimum " + spec["minimum"].dump());
-      if (spec.contains("maximum") && spec["maximum"].is_number_integer() && v > spec["maximum"].get<long long>())
-        out.add(ptr, "value " + std::to_string(v) + " is above the maximum " + spec["maximum"].dump());
+      if (spec.contains("minimum") && spec["minimum"].is_number_integer() &&
+          v < spec["minimum"].get<long long>())
+        out.add(ptr,
+                "value " + std::to_string(v) + " is below the minimum " + spec["minimum"].dump());
+      if (spec.contains("maximum") && spec["maximum"].is_number_integer() &&
+          v > spec["maximum"].get<long long>())
+        out.add(ptr,
+                "value " + std::to_string(v) + " is above the maximum " + spec["maximum"].dump());
       cell.parameters[name] = v;
     }
   }
   for (const auto& [name, value] : overrides)
-    if (!cell.parameters.contains(name)) out.add("/parameters", "no parameter \"" + name + "\" to set");
+    if (!cell.parameters.contains(name))
+      out.add("/parameters",
+              "no parameter \"" + name + "\" to set" +
+                  did_you_mean(name, keys_of(doc.value("parameters", OJson::object()))));
   for (const char* section : {"devices", "net"})
-    if (doc.contains(section)) substitute(doc[section], std::string("/") + section, cell.parameters, out);
-  out.throw_if_any();
+    if (doc.contains(section))
+      substitute(doc[section], std::string("/") + section, cell.parameters, out);
 
-  for (const auto& v : cell_schema().validate(nlohmann::json::parse(doc.dump())))
-    out.add(v.pointer, v.message);
-  out.throw_if_any();
-
-  cell.name = doc["cell"].get<std::string>();
-  cell.description = doc.value("description", "");
-  if (doc.contains("frames")) cell.frames = nlohmann::json::parse(doc["frames"].dump());
-
-  for (auto& [name, d] : doc["devices"].items()) {
-    DeviceSpec spec;
-    spec.name = name;
-    spec.type = d["type"].get<std::string>();
-    spec.on_fault = d.value("on_fault", "hold") == "abort" ? FaultRule::abort : FaultRule::hold;
-    spec.config = nlohmann::json::parse(d.dump());
-    cell.devices.push_back(std::move(spec));
+  // What the schema finds where nothing was said yet (a "${x}" left in place is one problem).
+  const std::size_t before_schema = out.diags().size();
+  for (const auto& v : cell_schema().validate(nlohmann::json::parse(doc.dump()))) {
+    const bool said = std::any_of(
+        out.diags().begin(), out.diags().begin() + before_schema, [&](const Diagnostic& d) {
+          return d.pointer != "/parameters" && !d.pointer.empty() &&
+                 v.pointer.rfind(d.pointer, 0) == 0 &&
+                 (v.pointer.size() == d.pointer.size() || v.pointer[d.pointer.size()] == '/');
+        });
+    if (!said) out.add(v.pointer, v.message);
   }
+  const std::size_t after_schema = out.diags().size();
+  auto broken = [&](const std::string& pointer) {
+    return diagnosed(out.diags(), after_schema, pointer);
+  };
 
-  const OJson net = doc["net"].contains("pnml") ? net_from_pnml(doc["net"], file.parent_path(), out) : doc["net"];
-  out.throw_if_any();
-  for (auto& [name, p] : net["places"].items()) {
-    petri::Place place;
-    place.name = name;
-    place.initial = p.value("tokens", 0u);
-    if (p.contains("capacity")) place.capacity = p["capacity"].get<petri::Tokens>();
-    PlaceInfo info;
-    const std::string kind = p.value("kind", "buffer");
-    info.kind = kind == "workpiece" ? PlaceKind::workpiece : kind == "resource" ? PlaceKind::resource : PlaceKind::buffer;
-    place.resource = info.kind == PlaceKind::resource;
-    info.description = p.value("description", "");
-    info.position = position_of(p);
-    try {
-      cell.net.add_place(std::move(place));
-      cell.places.push_back(std::move(info));
-    } catch (const petri::NetError& e) {
-      out.add("/net/places/" + pointer_token(name), e.what());
+  // From here on any part may be malformed where the schema said so: every access checks.
+  cell.name = string_at(doc, "cell");
+  cell.description = string_at(doc, "description");
+  if (doc.contains("frames") && doc["frames"].is_object())
+    cell.frames = nlohmann::json::parse(doc["frames"].dump());
+
+  // Every device name counts for references, even a device left out for its own problems.
+  std::vector<std::string> device_names;
+  if (doc.contains("devices") && doc["devices"].is_object()) {
+    for (auto& [name, d] : doc["devices"].items()) {
+      device_names.push_back(name);
+      const std::string ptr = "/devices/" + pointer_token(name);
+      // A device whose object or type is wrong, or with a parameter left unresolved, is not
+      // configured: its plugin would only repeat the problem.
+      if (!d.is_object() || !d.contains("type") || !d["type"].is_string() ||
+          broken(ptr + "/type") || diagnosed(out.diags(), before_schema, ptr))
+        continue;
+      DeviceSpec spec;
+      spec.name = name;
+      spec.type = d["type"].get<std::string>();
+      spec.on_fault =
+          string_at(d, "on_fault", "hold") == "abort" ? FaultRule::abort : FaultRule::hold;
+      spec.config = nlohmann::json::parse(d.dump());
+      cell.devices.push_back(std::move(spec));
     }
   }
-  out.throw_if_any();
+  const bool known_devices = doc.contains("devices") && doc["devices"].is_object();
+  auto no_device = [&](const std::string& name) {
+    return known_devices &&
+           std::find(device_names.begin(), device_names.end(), name) == device_names.end();
+  };
+  auto no_device_message = [&](const std::string& name) {
+    return "no device \"" + name + "\"" + did_you_mean(name, device_names) +
+           "; the cell's devices: " +
+           (device_names.empty() ? std::string("none") : quoted_list(device_names));
+  };
 
-  for (auto& [name, t] : net["transitions"].items()) {
-    const std::string ptr = "/net/transitions/" + pointer_token(name);
-    petri::Transition tr;
-    tr.name = name;
-    tr.priority = t.value("priority", 0);
-    bool ok = true;
-    auto arcs = [&](const char* member, std::vector<petri::Arc>& into) {
-      if (!t.contains(member)) return;
-      for (auto& [place, w] : t[member].items()) {
-        auto id = cell.net.find_place(place);
-        if (!id) {
-          out.add(ptr + "/" + member + "/" + pointer_token(place), "no place \"" + place + "\"");
+  if (!doc.contains("net") || !doc["net"].is_object()) {
+    draft.checkable = true;
+    return finish();
+  }
+  OJson net = doc["net"];
+  if (net.contains("pnml")) {
+    if (!net["pnml"].is_string() || broken("/net/pnml")) {
+      draft.checkable = true;
+      return finish();
+    }
+    net = net_from_pnml(net, file.parent_path(), out);
+    if (net.is_null()) {
+      draft.checkable = true;
+      return finish();
+    }
+  }
+
+  std::vector<std::string> place_names;
+  if (net.contains("places") && net["places"].is_object()) {
+    for (auto& [name, p] : net["places"].items()) {
+      const std::string ptr = "/net/places/" + pointer_token(name);
+      place_names.push_back(name);
+      petri::Place place;
+      place.name = name;
+      PlaceInfo info;
+      if (p.is_object()) {
+        if (p.contains("tokens")) {
+          check_count(p["tokens"], ptr + "/tokens", out);
+          place.initial = tokens_of(p["tokens"]).value_or(0);
+        }
+        if (p.contains("capacity")) {
+          check_count(p["capacity"], ptr + "/capacity", out);
+          if (auto c = tokens_of(p["capacity"]); c && *c > 0) place.capacity = *c;
+        }
+        const std::string kind = string_at(p, "kind", "buffer");
+        info.kind = kind == "workpiece"  ? PlaceKind::workpiece
+                    : kind == "resource" ? PlaceKind::resource
+                                         : PlaceKind::buffer;
+        info.description = string_at(p, "description");
+        info.position = position_of(p);
+      }
+      place.resource = info.kind == PlaceKind::resource;
+      try {
+        cell.net.add_place(std::move(place));
+        cell.places.push_back(std::move(info));
+      } catch (const petri::NetError& e) {
+        out.add(ptr, e.what());
+      }
+    }
+  }
+  auto is_place = [&](const std::string& place) {
+    return std::find(place_names.begin(), place_names.end(), place) != place_names.end();
+  };
+  auto no_place_message = [&](const std::string& place) {
+    return "no place \"" + place + "\"" + did_you_mean(place, place_names);
+  };
+
+  if (net.contains("transitions") && net["transitions"].is_object()) {
+    for (auto& [name, t] : net["transitions"].items()) {
+      const std::string ptr = "/net/transitions/" + pointer_token(name);
+      if (!t.is_object()) continue;
+      petri::Transition tr;
+      tr.name = name;
+      if (t.contains("priority") && t["priority"].is_number_integer() && !broken(ptr + "/priority"))
+        tr.priority = t["priority"].get<int>();
+      bool ok = true;
+      auto arcs = [&](const char* member, std::vector<petri::Arc>& into) {
+        if (!t.contains(member) || !t[member].is_object()) return;
+        for (auto& [place, w] : t[member].items()) {
+          const std::string at = ptr + "/" + member + "/" + pointer_token(place);
+          check_count(w, at, out);
+          auto weight = tokens_of(w);
+          auto id = cell.net.find_place(place);
+          if (!id) {
+            // A place the net refused has its own error already.
+            if (!is_place(place)) out.add(at, no_place_message(place));
+            ok = false;
+            continue;
+          }
+          if (!weight || broken(at)) {
+            ok = false;
+            continue;
+          }
+          into.push_back({*id, *weight});
+        }
+      };
+      arcs("in", tr.in);
+      arcs("out", tr.out);
+      arcs("inhibit", tr.inhibit);
+      arcs("fail", tr.fail_out);
+
+      TransitionInfo info;
+      info.description = string_at(t, "description");
+      info.position = position_of(t);
+      const bool has_do = t.contains("do") && t["do"].is_object();
+      if (has_do) {
+        const auto& d = t["do"];
+        if (d.contains("device") && d["device"].is_string() && d.contains("instruction") &&
+            d["instruction"].is_string()) {
+          StepBinding step{d["device"].get<std::string>(), d["instruction"].get<std::string>(),
+                           d.contains("args") && d["args"].is_object()
+                               ? nlohmann::json::parse(d["args"].dump())
+                               : Json::object(),
+                           std::nullopt};
+          if (t.contains("timeout_s") && t["timeout_s"].is_number() && !broken(ptr + "/timeout_s"))
+            step.timeout_s = t["timeout_s"].get<double>();
+          if (no_device(step.device)) {
+            out.add(ptr + "/do/device", no_device_message(step.device));
+            ok = false;
+          }
+          info.step = std::move(step);
+        } else {
           ok = false;
-          continue;
         }
-        into.push_back({*id, w.get<petri::Tokens>()});
+        tr.task = true;
+      } else {
+        if (t.contains("timeout_s"))
+          out.add(ptr + "/timeout_s", "a timeout needs a task (\"do\")"), ok = false;
+        if (t.contains("fail"))
+          out.add(ptr + "/fail", "fail arcs need a task (\"do\")"), ok = false;
       }
-    };
-    arcs("in", tr.in);
-    arcs("out", tr.out);
-    arcs("inhibit", tr.inhibit);
-    arcs("fail", tr.fail_out);
-
-    TransitionInfo info;
-    info.description = t.value("description", "");
-    info.position = position_of(t);
-    if (t.contains("do")) {
-      const auto& d = t["do"];
-      StepBinding step{d["device"].get<std::string>(), d["instruction"].get<std::string>(),
-                       d.contains("args") ? nlohmann::json::parse(d["args"].dump()) : Json::object(),
-                       std::nullopt};
-      if (t.contains("timeout_s")) step.timeout_s = t["timeout_s"].get<double>();
-      if (!cell.find_device(step.device)) {
-        out.add(ptr + "/do/device", "no device \"" + step.device + "\"");
+      const bool has_when = t.contains("when") && t["when"].is_object();
+      if (has_when) {
+        const auto& w = t["when"];
+        if (has_do) {
+          out.add(
+              ptr + "/when",
+              "a transition is either a task (\"do\") or waits for an event (\"when\"), not both");
+          ok = false;
+        }
+        if (w.contains("device") && w["device"].is_string() && w.contains("event") &&
+            w["event"].is_string()) {
+          EventBinding ev{w["device"].get<std::string>(), w["event"].get<std::string>()};
+          if (no_device(ev.device)) {
+            out.add(ptr + "/when/device", no_device_message(ev.device));
+            ok = false;
+          }
+          info.when = std::move(ev);
+        } else {
+          ok = false;
+        }
+      }
+      if (tr.in.empty() && tr.inhibit.empty() && !has_when && ok) {
+        out.add(ptr + "/in",
+                "a transition without input arcs would fire forever; give it inputs or a \"when\"");
         ok = false;
       }
-      info.step = std::move(step);
-      tr.task = true;
-    } else {
-      if (t.contains("timeout_s")) out.add(ptr + "/timeout_s", "a timeout needs a task (\"do\")"), ok = false;
-      if (t.contains("fail")) out.add(ptr + "/fail", "fail arcs need a task (\"do\")"), ok = false;
-    }
-    if (t.contains("when")) {
-      const auto& w = t["when"];
-      EventBinding ev{w["device"].get<std::string>(), w["event"].get<std::string>()};
-      if (info.step) {
-        out.add(ptr + "/when", "a transition is either a task (\"do\") or waits for an event (\"when\"), not both");
-        ok = false;
+      if (!ok) continue;
+      try {
+        cell.net.add_transition(std::move(tr));
+        cell.transitions.push_back(std::move(info));
+      } catch (const petri::NetError& e) {
+        out.add(ptr, e.what());
       }
-      if (!cell.find_device(ev.device)) {
-        out.add(ptr + "/when/device", "no device \"" + ev.device + "\"");
-        ok = false;
-      }
-      info.when = std::move(ev);
-    }
-    if (tr.in.empty() && tr.inhibit.empty() && !info.when && ok) {
-      out.add(ptr + "/in", "a transition without input arcs would fire forever; give it inputs or a \"when\"");
-      ok = false;
-    }
-    if (!ok) continue;
-    try {
-      cell.net.add_transition(std::move(tr));
-      cell.transitions.push_back(std::move(info));
-    } catch (const petri::NetError& e) {
-      out.add(ptr, e.what());
     }
   }
 
-  if (net.contains("final")) {
+  if (net.contains("final") && net["final"].is_array()) {
     for (std::size_t i = 0; i < net["final"].size(); ++i) {
+      const auto& f = net["final"][i];
+      if (!f.is_object()) continue;
       petri::PartialMarking m;
-      for (auto& [place, n] : net["final"][i].items()) {
+      for (auto& [place, n] : f.items()) {
+        const std::string at = "/net/final/" + std::to_string(i) + "/" + pointer_token(place);
+        check_count(n, at, out);
         auto id = cell.net.find_place(place);
         if (!id) {
-          out.add("/net/final/" + std::to_string(i) + "/" + pointer_token(place), "no place \"" + place + "\"");
+          if (!is_place(place)) out.add(at, no_place_message(place));
           continue;
         }
-        m.tokens.emplace_back(*id, n.get<petri::Tokens>());
+        if (auto count = tokens_of(n)) m.tokens.emplace_back(*id, *count);
       }
       cell.finals.push_back(std::move(m));
     }
   }
-  out.throw_if_any();
-  return cell;
+  draft.checkable = true;
+  return finish();
 }
 
 std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput& devices) {
@@ -372,11 +632,13 @@ std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput&
       const DeviceDescription& d = it->second;
       const InstructionSpec* spec = d.find_instruction(info.step->instruction);
       if (!spec) {
-        std::string known;
-        for (const auto& i : d.instructions) known += (known.empty() ? "" : ", ") + i.name;
+        std::vector<std::string> known;
+        for (const auto& i : d.instructions) known.push_back(i.name);
         out.push_back({file, transition_pointer(cell, t, "do/instruction"),
-                       "device \"" + info.step->device + "\" (" + d.type + ") has no instruction \"" +
-                           info.step->instruction + "\"; it accepts: " + (known.empty() ? "none" : known)});
+                       "device \"" + info.step->device + "\" (" + d.type +
+                           ") has no instruction \"" + info.step->instruction + "\"" +
+                           did_you_mean(info.step->instruction, known) +
+                           "; it accepts: " + (known.empty() ? "none" : join(known))});
         continue;
       }
       try {
@@ -386,16 +648,22 @@ std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput&
                          "argument of " + info.step->device + "." + spec->name + ": " + v.message});
       } catch (const std::invalid_argument& e) {
         out.push_back({file, transition_pointer(cell, t, "do/instruction"),
-                       "device type " + d.type + " declares a bad schema for \"" + spec->name + "\": " + e.what()});
+                       "device type " + d.type + " declares a bad schema for \"" + spec->name +
+                           "\": " + e.what()});
       }
     }
     if (info.when) {
       auto it = devices.described.find(info.when->device);
       if (it == devices.described.end()) continue;
-      if (!it->second.declares_event(info.when->event))
+      if (!it->second.declares_event(info.when->event)) {
+        std::vector<std::string> known;
+        for (const auto& e : it->second.events) known.push_back(e.name);
         out.push_back({file, transition_pointer(cell, t, "when/event"),
-                       "device \"" + info.when->device + "\" (" + it->second.type + ") emits no event \"" +
-                           info.when->event + "\""});
+                       "device \"" + info.when->device + "\" (" + it->second.type +
+                           ") emits no event \"" + info.when->event + "\"" +
+                           did_you_mean(info.when->event, known) +
+                           "; it emits: " + (known.empty() ? "none" : join(known))});
+      }
     }
   }
   return out;

@@ -63,10 +63,7 @@ class Supervisor::Context final : public DeviceContext, public Logger {
       if (alive.lock()) sup_.on_device_fault(slot_, code, message);
     });
   }
-  std::filesystem::path resolve_path(std::string_view path) const override {
-    std::filesystem::path p(path);
-    return p.is_absolute() ? p : cell_->directory() / p;
-  }
+  std::filesystem::path resolve_path(std::string_view path) const override { return cell_->resolve(path); }
   std::optional<Json> frame(std::string_view name) const override {
     auto it = cell_->frames.find(std::string(name));
     if (it == cell_->frames.end()) return std::nullopt;

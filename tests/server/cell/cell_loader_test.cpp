@@ -75,7 +75,7 @@ TEST(CellLoader, ReportsAMissingFile) {
     load_cell("/nonexistent/cell.json");
     FAIL();
   } catch (const CellError& e) {
-    EXPECT_EQ(e.diagnostics().at(0).to_string(), "/nonexistent/cell.json: /: cannot read the cell file");
+    EXPECT_EQ(e.diagnostics().at(0).to_string(), "/nonexistent/cell.json: /: cannot read the cell file: no such file");
   }
 }
 
@@ -83,7 +83,7 @@ TEST(CellLoader, SchemaViolationsAreLocated) {
   auto ds = errors_of(R"({"cell": "t", "devices": {"d": {"type": "x"}}, "net": {"places": {"a": {"tokens": -1}}, "transitions": {"t": {"in": {"a": 0}}}}, "colour": 1})");
   EXPECT_TRUE(has(ds, "/net/places/a/tokens", "")) ;
   EXPECT_TRUE(has(ds, "/net/transitions/t/in/a", ""));
-  EXPECT_TRUE(has(ds, "", "colour"));
+  EXPECT_TRUE(has(ds, "/colour", "unknown member \"colour\"; allowed here: \"$schema\", \"cell\""));
 }
 
 TEST(CellLoader, ReportsAMissingRequiredMember) {
@@ -101,7 +101,8 @@ TEST(CellLoader, ArcsMustNamePlaces) {
 TEST(CellLoader, TasksMustNameADevice) {
   auto ds = errors_of(cell_with(R"({"pick_raw": {"in": {"a": 1}, "do": {"device": "robotC", "instruction": "pick"}}})"));
   ASSERT_EQ(ds.size(), 1u);
-  EXPECT_EQ(ds[0].to_string(), "cells/test.json: /net/transitions/pick_raw/do/device: no device \"robotC\"");
+  EXPECT_EQ(ds[0].to_string(), "cells/test.json: /net/transitions/pick_raw/do/device: no device \"robotC\" "
+                               "(did you mean \"robotA\"?); the cell's devices: \"robotA\"");
 }
 
 TEST(CellLoader, EventTransitionsMustNameADeviceAndCannotAlsoBeTasks) {
@@ -187,8 +188,10 @@ TEST(CellLoader, PatchesSetValuesAtPointersBeforeValidation) {
     parse_cell(text, "t.json", {}, {{"/net/nothing/here", 1}, {"/net/places/a/tokens", "many"}});
     FAIL();
   } catch (const CellError& e) {
-    ASSERT_EQ(e.diagnostics().size(), 1u);
+    // A patch that cannot be set does not hide what the schema finds in the one that was.
+    ASSERT_EQ(e.diagnostics().size(), 2u) << e.what();
     EXPECT_EQ(e.diagnostics()[0].pointer, "/net/nothing/here");
+    EXPECT_EQ(e.diagnostics()[1].pointer, "/net/places/a/tokens");
   }
   try {
     parse_cell(text, "t.json", {}, {{"/net/places/a/tokens", "many"}});

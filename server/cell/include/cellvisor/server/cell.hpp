@@ -59,31 +59,55 @@ struct Cell {
   Json frames = Json::object();
   std::vector<DeviceSpec> devices;  // declaration order
   petri::Net net;
-  std::vector<PlaceInfo> places;            // by PlaceId
-  std::vector<TransitionInfo> transitions;  // by TransitionId
+  std::vector<PlaceInfo> places;              // by PlaceId
+  std::vector<TransitionInfo> transitions;    // by TransitionId
   std::vector<petri::PartialMarking> finals;  // the markings in which the cell is Complete
 
   const DeviceSpec* find_device(std::string_view name) const;
   bool is_final(const petri::Marking& m) const;
   std::filesystem::path directory() const { return file.parent_path(); }
+  // A path the cell file names, resolved against its folder; see resolve_named_file.
+  std::filesystem::path resolve(std::string_view path) const;
 };
+
+// A file a cell names ("net.pnml", "assemblies/serial7.json", an absolute path), resolved against
+// the cell file's folder. A path written out to elsewhere is used as written, but a symlink on the
+// way must lead inside the folder: one that leaves it throws InputFileError naming both ends.
+std::filesystem::path resolve_named_file(const std::filesystem::path& folder,
+                                         std::string_view path);
 
 using ParameterOverrides = std::map<std::string, long long>;
 // Values set at JSON pointers before validation ("/devices/robotB/instructions/mill/fail_on"),
 // for what-if runs without editing the cell file.
 using CellPatches = std::vector<std::pair<std::string, Json>>;
 
-// Reads, validates and compiles a cell file; throws CellError with every problem found.
+// Reads, validates and compiles a cell file; throws CellError with every problem found. The file
+// and the files it names are read with read_input_file (regular files up to a size limit).
 Cell load_cell(const std::filesystem::path& file, const ParameterOverrides& overrides = {},
                const CellPatches& patches = {});
 // The same from text already in memory (file is used in messages and to resolve paths).
 Cell parse_cell(const std::string& text, const std::filesystem::path& file,
                 const ParameterOverrides& overrides = {}, const CellPatches& patches = {});
 
+// A cell file's every problem, with the cell as far as it could be built beside them: the parts
+// with mistakes are left out (a device, a transition) or at their defaults, so the devices of a
+// cell with mistakes elsewhere can still be created and checked in the same run. `checkable` is
+// false when nothing could be built (the file is not a JSON object).
+struct CellDraft {
+  Cell cell;
+  std::vector<Diagnostic> diagnostics;
+  bool checkable = false;
+};
+CellDraft inspect_cell_file(const std::filesystem::path& file,
+                            const ParameterOverrides& overrides = {},
+                            const CellPatches& patches = {});
+CellDraft inspect_cell(const std::string& text, const std::filesystem::path& file,
+                       const ParameterOverrides& overrides = {}, const CellPatches& patches = {});
+
 // What the devices of a cell turned out to be once created and configured.
 struct DeviceCheckInput {
   std::map<std::string, DeviceDescription> described;  // devices that configured
-  std::vector<Diagnostic> device_errors;                // devices that did not
+  std::vector<Diagnostic> device_errors;               // devices that did not
 };
 
 // Checks the net's bindings against the devices: every `do` names a device and an instruction
@@ -92,6 +116,7 @@ struct DeviceCheckInput {
 std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput& devices);
 
 // Pointer of a transition's member, for messages: /net/transitions/<name>/<member>.
-std::string transition_pointer(const Cell& cell, petri::TransitionId t, const std::string& member = "");
+std::string transition_pointer(const Cell& cell, petri::TransitionId t,
+                               const std::string& member = "");
 
 }  // namespace cellvisor::server
