@@ -1,6 +1,7 @@
 add_library(cellvisor_plugin_host src/plugin_registry.cpp)
 add_library(cellvisor::plugin_host ALIAS cellvisor_plugin_host)
 target_include_directories(cellvisor_plugin_host PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(cellvisor_plugin_host PUBLIC cellvisor::sdk PRIVATE ${CMAKE_DL_LIBS})
+find_package(spdlog REQUIRED)
+target_link_libraries(cellvisor_plugin_host PUBLIC cellvisor::sdk PRIVATE ${CMAKE_DL_LIBS} spdlog::spdlog)
 target_compile_definitions(cellvisor_plugin_host PRIVATE CELLVISOR_PLUGIN_REL_DIR="${CELLVISOR_PLUGIN_INSTALL_DIR}")
 cellvisor_warnings(cellvisor_plugin_host)

@@ -1,5 +1,6 @@
 #include <cellvisor/server/plugin_registry.hpp>
 #include <dlfcn.h>
+#include <spdlog/spdlog.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -69,20 +70,74 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
   return plugins_.back();
 }
 
+namespace {
+
+bool writable_by_everyone(const fs::path& p) {
+  std::error_code ec;
+  const auto perms = fs::status(p, ec).permissions();
+  return !ec && (perms & fs::perms::others_write) != fs::perms::none;
+}
+
+}  // namespace
+
+// Every file of a plugin folder is accounted for in the log: debug for what is expected there
+// (other files, a plugin already loaded), warn for what looks like a plugin but is not loaded.
 std::vector<std::string> PluginRegistry::load_directories(const std::vector<fs::path>& dirs) {
   std::vector<std::string> errors;
   for (const auto& dir : dirs) {
     std::error_code ec;
-    if (!fs::is_directory(dir, ec)) continue;
-    std::vector<fs::path> files;
-    for (const auto& e : fs::directory_iterator(dir, ec)) {
-      const auto name = e.path().filename().string();
-      if (e.path().extension() == ".so" && name.rfind("cellvisor_", 0) == 0) files.push_back(e.path());
+    const auto st = fs::status(dir, ec);
+    if (!fs::exists(st)) {
+      spdlog::warn("plugin folder {} does not exist; no plugins loaded from it", dir.string());
+      continue;
     }
+    if (!fs::is_directory(st)) {
+      spdlog::warn("plugin folder {} is not a folder; no plugins loaded from it", dir.string());
+      continue;
+    }
+    // Anyone who can add a file there can run code in cellvisord.
+    if (writable_by_everyone(dir)) {
+      errors.push_back(dir.string() + ": the plugin folder is writable by every user; none of its plugins is loaded"
+                                      " (chmod o-w " + dir.string() + ")");
+      continue;
+    }
+    std::vector<fs::path> files;
+    for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+      const fs::path& path = it->path();
+      const auto name = path.filename().string();
+      if (path.extension() != ".so") {
+        spdlog::debug("plugin scan: {}: skipped, not a .so file", path.string());
+      } else if (name.rfind("cellvisor_", 0) != 0) {
+        spdlog::warn("plugin scan: {}: not loaded: plugin files are named cellvisor_<name>.so (a MODULE library "
+                     "needs PREFIX \"\" and OUTPUT_NAME cellvisor_<name>, or cellvisor_add_plugin(); see "
+                     "docs/plugin-guide.md)",
+                     path.string());
+      } else if (!fs::is_regular_file(it->status(ec))) {
+        spdlog::warn("plugin scan: {}: not loaded: not a regular file", path.string());
+      } else {
+        files.push_back(path);
+      }
+    }
+    if (ec) errors.push_back(dir.string() + ": cannot list the plugin folder: " + ec.message());
     std::sort(files.begin(), files.end());
     for (const auto& f : files) {
+      if (writable_by_everyone(f)) {
+        errors.push_back(f.string() + ": writable by every user; not loaded (chmod o-w " + f.string() + ")");
+        continue;
+      }
+      const bool known = std::any_of(plugins_.begin(), plugins_.end(), [&](const LoadedPlugin& p) {
+        std::error_code e;
+        return fs::equivalent(p.file, f, e);
+      });
+      if (known) {
+        spdlog::debug("plugin scan: {}: already loaded", f.string());
+        continue;
+      }
       try {
-        load(f);
+        const LoadedPlugin& p = load(f);
+        std::string types;
+        for (const auto& t : p.types) types += (types.empty() ? "" : ", ") + t;
+        spdlog::debug("plugin scan: {}: loaded {} {} (device types: {})", f.string(), p.name, p.version, types);
       } catch (const PluginError& e) {
         errors.emplace_back(e.what());
       }

@@ -5,6 +5,9 @@
 #include <cellvisor/server/supervisor.hpp>
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <filesystem>
 #include <fstream>
 
 using namespace cellvisor;
@@ -130,4 +133,38 @@ TEST(PluginBoundary, AnExceptionFromExecuteBecomesADeviceFault) {
     if (e.kind == "device.fault")
       fault_event = e.data["message"].get<std::string>().find("servo amplifier on fire") != std::string::npos;
   EXPECT_TRUE(fault_event);
+}
+
+// A plugin folder or file anyone may write to is code anyone may run in cellvisord.
+TEST(PluginRegistry, LoadDirectoriesRefusesAFolderOrFileWritableByEveryone) {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::path(::testing::TempDir()) / ("cellvisor-open-plugins-" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  fs::copy_file(plugin("good"), dir / "cellvisor_copy.so");
+  fs::permissions(dir, fs::perms::all);
+  {
+    PluginRegistry r;
+    const auto errors = r.load_directories({dir});
+    ASSERT_EQ(errors.size(), 1u);
+    EXPECT_EQ(errors[0], dir.string() + ": the plugin folder is writable by every user; none of its plugins is loaded"
+                                        " (chmod o-w " + dir.string() + ")");
+    EXPECT_FALSE(r.has_type("echo"));
+  }
+  fs::permissions(dir, fs::perms::others_write, fs::perm_options::remove);
+  fs::permissions(dir / "cellvisor_copy.so", fs::perms::others_write, fs::perm_options::add);
+  {
+    PluginRegistry r;
+    const auto errors = r.load_directories({dir});
+    ASSERT_EQ(errors.size(), 1u);
+    EXPECT_NE(errors[0].find("cellvisor_copy.so: writable by every user; not loaded"), std::string::npos) << errors[0];
+    EXPECT_FALSE(r.has_type("echo"));
+  }
+  fs::permissions(dir / "cellvisor_copy.so", fs::perms::others_write, fs::perm_options::remove);
+  {
+    PluginRegistry r;
+    EXPECT_TRUE(r.load_directories({dir}).empty());
+    EXPECT_TRUE(r.has_type("echo"));
+  }
+  fs::remove_all(dir);
 }

@@ -38,8 +38,10 @@ class PluginRegistry {
   // Loads one plugin file; throws PluginError for a missing file, a library that does not
   // load, a missing entry symbol, an ABI mismatch or a device type another plugin has.
   const LoadedPlugin& load(const std::filesystem::path& file);
-  // Loads every cellvisor_*.so in each directory (missing directories are skipped). Returns
-  // the errors of refused files instead of throwing, so one bad plugin does not hide others.
+  // Loads every cellvisor_*.so in each directory. Returns the errors of refused files instead
+  // of throwing, so one bad plugin does not hide others; a folder or a file writable by every
+  // user is refused. Logs every file considered and why it was not loaded: a missing folder and
+  // a .so file of another name (libx.so) as warnings, the rest at debug level.
   std::vector<std::string> load_directories(const std::vector<std::filesystem::path>& dirs);
 
   bool has_type(const std::string& type) const { return types_.contains(type); }
