@@ -2,6 +2,7 @@
 #include <boost/asio/signal_set.hpp>
 #include <CLI/CLI.hpp>
 #include <cellvisor/clocks.hpp>
+#include <cellvisor/files.hpp>
 #include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/api/server.hpp>
 #include <cellvisor/server/cell.hpp>
@@ -16,13 +17,19 @@
 #include "check.hpp"
 #include "progress.hpp"
 #include "reload.hpp"
+#include "tokens_file.hpp"
 
 namespace {
 
 using namespace cellvisor;
 using namespace cellvisor::server;
 
-enum Exit { kOk = 0, kRunFailed = 1, kBadCell = 2, kBadUsage = 64, kStartup = 3 };
+// The exit codes, as docs/cellvisord.md lists them. kBadCell is anything about the cell: the cell
+// file or a file it names (PNML, assembly, catalog) missing, unreadable, not a regular file, too
+// large, invalid, or the net unsound. kStartup is anything else cellvisord needs to start (the
+// tokens file, the API's address, TLS files, the journal, the event log, --export-pnml's file).
+// kBadUsage is the command line itself.
+enum Exit { kOk = 0, kRunFailed = 1, kBadCell = 2, kStartup = 3, kBadUsage = 64 };
 
 void print_diagnostics(const std::vector<Diagnostic>& ds) {
   for (const auto& d : ds) std::cerr << "error: " << d.to_string() << "\n";
@@ -139,7 +146,7 @@ int main(int argc, char** argv) {
   // A bare P/T net: analysed on its own, no devices.
   if (check && std::filesystem::path(cell_path).extension() == ".pnml") {
     try {
-      const petri::Net net = petri::read_pnml_file(cell_path);
+      const petri::Net net = petri::read_pnml(read_input_file(cell_path));
       const auto report = analyse_net(net, {}, limits);
       if (json_report) {
         Json j = report.to_json();
@@ -150,8 +157,11 @@ int main(int argc, char** argv) {
                   << " transitions\n" << report.to_text();
       }
       return kOk;
-    } catch (const std::exception& e) {
+    } catch (const InputFileError& e) {
       std::cerr << "error: " << e.what() << "\n";
+      return kBadCell;
+    } catch (const std::exception& e) {
+      std::cerr << "error: " << cell_path << ": " << e.what() << "\n";
       return kBadCell;
     }
   }
@@ -183,18 +193,20 @@ int main(int argc, char** argv) {
     }
   }
 
-  std::optional<Cell> cell;
-  try {
-    cell = load_cell(cell_path, overrides, patches);
-  } catch (const CellError& e) {
-    print_diagnostics(e.diagnostics());
-    return kBadCell;
-  }
-
   PluginRegistry plugins;
   auto dirs = PluginRegistry::default_directories();
   for (const auto& p : plugin_paths) dirs.emplace_back(p);
   for (const auto& err : plugins.load_directories(dirs)) spdlog::warn("plugin refused: {}", err);
+
+  std::optional<Cell> cell;
+  {
+    CellDraft draft = inspect_cell_file(cell_path, overrides, patches);
+    if (!draft.diagnostics.empty()) {
+      print_diagnostics(every_problem(plugins, std::move(draft)));
+      return kBadCell;
+    }
+    cell = std::move(draft.cell);
+  }
 
   boost::asio::io_context io;
   std::unique_ptr<Clock> clock;
@@ -209,10 +221,12 @@ int main(int argc, char** argv) {
 
   if (!tokens_file.empty()) {
     try {
-      api_options.tokens = api::TokenStore::load(tokens_file);
+      std::vector<std::string> warnings;
+      api_options.tokens = load_tokens_file(tokens_file, warnings);
+      for (const auto& w : warnings) spdlog::warn("--tokens {}", w);
     } catch (const std::exception& e) {
       std::cerr << "cellvisord: --tokens " << e.what() << "\n";
-      return kBadUsage;
+      return kStartup;
     }
   }
   api_options.idle_timeout = std::chrono::seconds(idle_s);

@@ -1,6 +1,10 @@
 #include "check.hpp"
 
+#include <boost/asio/io_context.hpp>
+#include <cellvisor/clocks.hpp>
+#include <cellvisor/server/supervisor.hpp>
 #include <cstdio>
+#include <spdlog/spdlog.h>
 
 namespace cellvisor::server {
 
@@ -52,6 +56,20 @@ std::string unproved(const petri::AnalysisReport& r) {
   note("boundedness", r.bounded);
   note("reachability of the final marking", r.final_reachable);
   return s;
+}
+
+std::vector<Diagnostic> every_problem(const PluginRegistry& plugins, CellDraft draft) {
+  std::vector<Diagnostic> all = std::move(draft.diagnostics);
+  if (!draft.checkable) return all;
+  try {
+    boost::asio::io_context io;
+    VirtualClock clock;
+    Supervisor probe(io, clock, plugins, std::move(draft.cell));
+    for (auto& d : probe.prepare()) all.push_back(std::move(d));
+  } catch (const std::exception& e) {
+    spdlog::warn("the devices of the refused cell could not be checked: {}", e.what());
+  }
+  return all;
 }
 
 }  // namespace cellvisor::server

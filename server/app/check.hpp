@@ -5,6 +5,7 @@
 #include <cellvisor/petri/analysis.hpp>
 #include <atomic>
 #include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/plugin_registry.hpp>
 #include <ostream>
 
 namespace cellvisor::server {
@@ -24,5 +25,10 @@ petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::Part
 std::string unsoundness(const petri::AnalysisReport& report);
 // What the analysis could not settle within its limits, for a warning; empty when all proved.
 std::string unproved(const petri::AnalysisReport& report);
+
+// The file's problems, and those of the devices of what could be read: the draft's devices are
+// created and configured on a scratch supervisor, in virtual time, and their bindings checked,
+// so one run reports every independent mistake. Not used for a draft without problems.
+std::vector<Diagnostic> every_problem(const PluginRegistry& plugins, CellDraft draft);
 
 }  // namespace cellvisor::server

@@ -7,9 +7,12 @@
 namespace cellvisor::server {
 
 struct CellReloader::Job {
+  ParameterOverrides params;
   Cell cell;
   Done done;
   std::vector<std::string> warnings;
+  std::optional<CellDraft> refused;  // the cell has problems
+  bool loaded = false;
   std::optional<petri::AnalysisReport> report;
   std::string failure;  // the analysis threw
 };
@@ -53,21 +56,23 @@ void CellReloader::reload(const ParameterOverrides& params, Done done) {
     spdlog::warn("plugin refused: {}", e);
     job->warnings.push_back("plugin refused: " + e);
   }
-  ParameterOverrides p = settings_.params;
-  for (const auto& [name, value] : params) p[name] = value;
-  try {
-    job->cell = load_cell(settings_.file, p, settings_.patches);
-  } catch (const CellError& e) {
-    refused.diagnostics = e.diagnostics();
-    refused.warnings = std::move(job->warnings);
-    return answer(job->done, refused);
-  }
+  job->params = settings_.params;
+  for (const auto& [name, value] : params) job->params[name] = value;
   if (worker_.joinable()) worker_.join();  // the thread of the last reload, already finished
   job_ = job;
   work_.emplace(io_.get_executor());
+  // Reading the files is on the worker too: a slow disk or a file that is not what it claims
+  // must not stop the supervisor and the API meanwhile.
   worker_ = std::thread([this, job] {
     try {
-      job->report = analyse_net(job->cell.net, job->cell.finals, settings_.limits, &cancel_);
+      CellDraft draft = inspect_cell_file(settings_.file, job->params, settings_.patches);
+      if (!draft.diagnostics.empty()) {
+        job->refused = std::move(draft);
+      } else {
+        job->cell = std::move(draft.cell);
+        job->loaded = true;
+        if (!cancel_) job->report = analyse_net(job->cell.net, job->cell.finals, settings_.limits, &cancel_);
+      }
     } catch (const std::exception& e) {
       job->failure = e.what();
     } catch (...) {
@@ -85,9 +90,16 @@ void CellReloader::finish(const std::shared_ptr<Job>& job) {
   r.state = sup_.state();
   r.generation = sup_.generation();
   r.warnings = std::move(job->warnings);
-  const std::string file = job->cell.file.string();
+  if (job->refused) {
+    // The devices of what could be read are checked here, on the supervisor's thread where
+    // devices live, as at start: the answer holds every independent problem.
+    r.diagnostics = every_problem(plugins_, std::move(*job->refused));
+    return answer(job->done, std::move(r));
+  }
+  const std::string file = settings_.file.string();
   if (!job->report) {
-    r.diagnostics.push_back({file, "/net", "the net analysis failed: " + job->failure});
+    r.diagnostics.push_back({file, job->loaded ? "/net" : "",
+                             (job->loaded ? "the net analysis failed: " : "the cell did not load: ") + job->failure});
     return answer(job->done, std::move(r));
   }
   const std::string unsound = unsoundness(*job->report);

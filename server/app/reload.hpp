@@ -1,8 +1,8 @@
 // cell.reload as cellvisord does it: the cell file it was started with, read again with the
 // same --param and --set values (the request's params on top), checked exactly as at start
 // (schema and meaning, plugins, devices, bindings, net analysis, soundness), then put in place
-// by Supervisor::reload. The analysis, which may take seconds, runs on a thread of its own so the
-// supervisor, its devices and the API keep being served meanwhile.
+// by Supervisor::reload. Reading the files and the analysis, which may take seconds, run on a
+// thread of its own so the supervisor, its devices and the API keep being served meanwhile.
 #pragma once
 
 #include <atomic>

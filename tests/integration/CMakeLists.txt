@@ -33,3 +33,7 @@ cellvisor_gtest(journal_daemon_test SOURCES journal_daemon_test.cpp
   LIBS cellvisor::api cellvisor::journal SQLite::SQLite3 TIMEOUT 180 LABELS integration journal)
 target_include_directories(journal_daemon_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 add_dependencies(journal_daemon_test ${API_IT_DEPS} cellctl)
+
+# The files a cell names (FIFOs, devices, huge files, symlinks) against a running cellvisord.
+cellvisor_gtest(daemon_files_test SOURCES daemon_files_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration)
+add_dependencies(daemon_files_test ${API_IT_DEPS})

@@ -1,5 +1,6 @@
 #include <cellvisor/server/api/tokens.hpp>
 #include <fstream>
+#include <map>
 #include <openssl/evp.h>
 #include <sstream>
 #include <stdexcept>
@@ -62,6 +63,7 @@ TokenStore TokenStore::parse(std::string_view text, const std::string& origin) {
   std::istringstream in{std::string(text)};
   std::string line;
   int n = 0;
+  std::map<std::string, std::pair<int, std::string>> seen;  // digest -> line and role that grant it
   while (std::getline(in, line)) {
     ++n;
     std::istringstream ls(line);
@@ -76,6 +78,13 @@ TokenStore TokenStore::parse(std::string_view text, const std::string& origin) {
                                        "(cellctl hash-token prints it)");
     std::getline(ls >> std::ws, label);
     if (label.empty()) label = role + "@line" + std::to_string(n);
+    // One token, one role: with two lines for one digest, which grant applies would be a guess.
+    for (auto& c : digest) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    auto [it, fresh] = seen.try_emplace(digest, n, role);
+    if (!fresh)
+      throw std::runtime_error(where + "this token's digest is already listed on line " +
+                               std::to_string(it->second.first) + " (as " + it->second.second +
+                               "); a token may appear once, with one role");
     store.add(*r, digest, label);
   }
   return store;

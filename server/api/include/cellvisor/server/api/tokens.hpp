@@ -29,7 +29,8 @@ class TokenStore {
     std::string label;
   };
 
-  // Throws std::runtime_error naming the file and line of the first bad line.
+  // Throws std::runtime_error naming the file and line of the first bad line (a digest listed
+  // twice is one).
   static TokenStore load(const std::filesystem::path& file);
   static TokenStore parse(std::string_view text, const std::string& origin);
 
