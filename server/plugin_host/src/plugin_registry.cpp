@@ -112,7 +112,7 @@ std::vector<std::string> PluginRegistry::load_directories(const std::vector<fs::
                      "needs PREFIX \"\" and OUTPUT_NAME cellvisor_<name>, or cellvisor_add_plugin(); see "
                      "docs/plugin-guide.md)",
                      path.string());
-      } else if (!fs::is_regular_file(it->status(ec))) {
+      } else if (std::error_code e; !fs::is_regular_file(it->status(e))) {
         spdlog::warn("plugin scan: {}: not loaded: not a regular file", path.string());
       } else {
         files.push_back(path);
