@@ -111,10 +111,7 @@ class Supervisor::Context final : public DeviceContext, public Logger {
     outbox_->post([&sup = sup_, &slot = slot_, code = std::move(code),
                    message = std::move(message)] { sup.on_device_fault(slot, code, message); });
   }
-  std::filesystem::path resolve_path(std::string_view path) const override {
-    std::filesystem::path p(path);
-    return p.is_absolute() ? p : cell_->directory() / p;
-  }
+  std::filesystem::path resolve_path(std::string_view path) const override { return cell_->resolve(path); }
   std::optional<Json> frame(std::string_view name) const override {
     auto it = cell_->frames.find(std::string(name));
     if (it == cell_->frames.end()) return std::nullopt;
