@@ -52,6 +52,8 @@ if(TARGET modular_robot AND TARGET cellvisor-canhub AND TARGET cellvisor-drive-s
                    cellvisor-drive-sim)
 endif()
 if(TARGET canopen_hub_cell_test)
-  # Real time against heartbeat timeouts: alone, not beside the rest of the suite.
-  set_tests_properties(canopen_hub_cell_test PROPERTIES RUN_SERIAL TRUE)
+  # Real time against heartbeat timeouts: alone, not beside the rest of the suite, and not in
+  # the sanitizer build, whose instrumented daemon and eight drive processes cannot keep the
+  # CSP stream's period on two cores.
+  set_tests_properties(canopen_hub_cell_test PROPERTIES RUN_SERIAL TRUE LABELS nosan)
 endif()
