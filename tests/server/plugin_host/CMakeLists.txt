@@ -28,8 +28,9 @@ add_dependencies(plugin_async_io_test cellvisord test_socket_io)
 
 # A program that loads plugins but forgot --export-dynamic: it builds the loader from source
 # instead of linking cellvisor::plugin_host, and must refuse a plugin it cannot share Asio with.
+find_package(spdlog REQUIRED)
 cellvisor_gtest(plugin_host_without_exports_test SOURCES plugin_host_without_exports_test.cpp
-  ${PROJECT_SOURCE_DIR}/server/plugin_host/src/plugin_registry.cpp LIBS cellvisor::sdk ${CMAKE_DL_LIBS})
+  ${PROJECT_SOURCE_DIR}/server/plugin_host/src/plugin_registry.cpp LIBS cellvisor::sdk spdlog::spdlog ${CMAKE_DL_LIBS})
 target_include_directories(plugin_host_without_exports_test PRIVATE ${PROJECT_SOURCE_DIR}/server/plugin_host/include)
 target_compile_definitions(plugin_host_without_exports_test PRIVATE
   CELLVISOR_PLUGIN_REL_DIR="${CELLVISOR_PLUGIN_INSTALL_DIR}"
