@@ -5,16 +5,15 @@ endif()
 cellvisor_gtest(linear_stage_test SOURCES linear_stage_test.cpp
   LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen)
 add_dependencies(linear_stage_test linear_stage sim_device)
-# The test's own virtual buses (listeners, drives it owns) are the plugins' wires only when the
-# program exports its data symbols; see sdk/can/src/virtual_bus.cpp.
-target_link_options(linear_stage_test PRIVATE -Wl,--dynamic-list-data)
+# The test's own virtual buses (listeners, drives it owns) are the plugins' wires because the
+# program exports its symbols, as every program linking cellvisor::plugin_host does; see
+# sdk/can/src/virtual_bus.cpp.
 target_include_directories(linear_stage_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 
 if(TARGET modular_robot)
   cellvisor_gtest(modular_robot_test SOURCES modular_robot_test.cpp
     LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen cellvisor::kinematics)
   add_dependencies(modular_robot_test modular_robot sim_device)
-  target_link_options(modular_robot_test PRIVATE -Wl,--dynamic-list-data)
   target_include_directories(modular_robot_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 endif()
 
@@ -32,7 +31,6 @@ if(TARGET dds_sensor)
   cellvisor_gtest(dds_sensor_test SOURCES dds_sensor_test.cpp
     LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen TIMEOUT 120)
   add_dependencies(dds_sensor_test dds_sensor sim_device cellvisor-dds cellvisord)
-  target_link_options(dds_sensor_test PRIVATE -Wl,--dynamic-list-data)
   target_include_directories(dds_sensor_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   # As for dds_test (tests/sdk/dds): a mismatch inside libfastrtps that ASan would stop on.
   set_property(TEST dds_sensor_test PROPERTY ENVIRONMENT_MODIFICATION

@@ -35,8 +35,8 @@ struct Wire : std::enable_shared_from_this<Wire> {
 // The wires of the process. Device plugins each carry their own copy of this library, so the
 // registry is a vague-linkage object with default visibility: the dynamic linker makes it one
 // object for every copy (a GNU unique symbol), and a virtual: name is one wire across plugins.
-// A program that links the library itself and loads plugins shares it with them when it exports
-// its data symbols (-Wl,--dynamic-list-data). Wires are stored type-erased because Wire is
+// A program that links the library itself and loads plugins shares it with them because it
+// exports its symbols (cellvisor::plugin_host links it with --export-dynamic). Wires are stored type-erased because Wire is
 // internal to each copy (identical in all copies of one SDK version).
 struct __attribute__((visibility("default"))) VirtualWireRegistry {
   std::mutex mutex;
