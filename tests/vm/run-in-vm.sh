@@ -94,8 +94,13 @@ chmod +x "$root/init"
 
 kernel=$cache/vmlinuz
 [ -f "$cache/vmlinux" ] && kernel=$cache/vmlinux
+# The guest holds the initrd image and its unpacked root in RAM at once, and its programs run
+# there too (sanitizer builds are several times the plain size): give it room for all three.
+initrd_mib=$(( $(stat -c %s "$work/initrd") / 1048576 ))
+memory_mib=$(( 3 * initrd_mib + 384 ))
+[ "$memory_mib" -lt 512 ] && memory_mib=512
 set +e
-timeout --foreground -k 5 "$timeout" qemu-system-x86_64 -machine pc -accel tcg -m 512 -smp 1 \
+timeout --foreground -k 5 "$timeout" qemu-system-x86_64 -machine pc -accel tcg -m "$memory_mib" -smp 1 \
   -nodefaults -no-user-config -display none -no-reboot \
   -kernel "$kernel" -initrd "$work/initrd" \
   -append "console=ttyS0 loglevel=3 panic=-1 mitigations=off nokaslr tsc=reliable no_timer_check" \
