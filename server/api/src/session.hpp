@@ -31,6 +31,12 @@ class Session {
   // is filled; a place filled with an empty text sends nothing (a notification's).
   std::uint64_t take_reply_place() { return next_place_++; }
   void fill_reply_place(std::uint64_t place, std::string line) {
+    if (place == next_out_ && waiting_.empty()) {  // the usual case: nothing held back
+      ++next_out_;
+      if (!line.empty() && open()) send_reply(std::move(line));
+      replies_moved();
+      return;
+    }
     waiting_.emplace(place, std::move(line));
     while (!waiting_.empty() && waiting_.begin()->first == next_out_) {
       std::string text = std::move(waiting_.begin()->second);

@@ -1123,12 +1123,17 @@ const Supervisor::DeviceSlot* Supervisor::find_slot(const std::string& name) con
 }
 
 Json Supervisor::state_json() const {
-  Json avail = Json::array();
+  // Built member by member: cell.state is the API's most frequent call, and an initializer
+  // list copies every member once more.
+  Json j = Json::object();
+  j["state"] = packml::to_string(state_);
+  j["mode"] = packml::to_string(mode_);
+  Json& avail = j["commands"] = Json::array();
   for (auto c : packml::available_commands(state_)) avail.push_back(packml::to_string(c));
-  Json j = {{"state", packml::to_string(state_)}, {"mode", packml::to_string(mode_)},
-            {"commands", avail}, {"time", to_seconds(clock_.now())},
-            {"virtual_time", clock_.is_virtual()}, {"steps_running", steps_.size()},
-            {"steps_to_retry", retries_.size()}};
+  j["time"] = to_seconds(clock_.now());
+  j["virtual_time"] = clock_.is_virtual();
+  j["steps_running"] = steps_.size();
+  j["steps_to_retry"] = retries_.size();
   if (!reason_.empty()) j["reason"] = reason_;
   if (!recording_error_.empty()) j["recording_error"] = recording_error_;
   return j;
