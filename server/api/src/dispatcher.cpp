@@ -45,7 +45,9 @@ Json EventFilter::to_json() const {
 std::string reply_text(const Json& id, const Result& r) { return reply_with_id_text(dump(id), r); }
 
 std::string reply_with_id_text(std::string_view id_text, const Result& r) {
-  std::string s = "{\"jsonrpc\":\"2.0\",\"id\":";
+  std::string s;
+  s.reserve(256);  // most replies fit: one allocation
+  s += "{\"jsonrpc\":\"2.0\",\"id\":";
   s += id_text;
   if (r.ok) {
     s += ",\"result\":";

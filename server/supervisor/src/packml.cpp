@@ -96,6 +96,7 @@ bool is_acting(State s) { return s != State::Execute && on_state_complete(s).has
 
 std::vector<Command> available_commands(State s) {
   std::vector<Command> out;
+  out.reserve(all_commands().size());
   for (auto c : all_commands())
     if (on_command(s, c)) out.push_back(c);
   return out;
