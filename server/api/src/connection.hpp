@@ -173,9 +173,7 @@ class ConnectionBase : public Session, public std::enable_shared_from_this<Conne
  protected:
   using Done = std::function<void(const error_code&, std::size_t)>;
   virtual void transport_start(std::function<void(const error_code&)> done) = 0;
-  // `drained`: the last read, just now, found fewer bytes than it had room for, so the socket
-  // was empty then and nothing ran since that could have consumed a readiness edge.
-  virtual void transport_read(asio::mutable_buffer b, bool drained, Done done) = 0;
+  virtual void transport_read(asio::mutable_buffer b, Done done) = 0;
   virtual void transport_write(const std::vector<asio::const_buffer>& b, Done done) = 0;
   virtual void transport_close() = 0;
 
@@ -195,10 +193,10 @@ class ConnectionBase : public Session, public std::enable_shared_from_this<Conne
     flush();
   }
 
-  void read(bool drained = false) {
+  void read() {
     if (closed_ || closing_) return;
     transport_read(
-        asio::buffer(rbuf_), drained,
+        asio::buffer(rbuf_),
         [self = shared_from_this()](const error_code& ec, std::size_t n) { self->on_read(ec, n); });
   }
 
@@ -250,7 +248,7 @@ class ConnectionBase : public Session, public std::enable_shared_from_this<Conne
       paused_ = true;  // the client is not reading its replies: stop reading its requests
       return;
     }
-    read(n > 0 && n < rbuf_.size());
+    read();
   }
 
   // Past the limits only a login that succeeds gets in, and nothing else is carried out first.
@@ -455,26 +453,9 @@ class PlainConnection final : public ConnectionBase {
         socket_(std::move(s)) {}
 
  protected:
-  void transport_start(std::function<void(const error_code&)> done) override {
-    error_code ec;
-    socket_.non_blocking(true, ec);  // read_some below must never block
-    done(ec);
-  }
-  // Asio tries every read at once before it waits, so after a request that emptied the socket
-  // the next read is a recv that only says EAGAIN: one wasted system call per request. After
-  // such a read this waits for readiness first and then reads. That needs the socket's
-  // completions on one thread (the API's io_context runs on one): the edge of data arriving
-  // since the last read is then still to be delivered when the wait is queued.
-  void transport_read(asio::mutable_buffer b, bool drained, Done done) override {
-    if (!drained) return socket_.async_read_some(b, std::move(done));
-    socket_.async_wait(tcp::socket::wait_read, [this, b, done = std::move(done)](const error_code& ec) mutable {
-      if (ec) return done(ec, 0);
-      error_code rec;
-      const std::size_t n = socket_.read_some(b, rec);
-      if (rec == asio::error::would_block || rec == asio::error::try_again)
-        return transport_read(b, false, std::move(done));  // readiness without data
-      done(rec, n);
-    });
+  void transport_start(std::function<void(const error_code&)> done) override { done({}); }
+  void transport_read(asio::mutable_buffer b, Done done) override {
+    socket_.async_read_some(b, std::move(done));
   }
   void transport_write(const std::vector<asio::const_buffer>& b, Done done) override {
     asio::async_write(socket_, b, std::move(done));
@@ -500,7 +481,7 @@ class TlsConnection final : public ConnectionBase {
   void transport_start(std::function<void(const error_code&)> done) override {
     stream_.async_handshake(ssl::stream_base::server, std::move(done));
   }
-  void transport_read(asio::mutable_buffer b, bool, Done done) override {
+  void transport_read(asio::mutable_buffer b, Done done) override {
     stream_.async_read_some(b, std::move(done));
   }
   void transport_write(const std::vector<asio::const_buffer>& b, Done done) override {

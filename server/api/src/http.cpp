@@ -85,7 +85,7 @@ class WsConnection final : public ConnectionBase {
     ws_.async_accept(req_, [done = std::move(done)](const error_code& ec) { done(ec); });
   }
 
-  void transport_read(asio::mutable_buffer b, bool, Done done) override {
+  void transport_read(asio::mutable_buffer b, Done done) override {
     if (pos_ < message_.size()) {
       // Complete later, never inside the caller: its handler reads again.
       asio::post(ws_.get_executor(), [this, b, done = std::move(done)] { deliver(b, done); });
