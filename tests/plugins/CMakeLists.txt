@@ -41,12 +41,12 @@ if(TARGET modular_robot AND TARGET cellvisor-canhub AND TARGET cellvisor-drive-s
   # The modular cell on a real socketcand bus: cellvisord, a cellvisor-canhub and eight
   # cellvisor-drive-sim processes, in real time.
   cellvisor_gtest(canopen_hub_cell_test SOURCES canopen_hub_cell_test.cpp
-    LIBS nlohmann_json::nlohmann_json TIMEOUT 300)
+    LIBS nlohmann_json::nlohmann_json cellvisor::api TIMEOUT 400)
   target_include_directories(canopen_hub_cell_test PRIVATE ${PROJECT_SOURCE_DIR}/tests
-                             ${PROJECT_SOURCE_DIR}/tests/sdk/canopen)
+                             ${PROJECT_SOURCE_DIR}/tests/sdk/canopen ${PROJECT_SOURCE_DIR}/tests/integration)
   target_compile_definitions(canopen_hub_cell_test PRIVATE CELLVISOR_CANHUB="$<TARGET_FILE:cellvisor-canhub>"
                              CELLVISOR_DRIVE_SIM="$<TARGET_FILE:cellvisor-drive-sim>")
-  add_dependencies(canopen_hub_cell_test cellvisord modular_robot linear_stage sim_device cellvisor-canhub
+  add_dependencies(canopen_hub_cell_test cellvisord cellctl modular_robot linear_stage sim_device cellvisor-canhub
                    cellvisor-drive-sim)
 endif()
 if(TARGET canopen_hub_cell_test)

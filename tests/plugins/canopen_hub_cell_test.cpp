@@ -5,19 +5,21 @@
 // candump log shows the set-points it received and the state changes it went through.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <future>
-#include <thread>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+#include <thread>
 
+#include "api_harness.hpp"
 #include "process.hpp"
 #include "support/run.hpp"
 
-using nlohmann::json;
 using cellvisor::test::run;
+using nlohmann::json;
 using namespace std::chrono_literals;
 
 namespace {
@@ -26,7 +28,9 @@ const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-mach
 constexpr int kJoints = 7;
 constexpr double kCountsPerRad = 10000;  // the modular_robot's default
 
-std::string scratch(const std::string& name) { return ::testing::TempDir() + "/hub_cell_" + name; }
+std::string scratch(const std::string& name) {
+  return ::testing::TempDir() + "/hub_cell_" + name;
+}
 
 struct Span {
   double start = -1, end = -1;
@@ -45,6 +49,45 @@ std::vector<std::string> frames_with_id(const std::string& log, unsigned id) {
   return out;
 }
 
+// A frame of a candump log: when (seconds since the epoch) and its data in hex.
+struct LogFrame {
+  double time;
+  std::string data;
+};
+std::vector<LogFrame> timed_frames(const std::string& log, unsigned id) {
+  char prefix[8];
+  std::snprintf(prefix, sizeof prefix, " %03X#", id);
+  std::vector<LogFrame> out;
+  std::istringstream in(cellvisor::test::read_file(log));
+  for (std::string line; std::getline(in, line);) {
+    const auto at = line.find(prefix);
+    if (at != std::string::npos && line.size() > 1 && line[0] == '(')
+      out.push_back({std::stod(line.substr(1)), line.substr(at + 5)});
+  }
+  return out;
+}
+
+std::size_t count_of(const std::vector<std::string>& frames, const std::string& data) {
+  return std::size_t(std::count(frames.begin(), frames.end(), data));
+}
+
+double wall_now() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// Until Robot A has started its second step (a step may start while the bring-up still runs, the
+// second one is sure to find the axes up and moving).
+bool robot_moving(const std::string& events) {
+  for (int i = 0; i < 600; ++i) {
+    std::this_thread::sleep_for(50ms);
+    int starts = 0;
+    for (const auto& e : cellvisor::test::read_json_lines(events))
+      if (e["kind"] == "step.start" && e["device"] == "robotA") ++starts;
+    if (starts >= 2) return true;
+  }
+  return false;
+}
+
 // The hub, the eight drive processes (each with its candump log) and the daemon's command line.
 struct HubCell {
   HubCell() : hub({CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--quiet"}) {
@@ -53,33 +96,46 @@ struct HubCell {
     const std::string port = listening->substr(listening->rfind(':') + 1);
     robot_bus = "socketcand:127.0.0.1:" + port + "/robotA";
     stage_bus = "socketcand:127.0.0.1:" + port + "/stage";
-    const json cell = json::parse(cellvisor::test::read_file(kCell));
     for (int j = 1; j <= kJoints; ++j) {
-      // Each joint's drive stands where the cell's initial_q puts it.
-      const double q = cell["devices"]["robotA"]["initial_q"][std::size_t(j - 1)].get<double>();
       logs.push_back(scratch("joint" + std::to_string(j) + ".log"));
-      std::remove(logs.back().c_str());
-      drives.push_back(std::make_unique<cotest::Process>(std::vector<std::string>{
-          CELLVISOR_DRIVE_SIM, "--bus", robot_bus, "--node", std::to_string(j), "--initial-position",
-          std::to_string(std::lround(q * kCountsPerRad)), "--can-log", logs.back()}));
+      drives.push_back(start_joint(j, logs.back()));
     }
     logs.push_back(scratch("stage.log"));
     std::remove(logs.back().c_str());
-    drives.push_back(std::make_unique<cotest::Process>(
-        std::vector<std::string>{CELLVISOR_DRIVE_SIM, "--bus", stage_bus, "--node", "1", "--can-log", logs.back()}));
+    drives.push_back(std::make_unique<cotest::Process>(std::vector<std::string>{
+        CELLVISOR_DRIVE_SIM, "--bus", stage_bus, "--node", "1", "--can-log", logs.back()}));
     for (auto& d : drives)
       if (!d->read_line(5s)) throw std::runtime_error("a drive simulator did not boot");
   }
 
+  // Joint j's drive process, standing where the cell's initial_q puts the joint, its frames in
+  // `log`.
+  std::unique_ptr<cotest::Process> start_joint(int j, const std::string& log) const {
+    static const json cell = json::parse(cellvisor::test::read_file(kCell));
+    const double q = cell["devices"]["robotA"]["initial_q"][std::size_t(j - 1)].get<double>();
+    std::remove(log.c_str());
+    return std::make_unique<cotest::Process>(std::vector<std::string>{
+        CELLVISOR_DRIVE_SIM, "--bus", robot_bus, "--node", std::to_string(j), "--initial-position",
+        std::to_string(std::lround(q * kCountsPerRad)), "--can-log", log});
+  }
+
+  // The cell's settings for these buses, as cellvisord arguments.
+  std::vector<std::string> settings() const {
+    return {"--set", "/devices/robotA/bus=\"" + robot_bus + "\"", "--set",
+            "/devices/robotA/simulate=false",
+            // A shared machine does not keep a 250 Hz stream (docs/canopen.md, "Real time"): a
+            // slower cycle, and a following-error window that rides out a late set-point.
+            "--set", "/devices/robotA/sync_hz=100", "--set",
+            "/devices/robotA/following_error_rad=3", "--set",
+            "/devices/stage/bus=\"" + stage_bus + "\"", "--set", "/devices/stage/simulate=false",
+            "--set", "/devices/robotB/instructions/mill/duration_s={\"min\": 0.5, \"max\": 0.8}"};
+  }
+
   std::string daemon(const std::string& extra) const {
-    return std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0 " + kCell +
-           " --autostart --exit-when-complete --log-level info" + " --set '/devices/robotA/bus=\"" + robot_bus +
-           "\"' --set /devices/robotA/simulate=false" +
-           // A shared machine does not keep a 250 Hz stream (docs/canopen.md, "Real time"): a
-           // slower cycle, and a following-error window that rides out a late set-point.
-           " --set /devices/robotA/sync_hz=100 --set /devices/robotA/following_error_rad=3" +
-           " --set '/devices/stage/bus=\"" + stage_bus + "\"' --set /devices/stage/simulate=false" +
-           " --set '/devices/robotB/instructions/mill/duration_s={\"min\": 0.5, \"max\": 0.8}' " + extra;
+    std::string cmd = std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0 " +
+                      kCell + " --autostart --exit-when-complete --log-level info";
+    for (const auto& a : settings()) cmd += " '" + a + "'";
+    return cmd + " " + extra;
   }
 
   cotest::Process hub;
@@ -96,18 +152,23 @@ TEST(CanopenHubCell, LightMachiningModularRunsToCompleteWithDrivesInTheirOwnProc
   auto& logs = hc.logs;
   const std::string events = scratch("events.jsonl"), summary = scratch("summary.json");
   std::remove(events.c_str());
-  auto r = run(hc.daemon("--param workpieces=2 --event-log " + events + " --summary-json " + summary), scratch("run"));
+  auto r =
+      run(hc.daemon("--param workpieces=2 --event-log " + events + " --summary-json " + summary),
+          scratch("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json sum = json::parse(cellvisor::test::read_file(summary));
   EXPECT_EQ(sum["state"], "Complete");
   EXPECT_EQ(sum["workpieces_done"], 2);
   EXPECT_EQ(sum["steps_failed"], 0);
   // What the bring-up chose for each drive, in the daemon's log.
-  EXPECT_NE(r.err.find("drive robotA.j1 (node 1): feedback TPDO1 statusword 0x6041"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("drive robotA.j1 (node 1): feedback TPDO1 statusword 0x6041"),
+            std::string::npos)
+      << r.err;
 
   // Table 2: the steps of a workpiece follow each other.
-  const std::vector<std::string> order = {"A_pick_raw", "A_place_stage", "S_to_B", "B_mill",
-                                          "B_finish",   "S_to_A",        "A_pick_done", "A_place_fixture"};
+  const std::vector<std::string> order = {"A_pick_raw",  "A_place_stage",  "S_to_B",
+                                          "B_mill",      "B_finish",       "S_to_A",
+                                          "A_pick_done", "A_place_fixture"};
   std::map<int, std::map<std::string, Span>> spans;
   for (const auto& e : cellvisor::test::read_json_lines(events)) {
     EXPECT_NE(e["kind"], "device.fault") << e.dump();
@@ -122,7 +183,8 @@ TEST(CanopenHubCell, LightMachiningModularRunsToCompleteWithDrivesInTheirOwnProc
       ASSERT_TRUE(s.contains(order[i])) << "workpiece " << wp << " missing " << order[i];
       EXPECT_GE(s.at(order[i]).end, s.at(order[i]).start) << order[i];
       if (i > 0) {
-        EXPECT_GE(s.at(order[i]).start, s.at(order[i - 1]).end) << "workpiece " << wp << ": " << order[i];
+        EXPECT_GE(s.at(order[i]).start, s.at(order[i - 1]).end)
+            << "workpiece " << wp << ": " << order[i];
       }
     }
 
@@ -151,27 +213,148 @@ TEST(CanopenHubCell, ADriveKilledMidMoveHoldsTheCellNamingTheJoint) {
   auto daemon = std::async(std::launch::async, [&] {
     return run(hc.daemon("--param workpieces=1 --event-log " + events), scratch("kill"));
   });
-  // Joint 3's drive dies while Robot A moves: its second step (a step may start while the
-  // bring-up still runs, the second one is sure to find the axes up and moving).
-  bool moving = false;
-  for (int i = 0; i < 600 && !moving; ++i) {
-    std::this_thread::sleep_for(50ms);
-    int starts = 0;
-    for (const auto& e : cellvisor::test::read_json_lines(events))
-      if (e["kind"] == "step.start" && e["device"] == "robotA") ++starts;
-    moving = starts >= 2;
-  }
-  ASSERT_TRUE(moving) << "Robot A never started";
+  // Joint 3's drive dies while Robot A moves.
+  ASSERT_TRUE(robot_moving(events)) << "Robot A never started";
   std::this_thread::sleep_for(300ms);
   hc.drives[2]->kill(SIGKILL);
   ASSERT_EQ(daemon.wait_for(60s), std::future_status::ready);
   const auto r = daemon.get();
   EXPECT_EQ(r.exit_code, 1) << r.err;
   EXPECT_NE(r.err.find("cell ended Held"), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("(node 3): heartbeat lost (none within 1500 ms)"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("(node 3): heartbeat lost (none within 1500 ms)"), std::string::npos)
+      << r.err;
   bool fault_named = false;
   for (const auto& e : cellvisor::test::read_json_lines(events))
-    if (e["kind"] == "device.fault" && e.dump().find("(node 3): heartbeat lost") != std::string::npos)
+    if (e["kind"] == "device.fault" &&
+        e.dump().find("(node 3): heartbeat lost") != std::string::npos)
       fault_named = true;
   EXPECT_TRUE(fault_named);
+}
+
+namespace {
+
+// Polls cell.state until the cell is in `want`; the last answer either way.
+json wait_state(cellvisor::server::api::ApiClient& api, const std::string& want,
+                std::chrono::seconds limit) {
+  const auto until = std::chrono::steady_clock::now() + limit;
+  json s;
+  do {
+    s = api.call("cell.state");
+    if (s["state"] == want) break;
+    std::this_thread::sleep_for(100ms);
+  } while (std::chrono::steady_clock::now() < until);
+  return s;
+}
+
+}  // namespace
+
+// The fault above, then the recovery an operator makes: the dead drive's process is started
+// again, and the operator stops and resets the cell with cellctl (the reset activates Robot A
+// again: every node reset, configured, enabled) and starts it; the step the fault interrupted is
+// sent again and the cell finishes. The drives' own logs show the other axes quick-stopped when
+// joint 3 died, the restarted drive brought up again, and no step of Robot A or the stage done
+// twice.
+TEST(CanopenHubCell, ARestartedDriveAndTheOperatorsResetFinishTheCellWithNoStepDoneTwice) {
+  HubCell hc;
+  const std::string events = scratch("recover_events.jsonl");
+  std::remove(events.c_str());
+  std::vector<std::string> args = {"--autostart",  "--log-level", "info", "--param",
+                                   "workpieces=1", "--event-log", events};
+  for (const auto& a : hc.settings()) args.push_back(a);
+  apitest::Daemon daemon(args, true, true, kCell);
+  auto api = daemon.client(apitest::kOperatorToken);
+
+  ASSERT_TRUE(robot_moving(events)) << "Robot A never started\n" << daemon.stderr_text();
+  std::this_thread::sleep_for(300ms);
+  const double killed_at = wall_now();
+  hc.drives[2]->kill(SIGKILL);
+  const json held = wait_state(api, "Held", 60s);
+  ASSERT_EQ(held["state"], "Held") << held.dump() << "\n" << daemon.stderr_text();
+  EXPECT_NE(held.value("reason", "").find("(node 3): heartbeat lost"), std::string::npos)
+      << held.dump();
+
+  // The drive comes back (a new process, as after a power cycle), then the operator's commands.
+  const std::string relog = scratch("joint3_restarted.log");
+  auto restarted = hc.start_joint(3, relog);
+  ASSERT_TRUE(restarted->read_line(5s)) << "the restarted drive did not boot";
+  const double restarted_at = wall_now();
+  // The operator's commands, with cellctl.
+  auto cellctl = [&](const std::string& command) {
+    const auto r = run(std::string(CELLVISOR_BINARY_DIR) +
+                           "/bin/cellctl --host 127.0.0.1:" + std::to_string(daemon.port()) +
+                           " --token " + apitest::kOperatorToken + " " + command,
+                       scratch("cellctl"));
+    EXPECT_EQ(r.exit_code, 0) << "cellctl " << command << ": " << r.out << r.err;
+  };
+  cellctl("stop");
+  ASSERT_EQ(wait_state(api, "Stopped", 30s)["state"], "Stopped") << daemon.stderr_text();
+  cellctl("reset");
+  ASSERT_EQ(wait_state(api, "Idle", 30s)["state"], "Idle") << daemon.stderr_text();
+  cellctl("start");
+  const json end = wait_state(api, "Complete", 120s);
+  ASSERT_EQ(end["state"], "Complete") << end.dump() << "\n" << daemon.stderr_text();
+  EXPECT_EQ(end.value("steps_to_retry", 0), 0);
+
+  // The journal: each step of Table 2 completed once; the interrupted one failed once, kept to
+  // be sent again.
+  std::map<std::string, int> completed, retried;
+  for (const auto& e : cellvisor::test::read_json_lines(events)) {
+    if (!e.contains("transition")) continue;
+    const auto t = e["transition"].get<std::string>();
+    if (e["kind"] == "step.complete") ++completed[t];
+    if (e["kind"] == "step.fail" && e.value("routed", "") == "retry") ++retried[t];
+  }
+  for (const char* t : {"A_pick_raw", "A_place_stage", "S_to_B", "B_mill", "B_finish", "S_to_A",
+                        "A_pick_done", "A_place_fixture"})
+    EXPECT_EQ(completed[t], 1) << t;
+  ASSERT_EQ(retried.size(), 1u);
+  EXPECT_EQ(retried.begin()->first, "A_place_stage");
+
+  hc.drives.clear();  // the logs are complete once the drives are gone
+  restarted.reset();
+  int robot_steps = 0;
+  for (const auto& [t, n] : completed)
+    if (t.rfind("A_", 0) == 0) robot_steps += n;
+  for (int j = 1; j <= kJoints; ++j) {
+    if (j == 3) continue;
+    const auto& log = hc.logs[std::size_t(j - 1)];
+    // Quick stop (controlword 0x0002 by SDO) after joint 3 died and before it was back; the
+    // drive's statusword went through quick stop active (0x0217) to switch on disabled (0x0240).
+    double stopped = 0;
+    for (const auto& f : timed_frames(log, 0x600 + unsigned(j)))
+      if (f.data == "2B40600002000000" && f.time >= killed_at && f.time <= restarted_at)
+        stopped = f.time;
+    ASSERT_GT(stopped, 0) << "joint " << j << " was not quick-stopped";
+    bool active = false, disabled = false;
+    for (const auto& f : timed_frames(log, 0x180 + unsigned(j))) {
+      if (f.time < stopped) continue;
+      if (f.data == "1702") active = true;
+      if (active && f.data == "4002") disabled = true;
+      if (disabled) break;
+    }
+    EXPECT_TRUE(active && disabled) << "joint " << j;
+    // Robot A's steps, from the drive's side: the master reads the position actual value (SDO
+    // upload of 0x6064) once per bring-up, before NMT start, and once per completed instruction.
+    const auto sdo = frames_with_id(log, 0x600 + unsigned(j));
+    const auto nmt = frames_with_id(log, 0x000);
+    char start[8];
+    std::snprintf(start, sizeof start, "01%02X", unsigned(j));
+    const auto bring_ups = count_of(nmt, start);
+    EXPECT_EQ(bring_ups, 2u) << "joint " << j;
+    EXPECT_EQ(count_of(sdo, "4064600000000000") - bring_ups, std::size_t(robot_steps))
+        << "joint " << j;
+  }
+  EXPECT_EQ(robot_steps, 4);
+  // The restarted drive was reset, configured (its PDOs mapped again), started and streamed to.
+  const auto nmt3 = frames_with_id(relog, 0x000);
+  EXPECT_EQ(count_of(nmt3, "8103"), 1u);
+  EXPECT_EQ(count_of(nmt3, "0103"), 1u);
+  EXPECT_GT(frames_with_id(relog, 0x203).size(), 50u);
+  const auto status3 = frames_with_id(relog, 0x183);
+  EXPECT_NE(std::find(status3.begin(), status3.end(), "3712"), status3.end());
+  // The stage drove to each of its two targets once (SDO writes of 0x607A).
+  std::size_t targets = 0;
+  for (const auto& f : frames_with_id(hc.logs.back(), 0x601))
+    if (f.rfind("237A6000", 0) == 0) ++targets;
+  EXPECT_EQ(targets, 2u);
 }
