@@ -136,10 +136,12 @@ class AxisDevice : public Device {
     faulted_ = true;
     ready_ = false;
     fault_ = message;
+    // The cause before its consequence: the supervisor learns of the fault before the instruction
+    // it ends fails, so the cell holds naming the fault, and the fault is recorded before Held.
+    ctx_->fault(code, message);
     finish("device_fault", message);
     // The other axes stop too: a fault of one must not leave the others following a path.
     stop_axes();
-    ctx_->fault(code, message);
   }
 
   // ready, emergency_stopped and fault, for status().

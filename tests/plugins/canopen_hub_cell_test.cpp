@@ -358,3 +358,81 @@ TEST(CanopenHubCell, ARestartedDriveAndTheOperatorsResetFinishTheCellWithNoStepD
     if (f.rfind("237A6000", 0) == 0) ++targets;
   EXPECT_EQ(targets, 2u);
 }
+
+// The hub dies while Robot A moves: both CANopen devices lose their bus. Each faults with code
+// "bus" and a message naming its bus, the cell is Held, and cellvisord goes on answering the API
+// (the state, the devices' status). With the hub back, the operator's reset finishes the cell.
+TEST(CanopenHubCell,
+     AHubKilledMidRunHoldsTheCellNamingTheBusAndTheResetFinishesItOnceTheHubIsBack) {
+  HubCell hc;
+  const std::string events = scratch("hub_killed_events.jsonl");
+  std::remove(events.c_str());
+  std::vector<std::string> args = {"--autostart",  "--log-level", "info", "--param",
+                                   "workpieces=1", "--event-log", events};
+  for (const auto& a : hc.settings()) args.push_back(a);
+  apitest::Daemon daemon(args, true, true, kCell);
+  auto api = daemon.client(apitest::kObserverToken);
+
+  ASSERT_TRUE(robot_moving(events)) << "Robot A never started\n" << daemon.stderr_text();
+  std::this_thread::sleep_for(300ms);
+  hc.hub.kill(SIGKILL);
+  const json held = wait_state(api, "Held", 60s);
+  ASSERT_EQ(held["state"], "Held") << held.dump() << "\n" << daemon.stderr_text();
+
+  // Each device's first fault names its own bus.
+  std::map<std::string, json> first_fault;
+  for (const auto& e : cellvisor::test::read_json_lines(events))
+    if (e["kind"] == "device.fault") first_fault.try_emplace(e["device"].get<std::string>(), e);
+  ASSERT_TRUE(first_fault.contains("robotA")) << daemon.stderr_text();
+  ASSERT_TRUE(first_fault.contains("stage")) << daemon.stderr_text();
+  for (const auto& [device, bus] :
+       {std::pair{"robotA", hc.robot_bus}, std::pair{"stage", hc.stage_bus}}) {
+    const json& f = first_fault[device];
+    EXPECT_EQ(f["code"], "bus") << f.dump();
+    EXPECT_EQ(f["message"].get<std::string>().rfind("bus " + bus + " disconnected", 0), 0u)
+        << f.dump();
+  }
+  EXPECT_NE(held.value("reason", "").find("fault: bus: bus socketcand:"), std::string::npos)
+      << held.dump();
+
+  // The daemon still answers while the buses try to reconnect, and says what is wrong with each
+  // device.
+  for (int i = 0; i < 10; ++i) {
+    const json s = api.call("cell.state");
+    EXPECT_EQ(s["state"], "Held");
+    std::this_thread::sleep_for(300ms);
+  }
+  const json devices = api.call("device.list");
+  int faulted = 0;
+  for (const auto& d : devices)
+    if ((d["name"] == "robotA" || d["name"] == "stage") && d["state"] == "fault") ++faulted;
+  EXPECT_EQ(faulted, 2) << devices.dump();
+  const json robot = api.call("device.status", {{"device", "robotA"}});
+  EXPECT_NE(robot.dump().find("bus " + hc.robot_bus + " disconnected"), std::string::npos)
+      << robot.dump();
+  ASSERT_TRUE(daemon.running()) << daemon.stderr_text();
+
+  // The hub back on its port: the buses reconnect (the drives boot again), and the operator's
+  // stop, reset and start finish the cell.
+  const std::string port = hc.robot_bus.substr(
+      hc.robot_bus.rfind(':') + 1, hc.robot_bus.find('/') - hc.robot_bus.rfind(':') - 1);
+  cotest::Process hub({CELLVISOR_CANHUB, "--listen", "127.0.0.1:" + port, "--quiet"});
+  ASSERT_TRUE(hub.read_line(5s)) << "cellvisor-canhub did not start again";
+  for (auto& d : hc.drives) EXPECT_TRUE(d->read_line(10s)) << "a drive did not boot again";
+  auto op = daemon.client(apitest::kOperatorToken);
+  op.call("cell.command", {{"command", "stop"}});
+  ASSERT_EQ(wait_state(op, "Stopped", 30s)["state"], "Stopped") << daemon.stderr_text();
+  op.call("cell.command", {{"command", "reset"}});
+  ASSERT_EQ(wait_state(op, "Idle", 30s)["state"], "Idle") << daemon.stderr_text();
+  op.call("cell.command", {{"command", "start"}});
+  const json end = wait_state(op, "Complete", 120s);
+  ASSERT_EQ(end["state"], "Complete") << end.dump() << "\n" << daemon.stderr_text();
+  std::map<std::string, int> completed;
+  for (const auto& e : cellvisor::test::read_json_lines(events))
+    if (e["kind"] == "step.complete") ++completed[e["transition"].get<std::string>()];
+  EXPECT_EQ(completed.size(), 8u);
+  for (const auto& [t, n] : completed) EXPECT_EQ(n, 1) << t;
+
+  ::kill(daemon.pid(), SIGTERM);
+  EXPECT_EQ(daemon.wait_exit(30s), 0) << daemon.stderr_text();
+}
