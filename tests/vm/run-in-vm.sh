@@ -4,8 +4,10 @@
 # holding the program and the shared libraries it needs. The machines this runs on have no CAN
 # in their own kernel and no KVM, so QEMU emulates (TCG); a run takes a few seconds.
 #
-#   tests/vm/run-in-vm.sh [--copy SRC[:DEST]]... [--timeout SEC] [--verbose] PROGRAM [ARGS...]
+#   tests/vm/run-in-vm.sh [--copy SRC[:DEST]]... [--timeout SEC] [--strip] [--verbose] PROGRAM [ARGS...]
 #
+# --strip drops the debug information of the program and its copies in the guest (not of the
+# files here): a daemon and its plugins with it are hundreds of megabytes the guest must unpack.
 # The program runs as root in /test with the guest's console on one serial port and its own
 # output on another, printed here when the guest powers off.
 # Exit status: the program's; 77 when the VM cannot be had here (no qemu-system-x86_64, no
@@ -17,6 +19,7 @@ cache=${CELLVISOR_VM_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/cellvisor-vm}
 timeout=${CELLVISOR_VM_TIMEOUT:-120}
 modules="can can-raw can-dev vcan"  # load order: can-dev before vcan
 verbose=0
+strip=0
 copies=()
 
 skip() { echo "run-in-vm: SKIP: $*" >&2; exit 77; }
@@ -27,6 +30,7 @@ while [ $# -gt 0 ]; do
     --copy) copies+=("$2"); shift 2 ;;
     --timeout) timeout=$2; shift 2 ;;
     --verbose) verbose=1; shift ;;
+    --strip) strip=1; shift ;;
     --) shift; break ;;
     -*) die "unknown option $1" ;;
     *) break ;;
@@ -59,6 +63,9 @@ stage() {
   local src=$1 dst=$2 lib
   mkdir -p "$root$(dirname "$dst")"
   cp -a "$src" "$root$dst"
+  if [ "$strip" = 1 ] && [ -f "$src" ] && LC_ALL=C file -L "$src" | grep -q ' ELF '; then
+    strip --strip-debug "$root$dst" || die "cannot strip $root$dst"
+  fi
   if [ -f "$src" ] && [ -x "$src" ] && LC_ALL=C file -L "$src" | grep -q 'dynamically linked'; then
     for lib in $(ldd "$src" | awk '/=> \// {print $3} /^[[:space:]]*\// {print $1}'); do
       [ -e "$root$lib" ] && continue
