@@ -92,11 +92,27 @@ class VirtualClock final : public Clock {
 
   bool has_pending() const { return !pending_.empty(); }
 
-  // Moves the clock to the earliest pending deadline and posts every timer due then.
-  // Returns false when nothing is scheduled.
+  // Called by advance() when no handler is ready and no timer is pending: nothing can happen
+  // any more but outside input. A hook returns true when it posted work (the supervisor holds a
+  // cell that waits for what can no longer come). Hooks run on the loop's thread.
+  using IdleHook = std::function<bool()>;
+  std::uint64_t add_idle_hook(IdleHook hook) {
+    const std::uint64_t id = ++next_hook_;
+    idle_hooks_.emplace(id, std::move(hook));
+    return id;
+  }
+  void remove_idle_hook(std::uint64_t id) { idle_hooks_.erase(id); }
+
+  // Moves the clock to the earliest pending deadline and posts every timer due then. With no
+  // timer pending it asks the idle hooks instead. Returns false when nothing was posted.
   bool advance() {
     drop_cancelled();
-    if (queue_.empty()) return false;
+    if (queue_.empty()) {
+      bool posted = false;
+      auto hooks = idle_hooks_;  // a hook may remove itself
+      for (auto& [id, hook] : hooks) posted = hook() || posted;
+      return posted;
+    }
     now_ = queue_.top().deadline;
     while (!queue_.empty() && queue_.top().deadline == now_) {
       const TimerId id = queue_.top().id;
@@ -131,6 +147,8 @@ class VirtualClock final : public Clock {
   std::priority_queue<Entry, std::vector<Entry>, std::greater<>> queue_;
   std::unordered_map<TimerId, Pending> pending_;
   TimerId next_id_ = 0;
+  std::map<std::uint64_t, IdleHook> idle_hooks_;
+  std::uint64_t next_hook_ = 0;
 };
 
 // Runs io until it is stopped, in virtual time: every ready handler first, then the clock

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
+#include <cellvisor/clocks.hpp>
 #include <cellvisor/server/device_thread.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <cellvisor/server/supervisor.hpp>
@@ -166,9 +167,27 @@ Supervisor::Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRe
       cell_(std::move(cell)),
       alive_(std::make_shared<bool>(true)) {
   reset_net();
+  // In virtual time the loop knows when nothing is left to happen: no handler ready, no timer
+  // pending. A run that waits then can never go on by itself, so it holds at once and says why.
+  if (auto* v = dynamic_cast<VirtualClock*>(&clock_)) {
+    virtual_clock_ = v;
+    idle_hook_ = v->add_idle_hook([this] {
+      if (!stuck()) return false;
+      std::weak_ptr<bool> alive = alive_;
+      boost::asio::post(io_, [this, alive] {
+        if (alive.lock() && stuck())
+          enter(State::Holding,
+                "nothing can happen any more: no step is running, no timer is pending and no "
+                "transition can fire; " +
+                    waiting_description());
+      });
+      return true;
+    });
+  }
 }
 
 Supervisor::~Supervisor() {
+  if (virtual_clock_) virtual_clock_->remove_idle_hook(idle_hook_);
   alive_.reset();
   steps_.clear();
   // Devices go before their contexts, while the plugin libraries are still loaded.
@@ -791,8 +810,41 @@ void Supervisor::pump() {
     for (auto t : net_->enabled())
       if (cell_.transitions[t].when) waiting_for_event = true;
     if (!waiting_for_event && mode_ == Mode::Production)
-      enter(State::Holding, "deadlock: no transition is enabled and the marking is not final");
+      enter(State::Holding, "deadlock: no transition is enabled and the marking is not final; " +
+                                waiting_description());
   }
+}
+
+bool Supervisor::stuck() const {
+  if (state_ != State::Execute || mode_ != Mode::Production || !recording_error_.empty() ||
+      pump_scheduled_)
+    return false;
+  if (!steps_.empty() || !retries_.empty() || net_->total_in_flight() != 0 ||
+      cell_.is_final(net_->marking()))
+    return false;
+  for (auto t : net_->enabled())
+    if (!cell_.transitions[t].when) return false;  // the pump fires it
+  return true;
+}
+
+std::string Supervisor::waiting_description() const {
+  std::string tokens;
+  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p) {
+    if (net_->tokens(p) == 0) continue;
+    tokens += (tokens.empty() ? "" : ", ") + cell_.net.place(p).name + " (" +
+              std::to_string(net_->tokens(p)) + ")";
+  }
+  std::string s = tokens.empty() ? "no place holds a token" : "tokens in " + tokens;
+  std::string waits;
+  for (auto t : net_->enabled()) {
+    const auto& w = cell_.transitions[t].when;
+    if (!w) continue;
+    waits += (waits.empty() ? "" : ", ") +
+             ("\"" + cell_.net.transition(t).name + "\" waits for event \"" + w->event +
+              "\" of device \"" + w->device + "\"");
+  }
+  if (!waits.empty()) s += "; " + waits;
+  return s;
 }
 
 // Workpiece identities ride on the tokens of workpiece places, first in first out. A place that

@@ -246,6 +246,40 @@ TEST(Supervisor, EventTransitionsFireOnDeviceEvents) {
   EXPECT_EQ(h.of_kind("device.event").size(), 3u);
 }
 
+// The eye sees two parts of three: once the second is picked nothing can happen any more (no
+// step, no timer, only an event transition enabled), and the run holds then, naming what waits.
+TEST(Supervisor, ARunThatCanOnlyWaitForAnEventHoldsAtOnceSayingWhy) {
+  Harness h(R"({"cell": "starved", "devices": {
+      "eye": {"type": "sim_device", "instructions": {"noop": {"duration_s": 0}},
+              "events": {"part_seen": {"period_s": 5, "count": 2}}},
+      "arm": {"type": "sim_device", "instructions": {"pick": {"duration_s": 1}}}},
+    "net": {"places": {"waiting": {"tokens": 3}, "seen": {}, "done": {}},
+            "transitions": {"see": {"in": {"waiting": 1}, "out": {"seen": 1}, "when": {"device": "eye", "event": "part_seen"}},
+                            "pick": {"in": {"seen": 1}, "out": {"done": 1}, "do": {"device": "arm", "instruction": "pick"}}},
+            "final": [{"done": 3}]}})");
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held)) << packml::to_string(h.sup->state());
+  EXPECT_DOUBLE_EQ(to_seconds(h.sup->clock().now()), 11.0);  // the second pick's end, not later
+  const std::string why = h.sup->state_reason();
+  EXPECT_NE(why.find("nothing can happen any more"), std::string::npos) << why;
+  EXPECT_NE(why.find("waiting (1)"), std::string::npos) << why;
+  EXPECT_NE(why.find("done (2)"), std::string::npos) << why;
+  EXPECT_NE(why.find("\"see\" waits for event \"part_seen\" of device \"eye\""), std::string::npos)
+      << why;
+  EXPECT_EQ(h.count("fire", "see"), 2);
+  // Unhold finds the same: held again at once, the clock where it was.
+  auto helds = [&] {
+    std::size_t n = 0;
+    for (const auto& e : h.of_kind("state")) n += e.data.value("state", "") == "Held";
+    return n;
+  };
+  const auto before = helds();
+  ASSERT_TRUE(h.sup->command(Command::Unhold).ok);
+  ASSERT_TRUE(h.run_until([&] { return helds() > before; }));
+  EXPECT_DOUBLE_EQ(to_seconds(h.sup->clock().now()), 11.0);
+}
+
 TEST(Supervisor, ManualModeFiresTransitionsAndExecutesInstructions) {
   Harness h(line_cell());
   h.sup->bring_up();

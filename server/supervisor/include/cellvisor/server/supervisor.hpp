@@ -25,6 +25,10 @@
 #include <string>
 #include <vector>
 
+namespace cellvisor {
+class VirtualClock;
+}
+
 namespace cellvisor::server {
 
 // Something that happened in the cell, numbered so a client can detect gaps.
@@ -191,6 +195,11 @@ class Supervisor {
   void schedule_pump();
   void pump();
   void check_state_complete();
+  // In Execute, in Production, nothing running, nothing to retry, not final, and no transition
+  // the supervisor fires itself is enabled: only a device event could move the cell.
+  bool stuck() const;
+  // Which places hold tokens and which enabled event transitions wait for which device events.
+  std::string waiting_description() const;
   void dispatch(petri::TransitionId t, std::vector<int> workpieces);
   void on_step_done(InstructionId id, Outcome outcome);
   void finish_step(Step& step, const Outcome& outcome);
@@ -242,6 +251,8 @@ class Supervisor {
   std::shared_ptr<bool> alive_;
   Json analysis_;
   std::uint64_t generation_ = 1;
+  VirtualClock* virtual_clock_ = nullptr;  // set in virtual time, for the idle hook
+  std::uint64_t idle_hook_ = 0;
 };
 
 }  // namespace cellvisor::server
