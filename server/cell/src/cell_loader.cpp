@@ -167,6 +167,24 @@ const DeviceSpec* Cell::find_device(std::string_view name) const {
   return nullptr;
 }
 
+const EventMeaning* Cell::find_event(std::string_view device, std::string_view event) const {
+  for (const auto& e : events)
+    if (e.device == device && e.event == event) return &e;
+  return nullptr;
+}
+
+std::string_view to_string(EventRule r) {
+  switch (r) {
+    case EventRule::buffer:
+      return "buffer";
+    case EventRule::drop:
+      return "drop";
+    case EventRule::fault:
+      return "fault";
+  }
+  return "buffer";
+}
+
 bool Cell::is_final(const petri::Marking& m) const {
   for (const auto& f : finals)
     if (f.matches(m)) return true;
@@ -459,6 +477,30 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
     }
   }
 
+  // The declared meaning of device events: /events/<device>/<event>: buffer | drop | fault.
+  struct DeclaredRule {
+    EventRule rule;
+    bool used = false;
+  };
+  std::map<std::pair<std::string, std::string>, DeclaredRule> declared_rules;
+  if (doc.contains("events") && doc["events"].is_object()) {
+    for (auto& [device, rules] : doc["events"].items()) {
+      const std::string ptr = "/events/" + pointer_token(device);
+      if (no_device(device)) {
+        out.add(ptr, no_device_message(device));
+        continue;
+      }
+      if (!rules.is_object()) continue;
+      for (auto& [event, r] : rules.items()) {
+        if (!r.is_string() || broken(ptr + "/" + pointer_token(event))) continue;
+        const std::string rule = r.get<std::string>();
+        declared_rules[{device, event}] = {rule == "drop"    ? EventRule::drop
+                                           : rule == "fault" ? EventRule::fault
+                                                             : EventRule::buffer};
+      }
+    }
+  }
+
   std::vector<std::string> place_names;
   if (net.contains("places") && net["places"].is_object()) {
     for (auto& [name, p] : net["places"].items()) {
@@ -590,6 +632,43 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
         ok = false;
       }
       if (!ok) continue;
+      if (info.when) {
+        // The event's meaning; a buffered event waits as a token in its event place, which the
+        // transition consumes with the rest of its inputs.
+        EventMeaning* spec = nullptr;
+        for (auto& e : cell.events)
+          if (e.device == info.when->device && e.event == info.when->event) spec = &e;
+        if (!spec) {
+          EventMeaning e{info.when->device, info.when->event, EventRule::buffer, true,
+                         std::nullopt};
+          if (auto it = declared_rules.find({e.device, e.event}); it != declared_rules.end()) {
+            e.rule = it->second.rule;
+            it->second.used = true;
+          }
+          if (e.rule == EventRule::buffer) {
+            const std::string place = "events." + e.device + "." + e.event;
+            if (is_place(place)) {
+              out.add(ptr + "/when", "the event place \"" + place + "\" that keeps event \"" +
+                                         e.event + "\" of device \"" + e.device +
+                                         "\" is already a place of the net; rename that place");
+              continue;
+            }
+            try {
+              e.place = cell.net.add_place(petri::Place{place, 0, std::nullopt, false});
+              cell.places.push_back(
+                  {PlaceKind::buffer,
+                   "events \"" + e.event + "\" of device \"" + e.device + "\" not yet consumed",
+                   std::nullopt});
+            } catch (const petri::NetError& err) {
+              out.add(ptr + "/when", err.what());
+              continue;
+            }
+          }
+          cell.events.push_back(std::move(e));
+          spec = &cell.events.back();
+        }
+        if (spec->place) tr.in.push_back({*spec->place, 1});
+      }
       try {
         cell.net.add_transition(std::move(tr));
         cell.transitions.push_back(std::move(info));
@@ -597,6 +676,20 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
         out.add(ptr, e.what());
       }
     }
+  }
+
+  // Rules for events no transition waits for: drop and fault mean something, buffer would keep
+  // what nothing consumes.
+  for (const auto& [key, declared] : declared_rules) {
+    if (declared.used) continue;
+    const std::string ptr = "/events/" + pointer_token(key.first) + "/" + pointer_token(key.second);
+    if (declared.rule == EventRule::buffer) {
+      out.add(ptr, "no event transition waits for event \"" + key.second + "\" of device \"" +
+                       key.first +
+                       "\", so nothing would consume what buffer keeps; use drop or fault");
+      continue;
+    }
+    cell.events.push_back({key.first, key.second, declared.rule, false, std::nullopt});
   }
 
   if (net.contains("final") && net["final"].is_array()) {
@@ -672,6 +765,17 @@ std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput&
                            "; it emits: " + (known.empty() ? "none" : join(known))});
       }
     }
+  }
+  for (const auto& e : cell.events) {
+    if (e.named) continue;  // the transition's own check above names it
+    auto it = devices.described.find(e.device);
+    if (it == devices.described.end() || it->second.declares_event(e.event)) continue;
+    std::vector<std::string> known;
+    for (const auto& k : it->second.events) known.push_back(k.name);
+    out.push_back({file, "/events/" + pointer_token(e.device) + "/" + pointer_token(e.event),
+                   "device \"" + e.device + "\" (" + it->second.type + ") emits no event \"" +
+                       e.event + "\"" + did_you_mean(e.event, known) +
+                       "; it emits: " + (known.empty() ? "none" : join(known))});
   }
   return out;
 }

@@ -299,6 +299,15 @@ void PetriNet::add_tokens(PlaceId p, Tokens w, const char* op, TransitionId t) {
   set_marking(p, marking_[p] + w);
 }
 
+void PetriNet::deposit(PlaceId p, Tokens n) {
+  if (p >= marking_.size()) throw NetError("deposit: unknown place id " + std::to_string(p));
+  if (marking_[p] > 0xffffffffu - n) {
+    throw NetError("deposit: place \"" + net_->places_[p].name + "\" would hold " +
+                   std::to_string(std::uint64_t{marking_[p]} + n) + " tokens (at most 4294967295)");
+  }
+  set_marking(p, marking_[p] + n);
+}
+
 const char* PetriNet::name_of(TransitionId t) const {
   return net_->transitions_[t].name.c_str();
 }

@@ -782,7 +782,7 @@ void Supervisor::pump() {
     for (int budget = 100000; budget > 0 && state_ == State::Execute && recording_error_.empty(); --budget) {
       std::optional<petri::TransitionId> pick;
       for (auto t : net_->enabled())
-        if (!cell_.transitions[t].when) {
+        if (fires_itself(t)) {
           pick = t;
           break;
         }
@@ -795,7 +795,10 @@ void Supervisor::pump() {
       } else {
         net_->fire(*pick);
         put_workpieces(tr, tr.out, wp);
-        publish("fire", {{"transition", tr.name}});
+        if (const auto& w = cell_.transitions[*pick].when)
+          publish("fire", {{"transition", tr.name}, {"event", w->event}, {"device", w->device}});
+        else
+          publish("fire", {{"transition", tr.name}});
       }
       if (budget == 1) schedule_pump();
     }
@@ -806,9 +809,7 @@ void Supervisor::pump() {
       enter(State::Completing, "final marking reached");
       return;
     }
-    bool waiting_for_event = false;
-    for (auto t : net_->enabled())
-      if (cell_.transitions[t].when) waiting_for_event = true;
+    const bool waiting_for_event = !waiting_for_events().empty();
     if (!waiting_for_event && mode_ == Mode::Production)
       enter(State::Holding, "deadlock: no transition is enabled and the marking is not final; " +
                                 waiting_description());
@@ -823,8 +824,37 @@ bool Supervisor::stuck() const {
       cell_.is_final(net_->marking()))
     return false;
   for (auto t : net_->enabled())
-    if (!cell_.transitions[t].when) return false;  // the pump fires it
+    if (fires_itself(t)) return false;  // the pump fires it
   return true;
+}
+
+bool Supervisor::fires_itself(petri::TransitionId t) const {
+  const auto& w = cell_.transitions[t].when;
+  if (!w) return true;
+  const EventMeaning* e = cell_.find_event(w->device, w->event);
+  return e && e->place;  // its event is a token: enabled means the event came
+}
+
+std::vector<petri::TransitionId> Supervisor::waiting_for_events() const {
+  std::vector<petri::TransitionId> out;
+  for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t) {
+    const auto& w = cell_.transitions[t].when;
+    if (!w) continue;
+    const EventMeaning* e = cell_.find_event(w->device, w->event);
+    if (!e || !e->place) {
+      if (net_->is_enabled(t)) out.push_back(t);
+      continue;
+    }
+    // A buffered event's transition waits when all it lacks is the event's token.
+    const auto& tr = cell_.net.transition(t);
+    bool ready = net_->tokens(*e->place) == 0;
+    for (const auto& a : tr.in)
+      if (a.place != *e->place && net_->tokens(a.place) < a.weight) ready = false;
+    for (const auto& a : tr.inhibit)
+      if (net_->tokens(a.place) >= a.weight) ready = false;
+    if (ready) out.push_back(t);
+  }
+  return out;
 }
 
 std::string Supervisor::waiting_description() const {
@@ -836,9 +866,8 @@ std::string Supervisor::waiting_description() const {
   }
   std::string s = tokens.empty() ? "no place holds a token" : "tokens in " + tokens;
   std::string waits;
-  for (auto t : net_->enabled()) {
+  for (auto t : waiting_for_events()) {
     const auto& w = cell_.transitions[t].when;
-    if (!w) continue;
     waits += (waits.empty() ? "" : ", ") +
              ("\"" + cell_.net.transition(t).name + "\" waits for event \"" + w->event +
               "\" of device \"" + w->device + "\"");
@@ -901,6 +930,7 @@ void Supervisor::reset_net() {
   retries_.clear();
   workpiece_times_.clear();
   steps_completed_ = steps_failed_ = 0;
+  dropped_events_.clear();
   run_started_.reset();
   run_ended_.reset();
   for (auto& d : devices_) {
@@ -1031,20 +1061,65 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
 }
 
 void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json data) {
-  publish("device.event", {{"device", slot.spec.name}, {"event", name}, {"data", data}});
-  if (state_ != State::Execute || mode_ != Mode::Production || !recording_error_.empty()) return;
-  for (petri::TransitionId t : net_->enabled()) {
-    const auto& w = cell_.transitions[t].when;
-    if (w && w->device == slot.spec.name && w->event == name) {
-      const auto& tr = cell_.net.transition(t);
-      auto wp = take_workpieces(tr);
-      net_->fire(t);
-      put_workpieces(tr, tr.out, wp);
-      publish("fire", {{"transition", tr.name}, {"event", name}, {"device", slot.spec.name}});
-      schedule_pump();
-      return;  // one event fires one transition
+  const EventMeaning* spec = cell_.find_event(slot.spec.name, name);
+  Json d = {{"device", slot.spec.name}, {"event", name}, {"data", data}};
+  if (!spec) {
+    d["outcome"] = "unused";  // no transition waits for it and the cell gives it no rule
+    publish("device.event", std::move(d));
+    return;
+  }
+  d["rule"] = std::string(to_string(spec->rule));
+  if (spec->place) {
+    // Kept in every state: the part the sensor saw is there when the cell runs again.
+    try {
+      net_->deposit(*spec->place);
+    } catch (const petri::NetError& e) {
+      d["outcome"] = "fault";
+      publish("device.event", std::move(d));
+      on_device_fault(slot, "event_overflow", e.what());
+      return;
+    }
+    d["outcome"] = "buffered";
+    d["buffered"] = net_->tokens(*spec->place);
+    publish("device.event", std::move(d));
+    schedule_pump();
+    return;
+  }
+  const bool running =
+      state_ == State::Execute && mode_ == Mode::Production && recording_error_.empty();
+  if (running) {
+    for (petri::TransitionId t : net_->enabled()) {
+      const auto& w = cell_.transitions[t].when;
+      if (w && w->device == slot.spec.name && w->event == name) {
+        d["outcome"] = "fired";
+        publish("device.event", std::move(d));
+        const auto& tr = cell_.net.transition(t);
+        auto wp = take_workpieces(tr);
+        net_->fire(t);
+        put_workpieces(tr, tr.out, wp);
+        publish("fire", {{"transition", tr.name}, {"event", name}, {"device", slot.spec.name}});
+        schedule_pump();
+        return;  // one event fires one transition
+      }
     }
   }
+  const std::string why = running ? "no transition waiting for it is enabled"
+                                  : std::string("the cell is ") + packml::to_string(state_) +
+                                        (mode_ == Mode::Manual ? " in Manual mode" : "");
+  if (spec->rule == EventRule::fault && running) {
+    d["outcome"] = "fault";
+    publish("device.event", std::move(d));
+    on_device_fault(slot, "unexpected_event",
+                    "event \"" + name + "\" came while " + why + " (rule fault)");
+    return;
+  }
+  const std::uint64_t n = ++dropped_events_[{slot.spec.name, name}];
+  spdlog::info("[{}] event \"{}\" dropped: {} (rule {}; {} dropped so far)", slot.spec.name, name,
+               why, to_string(spec->rule), n);
+  d["outcome"] = "dropped";
+  d["reason"] = why;
+  d["dropped"] = n;
+  publish("device.event", std::move(d));
 }
 
 void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code, const std::string& message) {

@@ -112,6 +112,52 @@ TEST(CellLoader, EventTransitionsMustNameADeviceAndCannotAlsoBeTasks) {
   EXPECT_TRUE(has(ds, "/net/transitions/u/when", "not both"));
 }
 
+TEST(CellLoader, EventsTheNetNamesAreBufferedInAnEventPlaceByDefault) {
+  const Cell c = parse_cell(
+      R"({"cell": "t", "devices": {"eye": {"type": "sim_device"}, "arm": {"type": "sim_device"}},
+    "events": {"eye": {"part_gone": "drop"}, "arm": {"bumped": "fault"}},
+    "net": {"places": {"a": {"tokens": 2}, "b": {}},
+            "transitions": {"see": {"in": {"a": 1}, "out": {"b": 1}, "when": {"device": "eye", "event": "part_seen"}},
+                            "gone": {"in": {"b": 1}, "out": {"a": 1}, "when": {"device": "eye", "event": "part_gone"}}}}})",
+      "cells/test.json");
+  const EventMeaning* seen = c.find_event("eye", "part_seen");
+  ASSERT_NE(seen, nullptr);
+  EXPECT_EQ(seen->rule, EventRule::buffer);
+  EXPECT_TRUE(seen->named);
+  ASSERT_TRUE(seen->place.has_value());
+  EXPECT_EQ(c.net.place(*seen->place).name, "events.eye.part_seen");
+  EXPECT_EQ(c.net.place(*seen->place).initial, 0u);
+  ASSERT_EQ(c.places.size(), c.net.place_count());
+  // The event transition consumes the event's token with its other inputs.
+  const auto& in = c.net.transition(*c.net.find_transition("see")).in;
+  ASSERT_EQ(in.size(), 2u);
+  EXPECT_EQ(in[1].place, *seen->place);
+  const EventMeaning* gone = c.find_event("eye", "part_gone");
+  ASSERT_NE(gone, nullptr);
+  EXPECT_EQ(gone->rule, EventRule::drop);
+  EXPECT_FALSE(gone->place.has_value());
+  EXPECT_EQ(c.net.transition(*c.net.find_transition("gone")).in.size(), 1u);
+  const EventMeaning* bumped =
+      c.find_event("arm", "bumped");  // a rule for an event the net does not name
+  ASSERT_NE(bumped, nullptr);
+  EXPECT_EQ(bumped->rule, EventRule::fault);
+  EXPECT_FALSE(bumped->named);
+  EXPECT_EQ(c.find_event("arm", "other"), nullptr);
+}
+
+TEST(CellLoader, EventRulesAreCheckedAndLocated) {
+  auto ds = errors_of(R"({"cell": "t", "devices": {"eye": {"type": "sim_device"}},
+    "events": {"eyes": {"part_seen": "drop"}, "eye": {"part_seen": "keep", "part_gone": "buffer"}},
+    "net": {"places": {"a": {"tokens": 1}, "b": {}, "events.eye.part_moved": {}},
+            "transitions": {"see": {"in": {"a": 1}, "out": {"b": 1}, "when": {"device": "eye", "event": "part_seen"}},
+                            "moved": {"in": {"b": 1}, "out": {"a": 1}, "when": {"device": "eye", "event": "part_moved"}}}}})");
+  EXPECT_TRUE(has(ds, "/events/eyes", "no device \"eyes\" (did you mean \"eye\"?)"));
+  EXPECT_TRUE(has(ds, "/events/eye/part_seen", "buffer"));  // the schema's enum: not "keep"
+  EXPECT_TRUE(
+      has(ds, "/events/eye/part_gone", "no event transition waits for event \"part_gone\""));
+  EXPECT_TRUE(has(ds, "/net/transitions/moved/when", "\"events.eye.part_moved\" that keeps event"));
+}
+
 TEST(CellLoader, TimeoutsAndFailArcsNeedATask) {
   auto ds = errors_of(cell_with(R"({"t": {"in": {"a": 1}, "timeout_s": 3, "fail": {"b": 1}}})"));
   EXPECT_TRUE(has(ds, "/net/transitions/t/timeout_s", "needs a task"));

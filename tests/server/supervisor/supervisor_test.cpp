@@ -280,6 +280,88 @@ TEST(Supervisor, ARunThatCanOnlyWaitForAnEventHoldsAtOnceSayingWhy) {
   EXPECT_DOUBLE_EQ(to_seconds(h.sup->clock().now()), 11.0);
 }
 
+// Five part_arrived events, one a second; the net takes two (the second at t=2) and then packs
+// them for 10 s each, so the last three come while no transition waiting for them is enabled.
+std::string five_events_cell(const std::string& rule) {
+  return R"({"cell": "arrivals", "devices": {
+      "eye": {"type": "sim_device", "instructions": {"noop": {"duration_s": 0}},
+              "events": {"part_arrived": {"period_s": 1, "count": 5}}},
+      "arm": {"type": "sim_device", "instructions": {"pack": {"duration_s": 10}}}},
+    )" +
+         (rule.empty() ? std::string()
+                       : R"("events": {"eye": {"part_arrived": ")" + rule + R"("}},)") +
+         R"(
+    "net": {"places": {"waiting": {"tokens": 2}, "taken": {}, "packed": {}, "arm.idle": {"tokens": 1, "kind": "resource"}},
+            "transitions": {
+              "take": {"in": {"waiting": 1}, "out": {"taken": 1}, "when": {"device": "eye", "event": "part_arrived"}},
+              "pack": {"in": {"taken": 1, "arm.idle": 1}, "out": {"packed": 1, "arm.idle": 1},
+                       "do": {"device": "arm", "instruction": "pack"}}},
+            "final": [{"packed": 2}]}})";
+}
+
+std::vector<Event> outcomes(const Harness& h, const std::string& outcome) {
+  std::vector<Event> out;
+  for (const auto& e : h.of_kind("device.event"))
+    if (e.data.value("outcome", "") == outcome) out.push_back(e);
+  return out;
+}
+
+TEST(Supervisor, BufferedEventsAreKeptAsTokensInTheirEventPlace) {
+  for (const std::string rule :
+       {"", "buffer"}) {  // buffer is the default for an event the net names
+    Harness h(five_events_cell(rule));
+    ASSERT_TRUE(h.diagnostics.empty());
+    start(h);
+    ASSERT_TRUE(h.run_until([&] {
+      return h.of_kind("device.event").size() == 5 && h.sup->state() == State::Complete;
+    })) << packml::to_string(h.sup->state())
+        << " " << h.sup->state_reason();
+    EXPECT_EQ(h.count("fire", "take"), 2);
+    EXPECT_EQ(outcomes(h, "buffered").size(), 5u);
+    EXPECT_EQ(h.sup->marking_json()["places"]["events.eye.part_arrived"], 3);
+    EXPECT_EQ(h.of_kind("device.event").back().data["buffered"], 3);
+    EXPECT_TRUE(outcomes(h, "dropped").empty());
+  }
+}
+
+TEST(Supervisor, DroppedEventsAreLoggedAndJournalledAsDropped) {
+  Harness h(five_events_cell("drop"));
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until([&] {
+    return h.of_kind("device.event").size() == 5 && h.sup->state() == State::Complete;
+  })) << packml::to_string(h.sup->state())
+      << " " << h.sup->state_reason();
+  EXPECT_EQ(h.count("fire", "take"), 2);
+  EXPECT_EQ(outcomes(h, "fired").size(), 2u);
+  const auto dropped = outcomes(h, "dropped");
+  ASSERT_EQ(dropped.size(), 3u);
+  EXPECT_EQ(dropped.back().data["dropped"], 3);
+  EXPECT_EQ(dropped.back().data["rule"], "drop");
+  EXPECT_EQ(dropped.front().data["reason"], "no transition waiting for it is enabled");
+  EXPECT_FALSE(h.sup->marking_json()["places"].contains("events.eye.part_arrived"));
+}
+
+TEST(Supervisor, AnEventWithTheFaultRuleFaultsTheDeviceWhenNothingWaitsForIt) {
+  Harness h(five_events_cell("fault"));
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  // Holding at the third event; Held once the running pack is done.
+  std::optional<double> holding;
+  for (const auto& e : h.of_kind("state"))
+    if (e.data.value("state", "") == "Holding" && !holding) holding = to_seconds(e.time);
+  ASSERT_TRUE(holding.has_value());
+  EXPECT_DOUBLE_EQ(*holding, 3.0);
+  EXPECT_EQ(h.count("fire", "take"), 2);
+  const std::string why = h.sup->state_reason();
+  EXPECT_NE(why.find("device eye fault: unexpected_event"), std::string::npos) << why;
+  EXPECT_NE(why.find("no transition waiting for it is enabled (rule fault)"), std::string::npos)
+      << why;
+  ASSERT_EQ(outcomes(h, "fault").size(), 1u);
+  EXPECT_EQ(h.sup->devices_json()[0].value("state", ""), "fault") << h.sup->devices_json().dump();
+}
+
 TEST(Supervisor, ManualModeFiresTransitionsAndExecutesInstructions) {
   Harness h(line_cell());
   h.sup->bring_up();

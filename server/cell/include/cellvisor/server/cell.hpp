@@ -39,6 +39,21 @@ struct EventBinding {
   std::string event;
 };
 
+// What a device event means when it arrives (the cell file's "events"). buffer: kept as a token
+// in its event place until an event transition consumes it (the default for an event the net
+// names); drop: used if a transition waiting for it is enabled, else logged and journalled as
+// dropped; fault: used if a transition waiting for it is enabled, else the device is faulted.
+enum class EventRule { buffer, drop, fault };
+std::string_view to_string(EventRule r);
+
+struct EventMeaning {
+  std::string device;
+  std::string event;
+  EventRule rule = EventRule::buffer;
+  bool named = false;                   // an event transition of the net waits for it
+  std::optional<petri::PlaceId> place;  // buffer: the event place ("events.<device>.<event>")
+};
+
 struct TransitionInfo {
   std::optional<StepBinding> step;
   std::optional<EventBinding> when;
@@ -63,6 +78,11 @@ struct Cell {
   std::vector<PlaceInfo> places;              // by PlaceId
   std::vector<TransitionInfo> transitions;    // by TransitionId
   std::vector<petri::PartialMarking> finals;  // the markings in which the cell is Complete
+  // Every event the net names or the cell gives a rule for; an event in neither is only
+  // published (device.event) and journalled.
+  std::vector<EventMeaning> events;
+
+  const EventMeaning* find_event(std::string_view device, std::string_view event) const;
 
   const DeviceSpec* find_device(std::string_view name) const;
   bool is_final(const petri::Marking& m) const;

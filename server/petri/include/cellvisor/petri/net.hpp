@@ -145,6 +145,9 @@ class PetriNet {
   void start(TransitionId t);
   void complete(TransitionId t);
   FailRoute fail(TransitionId t);
+  // Tokens that come from outside the net: a device event kept in its event place until the
+  // event transition consumes it. Throws NetError past 4294967295 tokens (nothing moved).
+  void deposit(PlaceId p, Tokens n = 1);
   // Number of started, not yet completed or failed, occurrences of t.
   std::uint32_t in_flight(TransitionId t) const { return in_flight_[t]; }
   std::uint32_t total_in_flight() const { return total_in_flight_; }

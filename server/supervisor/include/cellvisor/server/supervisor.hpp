@@ -198,6 +198,11 @@ class Supervisor {
   // In Execute, in Production, nothing running, nothing to retry, not final, and no transition
   // the supervisor fires itself is enabled: only a device event could move the cell.
   bool stuck() const;
+  // A transition the pump fires when it is enabled: every one but an event transition whose
+  // event is not buffered (that one fires when its event arrives).
+  bool fires_itself(petri::TransitionId t) const;
+  // Event transitions that would fire if their device event came now.
+  std::vector<petri::TransitionId> waiting_for_events() const;
   // Which places hold tokens and which enabled event transitions wait for which device events.
   std::string waiting_description() const;
   void dispatch(petri::TransitionId t, std::vector<int> workpieces);
@@ -236,6 +241,7 @@ class Supervisor {
   int next_workpiece_ = 1;
   std::map<int, std::pair<TimePoint, TimePoint>> workpiece_times_;
   std::uint64_t steps_completed_ = 0, steps_failed_ = 0;
+  std::map<std::pair<std::string, std::string>, std::uint64_t> dropped_events_;  // (device, event)
 
   packml::State state_ = packml::State::Stopped;
   packml::Mode mode_ = packml::Mode::Production;
