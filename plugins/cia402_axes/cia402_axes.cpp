@@ -249,9 +249,12 @@ void AxisGroup::bring_up_axes(cia402::Mode mode, DoneHandler done) {
                                     "drive " + d->name() + " (node " + std::to_string(d->node()) +
                                         ") failed right after enabling: " + cia402::to_string(st)));
     }
-    for (auto& d : drives_)
-      ctx_.logger().info("drive " + d->name() + " (node " + std::to_string(d->node()) + "): feedback " +
-                         d->feedback_plan());
+    for (auto& d : drives_) {
+      const std::string drive =
+          "drive " + d->name() + " (node " + std::to_string(d->node()) + "): ";
+      if (!d->feedback_fallback().empty()) ctx_.logger().warn(drive + d->feedback_fallback());
+      ctx_.logger().info(drive + "feedback " + d->feedback_plan());
+    }
     reporting_ = true;
     done(s);
   });

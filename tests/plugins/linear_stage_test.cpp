@@ -251,6 +251,51 @@ TEST(LinearStage, AnAbortDuringBringUpIsADeviceFaultInWords) {
   EXPECT_EQ(cell.status("stage")["ready"], false);
 }
 
+// A drive whose PDO mapping is fixed (every mapping write answered with "read only") and no EDS:
+// each PDO it refuses is left out, and the stage runs on SDO polling alone, saying so.
+TEST(LinearStage, RunsBySdoPollingOnADriveThatRefusesThePdoMapping) {
+  const auto bus = unique_bus("stage");
+  PluginCell cell(stage_cell(bus, false));
+  auto& seen = cell.listen(bus);
+  std::vector<canopen::SimulatedDriveOptions::RefusedWrite> refused;
+  for (std::uint16_t index : {0x1A00, 0x1A01, 0x1A02, 0x1A03, 0x1600})
+    refused.push_back({index, 0, 0x06010002});
+  auto& drive = cell.add_drive(bus, {.node = kNode, .refused_writes = refused});
+  cell.bring_up_manual();
+  ASSERT_TRUE(cell.run_until([&] { return cell.status("stage")["ready"] == true; }, 10s))
+      << cell.status("stage").dump();
+  const std::string plan = cell.status("stage")["feedback"].get<std::string>();
+  EXPECT_EQ(
+      plan.rfind(
+          "by SDO every 50 ms: statusword 0x6041, position actual 0x6064, velocity actual 0x606C, "
+          "following error actual 0x60F4, mode display 0x6061 (the drive has 4 TPDOs; refused: 5 "
+          "PDOs)",
+          0),
+      0u)
+      << plan;
+  EXPECT_TRUE(contains(plan, "no CSP: the drive refused the mapping of its RPDO")) << plan;
+  const auto brought_up = seen.size();
+  for (double mm : {1500.0, 0.0}) {
+    auto out = cell.execute("stage", "move", {{"position_mm", mm}});
+    ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+    EXPECT_DOUBLE_EQ(out.result["position_mm"].get<double>(), drive.position() / 100.0);
+    EXPECT_NEAR(out.result["position_mm"].get<double>(), mm, 0.11);
+  }
+  EXPECT_TRUE(cell.of_kind("device.fault").empty());
+  // The drive sent no PDO (each stayed disabled once its mapping was refused); the statusword
+  // came by SDO upload (0x40 0x41 0x60).
+  std::size_t pdos = 0, status_reads = 0;
+  for (std::size_t i = brought_up; i < seen.size(); ++i) {
+    const auto& f = seen[i].frame;
+    if (f.id >= 0x180 + kNode && f.id <= 0x480 + kNode && (f.id & 0x7F) == kNode) ++pdos;
+    if (f.id == 0x600u + kNode && f.len >= 4 && f.data[0] == 0x40 && f.data[1] == 0x41 &&
+        f.data[2] == 0x60)
+      ++status_reads;
+  }
+  EXPECT_EQ(pdos, 0u);
+  EXPECT_GT(status_reads, 10u);
+}
+
 TEST(LinearStage, RealTimeRefusesHeartbeatTimeoutsTheMachineCannotKeep) {
   auto first = [](const std::string& extra) {
     PluginCell cell(stage_cell(unique_bus("stage"), true, extra), std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json",

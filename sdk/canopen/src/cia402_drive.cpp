@@ -2,6 +2,7 @@
 
 #include "sequence.hpp"
 
+#include <algorithm>
 #include <cstdio>
 #include <map>
 
@@ -58,7 +59,9 @@ std::string signals_text(const std::vector<Signal>& v) {
 
 // What the drive offers, found out before its PDOs are written.
 struct Offer {
-  std::vector<int> tpdos, rpdos;  // numbers 1..4 the drive has
+  std::vector<int> tpdos, rpdos;  // numbers 1..4 the drive has, less those it refused to map
+  std::size_t refused_tpdos = 0;
+  std::vector<std::string> refusals;  // "TPDO1 (SDO download 0x1A00:00 aborted ... (0x06010002))"
   const Eds* eds = nullptr;
   bool present(std::uint16_t index) const { return !eds || eds->find(index, 0); }
   bool mappable(std::uint16_t index) const {
@@ -108,6 +111,7 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
   std::optional<int> rpdo;      // the RPDO carrying the CSP set-point
   std::string csp_refusal;      // why CSP cannot run, when there is no such RPDO
   std::string plan_text;
+  std::string fallback;  // what the drive refused to map, in words; empty when nothing
   std::vector<PdoConfig> pdo_configs;
   bool has_mode_display = true;
   Timer poll_timer;
@@ -309,8 +313,16 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
     if (!polled_signals.empty())
       text += (text.empty() ? "" : "; ") + std::string("by SDO every ") + std::to_string(opt.poll_ms) +
               " ms: " + signals_text(polled_signals);
-    std::string why = "the drive has " + std::to_string(offer.tpdos.size()) + " TPDO" +
-                      (offer.tpdos.size() == 1 ? "" : "s");
+    const std::size_t has = offer.tpdos.size() + offer.refused_tpdos;
+    std::string why = "the drive has " + std::to_string(has) + " TPDO" + (has == 1 ? "" : "s");
+    fallback.clear();
+    for (const auto& r : offer.refusals) fallback += (fallback.empty() ? "" : "; ") + r;
+    if (!fallback.empty()) {
+      fallback = "the drive refused the PDO mapping of " + fallback +
+                 "; what those PDOs were to carry is polled by SDO";
+      why += "; refused: " + std::to_string(offer.refusals.size()) + " PDO" +
+             (offer.refusals.size() == 1 ? "" : "s");
+    }
     if (!unmappable.empty()) why += "; not PDO-mappable in the EDS: " + signals_text(unmappable);
     if (!missing.empty()) why += "; not in the EDS, left out: " + signals_text(missing);
     text += " (" + why + ")";
@@ -319,7 +331,9 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
     rpdo.reset();
     csp_refusal.clear();
     if (offer.rpdos.empty()) {
-      csp_refusal = "the drive has no RPDO";
+      csp_refusal = offer.refusals.size() > offer.refused_tpdos
+                        ? "the drive refused the mapping of its RPDO"
+                        : "the drive has no RPDO";
     } else if (!offer.present(obj::target_position) || !offer.mappable(obj::target_position)) {
       csp_refusal = "target position 0x607A is not PDO-mappable in the EDS";
     } else {
@@ -334,6 +348,37 @@ struct Cia402Drive::Impl : std::enable_shared_from_this<Cia402Drive::Impl> {
     }
     if (!csp_refusal.empty()) text += "; no CSP: " + csp_refusal;
     plan_text = std::move(text);
+  }
+
+  void configure_pdos(const std::shared_ptr<Offer>& offer, DoneHandler done) {
+    plan(*offer);
+    std::vector<detail::Step> pdos;
+    std::weak_ptr<Impl> weak = shared_from_this();
+    for (const auto& p : pdo_configs)
+      pdos.push_back([weak, p, offer](DoneHandler d) {
+        auto self = weak.lock();
+        if (!self) return;
+        self->master.configure_pdo(self->node, p, [p, offer, d](const Status& s) {
+          if (s || s.code != "sdo_abort") return d(s);
+          auto& list = p.transmit ? offer->tpdos : offer->rpdos;
+          list.erase(std::remove(list.begin(), list.end(), p.number), list.end());
+          if (p.transmit) ++offer->refused_tpdos;
+          // "SDO download 0x1A00:00 aborted by the node: ...", without the node named twice before
+          // it.
+          const auto sdo = s.message.find("SDO ");
+          offer->refusals.push_back(std::string(p.transmit ? "TPDO" : "RPDO") +
+                                    std::to_string(p.number) + " (" +
+                                    s.message.substr(sdo == std::string::npos ? 0 : sdo) + ")");
+          // Not a success: the steps stop here, and the PDOs are laid out again below.
+          d(Status::failure("replan", ""));
+        });
+      });
+    detail::run_steps(std::move(pdos), [weak, offer, done = std::move(done)](const Status& s) {
+      auto self = weak.lock();
+      if (!self) return;
+      if (s.code == "replan") return self->configure_pdos(offer, done);
+      done(s);
+    });
   }
 
   void detach() {
@@ -661,15 +706,11 @@ void Cia402Drive::configure(DoneHandler done) {
           });
         });
   }
-  // The plan, then the PDOs it needs.
-  steps.push_back([&m, n, weak, offer](DoneHandler d) {
-    auto self = weak.lock();
-    if (!self) return;
-    self->plan(*offer);
-    std::vector<detail::Step> pdos;
-    for (const auto& p : self->pdo_configs)
-      pdos.push_back([&m, n, p](DoneHandler dd) { m.configure_pdo(n, p, std::move(dd)); });
-    detail::run_steps(std::move(pdos), d);
+  // The plan, then the PDOs it needs. A drive whose mapping is fixed answers the mapping writes
+  // with an SDO abort: that PDO is dropped from the offer and the plan made again, so what it was
+  // to carry is polled by SDO instead (feedback_fallback() says so).
+  steps.push_back([weak, offer](DoneHandler d) {
+    if (auto self = weak.lock()) self->configure_pdos(offer, std::move(d));
   });
   auto read = [weak, &m, n](std::uint16_t index, std::function<void(Impl&, std::uint64_t)> store) -> detail::Step {
     return [weak, &m, n, index, store](DoneHandler d) {
@@ -785,6 +826,9 @@ void Cia402Drive::stop_csp() { impl_->csp = false; }
 bool Cia402Drive::csp_active() const { return impl_->csp; }
 
 const std::string& Cia402Drive::feedback_plan() const { return impl_->plan_text; }
+const std::string& Cia402Drive::feedback_fallback() const {
+  return impl_->fallback;
+}
 NodeId Cia402Drive::node() const { return impl_->node; }
 const std::string& Cia402Drive::name() const { return impl_->display_name; }
 cia402::State Cia402Drive::state() const { return impl_->state(); }

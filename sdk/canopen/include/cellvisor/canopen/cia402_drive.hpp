@@ -12,7 +12,9 @@
 // with two, the mode display joins the statusword and the following error is polled by SDO;
 // with one, it carries statusword, position and mode display, the rest is polled; with none
 // everything is polled. An object the EDS marks as not PDO-mappable is polled too, one it
-// lacks is left out. feedback_plan() says in words what was chosen.
+// lacks is left out. A PDO whose mapping the drive refuses (an SDO abort, as from a drive with a
+// fixed mapping) is left out and the layout made again without it, down to polling everything.
+// feedback_plan() says in words what was chosen, feedback_fallback() what was refused.
 //   RPDO (the first the drive has) target position 0x607A  latched at each SYNC (CSP only)
 // Controlword writes go by SDO: each one is confirmed and never repeated.
 #pragma once
@@ -80,6 +82,12 @@ class Cia402Drive {
   // change; TPDO2 ...; by SDO every 50 ms: following error actual 0x60F4 (the drive has 2
   // TPDOs); RPDO1 target position 0x607A at each SYNC". Empty before configure().
   const std::string& feedback_plan() const;
+  // What the drive refused to map in the last configure(), in words ("the drive refused the PDO
+  // mapping of TPDO1 (SDO download 0x1A00:00 aborted by the node: ... (0x06010002)); ...; what
+  // those PDOs were to carry is polled by SDO"); empty
+  // when every PDO of the plan was taken. A refused PDO is left out and the plan made without
+  // it, so a drive with a fixed mapping still runs, on SDO polling.
+  const std::string& feedback_fallback() const;
 
   NodeId node() const;
   const std::string& name() const;
