@@ -90,7 +90,9 @@ bool robot_moving(const std::string& events) {
 
 // The hub, the eight drive processes (each with its candump log) and the daemon's command line.
 struct HubCell {
-  HubCell() : hub({CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--quiet"}) {
+  // stage_options: more cellvisor-drive-sim options for the stage's drive.
+  explicit HubCell(const std::vector<std::string>& stage_options = {})
+      : hub({CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--quiet"}) {
     const auto listening = hub.read_line(5s);
     if (!listening) throw std::runtime_error("cellvisor-canhub did not start");
     const std::string port = listening->substr(listening->rfind(':') + 1);
@@ -102,8 +104,10 @@ struct HubCell {
     }
     logs.push_back(scratch("stage.log"));
     std::remove(logs.back().c_str());
-    drives.push_back(std::make_unique<cotest::Process>(std::vector<std::string>{
-        CELLVISOR_DRIVE_SIM, "--bus", stage_bus, "--node", "1", "--can-log", logs.back()}));
+    std::vector<std::string> stage = {CELLVISOR_DRIVE_SIM, "--bus",    stage_bus, "--node", "1",
+                                      "--can-log",         logs.back()};
+    stage.insert(stage.end(), stage_options.begin(), stage_options.end());
+    drives.push_back(std::make_unique<cotest::Process>(stage));
     for (auto& d : drives)
       if (!d->read_line(5s)) throw std::runtime_error("a drive simulator did not boot");
   }
@@ -435,4 +439,42 @@ TEST(CanopenHubCell,
 
   ::kill(daemon.pid(), SIGTERM);
   EXPECT_EQ(daemon.wait_exit(30s), 0) << daemon.stderr_text();
+}
+
+// The stage's drive answers every PDO mapping write with "read only" (a drive with a fixed
+// mapping, `cellvisor-drive-sim --refuse-write`) and the cell gives no EDS: the stage runs on SDO
+// polling, the daemon warns naming the drive and the refusals, and the cell completes.
+TEST(CanopenHubCell, AStageDriveThatRefusesThePdoMappingRunsTheCellBySdoPolling) {
+  std::vector<std::string> refuse;
+  for (const char* object : {"1A00", "1A01", "1A02", "1A03", "1600"})
+    refuse.insert(refuse.end(), {"--refuse-write", std::string(object) + ":0:06010002"});
+  HubCell hc(refuse);
+  const std::string summary = scratch("polled_summary.json");
+  auto r = run(hc.daemon("--param workpieces=1 --summary-json " + summary), scratch("polled"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(json::parse(cellvisor::test::read_file(summary))["state"], "Complete");
+  EXPECT_NE(
+      r.err.find(
+          "[warning] [stage] drive stage (node 1): the drive refused the PDO mapping of TPDO1 (SDO "
+          "download 0x1A00:00 aborted by the node: attempt to write a read only object "
+          "(0x06010002))"),
+      std::string::npos)
+      << r.err;
+  EXPECT_NE(
+      r.err.find("[stage] drive stage (node 1): feedback by SDO every 50 ms: statusword 0x6041"),
+      std::string::npos)
+      << r.err;
+
+  hc.drives.clear();
+  // The stage's drive sent no PDO (each stayed disabled once its mapping was refused), its
+  // statusword was read by SDO (upload of 0x6041), and it drove to its two targets once each.
+  const auto& log = hc.logs.back();
+  for (unsigned cob : {0x181u, 0x281u, 0x381u, 0x481u})
+    EXPECT_TRUE(frames_with_id(log, cob).empty()) << cob;
+  const auto sdo = frames_with_id(log, 0x601);
+  EXPECT_GT(count_of(sdo, "4041600000000000"), 20u);
+  std::size_t targets = 0;
+  for (const auto& f : sdo)
+    if (f.rfind("237A6000", 0) == 0) ++targets;
+  EXPECT_EQ(targets, 2u);
 }
