@@ -311,8 +311,10 @@ TEST(CanopenHubCell, ARestartedDriveAndTheOperatorsResetFinishTheCellWithNoStepD
   for (const char* t : {"A_pick_raw", "A_place_stage", "S_to_B", "B_mill", "B_finish", "S_to_A",
                         "A_pick_done", "A_place_fixture"})
     EXPECT_EQ(completed[t], 1) << t;
+  // Robot A's second step, A_place_stage, runs for seconds: the kill lands in it.
   ASSERT_EQ(retried.size(), 1u);
   EXPECT_EQ(retried.begin()->first, "A_place_stage");
+  EXPECT_EQ(retried.begin()->second, 1);
 
   hc.drives.clear();  // the logs are complete once the drives are gone
   restarted.reset();
