@@ -5,11 +5,23 @@
 //              "instructions": {
 //                "close": { "duration_s": 2.5 },
 //                "form":  { "duration_s": {"min": 8, "max": 12}, "failure_rate": 0.02,
-//                           "args": { "type": "object", "properties": {"force_kN": {"type": "number"}} } } },
-//              "events": { "part_seen": { "period_s": 30, "count": 4 } } }
+//                           "args": { "type": "object", "properties": {"force_kN": {"type":
+//                           "number"}} } } },
+//              "events": { "part_seen": { "period_s": 30, "count": 4 } },
+//              "log": "press.log" }
 //
+// "log" (optional, relative to the cell file) is the device's own record of what it executed:
+// one JSON line per instruction it starts and per instruction it ends (done, failed,
+// cancelled), appended and written out before the completion is reported. query_outcome()
+// answers from it after a restart of cellvisord.
 // Durations run on the cell's clock, so in virtual time a cell of sim_devices is a simulation.
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <cellvisor/plugin.hpp>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
 #include <map>
 #include <random>
 #include <set>
@@ -57,16 +69,20 @@ class SimDevice final : public cellvisor::Device {
  public:
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
-    static const std::set<std::string> known = {"type", "on_fault", "description", "seed", "instructions", "events"};
+    static const std::set<std::string> known = {"type",         "on_fault", "description", "seed",
+                                                "instructions", "events",   "log"};
     for (auto& [k, v] : config.items())
-      if (!known.contains(k)) throw ConfigError("/" + k, "unknown sim_device setting \"" + k + "\"");
+      if (!known.contains(k))
+        throw ConfigError("/" + k, "unknown sim_device setting \"" + k + "\"");
     if (config.contains("seed")) {
-      if (!config["seed"].is_number_unsigned()) throw ConfigError("/seed", "expected a non-negative integer");
+      if (!config["seed"].is_number_unsigned())
+        throw ConfigError("/seed", "expected a non-negative integer");
       rng_.seed(config["seed"].get<std::uint64_t>());
     } else {
       rng_.seed(std::hash<std::string>{}(ctx.name()));
     }
-    if (!config.contains("instructions") || !config["instructions"].is_object() || config["instructions"].empty())
+    if (!config.contains("instructions") || !config["instructions"].is_object() ||
+        config["instructions"].empty())
       throw ConfigError("/instructions", "a sim_device declares at least one instruction");
     for (auto& [name, m] : config["instructions"].items()) {
       const std::string ptr = "/instructions/" + name;
@@ -75,7 +91,8 @@ class SimDevice final : public cellvisor::Device {
       im.spec.name = name;
       im.spec.description = m.value("description", "simulated " + name);
       if (m.contains("args")) {
-        if (!m["args"].is_object()) throw ConfigError(ptr + "/args", "expected a JSON Schema object");
+        if (!m["args"].is_object())
+          throw ConfigError(ptr + "/args", "expected a JSON Schema object");
         im.spec.args_schema = m["args"];
       }
       if (!m.contains("duration_s")) throw ConfigError(ptr + "/duration_s", "missing duration_s");
@@ -99,8 +116,8 @@ class SimDevice final : public cellvisor::Device {
       if (m.contains("fault_on")) im.fault_on = calls_at(m["fault_on"], ptr + "/fault_on");
       if (m.contains("emit")) im.emit = m["emit"].get<std::string>();
       for (auto& [k, v] : m.items())
-        if (k != "description" && k != "args" && k != "duration_s" && k != "failure_rate" && k != "fail_on" &&
-            k != "fault_on" && k != "emit")
+        if (k != "description" && k != "args" && k != "duration_s" && k != "failure_rate" &&
+            k != "fail_on" && k != "fault_on" && k != "emit")
           throw ConfigError(ptr + "/" + k, "unknown instruction setting \"" + k + "\"");
       instructions_.emplace(name, std::move(im));
     }
@@ -112,14 +129,54 @@ class SimDevice final : public cellvisor::Device {
         em.description = e.value("description", "");
         if (e.contains("period_s")) {
           em.period_s = number_at(e["period_s"], "/events/" + name + "/period_s");
-          if (em.period_s <= 0) throw ConfigError("/events/" + name + "/period_s", "a period is positive");
+          if (em.period_s <= 0)
+            throw ConfigError("/events/" + name + "/period_s", "a period is positive");
         }
         em.count = e.value("count", 0u);
         events_.push_back(std::move(em));
       }
     }
     for (const auto& [name, im] : instructions_)
-      if (!im.emit.empty() && !declares(im.emit)) events_.push_back({im.emit, "emitted when " + name + " completes", 0, 0, 0});
+      if (!im.emit.empty() && !declares(im.emit))
+        events_.push_back({im.emit, "emitted when " + name + " completes", 0, 0, 0});
+    if (config.contains("log")) {
+      if (!config["log"].is_string() || config["log"].get<std::string>().empty())
+        throw ConfigError("/log", "expected the path of the device's log file");
+      open_log(ctx.resolve_path(config["log"].get<std::string>()));
+    }
+  }
+
+  ~SimDevice() override {
+    if (log_fd_ >= 0) ::close(log_fd_);
+  }
+
+  cellvisor::QueriedOutcome query_outcome(cellvisor::InstructionId id) const override {
+    using Kind = cellvisor::QueriedOutcome::Kind;
+    cellvisor::QueriedOutcome q;
+    if (log_fd_ < 0) return q;  // no record kept: unknown
+    auto it = logged_.find(id);
+    if (it == logged_.end()) {
+      q.kind = Kind::not_started;
+      return q;
+    }
+    const Json& last = it->second;
+    const std::string event = last.value("event", "");
+    if (event == "done") {
+      q.kind = Kind::done;
+      q.result = last.value("result", Json::object());
+    } else if (event == "start") {
+      // A simulated instruction lives on a timer of the process: one that ended mid-instruction
+      // stopped it midway.
+      q.kind = Kind::failed;
+      q.code = "interrupted";
+      q.message = last.value("instruction", std::string("the instruction")) +
+                  " was running when cellvisord stopped";
+    } else {
+      q.kind = Kind::failed;
+      q.code = last.value("code", std::string("failed"));
+      q.message = last.value("message", std::string());
+    }
+    return q;
   }
 
   cellvisor::DeviceDescription describe() const override {
@@ -144,7 +201,8 @@ class SimDevice final : public cellvisor::Device {
   void execute(cellvisor::Instruction instruction, cellvisor::Completion done) override {
     auto it = instructions_.find(instruction.name);
     if (it == instructions_.end()) {
-      done(cellvisor::Outcome::failure("unknown_instruction", "sim_device has no instruction " + instruction.name));
+      done(cellvisor::Outcome::failure("unknown_instruction",
+                                       "sim_device has no instruction " + instruction.name));
       return;
     }
     if (stopped_) {
@@ -153,29 +211,39 @@ class SimDevice final : public cellvisor::Device {
     }
     InstructionModel& im = it->second;
     const std::uint64_t call = ++im.calls;
-    const double duration = im.min_s == im.max_s ? im.min_s : std::uniform_real_distribution<double>(im.min_s, im.max_s)(rng_);
+    const double duration = im.min_s == im.max_s
+                                ? im.min_s
+                                : std::uniform_real_distribution<double>(im.min_s, im.max_s)(rng_);
     bool fail = im.fail_on.contains(call);
-    if (im.failure_rate > 0 && std::uniform_real_distribution<double>(0, 1)(rng_) < im.failure_rate) fail = true;
+    if (im.failure_rate > 0 && std::uniform_real_distribution<double>(0, 1)(rng_) < im.failure_rate)
+      fail = true;
     const bool fault = im.fault_on.contains(call);
 
+    log_line({{"id", instruction.id},
+              {"event", "start"},
+              {"instruction", instruction.name},
+              {"args", instruction.args}});
     auto& run = running_[instruction.id];
     run.name = instruction.name;
     run.done = std::move(done);
     run.timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
     const auto id = instruction.id;
-    run.timer->start_after(cellvisor::from_seconds(duration), [this, id, duration, fail, fault, call, &im] {
+    run.timer->start_after(cellvisor::from_seconds(duration), [this, id, duration, fail, fault,
+                                                               call, &im] {
       auto node = running_.extract(id);
       if (node.empty()) return;
       auto& r = node.mapped();
       if (fault) {
         ctx_->fault("simulated_fault", im.spec.name + " call " + std::to_string(call) + " faulted");
-        r.done(cellvisor::Outcome::failure("device_fault", "simulated device fault"));
+        end(id, cellvisor::Outcome::failure("device_fault", "simulated device fault"), r.done);
       } else if (fail) {
-        r.done(cellvisor::Outcome::failure("simulated_failure",
-                                           im.spec.name + " call " + std::to_string(call) + " failed"));
+        end(id,
+            cellvisor::Outcome::failure("simulated_failure",
+                                        im.spec.name + " call " + std::to_string(call) + " failed"),
+            r.done);
       } else {
         ++completed_;
-        r.done(cellvisor::Outcome::success({{"duration_s", duration}, {"call", call}}));
+        end(id, cellvisor::Outcome::success({{"duration_s", duration}, {"call", call}}), r.done);
         if (!im.emit.empty()) ctx_->emit(im.emit, {{"instruction", im.spec.name}, {"call", call}});
       }
     });
@@ -183,7 +251,9 @@ class SimDevice final : public cellvisor::Device {
 
   void cancel(cellvisor::InstructionId id) override {
     auto node = running_.extract(id);
-    if (!node.empty()) node.mapped().done(cellvisor::Outcome::failure("cancelled", "cancelled by the supervisor"));
+    if (!node.empty())
+      end(id, cellvisor::Outcome::failure("cancelled", "cancelled by the supervisor"),
+          node.mapped().done);
   }
 
   void emergency_stop() override {
@@ -202,7 +272,10 @@ class SimDevice final : public cellvisor::Device {
     for (const auto& [id, r] : running_) running.push_back({{"id", id}, {"instruction", r.name}});
     Json calls = Json::object();
     for (const auto& [name, im] : instructions_) calls[name] = im.calls;
-    return {{"running", running}, {"completed", completed_}, {"calls", calls}, {"emergency_stopped", stopped_}};
+    return {{"running", running},
+            {"completed", completed_},
+            {"calls", calls},
+            {"emergency_stopped", stopped_}};
   }
 
  private:
@@ -232,7 +305,62 @@ class SimDevice final : public cellvisor::Device {
   void fail_all(const std::string& code, const std::string& message) {
     auto running = std::move(running_);
     running_.clear();
-    for (auto& [id, r] : running) r.done(cellvisor::Outcome::failure(code, message));
+    for (auto& [id, r] : running) end(id, cellvisor::Outcome::failure(code, message), r.done);
+  }
+
+  // Recorded in the log before the supervisor hears of it, so a restart finds what was done.
+  void end(cellvisor::InstructionId id, cellvisor::Outcome o, const cellvisor::Completion& done) {
+    Json line = {{"id", id}, {"event", o.ok ? "done" : "failed"}};
+    if (o.ok)
+      line["result"] = o.result;
+    else {
+      line["code"] = o.code;
+      line["message"] = o.message;
+    }
+    log_line(line);
+    done(std::move(o));
+  }
+
+  // The earlier lines are read (the newest line of an id wins), then the file is appended to.
+  void open_log(const std::filesystem::path& file) {
+    {
+      std::ifstream in(file);
+      std::size_t n = 0;
+      for (std::string line; std::getline(in, line);) {
+        ++n;
+        if (line.empty()) continue;
+        Json j = Json::parse(line, nullptr, false);
+        // A line cut short by a crash is the last one; it is skipped, as the write never ended.
+        if (j.is_discarded() || !j.is_object() || !j.contains("id") ||
+            !j["id"].is_number_unsigned())
+          continue;
+        logged_[j["id"].get<cellvisor::InstructionId>()] = std::move(j);
+      }
+    }
+    log_fd_ = ::open(file.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+    if (log_fd_ < 0)
+      throw ConfigError("/log", "cannot open " + file.string() + ": " + std::strerror(errno));
+  }
+
+  // One write() per line on an O_APPEND file: whole once it returns, even if the process dies.
+  void log_line(const Json& j) {
+    if (log_fd_ < 0) return;
+    const std::string text = "\n" + j.dump() + "\n";
+    // The leading newline ends a line a crash may have cut short, so this one parses.
+    const char* p = text.data();
+    std::size_t left = text.size();
+    while (left > 0) {
+      const ssize_t n = ::write(log_fd_, p, left);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) {
+        ctx_->logger().error("cannot append to the device log: " +
+                             std::string(std::strerror(errno)));
+        return;
+      }
+      p += n;
+      left -= static_cast<std::size_t>(n);
+    }
+    logged_[j["id"].get<cellvisor::InstructionId>()] = j;
   }
 
   cellvisor::DeviceContext* ctx_ = nullptr;
@@ -243,6 +371,8 @@ class SimDevice final : public cellvisor::Device {
   std::mt19937_64 rng_;
   std::uint64_t completed_ = 0;
   bool stopped_ = false;
+  int log_fd_ = -1;
+  std::map<cellvisor::InstructionId, Json> logged_;  // the newest log line of each instruction
 };
 
 }  // namespace

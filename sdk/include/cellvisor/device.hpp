@@ -41,10 +41,14 @@ enum class LifecycleState { unconfigured, inactive, active, fault };
 
 inline const char* to_string(LifecycleState s) {
   switch (s) {
-    case LifecycleState::unconfigured: return "unconfigured";
-    case LifecycleState::inactive: return "inactive";
-    case LifecycleState::active: return "active";
-    case LifecycleState::fault: return "fault";
+    case LifecycleState::unconfigured:
+      return "unconfigured";
+    case LifecycleState::inactive:
+      return "inactive";
+    case LifecycleState::active:
+      return "active";
+    case LifecycleState::fault:
+      return "fault";
   }
   return "unknown";
 }
@@ -104,6 +108,21 @@ struct Outcome {
 
 // Called exactly once per execute(), on the device's executor.
 using Completion = std::function<void(Outcome)>;
+
+// What a device knows, after cellvisord was restarted, about an instruction the journal says
+// was started and not finished (an interrupted step; docs/reliability.md).
+struct QueriedOutcome {
+  enum class Kind {
+    unknown,      // the device cannot tell: the operator decides (journal.resolve)
+    done,         // it finished: `result` as a completion would have carried it
+    failed,       // it ended without finishing, or stopped midway (code, message say how)
+    not_started,  // it never reached the device: safe to send again
+  };
+  Kind kind = Kind::unknown;
+  Json result = Json::object();
+  std::string code;
+  std::string message;
+};
 
 enum class LogLevel { trace, debug, info, warn, error };
 
@@ -183,6 +202,12 @@ class Device {
   virtual bool reset_fault() { return true; }
 
   virtual Json status() const { return Json::object(); }
+
+  // After a restart of cellvisord, before the device is activated: what became of instruction
+  // `id`, sent to this device (or to the device of the same name in the same cell) by the run
+  // being resumed. A device that keeps its own record (a log, a drive's position) answers from
+  // it; the default is unknown, which leaves the step to the operator.
+  virtual QueriedOutcome query_outcome(InstructionId) const { return {}; }
 };
 
 }  // namespace cellvisor

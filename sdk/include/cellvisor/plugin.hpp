@@ -29,7 +29,8 @@ namespace cellvisor {
 
 // Bumped whenever Device, DeviceContext or the descriptor change incompatibly.
 // 2: the descriptor gained shares_host_asio.
-inline constexpr std::uint32_t kPluginAbiVersion = 2;
+// 3: Device gained query_outcome().
+inline constexpr std::uint32_t kPluginAbiVersion = 3;
 inline constexpr const char* kPluginEntrySymbol = "cellvisor_plugin_descriptor";
 
 struct DeviceType {
