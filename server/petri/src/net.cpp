@@ -369,6 +369,21 @@ void PetriNet::start(TransitionId t) {
   ++total_in_flight_;
 }
 
+void PetriNet::resume_in_flight(TransitionId t) {
+  if (t >= unmet_.size()) {
+    throw NetError("resume_in_flight: unknown transition id " + std::to_string(t));
+  }
+  if (!net_->code_[t].task) {
+    throw NetError(std::string("resume_in_flight: transition \"") + name_of(t) +
+                   "\" is not a task");
+  }
+  for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
+    set_reserved(c.place, reserved_[c.place] + c.out);
+  }
+  ++in_flight_[t];
+  ++total_in_flight_;
+}
+
 void PetriNet::complete(TransitionId t) {
   if (t >= unmet_.size()) {
     throw NetError("complete: unknown transition id " + std::to_string(t));

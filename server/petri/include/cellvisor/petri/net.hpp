@@ -145,6 +145,10 @@ class PetriNet {
   void start(TransitionId t);
   void complete(TransitionId t);
   FailRoute fail(TransitionId t);
+  // An occurrence of task t started before this marking was restored (resume after a restart):
+  // counted in flight, with its reservations, without consuming anything (its inputs are
+  // already gone from the restored marking). Throws NetError for a plain transition.
+  void resume_in_flight(TransitionId t);
   // Number of started, not yet completed or failed, occurrences of t.
   std::uint32_t in_flight(TransitionId t) const { return in_flight_[t]; }
   std::uint32_t total_in_flight() const { return total_in_flight_; }
