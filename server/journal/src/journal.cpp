@@ -8,7 +8,7 @@ namespace cellvisor::server {
 
 namespace {
 
-// The schema of version 1 (docs/journal.md). Events are keyed by (run, seq) and clustered that
+// The schema of version 2 (docs/journal.md). Events are keyed by (run, seq) and clustered that
 // way, so a run's events read in order; the indexes serve the kind, device and transition
 // filters of journal.query within a run.
 constexpr const char* kSchema = R"sql(
@@ -17,7 +17,8 @@ CREATE TABLE runs (
   started_at TEXT NOT NULL,
   cell       TEXT NOT NULL,
   cell_file  TEXT NOT NULL,
-  version    TEXT NOT NULL
+  version    TEXT NOT NULL,
+  cell_hash  TEXT
 );
 CREATE TABLE events (
   run        INTEGER NOT NULL REFERENCES runs(id),
@@ -33,6 +34,23 @@ CREATE TABLE events (
 CREATE INDEX events_kind ON events(run, kind, seq);
 CREATE INDEX events_device ON events(run, device, seq) WHERE device IS NOT NULL;
 CREATE INDEX events_transition ON events(run, transition, seq) WHERE transition IS NOT NULL;
+CREATE TABLE snapshots (
+  run        INTEGER NOT NULL REFERENCES runs(id),
+  seq        INTEGER NOT NULL,
+  data       TEXT NOT NULL,
+  PRIMARY KEY (run, seq)
+) WITHOUT ROWID;
+)sql";
+
+// Version 1 to 2: the cell's hash of each run, and the supervisor's snapshots.
+constexpr const char* kMigrateFrom1 = R"sql(
+ALTER TABLE runs ADD COLUMN cell_hash TEXT;
+CREATE TABLE snapshots (
+  run        INTEGER NOT NULL REFERENCES runs(id),
+  seq        INTEGER NOT NULL,
+  data       TEXT NOT NULL,
+  PRIMARY KEY (run, seq)
+) WITHOUT ROWID;
 )sql";
 
 // A prepared statement that finalizes itself.
@@ -78,20 +96,19 @@ const std::string* named(const Json& data, const char* key) {
 }
 
 JournalRun read_run(sqlite3_stmt* s) {
-  return {sqlite3_column_int64(s, 0), column_text(s, 1), column_text(s, 2), column_text(s, 3),
-          column_text(s, 4)};
+  return {sqlite3_column_int64(s, 0), column_text(s, 1), column_text(s, 2),
+          column_text(s, 3),          column_text(s, 4), column_text(s, 5)};
 }
 
-constexpr const char* kRunColumns = "SELECT id, started_at, cell, cell_file, version FROM runs";
+constexpr const char* kRunColumns =
+    "SELECT id, started_at, cell, cell_file, version, cell_hash FROM runs";
 
 }  // namespace
 
 Json JournalRun::to_json() const {
-  return {{"id", id},
-          {"started_at", started_at},
-          {"cell", cell},
-          {"cell_file", cell_file},
-          {"version", version}};
+  return {{"id", id},           {"started_at", started_at},
+          {"cell", cell},       {"cell_file", cell_file},
+          {"version", version}, {"cell_hash", cell_hash}};
 }
 
 Journal::Journal(std::filesystem::path file, JournalOptions options) : file_(std::move(file)) {
@@ -170,6 +187,10 @@ void Journal::create_or_check_schema() {
       throw JournalError(
           "journal " + file_.string() +
           ": not a cellvisor journal (an SQLite database of another program; give a new file)");
+    } else if (version == 1) {
+      exec(kMigrateFrom1);
+      exec(("PRAGMA user_version=" + std::to_string(kSchemaVersion)).c_str());
+      migrated_from_ = 1;
     } else if (version != kSchemaVersion) {
       throw JournalError("journal " + file_.string() + ": schema version " +
                          std::to_string(version) + ", this cellvisord reads version " +
@@ -184,20 +205,55 @@ void Journal::create_or_check_schema() {
 }
 
 std::int64_t Journal::begin_run(const std::string& cell, const std::string& cell_file,
-                                const std::string& version) {
-  Statement s(db_, "INSERT INTO runs (started_at, cell, cell_file, version) VALUES (?,?,?,?)");
+                                const std::string& version, const std::string& cell_hash) {
+  Statement s(db_,
+              "INSERT INTO runs (started_at, cell, cell_file, version, cell_hash) VALUES "
+              "(?,?,?,?,?)");
   if (!s) fail("cannot begin a run");
   const std::string started = utc_now();
   sqlite3_bind_text(s.get(), 1, started.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_text(s.get(), 2, cell.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_text(s.get(), 3, cell_file.c_str(), -1, SQLITE_TRANSIENT);
   sqlite3_bind_text(s.get(), 4, version.c_str(), -1, SQLITE_TRANSIENT);
+  if (cell_hash.empty())
+    sqlite3_bind_null(s.get(), 5);
+  else
+    sqlite3_bind_text(s.get(), 5, cell_hash.c_str(), -1, SQLITE_TRANSIENT);
   if (sqlite3_step(s.get()) != SQLITE_DONE) fail("cannot begin a run");
   run_ = sqlite3_last_insert_rowid(db_);
   return run_;
 }
 
-void Journal::append(const Event& e) {
+void Journal::append(const Event& e, const Json* snapshot) {
+  if (!snapshot) return append_event(e);
+  if (run_ == 0)
+    throw JournalError("journal " + file_.string() + ": append before a run was begun");
+  // The event and the state after it land together or not at all.
+  if (sqlite3_exec(db_, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr) != SQLITE_OK)
+    throw JournalError("journal " + file_.string() + ": cannot append event " +
+                       std::to_string(e.seq) + " (" + e.kind + "): " + sqlite3_errmsg(db_));
+  try {
+    append_event(e);
+    Statement s(db_, "INSERT INTO snapshots (run, seq, data) VALUES (?,?,?)");
+    if (!s) fail("cannot prepare the snapshot insert");
+    const std::string data = snapshot->dump(-1, ' ', false, Json::error_handler_t::replace);
+    sqlite3_bind_int64(s.get(), 1, run_);
+    sqlite3_bind_int64(s.get(), 2, static_cast<sqlite3_int64>(e.seq));
+    sqlite3_bind_text(s.get(), 3, data.data(), static_cast<int>(data.size()), SQLITE_STATIC);
+    if (sqlite3_step(s.get()) != SQLITE_DONE)
+      throw JournalError("journal " + file_.string() + ": cannot append event " +
+                         std::to_string(e.seq) + " (" + e.kind +
+                         ") with its snapshot: " + sqlite3_errmsg(db_));
+    if (sqlite3_exec(db_, "COMMIT", nullptr, nullptr, nullptr) != SQLITE_OK)
+      throw JournalError("journal " + file_.string() + ": cannot append event " +
+                         std::to_string(e.seq) + " (" + e.kind + "): " + sqlite3_errmsg(db_));
+  } catch (...) {
+    sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+    throw;
+  }
+}
+
+void Journal::append_event(const Event& e) {
   if (run_ == 0)
     throw JournalError("journal " + file_.string() + ": append before a run was begun");
   // Writes to a file that was removed or replaced would go nowhere anyone can read.
@@ -234,6 +290,86 @@ void Journal::append(const Event& e) {
   if (rc != SQLITE_DONE)
     throw JournalError("journal " + file_.string() + ": cannot append event " +
                        std::to_string(e.seq) + " (" + e.kind + "): " + why);
+}
+
+std::optional<UnfinishedRun> Journal::unfinished_run() const {
+  auto all = runs();
+  if (all.empty()) return std::nullopt;
+  UnfinishedRun out;
+  out.run = all.back();
+  const sqlite3_int64 run = out.run.id;
+  {
+    Statement s(db_,
+                "SELECT kind, json_extract(data, '$.state') FROM events WHERE run = ? AND kind IN "
+                "('state', 'run.abandoned') ORDER BY seq DESC LIMIT 1");
+    if (!s) fail("cannot read the last run");
+    sqlite3_bind_int64(s.get(), 1, run);
+    const int rc = sqlite3_step(s.get());
+    if (rc == SQLITE_DONE) return std::nullopt;  // no state yet: nothing had begun
+    if (rc != SQLITE_ROW) fail("cannot read the last run");
+    const std::string kind = column_text(s.get(), 0), state = column_text(s.get(), 1);
+    if (kind == "run.abandoned" || state == "Complete" || state == "Stopped" || state == "Aborted")
+      return std::nullopt;
+  }
+  {
+    Statement s(db_, "SELECT max(seq) FROM events WHERE run = ?");
+    if (!s) fail("cannot read the last run");
+    sqlite3_bind_int64(s.get(), 1, run);
+    if (sqlite3_step(s.get()) != SQLITE_ROW) fail("cannot read the last run");
+    out.last_seq = static_cast<std::uint64_t>(sqlite3_column_int64(s.get(), 0));
+  }
+  {
+    Statement s(db_, "SELECT seq, data FROM snapshots WHERE run = ? ORDER BY seq DESC LIMIT 1");
+    if (!s) fail("cannot read the snapshots");
+    sqlite3_bind_int64(s.get(), 1, run);
+    const int rc = sqlite3_step(s.get());
+    if (rc == SQLITE_ROW) {
+      out.snapshot_seq = static_cast<std::uint64_t>(sqlite3_column_int64(s.get(), 0));
+      out.snapshot = Json::parse(column_text(s.get(), 1), nullptr, false);
+      if (out.snapshot.is_discarded())
+        throw JournalError("journal " + file_.string() + ": run " + std::to_string(run) +
+                           " snapshot at event " + std::to_string(*out.snapshot_seq) +
+                           ": its data is not JSON");
+    } else if (rc != SQLITE_DONE) {
+      fail("cannot read the snapshots");
+    }
+  }
+  Statement s(db_,
+              "SELECT seq, time_ns, kind, data FROM events WHERE run = ? AND seq > ? ORDER BY seq");
+  if (!s) fail("cannot read the last run");
+  sqlite3_bind_int64(s.get(), 1, run);
+  sqlite3_bind_int64(s.get(), 2, static_cast<sqlite3_int64>(out.snapshot_seq.value_or(0)));
+  int rc;
+  while ((rc = sqlite3_step(s.get())) == SQLITE_ROW) {
+    Event e;
+    e.seq = static_cast<std::uint64_t>(sqlite3_column_int64(s.get(), 0));
+    e.time = TimePoint(Duration(sqlite3_column_int64(s.get(), 1)));
+    e.kind = column_text(s.get(), 2);
+    e.data = Json::parse(column_text(s.get(), 3), nullptr, false);
+    if (e.data.is_discarded())
+      throw JournalError("journal " + file_.string() + ": run " + std::to_string(run) + " event " +
+                         std::to_string(e.seq) + ": its data is not JSON");
+    out.tail.push_back(std::move(e));
+  }
+  if (rc != SQLITE_DONE) fail("cannot read the last run");
+  return out;
+}
+
+void Journal::abandon_run(const UnfinishedRun& run, const std::string& reason) {
+  const auto current = run_;
+  run_ = run.run.id;
+  Event e;
+  e.seq = run.last_seq + 1;
+  e.time = run.tail.empty() ? TimePoint{} : run.tail.back().time;
+  e.kind = "run.abandoned";
+  e.data = {{"run", run.run.id}, {"reason", reason}};
+  try {
+    append_event(e);
+  } catch (...) {
+    run_ = current;
+    throw;
+  }
+  run_ = current;
 }
 
 std::optional<JournalRun> Journal::find_run(std::int64_t id) const {
@@ -354,6 +490,7 @@ std::size_t Journal::keep_runs(std::size_t keep) {
                               " ORDER BY id DESC LIMIT -1 OFFSET " +
                               std::to_string(run_ ? keep - 1 : keep);
     exec(("DELETE FROM events WHERE run IN (" + older + ")").c_str());
+    exec(("DELETE FROM snapshots WHERE run IN (" + older + ")").c_str());
     exec(("DELETE FROM runs WHERE id IN (" + older + ")").c_str());
     const auto removed = static_cast<std::size_t>(sqlite3_changes(db_));
     exec("COMMIT");

@@ -127,7 +127,7 @@ TEST(Journal, AppendedEventsComeBackAsSubscribersGetThem) {
   }
   // The documented schema, read without the Journal class.
   Db db(file);
-  EXPECT_EQ(db.one("PRAGMA user_version"), "1");
+  EXPECT_EQ(db.one("PRAGMA user_version"), "2");
   EXPECT_EQ(db.one("PRAGMA application_id"), std::to_string(Journal::kApplicationId));
   EXPECT_EQ(db.one("PRAGMA journal_mode"), "wal");
   EXPECT_EQ(db.one("SELECT count(*) FROM events WHERE run = 1"), "9");
@@ -277,9 +277,9 @@ TEST(Journal, RefusesFilesThatAreNotCellvisorJournals) {
 
   const auto newer = scratch("newer");
   { Journal j(newer); }
-  Db(newer).exec("PRAGMA user_version = 2");
+  Db(newer).exec("PRAGMA user_version = 3");
   EXPECT_NE(
-      error_of([&] { Journal j(newer); }).find("schema version 2, this cellvisord reads version 1"),
+      error_of([&] { Journal j(newer); }).find("schema version 3, this cellvisord reads version 2"),
       std::string::npos)
       << error_of([&] { Journal j(newer); });
 
@@ -341,4 +341,83 @@ TEST(Journal, FullSyncAppendsToo) {
     for (const auto& e : sample_run()) j.append(e);
   }
   EXPECT_EQ(Db(file).one("SELECT count(*) FROM events"), "9");
+}
+
+TEST(Journal, AVersion1FileIsMigratedAndKeepsItsRuns) {
+  const auto file = scratch("v1");
+  {
+    // A journal as version 1 wrote it (docs/journal.md of that version), with one run.
+    Db db(file);
+    db.exec(R"sql(
+      CREATE TABLE runs (id INTEGER PRIMARY KEY AUTOINCREMENT, started_at TEXT NOT NULL,
+                         cell TEXT NOT NULL, cell_file TEXT NOT NULL, version TEXT NOT NULL);
+      CREATE TABLE events (run INTEGER NOT NULL REFERENCES runs(id), seq INTEGER NOT NULL,
+                           time_ns INTEGER NOT NULL, wall_ns INTEGER NOT NULL, kind TEXT NOT NULL,
+                           device TEXT, transition TEXT, data TEXT NOT NULL,
+                           PRIMARY KEY (run, seq)) WITHOUT ROWID;
+      INSERT INTO runs VALUES (1, '2025-01-01T00:00:00.000Z', 'old', '/old.json', '0.0.9');
+      INSERT INTO events VALUES (1, 1, 0, 0, 'state', NULL, NULL, '{"state":"Execute"}');
+      PRAGMA application_id = 1129728590;
+      PRAGMA user_version = 1;
+    )sql");
+  }
+  Journal j(file);
+  EXPECT_EQ(j.migrated_from(), 1);
+  EXPECT_EQ(Db(file).one("PRAGMA user_version"), "2");
+  auto runs = j.runs();
+  ASSERT_EQ(runs.size(), 1u);
+  EXPECT_EQ(runs[0].cell, "old");
+  EXPECT_EQ(runs[0].cell_hash, "");
+  // Its unfinished run is offered, with no snapshot and no hash to compare.
+  auto u = j.unfinished_run();
+  ASSERT_TRUE(u);
+  EXPECT_EQ(u->run.id, 1);
+  EXPECT_FALSE(u->snapshot_seq);
+  EXPECT_EQ(u->tail.size(), 1u);
+  j.begin_run("new", "/new.json", "0.1.0", "abc");
+  EXPECT_EQ(j.runs().back().cell_hash, "abc");
+}
+
+TEST(Journal, ASnapshotGoesWithItsEventAndTheUnfinishedRunEndsWithIt) {
+  const auto file = scratch("snapshots");
+  Journal j(file);
+  j.begin_run("api-test", "/cells/api.json", "0.1.0", "h1");
+  const auto run = sample_run();
+  for (const auto& e : run) {
+    const Json snap = {{"after", e.seq}};
+    j.append(e, e.kind == "state" ? &snap : nullptr);
+  }
+  EXPECT_EQ(Db(file).one("SELECT count(*) FROM snapshots WHERE run = 1"), "2");
+  auto u = j.unfinished_run();
+  ASSERT_TRUE(u);  // its last state is Idle: not ended
+  EXPECT_EQ(u->run.cell_hash, "h1");
+  EXPECT_EQ(u->last_seq, 9u);
+  ASSERT_TRUE(u->snapshot_seq);
+  EXPECT_EQ(*u->snapshot_seq, 3u);
+  EXPECT_EQ(u->snapshot, (Json{{"after", 3}}));
+  ASSERT_EQ(u->tail.size(), 6u);
+  EXPECT_EQ(u->tail.front().seq, 4u);
+  EXPECT_EQ(u->tail.front().to_json(), run[3].to_json());
+
+  // Abandoned: an event after the last says so, and the run is no longer offered.
+  j.abandon_run(*u, "test");
+  EXPECT_FALSE(j.unfinished_run());
+  EXPECT_EQ(Db(file).one("SELECT kind FROM events WHERE run = 1 AND seq = 10"), "run.abandoned");
+
+  // A run whose last state is Complete ended.
+  j.begin_run("api-test", "/cells/api.json", "0.1.0", "h1");
+  j.append(event(1, 0, "state", {{"state", "Execute"}}));
+  EXPECT_TRUE(j.unfinished_run());
+  j.append(event(2, 1, "state", {{"state", "Complete"}}));
+  EXPECT_FALSE(j.unfinished_run());
+
+  // A snapshot that cannot be written takes its event with it.
+  Db other(file);
+  other.exec("BEGIN IMMEDIATE");
+  const Json snap = {{"x", 1}};
+  EXPECT_THROW(j.append(event(3, 2, "state", {{"state", "Resetting"}}), &snap), JournalError);
+  other.exec("ROLLBACK");
+  EXPECT_EQ(Db(file).one("SELECT count(*) FROM events WHERE run = 2"), "2");
+  j.append(event(3, 2, "state", {{"state", "Resetting"}}), &snap);
+  EXPECT_EQ(Db(file).one("SELECT count(*) FROM snapshots WHERE run = 2"), "1");
 }

@@ -48,9 +48,20 @@ struct JournalRun {
   std::string started_at;  // wall clock, ISO 8601 UTC
   std::string cell;        // the cell's name
   std::string cell_file;
-  std::string version;  // of cellvisord
+  std::string version;    // of cellvisord
+  std::string cell_hash;  // what the run was started with (cellvisord: SHA-256); empty: unknown
 
   Json to_json() const;
+};
+
+// The newest run of a journal when it did not end (its last state is not Complete, Stopped or
+// Aborted, and it was not abandoned): what a restarted cellvisord resumes from.
+struct UnfinishedRun {
+  JournalRun run;
+  std::uint64_t last_seq = 0;
+  std::optional<std::uint64_t> snapshot_seq;  // the newest snapshot, taken after this event
+  Json snapshot;                              // null without one
+  std::vector<Event> tail;                    // the events after the snapshot (all without one)
 };
 
 // Which events of one run journal.query returns. Filters combine with "and".
@@ -78,7 +89,7 @@ struct JournalPage {
 
 class Journal {
  public:
-  static constexpr int kSchemaVersion = 1;                     // PRAGMA user_version
+  static constexpr int kSchemaVersion = 2;                     // PRAGMA user_version
   static constexpr std::int32_t kApplicationId = 0x4356'4A4E;  // PRAGMA application_id, "CVJN"
 
   // Opens `file`, creating it (and its schema) if it does not exist or is empty. Throws
@@ -90,10 +101,19 @@ class Journal {
 
   // Starts a new run; the events appended from now on belong to it. Returns its id.
   std::int64_t begin_run(const std::string& cell, const std::string& cell_file,
-                         const std::string& version);
-  // Appends one event to the current run. Throws JournalError (nothing written) if the file
-  // cannot take it: no run begun, locked, disk full, removed or replaced since it was opened.
-  void append(const Event& e);
+                         const std::string& version, const std::string& cell_hash = {});
+  // Appends one event to the current run, and with `snapshot` the supervisor's state after it,
+  // both in one transaction. Throws JournalError (nothing written) if the file cannot take it:
+  // no run begun, locked, disk full, removed or replaced since it was opened.
+  void append(const Event& e, const Json* snapshot = nullptr);
+  // The newest run if it did not end, with its newest snapshot and the events after it.
+  std::optional<UnfinishedRun> unfinished_run() const;
+  // Appends from now on go to run `id` again (resuming it), numbered on from its last event.
+  void continue_run(std::int64_t id) { run_ = id; }
+  // Records in `run` that it will not be resumed: a `run.abandoned` event after its last one.
+  void abandon_run(const UnfinishedRun& run, const std::string& reason);
+  // Whether this file was changed from an older schema version when it was opened.
+  int migrated_from() const { return migrated_from_; }
   // Throws JournalUnknownRun (naming the runs there are) or JournalError for a read failure.
   JournalPage query(const JournalQuery& q) const;
   std::vector<JournalRun> runs() const;
@@ -105,6 +125,7 @@ class Journal {
   const std::filesystem::path& file() const { return file_; }
 
  private:
+  void append_event(const Event& e);
   void exec(const char* sql) const;
   [[noreturn]] void fail(const std::string& what) const;
   void create_or_check_schema();
@@ -114,6 +135,7 @@ class Journal {
   sqlite3* db_ = nullptr;
   sqlite3_stmt* insert_ = nullptr;
   std::int64_t run_ = 0;
+  int migrated_from_ = 0;
 };
 
 }  // namespace cellvisor::server
