@@ -1,10 +1,14 @@
 // cellvisord: loads a cell, brings its devices up and runs its net under PackML.
-#include <boost/asio/signal_set.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
 #include <CLI/CLI.hpp>
+#include <boost/asio/signal_set.hpp>
 #include <cellvisor/clocks.hpp>
 #include <cellvisor/files.hpp>
 #include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/api/server.hpp>
+#include <cellvisor/server/api/tokens.hpp>
 #include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/journal.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
@@ -12,8 +16,6 @@
 #include <cmath>
 #include <fstream>
 #include <iostream>
-#include <spdlog/sinks/stdout_color_sinks.h>
-#include <spdlog/spdlog.h>
 
 #include "check.hpp"
 #include "progress.hpp"
@@ -34,8 +36,22 @@ enum Exit { kOk = 0, kRunFailed = 1, kBadCell = 2, kStartup = 3, kBadUsage = 64 
 
 void print_diagnostics(const std::vector<Diagnostic>& ds) {
   for (const auto& d : ds) std::cerr << "error: " << d.to_string() << "\n";
-  std::cerr << ds.size() << (ds.size() == 1 ? " error" : " errors") << " in " << (ds.empty() ? "" : ds.front().file)
-            << "\n";
+  std::cerr << ds.size() << (ds.size() == 1 ? " error" : " errors") << " in "
+            << (ds.empty() ? "" : ds.front().file) << "\n";
+}
+
+// What a run was started with, so a restart can tell whether it resumes the same cell: the
+// cell file's bytes and the --param and --set values given.
+std::string cell_hash(const std::string& file, const ParameterOverrides& params,
+                      const CellPatches& patches) {
+  std::string text;
+  try {
+    text = read_input_file(file);
+  } catch (const std::exception&) {
+  }
+  Json extra = {{"params", params}, {"set", Json::array()}};
+  for (const auto& [ptr, value] : patches) extra["set"].push_back({ptr, value});
+  return api::sha256_hex(text + "\n" + extra.dump());
 }
 
 std::string endpoint_text(const boost::asio::ip::tcp::endpoint& ep) {
@@ -54,28 +70,35 @@ std::filesystem::path default_web_root() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"cellvisord: the supervisor of a reconfigurable robotic workcell.\n"
-               "Loads CELL.json, brings its devices up and runs its task net under PackML states."};
-  app.set_version_flag("--version", std::string("cellvisord ") + CELLVISOR_VERSION + " (plugin ABI " +
-                                        std::to_string(kPluginAbiVersion) + ")");
+  CLI::App app{
+      "cellvisord: the supervisor of a reconfigurable robotic workcell.\n"
+      "Loads CELL.json, brings its devices up and runs its task net under PackML states."};
+  app.set_version_flag("--version", std::string("cellvisord ") + CELLVISOR_VERSION +
+                                        " (plugin ABI " + std::to_string(kPluginAbiVersion) + ")");
   std::string cell_path;
-  bool check = false, virtual_time = false, autostart = false, exit_when_complete = false, progress = false;
+  bool check = false, virtual_time = false, autostart = false, exit_when_complete = false,
+       progress = false;
   std::vector<std::string> plugin_paths, params, sets;
   std::string log_level = "info", summary_json, event_log;
   bool json_report = false, allow_unsound = false;
   std::string export_pnml;
   CheckLimits limits;
-  app.add_option("cell", cell_path, "The cell file (JSON), or with --check a bare PNML net (.pnml)")->required();
+  app.add_option("cell", cell_path, "The cell file (JSON), or with --check a bare PNML net (.pnml)")
+      ->required();
   app.add_flag("--check", check,
-               "Validate the cell (schema, plugins, devices, bindings), analyse its net, print the report and exit");
+               "Validate the cell (schema, plugins, devices, bindings), analyse its net, print the "
+               "report and exit");
   app.add_flag("--json", json_report, "With --check: print the report as JSON");
-  app.add_flag("--allow-unsound", allow_unsound, "Run a cell even if its net can deadlock or is unbounded");
+  app.add_flag("--allow-unsound", allow_unsound,
+               "Run a cell even if its net can deadlock or is unbounded");
   app.add_option("--analysis-max-states", limits.max_states, "States the net analysis may explore")
       ->capture_default_str();
   app.add_option("--analysis-max-seconds", limits.max_seconds, "Seconds the net analysis may take")
       ->capture_default_str();
-  app.add_flag("--analysis-reduction", limits.reduction, "Explore a stubborn-set reduced state space");
-  app.add_option("--export-pnml", export_pnml, "Write the cell's net as PNML to this file and exit");
+  app.add_flag("--analysis-reduction", limits.reduction,
+               "Explore a stubborn-set reduced state space");
+  app.add_option("--export-pnml", export_pnml,
+                 "Write the cell's net as PNML to this file and exit");
   app.add_flag("--virtual-time", virtual_time,
                "Run as a discrete-event simulation: simulated devices finish in virtual time");
   app.add_flag("--autostart", autostart, "Issue Start once the devices are active");
@@ -86,16 +109,20 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   app.add_flag("--exit-when-complete", exit_when_complete,
                "Exit 0 when the cell reaches Complete, 1 if it ends Held or Aborted");
-  app.add_flag("--progress", progress, "Print one line per step and state change on stdout, and a summary");
+  app.add_flag("--progress", progress,
+               "Print one line per step and state change on stdout, and a summary");
   // Repeatable options take one value per occurrence, so a cell path after them stays positional.
-  app.add_option("--plugin-path", plugin_paths, "Another directory to load plugins from (repeatable)")
+  app.add_option("--plugin-path", plugin_paths,
+                 "Another directory to load plugins from (repeatable)")
       ->allow_extra_args(false);
-  app.add_option("--param", params, "Set a cell parameter, NAME=VALUE (repeatable)")->allow_extra_args(false);
+  app.add_option("--param", params, "Set a cell parameter, NAME=VALUE (repeatable)")
+      ->allow_extra_args(false);
   app.add_option("--set", sets,
                  "Set a value in the cell before it is checked, /JSON/POINTER=JSON (repeatable), "
                  "e.g. --set '/devices/robotB/instructions/mill/fail_on=[2]'")
       ->allow_extra_args(false);
-  app.add_option("--summary-json", summary_json, "Write the run's statistics as JSON to this file at exit");
+  app.add_option("--summary-json", summary_json,
+                 "Write the run's statistics as JSON to this file at exit");
   app.add_option("--event-log", event_log, "Append every event as one JSON line to this file");
   std::string journal_file, journal_sync = "normal";
   std::size_t journal_keep_runs = 0;
@@ -106,50 +133,67 @@ int main(int argc, char** argv) {
                  "normal: survives a crash of cellvisord; full: also a power cut, slower")
       ->check(CLI::IsMember({"normal", "full"}))
       ->capture_default_str();
-  app.add_option("--journal-keep-runs", journal_keep_runs, "Keep only the newest N runs in the journal (0: all)")
+  app.add_option("--journal-keep-runs", journal_keep_runs,
+                 "Keep only the newest N runs in the journal (0: all)")
       ->capture_default_str();
+  bool new_run = false;
+  app.add_flag("--new-run", new_run,
+               "With --journal: begin a new run even if the journal's last run did not end (it is "
+               "recorded as abandoned) instead of resuming it");
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error or off")
       ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error", "off"}));
   api::ApiOptions api_options;
   std::string tokens_file;
   bool no_api = false;
   long long idle_s = api_options.idle_timeout.count();
-  double line_s = api_options.line_timeout.count() / 1000.0, login_s = api_options.login_timeout.count() / 1000.0;
-  app.add_option("--listen", api_options.listen, "Serve the control API on HOST:PORT (repeatable; [::1]:PORT for IPv6, "
-                                                 "port 0 picks one)")
+  double line_s = api_options.line_timeout.count() / 1000.0,
+         login_s = api_options.login_timeout.count() / 1000.0;
+  app.add_option("--listen", api_options.listen,
+                 "Serve the control API on HOST:PORT (repeatable; [::1]:PORT for IPv6, "
+                 "port 0 picks one)")
       ->default_str("127.0.0.1:7450")
       ->allow_extra_args(false);
   app.add_flag("--no-api", no_api, "Do not serve the control API");
-  app.add_option("--http", api_options.http_listen,
-                 "Serve the web dashboard and the API as a WebSocket at /api on HOST:PORT (repeatable; "
-                 "none by default; port 0 picks one)")
+  app.add_option(
+         "--http", api_options.http_listen,
+         "Serve the web dashboard and the API as a WebSocket at /api on HOST:PORT (repeatable; "
+         "none by default; port 0 picks one)")
       ->allow_extra_args(false);
   std::string web_root;
-  app.add_option("--web-root", web_root, "The dashboard's files (default: share/cellvisor/web of the install prefix)");
-  app.add_option("--tokens", tokens_file, "Tokens file: one 'ROLE SHA256HEX [LABEL]' per line (see docs/api.md)");
+  app.add_option("--web-root", web_root,
+                 "The dashboard's files (default: share/cellvisor/web of the install prefix)");
+  app.add_option("--tokens", tokens_file,
+                 "Tokens file: one 'ROLE SHA256HEX [LABEL]' per line (see docs/api.md)");
   app.add_flag("--allow-anonymous-observer", api_options.allow_anonymous_observer,
                "Let connections without a token read and subscribe");
-  app.add_option("--tls-cert", api_options.tls_cert, "PEM certificate chain: serve the API over TLS only");
+  app.add_option("--tls-cert", api_options.tls_cert,
+                 "PEM certificate chain: serve the API over TLS only");
   app.add_option("--tls-key", api_options.tls_key, "PEM private key of --tls-cert");
-  app.add_option("--max-line-bytes", api_options.max_line_bytes, "Longest request line accepted")->capture_default_str();
-  app.add_option("--max-connections", api_options.max_connections, "Most API connections at once")->capture_default_str();
+  app.add_option("--max-line-bytes", api_options.max_line_bytes, "Longest request line accepted")
+      ->capture_default_str();
+  app.add_option("--max-connections", api_options.max_connections, "Most API connections at once")
+      ->capture_default_str();
   app.add_option("--max-connections-per-address", api_options.max_connections_per_address,
                  "Most API connections at once from one IP address (0: no limit)")
       ->capture_default_str();
   app.add_option("--reserved-connections", api_options.reserved_connections,
-                 "Connections let in past the limits when their first line is a session.login that succeeds")
+                 "Connections let in past the limits when their first line is a session.login that "
+                 "succeeds")
       ->capture_default_str();
-  app.add_option("--line-timeout", line_s, "Seconds to finish a request line once begun (0: no limit)")
+  app.add_option("--line-timeout", line_s,
+                 "Seconds to finish a request line once begun (0: no limit)")
       ->check(CLI::Range(0.0, 86400.0))
       ->capture_default_str();
   app.add_option("--login-timeout", login_s,
                  "Seconds after connecting by which a connection must have logged in (0: no limit)")
       ->check(CLI::Range(0.0, 86400.0))
       ->capture_default_str();
-  app.add_option("--idle-timeout", idle_s, "Seconds without a request before a connection is closed (0: never)")
+  app.add_option("--idle-timeout", idle_s,
+                 "Seconds without a request before a connection is closed (0: never)")
       ->capture_default_str();
   app.add_option("--event-queue", api_options.event_queue_limit,
-                 "Event notifications queued per connection before it lags")->capture_default_str();
+                 "Event notifications queued per connection before it lags")
+      ->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -174,7 +218,8 @@ int main(int argc, char** argv) {
         std::cout << j.dump(2) << "\n";
       } else {
         std::cout << cell_path << ": " << net.place_count() << " places, " << net.transition_count()
-                  << " transitions\n" << report.to_text();
+                  << " transitions\n"
+                  << report.to_text();
       }
       return kOk;
     } catch (const InputFileError& e) {
@@ -254,7 +299,8 @@ int main(int argc, char** argv) {
   api_options.login_timeout = std::chrono::milliseconds(std::llround(login_s * 1000));
   api_options.web_root = web_root.empty() ? default_web_root() : std::filesystem::path(web_root);
 
-  std::optional<Journal> journal;  // outlives the supervisor that records into it
+  std::optional<Journal> journal;           // outlives the supervisor that records into it
+  std::optional<UnfinishedRun> unfinished;  // the journal's last run, to be resumed
   SupervisorOptions sup_options;
   sup_options.watchdog = std::chrono::duration_cast<std::chrono::nanoseconds>(
       std::chrono::duration<double>(watchdog_s));
@@ -269,10 +315,13 @@ int main(int argc, char** argv) {
     o.net_id = c.name;
     o.name = c.name;
     for (petri::PlaceId p = 0; p < c.net.place_count(); ++p)
-      if (c.places[p].position) o.place_positions[c.net.place(p).name] = {c.places[p].position->first, c.places[p].position->second};
+      if (c.places[p].position)
+        o.place_positions[c.net.place(p).name] = {c.places[p].position->first,
+                                                  c.places[p].position->second};
     for (petri::TransitionId t = 0; t < c.net.transition_count(); ++t)
       if (c.transitions[t].position)
-        o.transition_positions[c.net.transition(t).name] = {c.transitions[t].position->first, c.transitions[t].position->second};
+        o.transition_positions[c.net.transition(t).name] = {c.transitions[t].position->first,
+                                                            c.transitions[t].position->second};
     std::ofstream out(export_pnml);
     out << petri::write_pnml(c.net, o);
     if (!out) {
@@ -288,12 +337,16 @@ int main(int argc, char** argv) {
   if (check) {
     const auto& c = sup.cell();
     if (json_report) {
-      Json j = {{"file", c.file.string()}, {"cell", c.name}, {"valid", true}, {"sound", unsound.empty()},
+      Json j = {{"file", c.file.string()},
+                {"cell", c.name},
+                {"valid", true},
+                {"sound", unsound.empty()},
                 {"analysis", report.to_json()}};
       std::cout << j.dump(2) << "\n";
     } else {
-      std::cout << c.file.string() << ": cell \"" << c.name << "\" is valid: " << c.devices.size() << " devices, "
-                << c.net.place_count() << " places, " << c.net.transition_count() << " transitions\n"
+      std::cout << c.file.string() << ": cell \"" << c.name << "\" is valid: " << c.devices.size()
+                << " devices, " << c.net.place_count() << " places, " << c.net.transition_count()
+                << " transitions\n"
                 << report.to_text();
       if (!unsound.empty()) std::cout << "NOT SOUND: " << unsound << "\n";
     }
@@ -307,18 +360,60 @@ int main(int argc, char** argv) {
     }
     spdlog::warn("running an unsound cell: {}", unsound);
   }
-  if (auto open = unproved(report); !open.empty()) spdlog::warn("net analysis did not prove {}", open);
+  if (auto open = unproved(report); !open.empty())
+    spdlog::warn("net analysis did not prove {}", open);
 
   if (!journal_file.empty()) {
     try {
-      journal.emplace(journal_file, JournalOptions{journal_sync == "full" ? JournalSync::full : JournalSync::normal});
-      const auto run = journal->begin_run(sup.cell().name, sup.cell().file.string(), CELLVISOR_VERSION);
+      journal.emplace(journal_file, JournalOptions{journal_sync == "full" ? JournalSync::full
+                                                                          : JournalSync::normal});
+      if (journal->migrated_from())
+        spdlog::info("journal {}: schema version {} changed to {}", journal_file,
+                     journal->migrated_from(), Journal::kSchemaVersion);
+      const std::string hash = cell_hash(cell_path, overrides, patches);
+      std::int64_t run = 0;
+      unfinished = journal->unfinished_run();
+      if (unfinished && !new_run) {
+        const auto& old = unfinished->run;
+        if (old.cell_hash != hash) {
+          std::cerr
+              << "cellvisord: journal " << journal_file << ": run " << old.id << " of " << old.cell
+              << " did not end, and it ran "
+              << (old.cell_hash.empty()
+                      ? "with a cell this cellvisord cannot compare (no cell hash recorded)"
+                      : "another cell: the cell file " + old.cell_file +
+                            " or its --param/--set values differ (hash " +
+                            old.cell_hash.substr(0, 12) + ", now " + hash.substr(0, 12) + ")")
+              << "; start it with the cell it ran to resume it, or give --new-run to abandon run "
+              << old.id << " and begin a new one\n";
+          return kStartup;
+        }
+        journal->continue_run(old.id);
+        run = old.id;
+      } else {
+        if (unfinished) {
+          journal->abandon_run(*unfinished, "cellvisord --new-run");
+          spdlog::warn("journal: run {} of {} did not end; it is abandoned (--new-run)",
+                       unfinished->run.id, unfinished->run.cell);
+          unfinished.reset();
+        }
+        run =
+            journal->begin_run(sup.cell().name, sup.cell().file.string(), CELLVISOR_VERSION, hash);
+      }
       if (journal_keep_runs > 0)
         if (auto gone = journal->keep_runs(journal_keep_runs))
-          spdlog::info("journal: removed the {} oldest runs (--journal-keep-runs {})", gone, journal_keep_runs);
-      sup.set_recorder([&j = *journal](const Event& e) { j.append(e); });
+          spdlog::info("journal: removed the {} oldest runs (--journal-keep-runs {})", gone,
+                       journal_keep_runs);
+      sup.set_recorder(
+          [&j = *journal](const Event& e, const Json* snapshot) { j.append(e, snapshot); });
+      sup.set_run(run);
+      // cell.new_run: the events of the fresh batch go to a run of their own.
+      sup.set_run_hook([&j = *journal, hash](const Cell& c) {
+        return j.begin_run(c.name, c.file.string(), CELLVISOR_VERSION, hash);
+      });
       api_options.journal = &*journal;
-      spdlog::info("journal: recording run {} in {} (synchronous {})", run,
+      spdlog::info("journal: {} run {} in {} (synchronous {})",
+                   unfinished ? "resuming" : "recording", run,
                    std::filesystem::absolute(journal_file).string(), journal_sync);
     } catch (const JournalError& e) {
       std::cerr << "cellvisord: " << e.what() << "\n";
@@ -360,7 +455,8 @@ int main(int argc, char** argv) {
       if (s == "Complete") boost::asio::post(io, [&] { finish(kOk); });
       if (s == "Held" || s == "Aborted" || (s == "Stopped" && started))
         boost::asio::post(io, [&, s, reason = e.data.value("reason", "")] {
-          std::cerr << "cellvisord: cell ended " << s << (reason.empty() ? "" : ": " + reason) << "\n";
+          std::cerr << "cellvisord: cell ended " << s << (reason.empty() ? "" : ": " + reason)
+                    << "\n";
           finish(kRunFailed);
         });
     }
@@ -373,12 +469,15 @@ int main(int argc, char** argv) {
     finish(kOk);
   });
 
-  spdlog::info("cell \"{}\" from {}: {} devices, {} places, {} transitions, {} time", sup.cell().name,
-               sup.cell().file.string(), sup.cell().devices.size(), sup.cell().net.place_count(),
-               sup.cell().net.transition_count(), virtual_time ? "virtual" : "real");
+  spdlog::info("cell \"{}\" from {}: {} devices, {} places, {} transitions, {} time",
+               sup.cell().name, sup.cell().file.string(), sup.cell().devices.size(),
+               sup.cell().net.place_count(), sup.cell().net.transition_count(),
+               virtual_time ? "virtual" : "real");
   // cell.reload re-reads the same file with the same --param and --set, and checks it as above.
-  CellReloader reloader(io, sup, plugins, {cell_path, overrides, patches, limits, allow_unsound, dirs});
-  api_options.reload = [&reloader](const ParameterOverrides& p, std::function<void(ReloadResult)> done) {
+  CellReloader reloader(io, sup, plugins,
+                        {cell_path, overrides, patches, limits, allow_unsound, dirs});
+  api_options.reload = [&reloader](const ParameterOverrides& p,
+                                   std::function<void(ReloadResult)> done) {
     reloader.reload(p, std::move(done));
   };
   if (!no_api) {
@@ -390,15 +489,36 @@ int main(int argc, char** argv) {
       return kStartup;
     }
     for (const auto& ep : api_server->endpoints())
-      std::cerr << "cellvisord: api listening on " << endpoint_text(ep) << (api_server->tls() ? " (tls)" : "")
-                << std::endl;
+      std::cerr << "cellvisord: api listening on " << endpoint_text(ep)
+                << (api_server->tls() ? " (tls)" : "") << std::endl;
     for (const auto& ep : api_server->http_endpoints())
-      std::cerr << "cellvisord: http listening on " << endpoint_text(ep) << " (dashboard http://" << endpoint_text(ep)
-                << "/, WebSocket /api)" << std::endl;
+      std::cerr << "cellvisord: http listening on " << endpoint_text(ep) << " (dashboard http://"
+                << endpoint_text(ep) << "/, WebSocket /api)" << std::endl;
   }
-  sup.bring_up();
-  if (vclock) run_virtual(io, *vclock);
-  else io.run();
+  if (unfinished) {
+    try {
+      const auto sum = sup.resume(unfinished->snapshot_seq ? &unfinished->snapshot : nullptr,
+                                  unfinished->tail, unfinished->last_seq);
+      spdlog::info(
+          "resuming run {} of {}: {} workpieces done, {} steps were running; the cell is {}",
+          unfinished->run.id, sup.cell().name, sum.workpieces_done, sum.steps_running,
+          packml::to_string(sum.state));
+      for (const auto& u : sum.unresolved)
+        spdlog::warn("interrupted step with no known outcome: {}", u);
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisord: journal " << journal_file << ": run " << unfinished->run.id
+                << " cannot be resumed: " << e.what() << " (give --new-run to abandon it)\n";
+      if (api_server) api_server->stop();
+      return kStartup;
+    }
+    unfinished.reset();
+  } else {
+    sup.bring_up();
+  }
+  if (vclock)
+    run_virtual(io, *vclock);
+  else
+    io.run();
 
   if (progress) print_summary(std::cout, sup, final_state);
   if (!summary_json.empty()) {

@@ -26,10 +26,12 @@ std::string event_line(const nlohmann::json& e) {
   if (t.size() < 10) t.insert(0, 10 - t.size(), ' ');
   const std::string kind = e.value("kind", std::string());
   auto step = [&](const char* what) {
-    std::string s = t + "  " + pad(what, 9) + pad(e.contains("transition") ? str(e, "transition") : "(manual)", 18) +
+    std::string s = t + "  " + pad(what, 9) +
+                    pad(e.contains("transition") ? str(e, "transition") : "(manual)", 18) +
                     pad(str(e, "device") + "." + str(e, "instruction"), 20);
     if (e.contains("workpiece")) s += "workpiece " + str(e, "workpiece");
-    if (e.contains("duration") && kind != "step.start") s += "  (" + fixed(e["duration"].get<double>(), 2) + " s)";
+    if (e.contains("duration") && kind != "step.start")
+      s += "  (" + fixed(e["duration"].get<double>(), 2) + " s)";
     if (e.contains("error") && e["error"].is_object())
       s += "  " + str(e["error"], "code") + ": " + str(e["error"], "message") +
            (str(e, "routed") == "retry" ? " [will retry]" : " [fail arcs]");
@@ -44,12 +46,15 @@ std::string event_line(const nlohmann::json& e) {
     return s;
   }
   if (kind == "mode") return t + "  mode     " + str(e, "mode");
-  if (kind == "device.fault") return t + "  FAULT    " + str(e, "device") + ": " + str(e, "code") + " " + str(e, "message");
+  if (kind == "device.fault")
+    return t + "  FAULT    " + str(e, "device") + ": " + str(e, "code") + " " + str(e, "message");
   if (kind == "device.state") return t + "  device   " + str(e, "device") + " " + str(e, "state");
   if (kind == "device.event") return t + "  event    " + str(e, "device") + "." + str(e, "event");
   if (kind == "estop") return t + "  E-STOP   " + str(e, "reason");
   if (kind == "fire") return t + "  fire     " + str(e, "transition");
-  if (kind == "cell.reloaded") return t + "  reload   cell " + str(e, "cell") + " (generation " + str(e, "generation") + ")";
+  if (kind == "run") return t + "  run      " + str(e, "run") + " of " + str(e, "cell") + " begins";
+  if (kind == "cell.reloaded")
+    return t + "  reload   cell " + str(e, "cell") + " (generation " + str(e, "generation") + ")";
   return t + "  " + pad(kind, 9) + e.dump();
 }
 

@@ -1,9 +1,10 @@
 #include "dispatcher.hpp"
 
+#include <spdlog/spdlog.h>
+
 #include <cellvisor/server/api/errors.hpp>
 #include <cellvisor/server/journal.hpp>
 #include <limits>
-#include <spdlog/spdlog.h>
 
 namespace cellvisor::server::api {
 
@@ -11,10 +12,13 @@ namespace {
 
 constexpr std::size_t kMaxDepth = 64;
 
-std::string dump(const Json& j) { return j.dump(-1, ' ', false, Json::error_handler_t::replace); }
+std::string dump(const Json& j) {
+  return j.dump(-1, ' ', false, Json::error_handler_t::replace);
+}
 
 Json strict_object(Json properties = Json::object(), Json required = Json::array()) {
-  Json s = {{"type", "object"}, {"additionalProperties", false}, {"properties", std::move(properties)}};
+  Json s = {
+      {"type", "object"}, {"additionalProperties", false}, {"properties", std::move(properties)}};
   if (!required.empty()) s["required"] = std::move(required);
   return s;
 }
@@ -33,7 +37,8 @@ bool EventFilter::matches(const Event& e) const {
   auto named = [&](const char* key, const auto& set) {
     if (set.empty()) return true;
     auto it = e.data.find(key);
-    return it != e.data.end() && it->is_string() && set.contains(it->template get_ref<const std::string&>());
+    return it != e.data.end() && it->is_string() &&
+           set.contains(it->template get_ref<const std::string&>());
   };
   return named("device", devices) && named("transition", transitions);
 }
@@ -42,7 +47,9 @@ Json EventFilter::to_json() const {
   return {{"kinds", kinds}, {"devices", devices}, {"transitions", transitions}};
 }
 
-std::string reply_text(const Json& id, const Result& r) { return reply_with_id_text(dump(id), r); }
+std::string reply_text(const Json& id, const Result& r) {
+  return reply_with_id_text(dump(id), r);
+}
 
 std::string reply_with_id_text(std::string_view id_text, const Result& r) {
   std::string s = "{\"jsonrpc\":\"2.0\",\"id\":";
@@ -65,12 +72,16 @@ std::size_t nesting_depth(std::string_view text, std::size_t limit) {
   bool in_string = false, escaped = false;
   for (char c : text) {
     if (in_string) {
-      if (escaped) escaped = false;
-      else if (c == '\\') escaped = true;
-      else if (c == '"') in_string = false;
+      if (escaped)
+        escaped = false;
+      else if (c == '\\')
+        escaped = true;
+      else if (c == '"')
+        in_string = false;
       continue;
     }
-    if (c == '"') in_string = true;
+    if (c == '"')
+      in_string = true;
     else if (c == '[' || c == '{') {
       if (++depth > deepest && (deepest = depth) > limit) return deepest;
     } else if ((c == ']' || c == '}') && depth > 0) {
@@ -192,23 +203,29 @@ std::vector<std::string> raw_numeric_ids(std::string_view text) {
 }
 
 // ---------------------------------------------------------------------------------------------
-Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, const ApiOptions& options, bool tls)
+Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins,
+                       const ApiOptions& options, bool tls)
     : sup_(supervisor), plugins_(plugins), options_(options), tls_(tls) {
   auto state_result = [this] { return Result::success(sup_.state_json()); };
 
   add("server.info", Role::None, strict_object(), [this](Session& s, const Json&, Reply reply) {
-    reply(Result::success({{"server", "cellvisord"}, {"version", CELLVISOR_VERSION}, {"protocol", "jsonrpc-2.0"},
-                           {"cell", sup_.cell().name}, {"role", to_string(s.role)},
-                           {"authenticated", s.authenticated}, {"tls", tls_},
+    reply(Result::success({{"server", "cellvisord"},
+                           {"version", CELLVISOR_VERSION},
+                           {"protocol", "jsonrpc-2.0"},
+                           {"cell", sup_.cell().name},
+                           {"role", to_string(s.role)},
+                           {"authenticated", s.authenticated},
+                           {"tls", tls_},
                            {"anonymous_observer", options_.allow_anonymous_observer},
-                           {"limits", {{"max_line_bytes", options_.max_line_bytes},
-                                       {"max_connections", options_.max_connections},
-                                       {"max_connections_per_address", options_.max_connections_per_address},
-                                       {"reserved_connections", options_.reserved_connections},
-                                       {"idle_timeout_s", options_.idle_timeout.count()},
-                                       {"line_timeout_s", options_.line_timeout.count() / 1000.0},
-                                       {"login_timeout_s", options_.login_timeout.count() / 1000.0},
-                                       {"event_queue_limit", options_.event_queue_limit}}},
+                           {"limits",
+                            {{"max_line_bytes", options_.max_line_bytes},
+                             {"max_connections", options_.max_connections},
+                             {"max_connections_per_address", options_.max_connections_per_address},
+                             {"reserved_connections", options_.reserved_connections},
+                             {"idle_timeout_s", options_.idle_timeout.count()},
+                             {"line_timeout_s", options_.line_timeout.count() / 1000.0},
+                             {"login_timeout_s", options_.login_timeout.count() / 1000.0},
+                             {"event_queue_limit", options_.event_queue_limit}}},
                            {"methods", method_names()}}));
   });
 
@@ -241,7 +258,8 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
       [this](Session& s, const Json& p, Reply reply) {
         const bool has_c = p.contains("command"), has_m = p.contains("mode");
         if (has_c == has_m) {
-          reply(Result::failure(code::kInvalidParams, "cell.command: give either \"command\" or \"mode\"",
+          reply(Result::failure(code::kInvalidParams,
+                                "cell.command: give either \"command\" or \"mode\"",
                                 {{"pointer", "/params"}}));
           return;
         }
@@ -250,10 +268,11 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           const auto& text = p["command"].get_ref<const std::string&>();
           auto c = packml::parse_command(text);
           if (!c) {
-            reply(Result::failure(code::kInvalidParams,
-                                  "invalid params at /params/command: unknown command \"" + text +
-                                      "\" (start, stop, hold, unhold, suspend, unsuspend, abort, clear, reset)",
-                                  {{"pointer", "/params/command"}}));
+            reply(Result::failure(
+                code::kInvalidParams,
+                "invalid params at /params/command: unknown command \"" + text +
+                    "\" (start, stop, hold, unhold, suspend, unsuspend, abort, clear, reset)",
+                {{"pointer", "/params/command"}}));
             return;
           }
           spdlog::info("api: {}: command {}", s.peer, packml::to_string(*c));
@@ -263,7 +282,8 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           auto m = packml::parse_mode(text);
           if (!m) {
             reply(Result::failure(code::kInvalidParams,
-                                  "invalid params at /params/mode: unknown mode \"" + text + "\" (production, manual)",
+                                  "invalid params at /params/mode: unknown mode \"" + text +
+                                      "\" (production, manual)",
                                   {{"pointer", "/params/mode"}}));
             return;
           }
@@ -272,15 +292,17 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
         }
         Json st = sup_.state_json();
         if (!r.ok) {
-          reply(Result::failure(code::kInvalidState, r.error,
-                                {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}}));
+          reply(Result::failure(
+              code::kInvalidState, r.error,
+              {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}}));
           return;
         }
         reply(Result::success(std::move(st)));
       });
 
   add(
-      "cell.estop", Role::Observer, strict_object({{"reason", {{"type", "string"}, {"maxLength", 500}}}}),
+      "cell.estop", Role::Observer,
+      strict_object({{"reason", {{"type", "string"}, {"maxLength", 500}}}}),
       [this](Session& s, const Json& p, Reply reply) {
         std::string reason = p.value("reason", "");
         if (reason.empty()) reason = "cell.estop from " + (s.label.empty() ? s.peer : s.label);
@@ -290,10 +312,12 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
       true);
 
   add("cell.reload", Role::Admin,
-      strict_object({{"params", {{"type", "object"}, {"additionalProperties", {{"type", "integer"}}}}}}),
+      strict_object(
+          {{"params", {{"type", "object"}, {"additionalProperties", {{"type", "integer"}}}}}}),
       [this](Session& s, const Json& p, Reply reply) {
         if (!options_.reload) {
-          reply(Result::failure(code::kNotAvailable, "cell.reload: this server cannot reload its cell"));
+          reply(Result::failure(code::kNotAvailable,
+                                "cell.reload: this server cannot reload its cell"));
           return;
         }
         ParameterOverrides params;  // check_integers has made sure each is a 64-bit integer
@@ -303,24 +327,80 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
         options_.reload(params, [this, reply](ReloadResult r) { reply(reload_result(r)); });
       });
 
+  add("cell.new_run", Role::Operator,
+      strict_object(
+          {{"params", {{"type", "object"}, {"additionalProperties", {{"type", "integer"}}}}}}),
+      [this](Session& s, const Json& p, Reply reply) {
+        ParameterOverrides params;
+        bool changed = false;  // a parameter other than the cell's: the cell is read again with it
+        if (auto it = p.find("params"); it != p.end())
+          for (const auto& [name, value] : it->items()) {
+            params[name] = value.get<long long>();
+            auto now = sup_.cell().parameters.find(name);
+            changed |= now == sup_.cell().parameters.end() || now->second != params[name];
+          }
+        const std::string by = to_string(s.role) + (s.label.empty() ? " " + s.peer : " " + s.label);
+        auto begin = [this, by, reply] {
+          auto r = sup_.new_run(by);
+          if (!r.ok) {
+            Json st = sup_.state_json();
+            reply(Result::failure(
+                code::kInvalidState, "cell.new_run: " + r.error,
+                {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}}));
+            return;
+          }
+          const Cell& c = sup_.cell();
+          reply(Result::success({{"run", sup_.run()},
+                                 {"cell", c.name},
+                                 {"parameters", c.parameters},
+                                 {"generation", sup_.generation()},
+                                 {"state", packml::to_string(sup_.state())}}));
+        };
+        spdlog::info("api: {}: cell.new_run{}", s.peer, changed ? " with new parameters" : "");
+        if (auto why = sup_.new_run_refusal()) {
+          Json st = sup_.state_json();
+          reply(Result::failure(
+              code::kInvalidState, "cell.new_run: " + *why,
+              {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}}));
+          return;
+        }
+        if (!changed) return begin();
+        if (!options_.reload) {
+          reply(Result::failure(
+              code::kNotAvailable,
+              "cell.new_run: this server cannot read its cell again with other parameters"));
+          return;
+        }
+        // Other parameters may change the devices' settings and the final marking, not only the
+        // initial one: the cell is read and checked again as cell.reload does, then the run begins.
+        options_.reload(params, [this, reply, begin](ReloadResult r) {
+          if (!r.ok) return reply(reload_result(r, "cell.new_run"));
+          begin();
+        });
+      });
+
   add("net.marking", Role::Observer, strict_object(),
       [this](Session&, const Json&, Reply reply) { reply(Result::success(sup_.marking_json())); });
 
-  add("net.fire", Role::Operator, strict_object({{"transition", {{"type", "string"}}}}, {"transition"}),
+  add("net.fire", Role::Operator,
+      strict_object({{"transition", {{"type", "string"}}}}, {"transition"}),
       [this](Session&, const Json& p, Reply reply) {
         const auto& name = p["transition"].get_ref<const std::string&>();
         if (sup_.mode() != packml::Mode::Manual) {
-          reply(Result::failure(code::kManualModeRequired, "net.fire needs Manual mode (cell.command {\"mode\":\"manual\"})"));
+          reply(Result::failure(code::kManualModeRequired,
+                                "net.fire needs Manual mode (cell.command {\"mode\":\"manual\"})"));
           return;
         }
         auto t = sup_.cell().net.find_transition(name);
         if (!t) {
-          reply(Result::failure(code::kUnknownTransition, "net.fire: no transition \"" + name + "\"",
+          reply(Result::failure(code::kUnknownTransition,
+                                "net.fire: no transition \"" + name + "\"",
                                 {{"pointer", "/params/transition"}}));
           return;
         }
         if (!sup_.net().is_enabled(*t)) {
-          reply(Result::failure(code::kNotEnabled, "net.fire: transition \"" + name + "\" is not enabled"));
+          reply(Result::failure(code::kNotEnabled,
+                                "net.fire: transition \"" + name + "\" is not enabled"));
           return;
         }
         auto r = sup_.fire(name);
@@ -334,7 +414,8 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
   add("device.list", Role::Observer, strict_object(),
       [this](Session&, const Json&, Reply reply) { reply(Result::success(sup_.devices_json())); });
 
-  add("device.status", Role::Observer, strict_object({{"device", {{"type", "string"}}}}, {"device"}),
+  add("device.status", Role::Observer,
+      strict_object({{"device", {{"type", "string"}}}}, {"device"}),
       [this](Session&, const Json& p, Reply reply) {
         try {
           // Answered when the device's own thread gets to it: a device whose status() blocks holds
@@ -342,24 +423,30 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           sup_.device_status(p["device"].get<std::string>(),
                              [reply](Json status) { reply(Result::success(std::move(status))); });
         } catch (const std::out_of_range&) {
-          reply(Result::failure(code::kUnknownDevice, "device.status: no device \"" + p["device"].get<std::string>() + "\"",
-                                {{"pointer", "/params/device"}}));
+          reply(
+              Result::failure(code::kUnknownDevice,
+                              "device.status: no device \"" + p["device"].get<std::string>() + "\"",
+                              {{"pointer", "/params/device"}}));
         }
       });
 
   add("device.execute", Role::Operator,
-      strict_object({{"device", {{"type", "string"}}}, {"instruction", {{"type", "string"}}}, {"args", {{"type", "object"}}}},
+      strict_object({{"device", {{"type", "string"}}},
+                     {"instruction", {{"type", "string"}}},
+                     {"args", {{"type", "object"}}}},
                     {"device", "instruction"}),
       [this](Session& s, const Json& p, Reply reply) {
         const std::string device = p["device"], instruction = p["instruction"];
         const Json args = p.value("args", Json::object());
         if (sup_.mode() != packml::Mode::Manual) {
-          reply(Result::failure(code::kManualModeRequired,
-                                "device.execute needs Manual mode (cell.command {\"mode\":\"manual\"})"));
+          reply(Result::failure(
+              code::kManualModeRequired,
+              "device.execute needs Manual mode (cell.command {\"mode\":\"manual\"})"));
           return;
         }
         if (sup_.state() == packml::State::Execute) {
-          reply(Result::failure(code::kInvalidState, "device.execute is not allowed while the cell is in Execute",
+          reply(Result::failure(code::kInvalidState,
+                                "device.execute is not allowed while the cell is in Execute",
                                 {{"state", "Execute"}}));
           return;
         }
@@ -368,13 +455,15 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
         for (const auto& d : devices)
           if (d["name"] == device) dev = &d;
         if (!dev) {
-          reply(Result::failure(code::kUnknownDevice, "device.execute: no device \"" + device + "\"",
+          reply(Result::failure(code::kUnknownDevice,
+                                "device.execute: no device \"" + device + "\"",
                                 {{"pointer", "/params/device"}}));
           return;
         }
         if ((*dev)["state"] != "active") {
-          reply(Result::failure(code::kDeviceUnavailable,
-                                "device.execute: device \"" + device + "\" is " + (*dev)["state"].get<std::string>()));
+          reply(Result::failure(code::kDeviceUnavailable, "device.execute: device \"" + device +
+                                                              "\" is " +
+                                                              (*dev)["state"].get<std::string>()));
           return;
         }
         const Json* spec = nullptr;
@@ -382,7 +471,8 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           if (i["name"] == instruction) spec = &i;
         if (!spec) {
           reply(Result::failure(code::kUnknownInstruction,
-                                "device.execute: device \"" + device + "\" has no instruction \"" + instruction + "\"",
+                                "device.execute: device \"" + device + "\" has no instruction \"" +
+                                    instruction + "\"",
                                 {{"pointer", "/params/instruction"}}));
           return;
         }
@@ -390,56 +480,70 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           auto violations = JsonSchema((*spec)["args_schema"]).validate(args);
           if (!violations.empty()) {
             const std::string ptr = "/params/args" + violations[0].pointer;
-            reply(Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": " + violations[0].message,
+            reply(Result::failure(code::kInvalidParams,
+                                  "invalid params at " + ptr + ": " + violations[0].message,
                                   {{"pointer", ptr}}));
             return;
           }
         }
         spdlog::info("api: {}: execute {}.{}", s.peer, device, instruction);
-        auto r = sup_.execute_manual(device, instruction, args, [reply, device, instruction](Outcome o) {
-          if (o.ok) {
-            reply(Result::success({{"device", device}, {"instruction", instruction}, {"result", o.result}}));
-          } else {
-            reply(Result::failure(code::kInstructionFailed,
-                                  device + "." + instruction + " failed: " + o.code +
-                                      (o.message.empty() ? "" : " (" + o.message + ")"),
-                                  {{"code", o.code}, {"message", o.message}}));
-          }
-        });
+        auto r =
+            sup_.execute_manual(device, instruction, args, [reply, device, instruction](Outcome o) {
+              if (o.ok) {
+                reply(Result::success(
+                    {{"device", device}, {"instruction", instruction}, {"result", o.result}}));
+              } else {
+                reply(Result::failure(code::kInstructionFailed,
+                                      device + "." + instruction + " failed: " + o.code +
+                                          (o.message.empty() ? "" : " (" + o.message + ")"),
+                                      {{"code", o.code}, {"message", o.message}}));
+              }
+            });
         if (!r.ok) reply(Result::failure(code::kInvalidState, r.error));
       });
 
-  Json filter_schema = strict_object({{"kinds", kStringArray}, {"devices", kStringArray}, {"transitions", kStringArray}});
-  add("events.subscribe", Role::Observer, filter_schema, [this](Session& s, const Json& p, Reply reply) {
-    EventFilter f;
-    for (const char* key : {"kinds", "devices", "transitions"}) {
-      if (!p.contains(key)) continue;
-      auto& set = key[0] == 'k' ? f.kinds : key[0] == 'd' ? f.devices : f.transitions;
-      for (const auto& v : p[key]) set.insert(v.get<std::string>());
-    }
-    s.subscription = f;
-    reply(Result::success({{"subscribed", true}, {"seq", sup_.last_seq()}, {"filter", f.to_json()}}));
-  });
+  Json filter_schema = strict_object(
+      {{"kinds", kStringArray}, {"devices", kStringArray}, {"transitions", kStringArray}});
+  add("events.subscribe", Role::Observer, filter_schema,
+      [this](Session& s, const Json& p, Reply reply) {
+        EventFilter f;
+        for (const char* key : {"kinds", "devices", "transitions"}) {
+          if (!p.contains(key)) continue;
+          auto& set = key[0] == 'k' ? f.kinds : key[0] == 'd' ? f.devices : f.transitions;
+          for (const auto& v : p[key]) set.insert(v.get<std::string>());
+        }
+        s.subscription = f;
+        reply(Result::success(
+            {{"subscribed", true}, {"seq", sup_.last_seq()}, {"filter", f.to_json()}}));
+      });
 
-  add("events.unsubscribe", Role::Observer, strict_object(), [](Session& s, const Json&, Reply reply) {
-    const bool was = s.subscription.has_value();
-    s.subscription.reset();
-    reply(Result::success({{"subscribed", false}, {"was_subscribed", was}}));
-  });
+  add("events.unsubscribe", Role::Observer, strict_object(),
+      [](Session& s, const Json&, Reply reply) {
+        const bool was = s.subscription.has_value();
+        s.subscription.reset();
+        reply(Result::success({{"subscribed", false}, {"was_subscribed", was}}));
+      });
 
   // Cell-clock seconds become 64-bit nanoseconds: a billion seconds (31 years) is far inside.
   const Json seq = {{"type", "integer"}, {"minimum", 0}},
              seconds = {{"type", "number"}, {"minimum", 0}, {"maximum", 1e9}};
   add("journal.query", Role::Observer,
-      strict_object({{"run", {{"type", "integer"}, {"minimum", 1}}}, {"since", seq}, {"until", seq},
-                     {"kinds", kStringArray}, {"devices", kStringArray}, {"transitions", kStringArray},
-                     {"from_time", seconds}, {"to_time", seconds},
-                     {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", JournalQuery::kMaxLimit}}},
-                     {"order", {{"enum", {"asc", "desc"}}}}}),
+      strict_object(
+          {{"run", {{"type", "integer"}, {"minimum", 1}}},
+           {"since", seq},
+           {"until", seq},
+           {"kinds", kStringArray},
+           {"devices", kStringArray},
+           {"transitions", kStringArray},
+           {"from_time", seconds},
+           {"to_time", seconds},
+           {"limit", {{"type", "integer"}, {"minimum", 1}, {"maximum", JournalQuery::kMaxLimit}}},
+           {"order", {{"enum", {"asc", "desc"}}}}}),
       [this](Session&, const Json& p, Reply reply) {
         if (!options_.journal) {
-          reply(Result::failure(code::kNotAvailable,
-                                "journal.query: this cellvisord keeps no journal (start it with --journal FILE)"));
+          reply(Result::failure(
+              code::kNotAvailable,
+              "journal.query: this cellvisord keeps no journal (start it with --journal FILE)"));
           return;
         }
         JournalQuery q;
@@ -447,11 +551,14 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
         q.since = p.value("since", std::uint64_t{0});
         if (p.contains("until")) q.until = p["until"].get<std::uint64_t>();
         for (const auto& k : p.value("kinds", Json::array())) q.kinds.insert(k.get<std::string>());
-        for (const auto& d : p.value("devices", Json::array())) q.devices.insert(d.get<std::string>());
-        for (const auto& t : p.value("transitions", Json::array())) q.transitions.insert(t.get<std::string>());
+        for (const auto& d : p.value("devices", Json::array()))
+          q.devices.insert(d.get<std::string>());
+        for (const auto& t : p.value("transitions", Json::array()))
+          q.transitions.insert(t.get<std::string>());
         // Rounded, not truncated: a time read from an event finds that event.
         auto at = [](const Json& s) {
-          return TimePoint(std::chrono::round<Duration>(std::chrono::duration<double>(s.get<double>())));
+          return TimePoint(
+              std::chrono::round<Duration>(std::chrono::duration<double>(s.get<double>())));
         };
         if (p.contains("from_time")) q.from_time = at(p["from_time"]);
         if (p.contains("to_time")) q.to_time = at(p["to_time"]);
@@ -463,46 +570,78 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, co
           run["current"] = page.run.id == options_.journal->current_run();
           Json events = Json::array();
           for (const auto& e : page.events) events.push_back(e.to_json());
-          reply(Result::success({{"run", std::move(run)}, {"events", std::move(events)}, {"more", page.more}}));
+          reply(Result::success(
+              {{"run", std::move(run)}, {"events", std::move(events)}, {"more", page.more}}));
         } catch (const JournalUnknownRun& e) {
-          reply(Result::failure(code::kInvalidParams, std::string("invalid params at /params/run: ") + e.what(),
+          reply(Result::failure(code::kInvalidParams,
+                                std::string("invalid params at /params/run: ") + e.what(),
                                 {{"pointer", "/params/run"}}));
         } catch (const JournalError& e) {
           reply(Result::failure(code::kNotAvailable, std::string("journal.query: ") + e.what()));
         }
       });
 
+  add("journal.resolve", Role::Operator,
+      strict_object({{"step", {{"type", "integer"}, {"minimum", 1}}},
+                     {"outcome", {{"enum", {"done", "retry", "failed"}}}}},
+                    {"step", "outcome"}),
+      [this](Session& s, const Json& p, Reply reply) {
+        const std::string o = p["outcome"];
+        const auto outcome = o == "done"    ? Supervisor::Resolution::done
+                             : o == "retry" ? Supervisor::Resolution::retry
+                                            : Supervisor::Resolution::failed;
+        const std::string by = to_string(s.role) + (s.label.empty() ? " " + s.peer : " " + s.label);
+        const auto step = p["step"].get<InstructionId>();
+        spdlog::info("api: {}: journal.resolve step {} as {}", s.peer, step, o);
+        auto r = sup_.resolve(step, outcome, by);
+        if (!r.ok) {
+          reply(Result::failure(code::kInvalidParams, "journal.resolve: " + r.error, {{"pointer", "/params/step"}}));
+          return;
+        }
+        reply(Result::success(sup_.state_json()));
+      });
+
   add("plugins.list", Role::Admin, strict_object(), [this](Session&, const Json&, Reply reply) {
     Json out = Json::array();
     for (const auto& p : plugins_.plugins())
-      out.push_back({{"file", p.file.string()}, {"name", p.name}, {"version", p.version},
-                     {"sdk_version", p.sdk_version}, {"types", p.types}});
+      out.push_back({{"file", p.file.string()},
+                     {"name", p.name},
+                     {"version", p.version},
+                     {"sdk_version", p.sdk_version},
+                     {"types", p.types}});
     reply(Result::success(std::move(out)));
   });
 }
 
-Result Dispatcher::reload_result(const ReloadResult& r) const {
+Result Dispatcher::reload_result(const ReloadResult& r, const std::string& method) const {
   if (r.ok) {
     const Cell& c = sup_.cell();
-    return Result::success({{"cell", c.name}, {"generation", r.generation}, {"file", c.file.string()},
-                            {"parameters", c.parameters}, {"state", packml::to_string(r.state)},
+    return Result::success({{"cell", c.name},
+                            {"generation", r.generation},
+                            {"file", c.file.string()},
+                            {"parameters", c.parameters},
+                            {"state", packml::to_string(r.state)},
                             {"warnings", r.warnings}});
   }
   if (r.busy)
-    return Result::failure(code::kReloadInProgress,
-                           "cell.reload: another reload is still being checked; the cell in use is unchanged");
+    return Result::failure(
+        code::kReloadInProgress,
+        method + ": another reload is still being checked; the cell in use is unchanged");
   if (!r.diagnostics.empty()) {
     Json list = Json::array();
-    for (const auto& d : r.diagnostics) list.push_back({{"file", d.file}, {"pointer", d.pointer}, {"message", d.message}});
+    for (const auto& d : r.diagnostics)
+      list.push_back({{"file", d.file}, {"pointer", d.pointer}, {"message", d.message}});
     const std::size_t n = r.diagnostics.size();
-    return Result::failure(code::kInvalidCell,
-                           "cell.reload: " + std::to_string(n) + (n == 1 ? " error" : " errors") + ", first " +
-                               r.diagnostics.front().to_string() + "; the cell in use is unchanged",
-                           {{"diagnostics", std::move(list)}, {"generation", r.generation}, {"warnings", r.warnings}});
+    return Result::failure(
+        code::kInvalidCell,
+        method + ": " + std::to_string(n) + (n == 1 ? " error" : " errors") + ", first " +
+            r.diagnostics.front().to_string() + "; the cell in use is unchanged",
+        {{"diagnostics", std::move(list)}, {"generation", r.generation}, {"warnings", r.warnings}});
   }
   Json st = sup_.state_json();
-  return Result::failure(code::kInvalidState, "cell.reload: " + r.error,
-                         {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}});
+  return Result::failure(
+      code::kInvalidState, method + ": " + r.error,
+      {{"state", st["state"]}, {"mode", st["mode"]}, {"commands", st["commands"]}});
 }
 
 void Dispatcher::add(const std::string& name, Role role, Json schema, Handler h, bool any_token) {
@@ -522,16 +661,18 @@ std::vector<std::string> Dispatcher::method_names() const {
   return names;
 }
 
-std::optional<Result> Dispatcher::check_access(const std::string& name, const Method& m, const Session& s) const {
+std::optional<Result> Dispatcher::check_access(const std::string& name, const Method& m,
+                                               const Session& s) const {
   if (m.role == Role::None) return std::nullopt;
   if (m.any_token && s.authenticated) return std::nullopt;
   if (!m.any_token && s.role >= m.role) return std::nullopt;
   if (s.role == Role::None || (m.any_token && !s.authenticated))
-    return Result::failure(code::kNotAuthenticated, name + " needs a token: call session.login first",
-                           {{"method", name}});
-  return Result::failure(code::kForbidden,
-                         name + " needs the " + to_string(m.role) + " role; this connection is " + to_string(s.role),
-                         {{"method", name}, {"required", to_string(m.role)}, {"role", to_string(s.role)}});
+    return Result::failure(code::kNotAuthenticated,
+                           name + " needs a token: call session.login first", {{"method", name}});
+  return Result::failure(
+      code::kForbidden,
+      name + " needs the " + to_string(m.role) + " role; this connection is " + to_string(s.role),
+      {{"method", name}, {"required", to_string(m.role)}, {"role", to_string(s.role)}});
 }
 
 std::optional<Result> Dispatcher::check_params(const Method& m, const Json& params) const {
@@ -540,13 +681,15 @@ std::optional<Result> Dispatcher::check_params(const Method& m, const Json& para
       props != m.schema.end() && m.schema.value("additionalProperties", true) == false) {
     for (const auto& [k, v] : params.items())
       if (!props->contains(k))
-        return Result::failure(code::kInvalidParams, "invalid params at /params/" + k + ": unknown member \"" + k + "\"",
+        return Result::failure(code::kInvalidParams,
+                               "invalid params at /params/" + k + ": unknown member \"" + k + "\"",
                                {{"pointer", "/params/" + k}});
   }
   auto violations = m.validator->validate(params);
   if (violations.empty()) return check_integers(m.schema, params, "/params");
   const std::string ptr = "/params" + violations[0].pointer;
-  return Result::failure(code::kInvalidParams, "invalid params at " + ptr + ": " + violations[0].message,
+  return Result::failure(code::kInvalidParams,
+                         "invalid params at " + ptr + ": " + violations[0].message,
                          {{"pointer", ptr}});
 }
 

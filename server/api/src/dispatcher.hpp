@@ -7,8 +7,8 @@
 #include <functional>
 #include <memory>
 #include <string_view>
-#include <vector>
 #include <unordered_map>
+#include <vector>
 
 #include "session.hpp"
 
@@ -43,7 +43,8 @@ class Dispatcher {
  public:
   using Reply = std::function<void(Result)>;
 
-  Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, const ApiOptions& options, bool tls);
+  Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, const ApiOptions& options,
+             bool tls);
 
   // One line from a client; every reply goes out through session->send_reply, possibly later.
   void handle_line(const std::shared_ptr<Session>& session, std::string_view line);
@@ -63,18 +64,20 @@ class Dispatcher {
   };
 
   void add(const std::string& name, Role role, Json schema, Handler h, bool any_token = false);
-  void handle_document(const std::shared_ptr<Session>& session, const Json& doc, std::string_view line,
-                       const std::function<void(std::string)>& out);
-  void process(const std::shared_ptr<Session>& session, const Json& request, std::string_view raw_id,
-               std::function<void(std::string)> done);
-  void process_checked(const std::shared_ptr<Session>& session, const Json& request, std::string_view raw_id,
-                       const std::function<void(std::string)>& done);
-  std::optional<Result> check_access(const std::string& name, const Method& m, const Session& s) const;
+  void handle_document(const std::shared_ptr<Session>& session, const Json& doc,
+                       std::string_view line, const std::function<void(std::string)>& out);
+  void process(const std::shared_ptr<Session>& session, const Json& request,
+               std::string_view raw_id, std::function<void(std::string)> done);
+  void process_checked(const std::shared_ptr<Session>& session, const Json& request,
+                       std::string_view raw_id, const std::function<void(std::string)>& done);
+  std::optional<Result> check_access(const std::string& name, const Method& m,
+                                     const Session& s) const;
   std::optional<Result> check_params(const Method& m, const Json& params) const;
   // Where the schema says "integer": a JSON integer that fits 64 bits signed (the validator
   // also lets 6.0 and 1e300 pass, and 2^63 does not fit what the handlers read).
-  std::optional<Result> check_integers(const Json& schema, const Json& value, const std::string& pointer) const;
-  Result reload_result(const ReloadResult& r) const;
+  std::optional<Result> check_integers(const Json& schema, const Json& value,
+                                       const std::string& pointer) const;
+  Result reload_result(const ReloadResult& r, const std::string& method = "cell.reload") const;
 
   Supervisor& sup_;
   const PluginRegistry& plugins_;

@@ -111,7 +111,9 @@ class Supervisor::Context final : public DeviceContext, public Logger {
     outbox_->post([&sup = sup_, &slot = slot_, code = std::move(code),
                    message = std::move(message)] { sup.on_device_fault(slot, code, message); });
   }
-  std::filesystem::path resolve_path(std::string_view path) const override { return cell_->resolve(path); }
+  std::filesystem::path resolve_path(std::string_view path) const override {
+    return cell_->resolve(path);
+  }
   std::optional<Json> frame(std::string_view name) const override {
     auto it = cell_->frames.find(std::string(name));
     if (it == cell_->frames.end()) return std::nullopt;
@@ -150,9 +152,9 @@ Json RunStatistics::to_json() const {
                  {"steps", s.steps},
                  {"busy_s", to_seconds(s.busy)},
                  {"utilisation", span > 0 ? to_seconds(s.busy) / span : 0.0}});
-  return {{"workpieces_done", workpieces_done}, {"makespan_s", span},
+  return {{"workpieces_done", workpieces_done},     {"makespan_s", span},
           {"mean_cycle_s", to_seconds(mean_cycle)}, {"steps_completed", steps_completed},
-          {"steps_failed", steps_failed}, {"devices", d}};
+          {"steps_failed", steps_failed},           {"devices", d}};
 }
 
 Supervisor::Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRegistry& plugins,
@@ -365,9 +367,12 @@ void Supervisor::retire(DeviceSlot& slot) {
   DeviceThread::bury(std::move(slot.thread));
 }
 
-std::vector<Diagnostic> Supervisor::prepare() { return create_devices(cell_, devices_); }
+std::vector<Diagnostic> Supervisor::prepare() {
+  return create_devices(cell_, devices_);
+}
 
-std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& devices) {
+std::vector<Diagnostic> Supervisor::create_devices(
+    const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& devices) {
   DeviceCheckInput input;
   const std::string file = cell.file.string();
   for (const auto& spec : cell.devices) {
@@ -400,7 +405,8 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
       for (const auto& t : plugins_.types()) known += (known.empty() ? "" : ", ") + t;
       input.device_errors.push_back({file, ptr + "/type",
                                      "no plugin provides device type \"" + spec.type +
-                                         "\" (loaded types: " + (known.empty() ? "none" : known) + ")"});
+                                         "\" (loaded types: " + (known.empty() ? "none" : known) +
+                                         ")"});
       devices.push_back(std::move(slot));
       continue;
     }
@@ -422,21 +428,25 @@ std::vector<Diagnostic> Supervisor::create_devices(const Cell& cell, std::vector
       input.device_errors.push_back({file, ptr + e.pointer(), e.what()});
       slot->state = LifecycleState::fault;
     } catch (const std::exception& e) {
-      input.device_errors.push_back({file, ptr, "device \"" + spec.name + "\" (" + spec.type +
-                                                    ") could not be configured: " + e.what()});
+      input.device_errors.push_back({file, ptr,
+                                     "device \"" + spec.name + "\" (" + spec.type +
+                                         ") could not be configured: " + e.what()});
       slot->state = LifecycleState::fault;
     } catch (...) {
-      input.device_errors.push_back({file, ptr, "device \"" + spec.name + "\" (" + spec.type +
-                                                    ") could not be configured: a non-standard exception"});
+      input.device_errors.push_back({file, ptr,
+                                     "device \"" + spec.name + "\" (" + spec.type +
+                                         ") could not be configured: a non-standard exception"});
       slot->state = LifecycleState::fault;
     }
     devices.push_back(std::move(slot));
   }
   // On the device's own thread and under its watchdog, as configure() ran.
-  input.check_instruction = [this, &devices](const std::string& name,
-                                             const Instruction& instruction) -> std::optional<std::string> {
+  input.check_instruction = [this, &devices](
+                                const std::string& name,
+                                const Instruction& instruction) -> std::optional<std::string> {
     for (auto& slot : devices) {
-      if (slot->spec.name != name || !slot->device || slot->state != LifecycleState::inactive) continue;
+      if (slot->spec.name != name || !slot->device || slot->state != LifecycleState::inactive)
+        continue;
       auto answer = std::make_shared<std::optional<std::string>>();
       auto r = run_call(*slot, "check()", [dev = slot->device.get(), instruction, answer] {
         *answer = dev->check(instruction);
@@ -477,7 +487,8 @@ std::optional<std::string> Supervisor::reload_refusal() const {
       return std::string("the cell cannot be reloaded in state ") + packml::to_string(state_) +
              " (only in Idle, Stopped, Complete or Aborted)";
   }
-  if (!steps_.empty()) return std::string("the cell cannot be reloaded while a manual instruction runs");
+  if (!steps_.empty())
+    return std::string("the cell cannot be reloaded while a manual instruction runs");
   return std::nullopt;
 }
 
@@ -511,9 +522,11 @@ ReloadResult Supervisor::reload(Cell cell, Json analysis) {
     try {
       std::rethrow_exception(call.error);
     } catch (const std::exception& e) {
-      spdlog::warn("[{}] deactivate() threw while the cell was reloaded: {}", d->spec.name, e.what());
+      spdlog::warn("[{}] deactivate() threw while the cell was reloaded: {}", d->spec.name,
+                   e.what());
     } catch (...) {
-      spdlog::warn("[{}] deactivate() threw a non-standard exception while the cell was reloaded", d->spec.name);
+      spdlog::warn("[{}] deactivate() threw a non-standard exception while the cell was reloaded",
+                   d->spec.name);
     }
   }
   destroy_devices(devices_);
@@ -524,17 +537,64 @@ ReloadResult Supervisor::reload(Cell cell, Json analysis) {
   analysis_ = std::move(analysis);
   ++generation_;
   reset_net();  // steps kept to be sent again belonged to the old net: they go with it
-  spdlog::info("cell \"{}\" reloaded from {} (generation {}): {} devices, {} places, {} transitions", cell_.name,
-               cell_.file.string(), generation_, cell_.devices.size(), cell_.net.place_count(),
-               cell_.net.transition_count());
-  publish("cell.reloaded", {{"cell", cell_.name}, {"previous", previous}, {"generation", generation_},
-                            {"file", cell_.file.string()}, {"parameters", cell_.parameters}});
+  spdlog::info(
+      "cell \"{}\" reloaded from {} (generation {}): {} devices, {} places, {} transitions",
+      cell_.name, cell_.file.string(), generation_, cell_.devices.size(), cell_.net.place_count(),
+      cell_.net.transition_count());
+  publish("cell.reloaded", {{"cell", cell_.name},
+                            {"previous", previous},
+                            {"generation", generation_},
+                            {"file", cell_.file.string()},
+                            {"parameters", cell_.parameters}});
   // Straight to Idle (or Stopped, naming a device that would not activate) before the caller
   // answers, so a Start sent right after the reply is valid.
   enter(State::Resetting, "cell.reload");
   check_state_complete();
   r.ok = true;
   return done();
+}
+
+std::optional<std::string> Supervisor::new_run_refusal() const {
+  switch (state_) {
+    case State::Idle:
+    case State::Stopped:
+    case State::Complete:
+    case State::Aborted:
+      break;
+    default:
+      return std::string(
+                 "a new run can begin only in Idle, Stopped, Complete or Aborted; the cell is ") +
+             packml::to_string(state_) + " (stop or abort it first)";
+  }
+  if (!steps_.empty()) return std::string("a new run cannot begin while a manual instruction runs");
+  if (!recording_error_.empty()) return unrecorded_refusal("a new run");
+  return std::nullopt;
+}
+
+CommandResult Supervisor::new_run(const std::string& by) {
+  if (auto why = new_run_refusal()) return {false, *why, state_};
+  std::int64_t run = run_ + 1;
+  if (run_hook_) {
+    try {
+      run = run_hook_(cell_);
+    } catch (const std::exception& e) {
+      return {false, std::string("a new run cannot begin: ") + e.what(), state_};
+    }
+  }
+  const std::int64_t previous = run_;
+  run_ = run;
+  reset_net();  // the initial marking; interrupted steps and statistics of the old run go
+  Json d = {{"run", run_},
+            {"previous", previous},
+            {"cell", cell_.name},
+            {"parameters", cell_.parameters}};
+  if (!by.empty()) d["by"] = by;
+  publish("run", std::move(d));
+  spdlog::info("run {} of {} begins (new run{})", run_, cell_.name, by.empty() ? "" : " by " + by);
+  // Straight to Idle before the caller answers, so a Start sent right after the reply is valid.
+  enter(State::Resetting, "cell.new_run");
+  check_state_complete();
+  return {true, {}, state_};
 }
 
 bool Supervisor::activate(DeviceSlot& slot) {
@@ -566,7 +626,8 @@ void Supervisor::shut_down() {
   if (packml::on_command(state_, Command::Stop)) enter(State::Stopping, "shutdown");
   auto running = std::move(steps_);
   steps_.clear();
-  for (auto& [id, step] : running) finish_step(*step, Outcome::failure("cancelled", "cellvisord is shutting down"));
+  for (auto& [id, step] : running)
+    finish_step(*step, Outcome::failure("cancelled", "cellvisord is shutting down"));
   for (auto& d : devices_) {
     if (d->device && !d->abandoned && d->state == LifecycleState::active) {
       guarded(*d, "deactivate()", [dev = d->device.get()] { dev->deactivate(); });
@@ -592,7 +653,19 @@ void Supervisor::set_device_state(DeviceSlot& slot, LifecycleState s, const std:
 // ---------------------------------------------------------------------------------------------
 void Supervisor::publish(std::string kind, Json data) {
   Event e{++seq_, clock_.now(), std::move(kind), std::move(data)};
-  if (recorder_ && recording_error_.empty()) record(e);
+  if (recorder_ && recording_error_.empty()) {
+    // The state after the event goes with it: at state changes, new runs and resumes, and
+    // every snapshot_every events, so a resume replays a short tail at most.
+    const bool due = e.kind == "state" || e.kind == "run" || e.kind == "run.resumed" ||
+                     e.kind == "cell.reloaded" || ++since_snapshot_ >= options_.snapshot_every;
+    if (due) {
+      since_snapshot_ = 0;
+      const Json snapshot = snapshot_json();
+      record(e, &snapshot);
+    } else {
+      record(e, nullptr);
+    }
+  }
   // A subscriber may unsubscribe itself (or others) while we iterate.
   for (auto it = subscribers_.begin(); it != subscribers_.end();) {
     auto next = std::next(it);
@@ -604,17 +677,17 @@ void Supervisor::publish(std::string kind, Json data) {
 
 // The journal keeps a gap-free prefix of the events: after the first event it could not take,
 // it is given no more, and the pump holds the cell.
-void Supervisor::record(const Event& e) {
+void Supervisor::record(const Event& e, const Json* snapshot) {
   try {
-    recorder_(e);
+    recorder_(e, snapshot);
     return;
   } catch (const std::exception& ex) {
     recording_error_ = ex.what();
   } catch (...) {
     recording_error_ = "the event recorder threw a non-standard exception";
   }
-  spdlog::error("{}; events from {} on are not recorded, the cell holds and will not run again", recording_error_,
-                e.seq);
+  spdlog::error("{}; events from {} on are not recorded, the cell holds and will not run again",
+                recording_error_, e.seq);
   schedule_pump();
 }
 
@@ -628,25 +701,29 @@ std::uint64_t Supervisor::subscribe(Subscriber s) {
   subscribers_.emplace(id, std::move(s));
   return id;
 }
-void Supervisor::unsubscribe(std::uint64_t id) { subscribers_.erase(id); }
+void Supervisor::unsubscribe(std::uint64_t id) {
+  subscribers_.erase(id);
+}
 
 void Supervisor::enter(State s, std::string reason) {
   const State from = state_;
   state_ = s;
   reason_ = std::move(reason);
+  // Before the event, so that the snapshot recorded with it holds them.
+  if (s == State::Starting && !run_started_) run_started_ = clock_.now();
+  if (s == State::Complete) run_ended_ = clock_.now();
   Json d = {{"state", packml::to_string(s)}, {"from", packml::to_string(from)}};
   if (!reason_.empty()) d["reason"] = reason_;
   Json avail = Json::array();
   for (auto c : packml::available_commands(s)) avail.push_back(packml::to_string(c));
   d["commands"] = avail;
   publish("state", std::move(d));
-  if (reason_.empty()) spdlog::info("cell {} -> {}", packml::to_string(from), packml::to_string(s));
-  else spdlog::info("cell {} -> {} ({})", packml::to_string(from), packml::to_string(s), reason_);
+  if (reason_.empty())
+    spdlog::info("cell {} -> {}", packml::to_string(from), packml::to_string(s));
+  else
+    spdlog::info("cell {} -> {} ({})", packml::to_string(from), packml::to_string(s), reason_);
 
   switch (s) {
-    case State::Starting:
-      if (!run_started_) run_started_ = clock_.now();
-      break;
     case State::Aborting:
       // Posted to every device at once: one that is stuck does not delay the others.
       for (auto& d2 : devices_)
@@ -658,9 +735,6 @@ void Supervisor::enter(State s, std::string reason) {
         if (step->device->device)
           post_call(*step->device, "cancel()",
                     [dev = step->device->device.get(), id = id] { dev->cancel(id); });
-      break;
-    case State::Complete:
-      run_ended_ = clock_.now();
       break;
     default:
       break;
@@ -757,10 +831,11 @@ void Supervisor::pump() {
     while (!retries_.empty() && state_ == State::Execute && recording_error_.empty()) {
       auto r = std::move(retries_.front());
       retries_.pop_front();
-      dispatch(r.transition, std::move(r.workpieces));
+      dispatch(r.transition, std::move(r.workpieces), true);
     }
     // A net of plain transitions can cycle forever; bound one pass so the loop stays responsive.
-    for (int budget = 100000; budget > 0 && state_ == State::Execute && recording_error_.empty(); --budget) {
+    for (int budget = 100000; budget > 0 && state_ == State::Execute && recording_error_.empty();
+         --budget) {
       std::optional<petri::TransitionId> pick;
       for (auto t : net_->enabled())
         if (!cell_.transitions[t].when) {
@@ -833,7 +908,8 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
     if (cell_.places[a.place].kind != PlaceKind::workpiece) continue;
     if (&arcs == &t.out && is_read_arc(t, a.place)) continue;
     for (petri::Tokens i = 0; i < a.weight; ++i) {
-      int wp = next < workpieces.size() && workpieces[next] > 0 ? workpieces[next++] : next_workpiece_++;
+      int wp =
+          next < workpieces.size() && workpieces[next] > 0 ? workpieces[next++] : next_workpiece_++;
       place_workpieces_[a.place].push_back(wp);
     }
   }
@@ -845,8 +921,10 @@ void Supervisor::reset_net() {
   next_workpiece_ = 1;
   for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p)
     if (cell_.places[p].kind == PlaceKind::workpiece)
-      for (petri::Tokens i = 0; i < cell_.net.place(p).initial; ++i) place_workpieces_[p].push_back(next_workpiece_++);
+      for (petri::Tokens i = 0; i < cell_.net.place(p).initial; ++i)
+        place_workpieces_[p].push_back(next_workpiece_++);
   retries_.clear();
+  interrupted_.clear();
   workpiece_times_.clear();
   steps_completed_ = steps_failed_ = 0;
   run_started_.reset();
@@ -864,7 +942,7 @@ Json Supervisor::step_json(const Step& s) const {
   return j;
 }
 
-void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces) {
+void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces, bool retry) {
   const StepBinding& b = *cell_.transitions[t].step;
   DeviceSlot* slot = find_slot(b.device);
   auto step = std::make_unique<Step>();
@@ -878,7 +956,9 @@ void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces) {
     if (wp > 0) workpiece_times_.try_emplace(wp, step->started, step->started);
   Step& s = *step;
   steps_.emplace(s.id, std::move(step));
-  publish("step.start", step_json(s));
+  Json start = step_json(s);
+  if (retry) start["retry"] = true;  // its inputs were taken when it first started
+  publish("step.start", std::move(start));
 
   if (slot->running++ == 0) slot->busy_since = s.started;
   if (!slot->device || slot->state != LifecycleState::active) {
@@ -894,8 +974,12 @@ void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces) {
       if (it == steps_.end()) return;
       DeviceSlot& dev = *it->second->device;
       if (dev.device) post_call(dev, "cancel()", [d = dev.device.get(), id] { d->cancel(id); });
-      on_step_done(id, Outcome::failure("timeout", "no completion within " +
-                                                       Json(*cell_.transitions[it->second->transition].step->timeout_s).dump() + " s"));
+      on_step_done(
+          id,
+          Outcome::failure(
+              "timeout",
+              "no completion within " +
+                  Json(*cell_.transitions[it->second->transition].step->timeout_s).dump() + " s"));
     });
   }
   const InstructionId id = s.id;
@@ -938,8 +1022,10 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
   d["duration"] = to_seconds(now - s.started);
 
   if (s.manual) {
-    if (outcome.ok) d["result"] = outcome.result;
-    else d["error"] = {{"code", outcome.code}, {"message", outcome.message}};
+    if (outcome.ok)
+      d["result"] = outcome.result;
+    else
+      d["error"] = {{"code", outcome.code}, {"message", outcome.message}};
     publish(outcome.ok ? "step.complete" : "step.fail", d);
     if (s.manual_done) s.manual_done(outcome);
     schedule_pump();
@@ -970,8 +1056,10 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
       retries_.push_back({s.transition, s.workpieces});
       d["routed"] = "retry";
       publish("step.fail", std::move(d));
-      if (!interrupted && (state_ == State::Execute || state_ == State::Unholding || state_ == State::Unsuspending))
-        enter(State::Holding, "step " + tr.name + " on " + dev.spec.name + " failed: " + outcome.code +
+      if (!interrupted &&
+          (state_ == State::Execute || state_ == State::Unholding || state_ == State::Unsuspending))
+        enter(State::Holding, "step " + tr.name + " on " + dev.spec.name +
+                                  " failed: " + outcome.code +
                                   (outcome.message.empty() ? "" : " (" + outcome.message + ")"));
     }
   }
@@ -995,7 +1083,8 @@ void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json
   }
 }
 
-void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code, const std::string& message) {
+void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code,
+                                 const std::string& message) {
   slot.fault = code + ": " + message;
   spdlog::error("[{}] fault {}", slot.spec.name, slot.fault);
   publish("device.fault", {{"device", slot.spec.name}, {"code", code}, {"message", message}});
@@ -1010,11 +1099,17 @@ void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code, cons
 
 // ---------------------------------------------------------------------------------------------
 CommandResult Supervisor::command(Command c) {
-  if (!recording_error_.empty() && (c == Command::Start || c == Command::Unhold || c == Command::Unsuspend))
+  if (!recording_error_.empty() &&
+      (c == Command::Start || c == Command::Unhold || c == Command::Unsuspend))
     return {false, unrecorded_refusal(std::string("command ") + packml::to_string(c)), state_};
+  if (!interrupted_.empty() &&
+      (c == Command::Start || c == Command::Unhold || c == Command::Unsuspend))
+    return {false, unresolved_refusal(std::string("command ") + packml::to_string(c)), state_};
   auto to = packml::on_command(state_, c);
   if (!to)
-    return {false, std::string("command ") + packml::to_string(c) + " is not valid in state " + packml::to_string(state_),
+    return {false,
+            std::string("command ") + packml::to_string(c) + " is not valid in state " +
+                packml::to_string(state_),
             state_};
   enter(*to, std::string("command ") + packml::to_string(c));
   return {true, {}, state_};
@@ -1023,8 +1118,9 @@ CommandResult Supervisor::command(Command c) {
 CommandResult Supervisor::set_mode(Mode m) {
   if (m == mode_) return {true, {}, state_};
   if (!packml::mode_change_allowed(state_))
-    return {false, std::string("mode change to ") + packml::to_string(m) + " is not allowed in state " +
-                       packml::to_string(state_),
+    return {false,
+            std::string("mode change to ") + packml::to_string(m) + " is not allowed in state " +
+                packml::to_string(state_),
             state_};
   mode_ = m;
   publish("mode", {{"mode", packml::to_string(m)}});
@@ -1064,21 +1160,24 @@ CommandResult Supervisor::fire(const std::string& name) {
   return {true, {}, state_};
 }
 
-CommandResult Supervisor::execute_manual(const std::string& device, const std::string& instruction, Json args,
-                                         std::function<void(Outcome)> done) {
+CommandResult Supervisor::execute_manual(const std::string& device, const std::string& instruction,
+                                         Json args, std::function<void(Outcome)> done) {
   if (mode_ != Mode::Manual) return {false, "device.execute needs Manual mode", state_};
   if (!recording_error_.empty()) return {false, unrecorded_refusal("device.execute"), state_};
-  if (state_ == State::Execute) return {false, "device.execute is not allowed while the cell is in Execute", state_};
+  if (state_ == State::Execute)
+    return {false, "device.execute is not allowed while the cell is in Execute", state_};
   DeviceSlot* slot = find_slot(device);
   if (!slot) return {false, "no device \"" + device + "\"", state_};
   if (slot->state != LifecycleState::active)
     return {false, "device \"" + device + "\" is " + to_string(slot->state), state_};
   const InstructionSpec* spec = slot->description.find_instruction(instruction);
-  if (!spec) return {false, "device \"" + device + "\" has no instruction \"" + instruction + "\"", state_};
+  if (!spec)
+    return {false, "device \"" + device + "\" has no instruction \"" + instruction + "\"", state_};
   auto violations = JsonSchema(spec->args_schema).validate(args);
   if (!violations.empty())
-    return {false, "invalid args at " + (violations[0].pointer.empty() ? "/" : violations[0].pointer) + ": " +
-                       violations[0].message,
+    return {false,
+            "invalid args at " + (violations[0].pointer.empty() ? "/" : violations[0].pointer) +
+                ": " + violations[0].message,
             state_};
   auto step = std::make_unique<Step>();
   step->id = next_instruction_++;
@@ -1125,10 +1224,19 @@ const Supervisor::DeviceSlot* Supervisor::find_slot(const std::string& name) con
 Json Supervisor::state_json() const {
   Json avail = Json::array();
   for (auto c : packml::available_commands(state_)) avail.push_back(packml::to_string(c));
-  Json j = {{"state", packml::to_string(state_)}, {"mode", packml::to_string(mode_)},
-            {"commands", avail}, {"time", to_seconds(clock_.now())},
-            {"virtual_time", clock_.is_virtual()}, {"steps_running", steps_.size()},
-            {"steps_to_retry", retries_.size()}};
+  Json j = {{"state", packml::to_string(state_)},
+            {"mode", packml::to_string(mode_)},
+            {"commands", avail},
+            {"time", to_seconds(clock_.now())},
+            {"virtual_time", clock_.is_virtual()},
+            {"steps_running", steps_.size()},
+            {"steps_to_retry", retries_.size()},
+            {"run", run_}};
+  if (!interrupted_.empty()) {
+    Json list = Json::array();
+    for (const auto& [id, st] : interrupted_) list.push_back(interrupted_json(st));
+    j["steps_interrupted"] = std::move(list);
+  }
   if (!reason_.empty()) j["reason"] = reason_;
   if (!recording_error_.empty()) j["recording_error"] = recording_error_;
   return j;
@@ -1136,12 +1244,21 @@ Json Supervisor::state_json() const {
 
 Json Supervisor::marking_json() const {
   Json places = Json::object();
-  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p) places[cell_.net.place(p).name] = net_->tokens(p);
+  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p)
+    places[cell_.net.place(p).name] = net_->tokens(p);
   Json enabled = Json::array();
   for (auto t : net_->enabled()) enabled.push_back(cell_.net.transition(t).name);
   Json running = Json::array();
   for (const auto& [id, s] : steps_) running.push_back(step_json(*s));
-  return {{"places", places}, {"enabled", enabled}, {"running", running}, {"final", cell_.is_final(net_->marking())}};
+  for (const auto& [id, s] : interrupted_) {
+    Json j = interrupted_json(s);
+    j["interrupted"] = true;
+    running.push_back(std::move(j));
+  }
+  return {{"places", places},
+          {"enabled", enabled},
+          {"running", running},
+          {"final", cell_.is_final(net_->marking())}};
 }
 
 Json Supervisor::describe_json() const {
@@ -1149,7 +1266,9 @@ Json Supervisor::describe_json() const {
   for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p) {
     const auto& pl = cell_.net.place(p);
     static const char* kinds[] = {"buffer", "workpiece", "resource"};
-    Json j = {{"name", pl.name}, {"initial", pl.initial}, {"kind", kinds[static_cast<int>(cell_.places[p].kind)]}};
+    Json j = {{"name", pl.name},
+              {"initial", pl.initial},
+              {"kind", kinds[static_cast<int>(cell_.places[p].kind)]}};
     if (pl.capacity) j["capacity"] = *pl.capacity;
     places.push_back(std::move(j));
   }
@@ -1162,18 +1281,26 @@ Json Supervisor::describe_json() const {
   for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t) {
     const auto& tr = cell_.net.transition(t);
     const auto& info = cell_.transitions[t];
-    Json j = {{"name", tr.name}, {"in", arcs(tr.in)}, {"out", arcs(tr.out)}, {"priority", tr.priority}};
+    Json j = {
+        {"name", tr.name}, {"in", arcs(tr.in)}, {"out", arcs(tr.out)}, {"priority", tr.priority}};
     if (!tr.inhibit.empty()) j["inhibit"] = arcs(tr.inhibit);
     if (!tr.fail_out.empty()) j["fail"] = arcs(tr.fail_out);
     if (info.step) {
-      j["do"] = {{"device", info.step->device}, {"instruction", info.step->instruction}, {"args", info.step->args}};
+      j["do"] = {{"device", info.step->device},
+                 {"instruction", info.step->instruction},
+                 {"args", info.step->args}};
       if (info.step->timeout_s) j["timeout_s"] = *info.step->timeout_s;
     }
     if (info.when) j["when"] = {{"device", info.when->device}, {"event", info.when->event}};
     transitions.push_back(std::move(j));
   }
-  Json j = {{"cell", cell_.name}, {"description", cell_.description}, {"file", cell_.file.string()},
-            {"generation", generation_}, {"parameters", cell_.parameters}, {"frames", cell_.frames}, {"devices", devices_json()},
+  Json j = {{"cell", cell_.name},
+            {"description", cell_.description},
+            {"file", cell_.file.string()},
+            {"generation", generation_},
+            {"parameters", cell_.parameters},
+            {"frames", cell_.frames},
+            {"devices", devices_json()},
             {"net", {{"places", places}, {"transitions", transitions}}}};
   if (!analysis_.is_null()) j["analysis"] = analysis_;
   return j;
@@ -1184,11 +1311,16 @@ Json Supervisor::devices_json() const {
   for (const auto& d : devices_) {
     Json instr = Json::array();
     for (const auto& i : d->description.instructions)
-      instr.push_back({{"name", i.name}, {"description", i.description}, {"args_schema", i.args_schema}});
+      instr.push_back(
+          {{"name", i.name}, {"description", i.description}, {"args_schema", i.args_schema}});
     Json events = Json::array();
-    for (const auto& e : d->description.events) events.push_back({{"name", e.name}, {"description", e.description}});
-    Json j = {{"name", d->spec.name}, {"type", d->spec.type}, {"state", to_string(d->state)},
-              {"instructions", instr}, {"events", events}};
+    for (const auto& e : d->description.events)
+      events.push_back({{"name", e.name}, {"description", e.description}});
+    Json j = {{"name", d->spec.name},
+              {"type", d->spec.type},
+              {"state", to_string(d->state)},
+              {"instructions", instr},
+              {"events", events}};
     if (!d->fault.empty()) j["fault"] = d->fault;
     out.push_back(std::move(j));
   }
@@ -1270,6 +1402,436 @@ RunStatistics Supervisor::statistics() const {
     r.devices.push_back({d->spec.name, d->steps, busy});
   }
   return r;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Snapshots and resume (docs/journal.md, docs/reliability.md). A snapshot is the supervisor's
+// whole run state after one event; resume restores the newest and replays the events after it
+// with the same engine calls and the same workpiece bookkeeping that produced them.
+
+static std::int64_t ns_of(TimePoint t) {
+  return t.time_since_epoch().count();
+}
+static TimePoint at_ns(std::int64_t ns) {
+  return TimePoint(Duration(ns));
+}
+
+Json Supervisor::interrupted_json(const Interrupted& s) const {
+  Json j = {{"device", s.device}, {"instruction", s.instruction}, {"id", s.id}};
+  if (s.transition) j["transition"] = cell_.net.transition(*s.transition).name;
+  if (!s.workpieces.empty()) j["workpiece"] = std::abs(s.workpieces.front());
+  return j;
+}
+
+std::string Supervisor::unresolved_refusal(const std::string& what) const {
+  std::string list;
+  for (const auto& [id, s] : interrupted_) {
+    list += list.empty() ? "" : ", ";
+    list += "step " + std::to_string(id) + " (" + s.device + " " + s.instruction;
+    if (s.transition) list += ", " + cell_.net.transition(*s.transition).name;
+    if (!s.workpieces.empty())
+      list += ", workpiece " + std::to_string(std::abs(s.workpieces.front()));
+    list += ")";
+  }
+  return what + " refused: " + std::to_string(interrupted_.size()) +
+         (interrupted_.size() == 1 ? " interrupted step has" : " interrupted steps have") +
+         " no known outcome; resolve each with journal.resolve: " + list;
+}
+
+Json Supervisor::snapshot_json() const {
+  const auto& net = cell_.net;
+  Json marking = Json::object(), workpieces = Json::object(), in_flight = Json::object();
+  for (petri::PlaceId p = 0; p < net.place_count(); ++p) {
+    marking[net.place(p).name] = net_->tokens(p);
+    if (!place_workpieces_[p].empty())
+      workpieces[net.place(p).name] =
+          std::vector<int>(place_workpieces_[p].begin(), place_workpieces_[p].end());
+  }
+  for (petri::TransitionId t = 0; t < net.transition_count(); ++t)
+    if (net_->in_flight(t)) in_flight[net.transition(t).name] = net_->in_flight(t);
+  Json running = Json::array();
+  auto step = [&](InstructionId id, std::optional<petri::TransitionId> t, const std::string& device,
+                  const std::string& instruction, const std::vector<int>& wp, TimePoint started) {
+    Json j = {{"id", id},
+              {"device", device},
+              {"instruction", instruction},
+              {"workpieces", wp},
+              {"started_ns", ns_of(started)}};
+    if (t) j["transition"] = net.transition(*t).name;
+    running.push_back(std::move(j));
+  };
+  for (const auto& [id, st] : steps_)
+    step(id, st->manual ? std::nullopt : std::optional<petri::TransitionId>(st->transition),
+         st->device->spec.name, st->instruction, st->workpieces, st->started);
+  for (const auto& [id, st] : interrupted_)
+    step(id, st.transition, st.device, st.instruction, st.workpieces, st.started);
+  Json retries = Json::array();
+  for (const auto& r : retries_)
+    retries.push_back(
+        {{"transition", net.transition(r.transition).name}, {"workpieces", r.workpieces}});
+  Json devices = Json::object();
+  for (const auto& d : devices_)
+    devices[d->spec.name] = {{"steps", d->steps}, {"busy_ns", d->busy.count()}};
+  Json times = Json::array();
+  for (const auto& [wp, span] : workpiece_times_)
+    times.push_back({wp, ns_of(span.first), ns_of(span.second)});
+  Json j = {{"run", run_},
+            {"time_ns", ns_of(clock_.now())},
+            {"state", packml::to_string(state_)},
+            {"mode", packml::to_string(mode_)},
+            {"reason", reason_},
+            {"marking", marking},
+            {"workpieces", workpieces},
+            {"in_flight", in_flight},
+            {"running", running},
+            {"retries", retries},
+            {"next_workpiece", next_workpiece_},
+            {"next_instruction", next_instruction_},
+            {"statistics",
+             {{"steps_completed", steps_completed_},
+              {"steps_failed", steps_failed_},
+              {"devices", devices},
+              {"workpiece_times", times}}}};
+  if (run_started_) j["run_started_ns"] = ns_of(*run_started_);
+  if (run_ended_) j["run_ended_ns"] = ns_of(*run_ended_);
+  return j;
+}
+
+void Supervisor::restore(const Json& s) {
+  const auto& net = cell_.net;
+  auto place = [&](const std::string& name) {
+    auto p = net.find_place(name);
+    if (!p)
+      throw ResumeError("the snapshot names a place \"" + name + "\" this cell does not have");
+    return *p;
+  };
+  auto transition = [&](const std::string& name) {
+    auto t = net.find_transition(name);
+    if (!t)
+      throw ResumeError("the snapshot names a transition \"" + name + "\" this cell does not have");
+    return *t;
+  };
+  petri::Marking m(net.place_count(), 0);
+  for (const auto& [name, n] : s.at("marking").items()) m[place(name)] = n.get<petri::Tokens>();
+  net_ = std::make_unique<petri::PetriNet>(net, std::move(m));
+  for (const auto& [name, n] : s.at("in_flight").items())
+    for (std::uint32_t i = 0; i < n.get<std::uint32_t>(); ++i)
+      net_->resume_in_flight(transition(name));
+  place_workpieces_.assign(net.place_count(), {});
+  for (const auto& [name, ids] : s.at("workpieces").items())
+    for (int wp : ids.get<std::vector<int>>()) place_workpieces_[place(name)].push_back(wp);
+  next_workpiece_ = s.at("next_workpiece").get<int>();
+  next_instruction_ = s.at("next_instruction").get<InstructionId>();
+  retries_.clear();
+  for (const auto& r : s.at("retries"))
+    retries_.push_back({transition(r.at("transition").get<std::string>()),
+                        r.at("workpieces").get<std::vector<int>>()});
+  interrupted_.clear();
+  for (const auto& r : s.at("running")) {
+    Interrupted st;
+    st.id = r.at("id").get<InstructionId>();
+    if (r.contains("transition")) st.transition = transition(r.at("transition").get<std::string>());
+    st.device = r.at("device").get<std::string>();
+    st.instruction = r.at("instruction").get<std::string>();
+    st.workpieces = r.at("workpieces").get<std::vector<int>>();
+    st.started = at_ns(r.at("started_ns").get<std::int64_t>());
+    interrupted_.emplace(st.id, std::move(st));
+  }
+  state_ = packml::parse_state(s.at("state").get<std::string>()).value_or(State::Held);
+  mode_ = packml::parse_mode(s.at("mode").get<std::string>()).value_or(Mode::Production);
+  reason_ = s.value("reason", "");
+  const Json& st = s.at("statistics");
+  steps_completed_ = st.at("steps_completed").get<std::uint64_t>();
+  steps_failed_ = st.at("steps_failed").get<std::uint64_t>();
+  for (auto& d : devices_)
+    if (auto it = st.at("devices").find(d->spec.name); it != st.at("devices").end()) {
+      d->steps = it->at("steps").get<std::uint64_t>();
+      d->busy = Duration(it->at("busy_ns").get<std::int64_t>());
+    }
+  workpiece_times_.clear();
+  for (const auto& w : st.at("workpiece_times"))
+    workpiece_times_[w.at(0).get<int>()] = {at_ns(w.at(1).get<std::int64_t>()),
+                                            at_ns(w.at(2).get<std::int64_t>())};
+  if (s.contains("run_started_ns")) run_started_ = at_ns(s["run_started_ns"].get<std::int64_t>());
+  if (s.contains("run_ended_ns")) run_ended_ = at_ns(s["run_ended_ns"].get<std::int64_t>());
+}
+
+// One recorded event applied again, as the code that published it changed the run.
+void Supervisor::replay(const Event& e) {
+  const Json& d = e.data;
+  auto transition = [&]() -> std::optional<petri::TransitionId> {
+    auto it = d.find("transition");
+    if (it == d.end() || !it->is_string()) return std::nullopt;
+    auto t = cell_.net.find_transition(it->get<std::string>());
+    if (!t)
+      throw ResumeError("it names a transition \"" + it->get<std::string>() +
+                        "\" this cell does not have");
+    return t;
+  };
+  auto running = [&]() -> Interrupted* {
+    auto it = interrupted_.find(d.at("id").get<InstructionId>());
+    return it == interrupted_.end() ? nullptr : &it->second;
+  };
+  if (e.kind == "state") {
+    state_ = packml::parse_state(d.at("state").get<std::string>()).value_or(state_);
+    reason_ = d.value("reason", "");
+    if (state_ == State::Starting && !run_started_) run_started_ = e.time;
+    if (state_ == State::Complete) run_ended_ = e.time;
+  } else if (e.kind == "mode") {
+    mode_ = packml::parse_mode(d.at("mode").get<std::string>()).value_or(mode_);
+  } else if (e.kind == "run" || e.kind == "cell.reloaded") {
+    reset_net();
+  } else if (e.kind == "step.start") {
+    Interrupted st;
+    st.id = d.at("id").get<InstructionId>();
+    st.device = d.value("device", "");
+    st.instruction = d.value("instruction", "");
+    st.started = e.time;
+    st.transition = transition();
+    next_instruction_ = std::max(next_instruction_, st.id + 1);
+    if (st.transition) {
+      const auto& tr = cell_.net.transition(*st.transition);
+      if (d.value("retry", false)) {
+        auto it = std::find_if(retries_.begin(), retries_.end(),
+                               [&](const Retry& r) { return r.transition == *st.transition; });
+        if (it == retries_.end())
+          throw ResumeError("a step is sent again that had not been kept to be");
+        st.workpieces = std::move(it->workpieces);
+        retries_.erase(it);
+      } else {
+        st.workpieces = take_workpieces(tr);
+        net_->start(*st.transition);
+      }
+      for (int wp : st.workpieces)
+        if (wp > 0) workpiece_times_.try_emplace(wp, e.time, e.time);
+    }
+    interrupted_[st.id] = std::move(st);
+  } else if (e.kind == "step.complete" || e.kind == "step.fail") {
+    Interrupted* st = running();
+    if (!st) return;  // a manual step started before the snapshot's run, or already applied
+    if (st->transition) {
+      const auto& tr = cell_.net.transition(*st->transition);
+      for (int wp : st->workpieces)
+        if (wp > 0) workpiece_times_[wp].second = e.time;
+      if (DeviceSlot* slot = find_slot(st->device)) ++slot->steps;
+      if (e.kind == "step.complete") {
+        ++steps_completed_;
+        net_->complete(*st->transition);
+        put_workpieces(tr, tr.out, st->workpieces);
+      } else {
+        ++steps_failed_;
+        if (d.value("routed", "") == "fail") {
+          net_->fail(*st->transition);
+          put_workpieces(tr, tr.fail_out, st->workpieces);
+        } else {
+          retries_.push_back({*st->transition, st->workpieces});
+        }
+      }
+    }
+    const InstructionId id = st->id;
+    interrupted_.erase(id);
+  } else if (e.kind == "fire") {
+    auto t = transition();
+    if (!t) return;
+    const auto& tr = cell_.net.transition(*t);
+    auto wp = take_workpieces(tr);
+    net_->fire(*t);
+    put_workpieces(tr, tr.out, wp);
+  }
+}
+
+ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>& tail,
+                                 std::uint64_t last_seq) {
+  reset_net();
+  try {
+    if (snapshot && !snapshot->is_null()) restore(*snapshot);
+  } catch (const ResumeError& e) {
+    throw ResumeError(std::string("the newest snapshot: ") + e.what());
+  } catch (const std::exception& e) {
+    throw ResumeError(std::string("the newest snapshot cannot be read: ") + e.what());
+  }
+  for (const auto& e : tail) {
+    try {
+      replay(e);
+    } catch (const std::exception& ex) {
+      throw ResumeError("event " + std::to_string(e.seq) + " (" + e.kind +
+                        ") cannot be applied: " + ex.what());
+    }
+  }
+  seq_ = last_seq;
+  // The cell clock began again with this process: the run's times move by the time it lost, as
+  // if the restart had taken no time, so durations and statistics stay meaningful.
+  std::optional<TimePoint> last_time;
+  if (!tail.empty()) last_time = tail.back().time;
+  else if (snapshot && snapshot->contains("time_ns")) last_time = at_ns((*snapshot)["time_ns"].get<std::int64_t>());
+  if (last_time) {
+    const Duration shift = clock_.now() - *last_time;
+    if (run_started_) *run_started_ += shift;
+    if (run_ended_) *run_ended_ += shift;
+    for (auto& [wp, span] : workpiece_times_) {
+      span.first += shift;
+      span.second += shift;
+    }
+    for (auto& [id, st] : interrupted_) st.started += shift;
+  }
+  ResumeSummary sum;
+  sum.was = state_;
+  sum.workpieces_done = statistics().workpieces_done;
+  sum.steps_running = interrupted_.size();
+  const State was = state_;
+  state_ = State::Stopped;  // until the devices are up; enter() below says where the cell is
+
+  Json data = {{"run", run_},
+               {"state", packml::to_string(was)},
+               {"workpieces_done", sum.workpieces_done},
+               {"steps_running", sum.steps_running},
+               {"from_seq", tail.empty() ? last_seq : tail.front().seq}};
+  publish("run.resumed", std::move(data));
+
+  std::string inactive;
+  for (auto& d : devices_)
+    if (!activate(*d) && inactive.empty())
+      inactive = "device \"" + d->spec.name + "\" is not active" +
+                 (d->fault.empty() ? "" : ": " + d->fault);
+
+  // What each device knows of its interrupted steps is applied as a completion would have been.
+  auto steps = std::move(interrupted_);
+  interrupted_.clear();
+  for (auto& [id, st] : steps) {
+    DeviceSlot* slot = find_slot(st.device);
+    QueriedOutcome q;
+    if (slot && slot->device && !slot->abandoned) {
+      auto answer = std::make_shared<QueriedOutcome>();
+      auto r = run_call(*slot, "query_outcome()", [dev = slot->device.get(), id = id, answer] {
+        *answer = dev->query_outcome(id);
+      });
+      if (r.returned && !r.error) q = *answer;
+    }
+    Json ev = interrupted_json(st);
+    ev["resumed"] = true;
+    if (!st.transition) {
+      // A manual instruction belongs to no workpiece: it is reported and let go.
+      ev["error"] = {{"code", "interrupted"},
+                     {"message", "a manual instruction was running when cellvisord stopped"}};
+      publish("step.fail", std::move(ev));
+      continue;
+    }
+    const auto& tr = cell_.net.transition(*st.transition);
+    using Kind = QueriedOutcome::Kind;
+    if (q.kind == Kind::unknown) {
+      interrupted_.emplace(id, std::move(st));
+      continue;
+    }
+    const TimePoint now = clock_.now();
+    for (int wp : st.workpieces)
+      if (wp > 0) workpiece_times_[wp].second = now;
+    if (slot) ++slot->steps;
+    if (q.kind == Kind::done) {
+      ++steps_completed_;
+      net_->complete(*st.transition);
+      put_workpieces(tr, tr.out, st.workpieces);
+      ev["result"] = q.result;
+      publish("step.complete", std::move(ev));
+      continue;
+    }
+    const bool failed = q.kind == Kind::failed;
+    if (failed) ++steps_failed_;
+    ev["error"] = {{"code", failed ? (q.code.empty() ? "failed" : q.code) : "not_started"},
+                   {"message", failed ? q.message : "the device never received it"}};
+    if (failed && !tr.fail_out.empty()) {
+      net_->fail(*st.transition);
+      put_workpieces(tr, tr.fail_out, st.workpieces);
+      ev["routed"] = "fail";
+    } else {
+      retries_.push_back({*st.transition, st.workpieces});  // sent again on Unhold or Start
+      ev["routed"] = "retry";
+    }
+    publish("step.fail", std::move(ev));
+  }
+  for (const auto& [id, st] : interrupted_) sum.unresolved.push_back(interrupted_json(st).dump());
+
+  // A resumed cell does not move by itself: a producing cell comes back Held for the operator.
+  std::string why = "resumed run " + std::to_string(run_) + " after a restart";
+  if (!interrupted_.empty())
+    why += "; " + unresolved_refusal("Unhold");
+  else if (!inactive.empty())
+    why += "; " + inactive;
+  switch (was) {
+    case State::Idle:
+    case State::Resetting:
+      enter(inactive.empty() && interrupted_.empty() ? State::Idle : State::Stopped, why);
+      break;
+    case State::Stopped:
+    case State::Stopping:
+    case State::Clearing:
+      enter(State::Stopped, why);
+      break;
+    case State::Aborted:
+    case State::Aborting:
+      enter(State::Aborted, why);
+      break;
+    case State::Complete:
+    case State::Completing:
+      enter(State::Complete, why);
+      break;
+    default:
+      enter(State::Held, why);
+      break;
+  }
+  sum.state = state_;
+  return sum;
+}
+
+CommandResult Supervisor::resolve(InstructionId id, Resolution outcome, const std::string& by) {
+  auto it = interrupted_.find(id);
+  if (it == interrupted_.end()) {
+    std::string list;
+    for (const auto& [n, st] : interrupted_) list += (list.empty() ? "" : ", ") + std::to_string(n);
+    return {false,
+            "step " + std::to_string(id) + " is not an interrupted step" +
+                (list.empty() ? " (there are none)" : " (interrupted: " + list + ")"),
+            state_};
+  }
+  Interrupted st = std::move(it->second);
+  interrupted_.erase(it);
+  static const char* names[] = {"done", "retry", "failed"};
+  Json ev = interrupted_json(st);
+  ev["resolved"] = {{"outcome", names[static_cast<int>(outcome)]}, {"by", by}};
+  if (!st.transition) {
+    ev["error"] = {{"code", "interrupted"}, {"message", "resolved by the operator"}};
+    publish("step.fail", std::move(ev));
+    return {true, {}, state_};
+  }
+  const auto& tr = cell_.net.transition(*st.transition);
+  const TimePoint now = clock_.now();
+  for (int wp : st.workpieces)
+    if (wp > 0) workpiece_times_[wp].second = now;
+  if (DeviceSlot* slot = find_slot(st.device)) ++slot->steps;
+  if (outcome == Resolution::done) {
+    ++steps_completed_;
+    net_->complete(*st.transition);
+    put_workpieces(tr, tr.out, st.workpieces);
+    ev["result"] = Json::object();
+    publish("step.complete", std::move(ev));
+  } else {
+    ++steps_failed_;
+    ev["error"] = {{"code", "interrupted"},
+                   {"message", std::string("the operator resolved it as ") + names[static_cast<int>(outcome)]}};
+    if (outcome == Resolution::failed && !tr.fail_out.empty()) {
+      net_->fail(*st.transition);
+      put_workpieces(tr, tr.fail_out, st.workpieces);
+      ev["routed"] = "fail";
+    } else {
+      retries_.push_back({*st.transition, st.workpieces});
+      ev["routed"] = "retry";
+    }
+    publish("step.fail", std::move(ev));
+  }
+  spdlog::info("interrupted step {} ({} {}) resolved as {} by {}", id, st.device, st.instruction,
+               names[static_cast<int>(outcome)], by);
+  if (interrupted_.empty() && state_ == State::Held && reason_.find("interrupted step") != std::string::npos)
+    reason_ = "resumed run " + std::to_string(run_) + " after a restart; every interrupted step resolved";
+  return {true, {}, state_};
 }
 
 }  // namespace cellvisor::server

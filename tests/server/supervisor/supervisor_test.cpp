@@ -289,7 +289,7 @@ TEST(Supervisor, RefusesCellsWhoseBindingsDoNotMatchTheDevices) {
 TEST(Supervisor, TheRecorderGetsEveryEventBeforeAnySubscriber) {
   Harness h(line_cell());
   std::vector<std::uint64_t> recorded;
-  h.sup->set_recorder([&](const Event& e) { recorded.push_back(e.seq); });
+  h.sup->set_recorder([&](const Event& e, const Json*) { recorded.push_back(e.seq); });
   bool recorded_first = true;
   h.sup->subscribe([&](const Event& e) { recorded_first &= !recorded.empty() && recorded.back() == e.seq; });
   start(h);
@@ -305,7 +305,7 @@ TEST(Supervisor, ACellWhoseEventsCannotBeRecordedHoldsAndDoesNotRunAgain) {
   std::vector<std::uint64_t> recorded;
   int completions = 0;
   // The recorder gives out at the second completed step, as a full disk would.
-  h.sup->set_recorder([&](const Event& e) {
+  h.sup->set_recorder([&](const Event& e, const Json*) {
     if (e.kind == "step.complete" && ++completions == 2)
       throw std::runtime_error("journal j.db: cannot append event " + std::to_string(e.seq) + ": disk full");
     recorded.push_back(e.seq);

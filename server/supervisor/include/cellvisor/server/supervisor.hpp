@@ -22,6 +22,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -68,9 +69,9 @@ struct ReloadResult {
   bool busy = false;                    // another reload is still being checked
   std::string error;                    // why it was refused (the cell's state, a running step)
   std::vector<Diagnostic> diagnostics;  // why the new cell is invalid, every problem found
-  std::vector<std::string> warnings;    // reloaded, but: refused plugins, what the analysis left open
-  packml::State state{};                // the cell's state afterwards
-  std::uint64_t generation = 0;         // the cell's generation afterwards
+  std::vector<std::string> warnings;  // reloaded, but: refused plugins, what the analysis left open
+  packml::State state{};              // the cell's state afterwards
+  std::uint64_t generation = 0;       // the cell's generation afterwards
 };
 
 struct SupervisorOptions {
@@ -81,6 +82,23 @@ struct SupervisorOptions {
   // no. False in real time runs devices on the supervisor's thread as in virtual time (for
   // measuring what the threads cost; a stuck device then stalls the supervisor).
   std::optional<bool> device_threads;
+  // With a recorder, the supervisor's state goes with every state change, every new run and
+  // every this many events (docs/journal.md, snapshots).
+  std::uint64_t snapshot_every = 50;
+};
+
+// What Supervisor::resume() rebuilt and decided.
+struct ResumeSummary {
+  std::uint64_t workpieces_done = 0;
+  std::size_t steps_running = 0;        // started and not finished when the journal ended
+  std::vector<std::string> unresolved;  // interrupted steps whose outcome no device knows
+  packml::State was{}, state{};         // as recorded last, and now
+};
+
+// The journal's events cannot be applied to the cell (another cell, a damaged journal).
+class ResumeError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
 };
 
 class Supervisor {
@@ -98,6 +116,21 @@ class Supervisor {
   std::vector<Diagnostic> prepare();
   // Activates the devices and resets the cell to Idle (Stopped -> Resetting -> Idle).
   void bring_up();
+  // Instead of bring_up(), after a restart: rebuilds the run the journal recorded from its
+  // newest snapshot (null: the initial marking) and the events after it, numbers new events on
+  // from `last_seq`, activates the devices, asks each device what became of its interrupted
+  // steps (Device::query_outcome) and applies what they know, and puts the cell in the state it
+  // had, or Held if it was producing (docs/reliability.md). Throws ResumeError.
+  ResumeSummary resume(const Json* snapshot, const std::vector<Event>& tail,
+                       std::uint64_t last_seq);
+  // The supervisor's state as a snapshot records it.
+  Json snapshot_json() const;
+  // The operator's decision on an interrupted step whose outcome no device knew (resume):
+  // done applies its completion, retry keeps it to be sent again (once, on the next Unhold or
+  // Start), failed applies a failure (the cell's fail arcs, or kept to be sent again as any
+  // unrouted failure). Recorded with `by`. Refused for a step that is not interrupted.
+  enum class Resolution { done, retry, failed };
+  CommandResult resolve(InstructionId step, Resolution outcome, const std::string& by);
   // Cancels running steps and deactivates the devices; the cell ends Stopped.
   void shut_down();
 
@@ -113,6 +146,22 @@ class Supervisor {
   ReloadResult reload(Cell cell, Json analysis = {});
   // 1 for the cell loaded at start, one more for every reload.
   std::uint64_t generation() const { return generation_; }
+
+  // Why a new run cannot begin now, or nothing: as reload_refusal() (Idle, Stopped, Complete or
+  // Aborted, no manual instruction running), and not while the cell runs unrecorded.
+  std::optional<std::string> new_run_refusal() const;
+  // A fresh batch of the cell as it is: the net goes back to its initial marking (steps kept to
+  // be sent again and the old marking are dropped), the run statistics are cleared, the run hook
+  // (the journal) begins a new run, a `run` event goes out and the cell resets to Idle. `by`
+  // says who asked (recorded in the event). Refused, with why, where new_run_refusal() says.
+  CommandResult new_run(const std::string& by);
+  // Called by new_run() before its `run` event: begins a new run where events are recorded and
+  // returns its number. What it throws refuses the new run (nothing else changes).
+  using RunHook = std::function<std::int64_t(const Cell&)>;
+  void set_run_hook(RunHook h) { run_hook_ = std::move(h); }
+  // The run the events belong to: 1 at start (or what the run hook said), one more per new_run.
+  std::int64_t run() const { return run_; }
+  void set_run(std::int64_t run) { run_ = run; }
 
   CommandResult command(packml::Command c);
   CommandResult set_mode(packml::Mode m);
@@ -159,7 +208,8 @@ class Supervisor {
   // event could not be recorded. From then on nothing more is recorded, the cell holds and
   // refuses to run again (start, unhold, unsuspend, net.fire, device.execute): a cell never
   // runs unrecorded. Subscribers still get every event.
-  using Recorder = std::function<void(const Event&)>;
+  // `snapshot` is the state after the event when one is due (else null): recorded together.
+  using Recorder = std::function<void(const Event&, const Json* snapshot)>;
   void set_recorder(Recorder r) { recorder_ = std::move(r); }
   // Why recording stopped; empty while it works.
   const std::string& recording_error() const { return recording_error_; }
@@ -174,7 +224,8 @@ class Supervisor {
     std::exception_ptr error;
   };
 
-  std::vector<Diagnostic> create_devices(const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& out);
+  std::vector<Diagnostic> create_devices(const Cell& cell,
+                                         std::vector<std::unique_ptr<DeviceSlot>>& out);
   void destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots);
   void retire(DeviceSlot& slot);
   template <class F>
@@ -185,13 +236,18 @@ class Supervisor {
   void answer_status_waiters(DeviceSlot& slot, const std::string& why);
   Json status_json(const DeviceSlot& d, Json status) const;
   void publish(std::string kind, Json data);
-  void record(const Event& e);
+  void record(const Event& e, const Json* snapshot);
   std::string unrecorded_refusal(const std::string& what) const;
   void enter(packml::State s, std::string reason = {});
   void schedule_pump();
   void pump();
   void check_state_complete();
-  void dispatch(petri::TransitionId t, std::vector<int> workpieces);
+  void dispatch(petri::TransitionId t, std::vector<int> workpieces, bool retry = false);
+  struct Interrupted;
+  void restore(const Json& snapshot);
+  void replay(const Event& e);
+  Json interrupted_json(const Interrupted& s) const;
+  std::string unresolved_refusal(const std::string& what) const;
   void on_step_done(InstructionId id, Outcome outcome);
   void finish_step(Step& step, const Outcome& outcome);
   void on_device_event(DeviceSlot& slot, const std::string& name, Json data);
@@ -223,6 +279,17 @@ class Supervisor {
     std::vector<int> workpieces;  // carried ids; a negative id only labels the step (read arc)
   };
   std::deque<Retry> retries_;  // started steps whose instruction must be sent again
+  // Steps the journal says were running when cellvisord stopped (while resuming), and after
+  // resume those whose outcome no device knew: in flight in the net until resolved.
+  struct Interrupted {
+    InstructionId id = 0;
+    std::optional<petri::TransitionId> transition;  // none: a manual instruction
+    std::string device, instruction;
+    std::vector<int> workpieces;
+    TimePoint started{};
+  };
+  std::map<InstructionId, Interrupted> interrupted_;
+  std::uint64_t since_snapshot_ = 0;
   std::vector<std::deque<int>> place_workpieces_;
   int next_workpiece_ = 1;
   std::map<int, std::pair<TimePoint, TimePoint>> workpiece_times_;
@@ -239,6 +306,8 @@ class Supervisor {
   std::uint64_t next_subscriber_ = 1;
   Recorder recorder_;
   std::string recording_error_;
+  RunHook run_hook_;
+  std::int64_t run_ = 1;
   std::shared_ptr<bool> alive_;
   Json analysis_;
   std::uint64_t generation_ = 1;
