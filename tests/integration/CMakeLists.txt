@@ -37,3 +37,15 @@ add_dependencies(journal_daemon_test ${API_IT_DEPS} cellctl)
 # The files a cell names (FIFOs, devices, huge files, symlinks) against a running cellvisord.
 cellvisor_gtest(daemon_files_test SOURCES daemon_files_test.cpp LIBS cellvisor::api TIMEOUT 120 LABELS integration)
 add_dependencies(daemon_files_test ${API_IT_DEPS})
+
+# cell.new_run: fresh batches over the real API, each a run of its own in the journal.
+cellvisor_gtest(api_new_run_test SOURCES api_new_run_test.cpp
+  LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 120 LABELS integration api journal)
+target_include_directories(api_new_run_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+add_dependencies(api_new_run_test ${API_IT_DEPS} cellctl)
+
+# cellvisord killed with SIGKILL mid-run and restarted on its journal: the run resumes.
+cellvisor_gtest(crash_resume_test SOURCES crash_resume_test.cpp
+  LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 180 LABELS integration journal)
+target_include_directories(crash_resume_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+add_dependencies(crash_resume_test ${API_IT_DEPS})
