@@ -334,7 +334,8 @@ class SimDevice final : public cellvisor::Device {
         if (j.is_discarded() || !j.is_object() || !j.contains("id") ||
             !j["id"].is_number_unsigned())
           continue;
-        logged_[j["id"].get<cellvisor::InstructionId>()] = std::move(j);
+        const auto id = j["id"].get<cellvisor::InstructionId>();
+        logged_[id] = std::move(j);
       }
     }
     log_fd_ = ::open(file.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);

@@ -160,8 +160,12 @@ TEST(ApiNewRun, AFreshBatchBeginsAfterStopCompleteAndAbortWithoutAReload) {
   EXPECT_EQ(r["state"], "Idle");
   EXPECT_EQ(op.call("net.marking")["places"]["raw"], 5);
   op.call("cell.command", {{"command", "start"}});
-  seen = events_until(sub, "Complete");
-  EXPECT_EQ(count(seen, "step.complete", "unload"), 5);
+  // Read again, the cell has fresh devices: the press's second form fails once more, and this
+  // time the batch is aborted with that step kept.
+  events_until(sub, "Held");
+  op.call("cell.command", {{"command", "abort"}});
+  events_until(sub, "Aborted");
+  EXPECT_EQ(op.call("cell.state")["steps_to_retry"], 1);
 
   // A parameter the cell does not have is refused with the cell's diagnostics; nothing changes.
   refused = op.request("cell.new_run", {{"params", {{"workpiecez", 2}}}});
@@ -169,12 +173,9 @@ TEST(ApiNewRun, AFreshBatchBeginsAfterStopCompleteAndAbortWithoutAReload) {
   EXPECT_EQ(refused["error"]["message"].get<std::string>().rfind("cell.new_run: ", 0), 0u)
       << refused.dump();
   EXPECT_EQ(op.call("cell.state")["run"], 3);
+  EXPECT_EQ(op.call("cell.state")["state"], "Aborted");
 
   // After Abort, from the operator's command line.
-  op.call("cell.command", {{"command", "start"}});
-  events_until(sub, "Execute");
-  op.call("cell.command", {{"command", "abort"}});
-  events_until(sub, "Aborted");
   const auto ctl = cellvisor::test::run(
       "CELLVISOR_TOKEN=" + kOperatorToken + " " + bin("cellctl").string() +
           " --host 127.0.0.1:" + std::to_string(d.port()) + " new-run --param workpieces=2",

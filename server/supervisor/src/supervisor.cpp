@@ -1605,7 +1605,8 @@ void Supervisor::replay(const Event& e) {
       for (int wp : st.workpieces)
         if (wp > 0) workpiece_times_.try_emplace(wp, e.time, e.time);
     }
-    interrupted_[st.id] = std::move(st);
+    const InstructionId started_id = st.id;
+    interrupted_[started_id] = std::move(st);
   } else if (e.kind == "step.complete" || e.kind == "step.fail") {
     Interrupted* st = running();
     if (!st) return;  // a manual step started before the snapshot's run, or already applied
@@ -1662,8 +1663,10 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
   // The cell clock began again with this process: the run's times move by the time it lost, as
   // if the restart had taken no time, so durations and statistics stay meaningful.
   std::optional<TimePoint> last_time;
-  if (!tail.empty()) last_time = tail.back().time;
-  else if (snapshot && snapshot->contains("time_ns")) last_time = at_ns((*snapshot)["time_ns"].get<std::int64_t>());
+  if (!tail.empty())
+    last_time = tail.back().time;
+  else if (snapshot && snapshot->contains("time_ns"))
+    last_time = at_ns((*snapshot)["time_ns"].get<std::int64_t>());
   if (last_time) {
     const Duration shift = clock_.now() - *last_time;
     if (run_started_) *run_started_ += shift;
@@ -1816,7 +1819,8 @@ CommandResult Supervisor::resolve(InstructionId id, Resolution outcome, const st
   } else {
     ++steps_failed_;
     ev["error"] = {{"code", "interrupted"},
-                   {"message", std::string("the operator resolved it as ") + names[static_cast<int>(outcome)]}};
+                   {"message", std::string("the operator resolved it as ") +
+                                   names[static_cast<int>(outcome)]}};
     if (outcome == Resolution::failed && !tr.fail_out.empty()) {
       net_->fail(*st.transition);
       put_workpieces(tr, tr.fail_out, st.workpieces);
@@ -1829,8 +1833,10 @@ CommandResult Supervisor::resolve(InstructionId id, Resolution outcome, const st
   }
   spdlog::info("interrupted step {} ({} {}) resolved as {} by {}", id, st.device, st.instruction,
                names[static_cast<int>(outcome)], by);
-  if (interrupted_.empty() && state_ == State::Held && reason_.find("interrupted step") != std::string::npos)
-    reason_ = "resumed run " + std::to_string(run_) + " after a restart; every interrupted step resolved";
+  if (interrupted_.empty() && state_ == State::Held &&
+      reason_.find("interrupted step") != std::string::npos)
+    reason_ =
+        "resumed run " + std::to_string(run_) + " after a restart; every interrupted step resolved";
   return {true, {}, state_};
 }
 
