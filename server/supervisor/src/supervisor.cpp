@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
+#include <cellvisor/clocks.hpp>
 #include <cellvisor/server/device_thread.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <cellvisor/server/supervisor.hpp>
@@ -168,9 +169,27 @@ Supervisor::Supervisor(boost::asio::io_context& io, Clock& clock, const PluginRe
       cell_(std::move(cell)),
       alive_(std::make_shared<bool>(true)) {
   reset_net();
+  // In virtual time the loop knows when nothing is left to happen: no handler ready, no timer
+  // pending. A run that waits then can never go on by itself, so it holds at once and says why.
+  if (auto* v = dynamic_cast<VirtualClock*>(&clock_)) {
+    virtual_clock_ = v;
+    idle_hook_ = v->add_idle_hook([this] {
+      if (!stuck()) return false;
+      std::weak_ptr<bool> alive = alive_;
+      boost::asio::post(io_, [this, alive] {
+        if (alive.lock() && stuck())
+          enter(State::Holding,
+                "nothing can happen any more: no step is running, no timer is pending and no "
+                "transition can fire; " +
+                    waiting_description());
+      });
+      return true;
+    });
+  }
 }
 
 Supervisor::~Supervisor() {
+  if (virtual_clock_) virtual_clock_->remove_idle_hook(idle_hook_);
   alive_.reset();
   steps_.clear();
   // Devices go before their contexts, while the plugin libraries are still loaded.
@@ -838,7 +857,7 @@ void Supervisor::pump() {
          --budget) {
       std::optional<petri::TransitionId> pick;
       for (auto t : net_->enabled())
-        if (!cell_.transitions[t].when) {
+        if (fires_itself(t)) {
           pick = t;
           break;
         }
@@ -851,7 +870,10 @@ void Supervisor::pump() {
       } else {
         net_->fire(*pick);
         put_workpieces(tr, tr.out, wp);
-        publish("fire", {{"transition", tr.name}});
+        if (const auto& w = cell_.transitions[*pick].when)
+          publish("fire", {{"transition", tr.name}, {"event", w->event}, {"device", w->device}});
+        else
+          publish("fire", {{"transition", tr.name}});
       }
       if (budget == 1) schedule_pump();
     }
@@ -862,12 +884,71 @@ void Supervisor::pump() {
       enter(State::Completing, "final marking reached");
       return;
     }
-    bool waiting_for_event = false;
-    for (auto t : net_->enabled())
-      if (cell_.transitions[t].when) waiting_for_event = true;
+    const bool waiting_for_event = !waiting_for_events().empty();
     if (!waiting_for_event && mode_ == Mode::Production)
-      enter(State::Holding, "deadlock: no transition is enabled and the marking is not final");
+      enter(State::Holding, "deadlock: no transition is enabled and the marking is not final; " +
+                                waiting_description());
   }
+}
+
+bool Supervisor::stuck() const {
+  if (state_ != State::Execute || mode_ != Mode::Production || !recording_error_.empty() ||
+      pump_scheduled_)
+    return false;
+  if (!steps_.empty() || !retries_.empty() || net_->total_in_flight() != 0 ||
+      cell_.is_final(net_->marking()))
+    return false;
+  for (auto t : net_->enabled())
+    if (fires_itself(t)) return false;  // the pump fires it
+  return true;
+}
+
+bool Supervisor::fires_itself(petri::TransitionId t) const {
+  const auto& w = cell_.transitions[t].when;
+  if (!w) return true;
+  const EventMeaning* e = cell_.find_event(w->device, w->event);
+  return e && e->place;  // its event is a token: enabled means the event came
+}
+
+std::vector<petri::TransitionId> Supervisor::waiting_for_events() const {
+  std::vector<petri::TransitionId> out;
+  for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t) {
+    const auto& w = cell_.transitions[t].when;
+    if (!w) continue;
+    const EventMeaning* e = cell_.find_event(w->device, w->event);
+    if (!e || !e->place) {
+      if (net_->is_enabled(t)) out.push_back(t);
+      continue;
+    }
+    // A buffered event's transition waits when all it lacks is the event's token.
+    const auto& tr = cell_.net.transition(t);
+    bool ready = net_->tokens(*e->place) == 0;
+    for (const auto& a : tr.in)
+      if (a.place != *e->place && net_->tokens(a.place) < a.weight) ready = false;
+    for (const auto& a : tr.inhibit)
+      if (net_->tokens(a.place) >= a.weight) ready = false;
+    if (ready) out.push_back(t);
+  }
+  return out;
+}
+
+std::string Supervisor::waiting_description() const {
+  std::string tokens;
+  for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p) {
+    if (net_->tokens(p) == 0) continue;
+    tokens += (tokens.empty() ? "" : ", ") + cell_.net.place(p).name + " (" +
+              std::to_string(net_->tokens(p)) + ")";
+  }
+  std::string s = tokens.empty() ? "no place holds a token" : "tokens in " + tokens;
+  std::string waits;
+  for (auto t : waiting_for_events()) {
+    const auto& w = cell_.transitions[t].when;
+    waits += (waits.empty() ? "" : ", ") +
+             ("\"" + cell_.net.transition(t).name + "\" waits for event \"" + w->event +
+              "\" of device \"" + w->device + "\"");
+  }
+  if (!waits.empty()) s += "; " + waits;
+  return s;
 }
 
 // Workpiece identities ride on the tokens of workpiece places, first in first out. A place that
@@ -927,6 +1008,7 @@ void Supervisor::reset_net() {
   interrupted_.clear();
   workpiece_times_.clear();
   steps_completed_ = steps_failed_ = 0;
+  dropped_events_.clear();
   run_started_.reset();
   run_ended_.reset();
   for (auto& d : devices_) {
@@ -1067,20 +1149,65 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
 }
 
 void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json data) {
-  publish("device.event", {{"device", slot.spec.name}, {"event", name}, {"data", data}});
-  if (state_ != State::Execute || mode_ != Mode::Production || !recording_error_.empty()) return;
-  for (petri::TransitionId t : net_->enabled()) {
-    const auto& w = cell_.transitions[t].when;
-    if (w && w->device == slot.spec.name && w->event == name) {
-      const auto& tr = cell_.net.transition(t);
-      auto wp = take_workpieces(tr);
-      net_->fire(t);
-      put_workpieces(tr, tr.out, wp);
-      publish("fire", {{"transition", tr.name}, {"event", name}, {"device", slot.spec.name}});
-      schedule_pump();
-      return;  // one event fires one transition
+  const EventMeaning* spec = cell_.find_event(slot.spec.name, name);
+  Json d = {{"device", slot.spec.name}, {"event", name}, {"data", data}};
+  if (!spec) {
+    d["outcome"] = "unused";  // no transition waits for it and the cell gives it no rule
+    publish("device.event", std::move(d));
+    return;
+  }
+  d["rule"] = std::string(to_string(spec->rule));
+  if (spec->place) {
+    // Kept in every state: the part the sensor saw is there when the cell runs again.
+    try {
+      net_->deposit(*spec->place);
+    } catch (const petri::NetError& e) {
+      d["outcome"] = "fault";
+      publish("device.event", std::move(d));
+      on_device_fault(slot, "event_overflow", e.what());
+      return;
+    }
+    d["outcome"] = "buffered";
+    d["buffered"] = net_->tokens(*spec->place);
+    publish("device.event", std::move(d));
+    schedule_pump();
+    return;
+  }
+  const bool running =
+      state_ == State::Execute && mode_ == Mode::Production && recording_error_.empty();
+  if (running) {
+    for (petri::TransitionId t : net_->enabled()) {
+      const auto& w = cell_.transitions[t].when;
+      if (w && w->device == slot.spec.name && w->event == name) {
+        d["outcome"] = "fired";
+        publish("device.event", std::move(d));
+        const auto& tr = cell_.net.transition(t);
+        auto wp = take_workpieces(tr);
+        net_->fire(t);
+        put_workpieces(tr, tr.out, wp);
+        publish("fire", {{"transition", tr.name}, {"event", name}, {"device", slot.spec.name}});
+        schedule_pump();
+        return;  // one event fires one transition
+      }
     }
   }
+  const std::string why = running ? "no transition waiting for it is enabled"
+                                  : std::string("the cell is ") + packml::to_string(state_) +
+                                        (mode_ == Mode::Manual ? " in Manual mode" : "");
+  if (spec->rule == EventRule::fault && running) {
+    d["outcome"] = "fault";
+    publish("device.event", std::move(d));
+    on_device_fault(slot, "unexpected_event",
+                    "event \"" + name + "\" came while " + why + " (rule fault)");
+    return;
+  }
+  const std::uint64_t n = ++dropped_events_[{slot.spec.name, name}];
+  spdlog::info("[{}] event \"{}\" dropped: {} (rule {}; {} dropped so far)", slot.spec.name, name,
+               why, to_string(spec->rule), n);
+  d["outcome"] = "dropped";
+  d["reason"] = why;
+  d["dropped"] = n;
+  publish("device.event", std::move(d));
 }
 
 void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code,
@@ -1222,16 +1349,18 @@ const Supervisor::DeviceSlot* Supervisor::find_slot(const std::string& name) con
 }
 
 Json Supervisor::state_json() const {
-  Json avail = Json::array();
+  // Built member by member: cell.state is the API's most frequent call, and an initializer
+  // list copies every member once more.
+  Json j = Json::object();
+  j["state"] = packml::to_string(state_);
+  j["mode"] = packml::to_string(mode_);
+  Json& avail = j["commands"] = Json::array();
   for (auto c : packml::available_commands(state_)) avail.push_back(packml::to_string(c));
-  Json j = {{"state", packml::to_string(state_)},
-            {"mode", packml::to_string(mode_)},
-            {"commands", avail},
-            {"time", to_seconds(clock_.now())},
-            {"virtual_time", clock_.is_virtual()},
-            {"steps_running", steps_.size()},
-            {"steps_to_retry", retries_.size()},
-            {"run", run_}};
+  j["time"] = to_seconds(clock_.now());
+  j["virtual_time"] = clock_.is_virtual();
+  j["steps_running"] = steps_.size();
+  j["steps_to_retry"] = retries_.size();
+  j["run"] = run_;
   if (!interrupted_.empty()) {
     Json list = Json::array();
     for (const auto& [id, st] : interrupted_) list.push_back(interrupted_json(st));
@@ -1631,6 +1760,10 @@ void Supervisor::replay(const Event& e) {
     }
     const InstructionId id = st->id;
     interrupted_.erase(id);
+  } else if (e.kind == "device.event" && d.value("outcome", "") == "buffered") {
+    // A device event kept as a token in its event place.
+    const EventMeaning* spec = cell_.find_event(d.value("device", ""), d.value("event", ""));
+    if (spec && spec->place) net_->deposit(*spec->place);
   } else if (e.kind == "fire") {
     auto t = transition();
     if (!t) return;

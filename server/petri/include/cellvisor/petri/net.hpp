@@ -149,6 +149,9 @@ class PetriNet {
   // counted in flight, with its reservations, without consuming anything (its inputs are
   // already gone from the restored marking). Throws NetError for a plain transition.
   void resume_in_flight(TransitionId t);
+  // Tokens that come from outside the net: a device event kept in its event place until the
+  // event transition consumes it. Throws NetError past 4294967295 tokens (nothing moved).
+  void deposit(PlaceId p, Tokens n = 1);
   // Number of started, not yet completed or failed, occurrences of t.
   std::uint32_t in_flight(TransitionId t) const { return in_flight_[t]; }
   std::uint32_t total_in_flight() const { return total_in_flight_; }

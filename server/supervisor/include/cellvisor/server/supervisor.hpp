@@ -26,6 +26,10 @@
 #include <string>
 #include <vector>
 
+namespace cellvisor {
+class VirtualClock;
+}
+
 namespace cellvisor::server {
 
 // Something that happened in the cell, numbered so a client can detect gaps.
@@ -242,6 +246,16 @@ class Supervisor {
   void schedule_pump();
   void pump();
   void check_state_complete();
+  // In Execute, in Production, nothing running, nothing to retry, not final, and no transition
+  // the supervisor fires itself is enabled: only a device event could move the cell.
+  bool stuck() const;
+  // A transition the pump fires when it is enabled: every one but an event transition whose
+  // event is not buffered (that one fires when its event arrives).
+  bool fires_itself(petri::TransitionId t) const;
+  // Event transitions that would fire if their device event came now.
+  std::vector<petri::TransitionId> waiting_for_events() const;
+  // Which places hold tokens and which enabled event transitions wait for which device events.
+  std::string waiting_description() const;
   void dispatch(petri::TransitionId t, std::vector<int> workpieces, bool retry = false);
   struct Interrupted;
   void restore(const Json& snapshot);
@@ -294,6 +308,7 @@ class Supervisor {
   int next_workpiece_ = 1;
   std::map<int, std::pair<TimePoint, TimePoint>> workpiece_times_;
   std::uint64_t steps_completed_ = 0, steps_failed_ = 0;
+  std::map<std::pair<std::string, std::string>, std::uint64_t> dropped_events_;  // (device, event)
 
   packml::State state_ = packml::State::Stopped;
   packml::Mode mode_ = packml::Mode::Production;
@@ -311,6 +326,8 @@ class Supervisor {
   std::shared_ptr<bool> alive_;
   Json analysis_;
   std::uint64_t generation_ = 1;
+  VirtualClock* virtual_clock_ = nullptr;  // set in virtual time, for the idle hook
+  std::uint64_t idle_hook_ = 0;
 };
 
 }  // namespace cellvisor::server
