@@ -145,6 +145,10 @@ class PetriNet {
   void start(TransitionId t);
   void complete(TransitionId t);
   FailRoute fail(TransitionId t);
+  // An occurrence of task t started before this marking was restored (resume after a restart):
+  // counted in flight, with its reservations, without consuming anything (its inputs are
+  // already gone from the restored marking). Throws NetError for a plain transition.
+  void resume_in_flight(TransitionId t);
   // Tokens that come from outside the net: a device event kept in its event place until the
   // event transition consumes it. Throws NetError past 4294967295 tokens (nothing moved).
   void deposit(PlaceId p, Tokens n = 1);
