@@ -6,88 +6,13 @@
 
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
+#include "subproblems.hpp"
 
 namespace cellvisor::kinematics {
 
 namespace {
 
-struct Line {
-  Vector3 point;
-  Vector3 dir;  // unit
-};
-
-// The point where two lines meet, if they do (to `tol`) and are not parallel.
-std::optional<Vector3> intersection(const Line& a, const Line& b, double tol) {
-  Vector3 n = a.dir.cross(b.dir);
-  double nn = n.squaredNorm();
-  if (nn < 1e-12) return std::nullopt;
-  Vector3 d = b.point - a.point;
-  if (std::abs(d.dot(n)) / std::sqrt(nn) > tol) return std::nullopt;
-  double t = d.cross(b.dir).dot(n) / nn;
-  return a.point + t * a.dir;
-}
-
-double distance_to_line(const Vector3& p, const Line& l) {
-  return (p - l.point).cross(l.dir).norm();
-}
-
-// Subproblem 1: the angle that turns p onto q about the axis (w through r).
-double subproblem1(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q) {
-  Vector3 u = p - r, v = q - r;
-  Vector3 up = u - w * w.dot(u), vp = v - w * w.dot(v);
-  return std::atan2(w.dot(up.cross(vp)), up.dot(vp));
-}
-
-// Up to two answers of a subproblem, on the stack.
-template <class T>
-struct Two {
-  std::array<T, 2> v;
-  int count = 0;
-  void push(const T& x) { v[static_cast<std::size_t>(count++)] = x; }
-  const T* begin() const { return v.data(); }
-  const T* end() const { return v.data() + count; }
-};
-
-// Subproblem 2: exp(w1 t1) exp(w2 t2) p = q, axes meeting at r. Up to two (t1, t2).
-Two<std::pair<double, double>> subproblem2(const Vector3& w1, const Vector3& w2, const Vector3& r,
-                                           const Vector3& p, const Vector3& q) {
-  Vector3 u = p - r, v = q - r;
-  double c = w1.dot(w2);
-  double den = c * c - 1.0;
-  double alpha = (c * w2.dot(u) - w1.dot(v)) / den;
-  double beta = (c * w1.dot(v) - w2.dot(u)) / den;
-  Vector3 cr = w1.cross(w2);
-  double g2 =
-      (u.squaredNorm() - alpha * alpha - beta * beta - 2 * alpha * beta * c) / cr.squaredNorm();
-  Two<std::pair<double, double>> out;
-  if (g2 < -1e-9 * std::max(1.0, u.squaredNorm())) return out;
-  double g = std::sqrt(std::max(g2, 0.0));
-  for (double sign : {1.0, -1.0}) {
-    Vector3 z = alpha * w1 + beta * w2 + sign * g * cr;
-    Vector3 cpt = z + r;
-    out.push({subproblem1(w1, r, cpt, q), subproblem1(w2, r, p, cpt)});
-    if (g == 0.0) break;
-  }
-  return out;
-}
-
-// Subproblem 3: |exp(w t) p - q| = delta. Up to two t.
-Two<double> subproblem3(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q,
-                        double delta) {
-  Vector3 u = p - r, v = q - r;
-  Vector3 up = u - w * w.dot(u), vp = v - w * w.dot(v);
-  double d2 = delta * delta - std::pow(w.dot(p - q), 2);
-  double nu = up.norm(), nv = vp.norm();
-  Two<double> out;
-  if (nu < 1e-12 || nv < 1e-12) return out;
-  double theta0 = std::atan2(w.dot(up.cross(vp)), up.dot(vp));
-  double arg = (nu * nu + nv * nv - d2) / (2 * nu * nv);
-  if (arg > 1.0 + 1e-9 || arg < -1.0 - 1e-9) return out;
-  double phi = std::acos(std::clamp(arg, -1.0, 1.0));
-  out.push(theta0 + phi);
-  if (phi > 1e-12) out.push(theta0 - phi);
-  return out;
-}
+using namespace detail;
 
 Pose screw_exp(const Twist& s, double t) {
   return exp_se3(s, t);
