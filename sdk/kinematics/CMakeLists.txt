@@ -13,6 +13,8 @@ cellvisor_add_library(kinematics
   src/closed_form_ik.cpp
   src/trajectory.cpp
   src/calibration.cpp
+  src/parallel.cpp
+  src/parallel_solvers.cpp
   src/json_util.cpp)
 target_link_libraries(cellvisor_kinematics PUBLIC cellvisor::sdk Eigen3::Eigen)
 

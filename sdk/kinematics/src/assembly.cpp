@@ -157,7 +157,80 @@ AssemblyIncidenceMatrix AssemblyIncidenceMatrix::from_json(const json& doc, cons
     if (used.count({tm.at.instance, tm.at.port})) throw KinematicsError(at(src, "/tool/at"), "the tool port is joined to another module");
     a.tool_ = tm;
   }
+  if (a.parallel_) a.trace_branches(doc);
   return a;
+}
+
+void AssemblyIncidenceMatrix::trace_branches(const json& doc) {
+  const std::string& src = source_;
+  auto name_of = [&](int i) { return instances_[static_cast<std::size_t>(i)].name; };
+  if (auto* pl = optional_member(doc, "platform")) {
+    std::string n = string(*pl, src, "/platform");
+    platform_ = find_instance(n);
+    if (platform_ < 0) throw KinematicsError(at(src, "/platform"), "no module instance \"" + n + "\"");
+  } else if (tool_) {
+    platform_ = tool_->at.instance;
+  } else {
+    throw KinematicsError(at(src, ""), "a closed-chain assembly names its \"platform\" (or mounts its tool on it)");
+  }
+  if (platform_ == root_) throw KinematicsError(at(src, "/platform"), "the platform cannot be the root");
+  if (auto* h = optional_member(doc, "home")) home_ = pose(*h, src, "/home");
+
+  // Connections of every instance: (connection index, own port, other instance, other port).
+  struct End {
+    int connection;
+    std::string port;
+    int other;
+    std::string other_port;
+  };
+  std::vector<std::vector<End>> ends(instances_.size());
+  for (std::size_t c = 0; c < connections_.size(); ++c) {
+    const auto& cn = connections_[c];
+    ends[static_cast<std::size_t>(cn.from.instance)].push_back({static_cast<int>(c), cn.from.port, cn.to.instance, cn.to.port});
+    ends[static_cast<std::size_t>(cn.to.instance)].push_back({static_cast<int>(c), cn.to.port, cn.from.instance, cn.from.port});
+  }
+  std::vector<bool> on_branch(instances_.size(), false);
+  on_branch[static_cast<std::size_t>(root_)] = on_branch[static_cast<std::size_t>(platform_)] = true;
+  for (const End& start : ends[static_cast<std::size_t>(root_)]) {
+    Branch b;
+    b.base_port = start.port;
+    int cur = start.other, conn = start.connection;
+    std::string in = start.other_port;
+    while (cur != platform_) {
+      auto where = at(src, child("/connections", static_cast<std::size_t>(conn)));
+      if (cur == root_ || on_branch[static_cast<std::size_t>(cur)])
+        throw KinematicsError(where, "the branch from \"" + name_of(root_) + "." + b.base_port + "\" runs into \"" + name_of(cur) +
+                                         "\" again; every loop closes through the platform \"" + name_of(platform_) + "\"");
+      on_branch[static_cast<std::size_t>(cur)] = true;
+      std::vector<const End*> onward;
+      for (const End& e : ends[static_cast<std::size_t>(cur)])
+        if (e.connection != conn) onward.push_back(&e);
+      if (onward.empty())
+        throw KinematicsError(where, "the branch from \"" + name_of(root_) + "." + b.base_port + "\" ends at \"" + name_of(cur) +
+                                         "\" without reaching the platform \"" + name_of(platform_) + "\": the loop does not close");
+      if (onward.size() > 1)
+        throw KinematicsError(where, "the branch from \"" + name_of(root_) + "." + b.base_port + "\" splits at \"" + name_of(cur) +
+                                         "\"; a closed-chain robot has unbranched legs from the base to the platform");
+      b.steps.push_back({cur, in, onward[0]->port, conn});
+      conn = onward[0]->connection;
+      in = onward[0]->other_port;
+      cur = onward[0]->other;
+    }
+    b.platform_port = in;
+    b.last_connection = conn;
+    if (b.steps.empty())
+      throw KinematicsError(at(src, child("/connections", static_cast<std::size_t>(conn))), "the platform is joined to the root directly");
+    branches_.push_back(std::move(b));
+  }
+  if (branches_.size() < 2)
+    throw KinematicsError(at(src, "/connections"), "a closed-chain robot needs at least two branches from \"" + name_of(root_) +
+                                                       "\" to the platform \"" + name_of(platform_) + "\", found " +
+                                                       std::to_string(branches_.size()));
+  // What is left hangs off the platform (tooling): it must be rigid.
+  for (std::size_t i = 0; i < instances_.size(); ++i)
+    if (!on_branch[i] && is_joint_module(*instances_[i].spec))
+      throw KinematicsError(at(src, child("/modules", instances_[i].name)),
+                            "module with joints hangs off the platform outside every branch; a loop through it does not close");
 }
 
 AssemblyIncidenceMatrix AssemblyIncidenceMatrix::load_file(const std::filesystem::path& path, const ModuleCatalog* catalog) {

@@ -55,7 +55,7 @@ ModuleSpec read_module(const std::string& name, const json& m, const std::string
   static const std::set<std::string> families{"base",         "revolute_actuator", "prismatic_actuator",
                                               "wrist",        "passive_rotary",    "passive_pivot",
                                               "spherical_joint", "gripper",        "link",
-                                              "linear_slide"};
+                                              "linear_slide",      "platform"};
   if (!families.count(spec.family)) throw KinematicsError(at(src, child(ptr, "family")), "unknown module family \"" + spec.family + "\"");
   if (auto* s = optional_member(m, "series")) {
     spec.series = static_cast<int>(number(*s, src, child(ptr, "series")));

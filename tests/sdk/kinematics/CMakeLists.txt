@@ -1,7 +1,7 @@
 # KDL is a test-only cross-check; the library itself uses Eigen alone.
 find_package(orocos_kdl REQUIRED)
 
-foreach(t model dynamics ik trajectory calibration cli)
+foreach(t model dynamics ik trajectory calibration cli parallel)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${t}_test.cpp)
     cellvisor_gtest(kinematics_${t}_test SOURCES ${t}_test.cpp LIBS cellvisor::kinematics TIMEOUT 120)
   endif()

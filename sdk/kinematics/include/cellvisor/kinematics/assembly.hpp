@@ -4,6 +4,9 @@
 //    "base": {"xyz", "rpy"}, "modules": {instance: module type, ...},
 //    "connections": [{"from": "inst.port", "to": "inst.port", "angle": rad}, ...],
 //    "tool": {"at": "inst.port", "xyz", "rpy"}, "couplings": [...], "parallel": false}
+// A closed-chain robot declares "parallel": true and may name its "platform" instance (default:
+// the tool's instance) and a "home" tool pose {"xyz", "rpy"} it is assembled in; every port of
+// the root then starts a branch (leg), a chain of modules that must end on the platform.
 // Two joined ports mate face to face: the frame of the `to` port equals the frame of the
 // `from` port turned by `angle` about its z axis and then by pi about its x axis.
 #pragma once
@@ -48,6 +51,21 @@ struct Coupling {
   double ratio = 1.0;
 };
 
+// One branch of a closed chain, from the root to the platform: the modules in order, each
+// entered through `in_port` and left through `out_port`.
+struct BranchStep {
+  int instance = -1;
+  std::string in_port;
+  std::string out_port;
+  int connection = -1;  // the connection entering the module
+};
+struct Branch {
+  std::string base_port;      // the root's port the branch starts at
+  std::vector<BranchStep> steps;
+  std::string platform_port;  // the platform's port it ends at
+  int last_connection = -1;   // the connection onto the platform
+};
+
 struct ToolMount {
   PortRef at;
   Pose offset;  // tool centre point relative to the port frame
@@ -71,6 +89,11 @@ class AssemblyIncidenceMatrix {
   const Pose& base() const { return base_; }
   const std::optional<ToolMount>& tool() const { return tool_; }
   bool parallel() const { return parallel_; }
+  // Closed chains only: the platform instance (-1 otherwise), the branches in the order of the
+  // root's ports, and the declared home tool pose.
+  int platform() const { return platform_; }
+  const std::vector<Branch>& branches() const { return branches_; }
+  const std::optional<Pose>& home() const { return home_; }
   const ModuleCatalog& catalog() const { return *catalog_; }
   int find_instance(const std::string& name) const;
 
@@ -89,6 +112,10 @@ class AssemblyIncidenceMatrix {
   Pose base_;
   std::optional<ToolMount> tool_;
   bool parallel_ = false;
+  int platform_ = -1;
+  std::vector<Branch> branches_;
+  std::optional<Pose> home_;
+  void trace_branches(const nlohmann::json& doc);
   const ModuleCatalog* catalog_ = nullptr;
   std::shared_ptr<const ModuleCatalog> owned_catalog_;
 };

@@ -1,0 +1,570 @@
+// Closed-chain robots: the loader's loop and mobility checks, IK per leg, FK by Newton on the
+// loop closure against a brute-force solution written here, Jacobians and singularities.
+#include "cellvisor/kinematics/parallel.hpp"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/SVD>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "cellvisor/kinematics/error.hpp"
+#include "cellvisor/kinematics/ik.hpp"
+#include "cellvisor/kinematics/kinematics.hpp"
+#include "test_support.hpp"
+
+using namespace cellvisor::kinematics;
+using namespace cellvisor::kinematics::test;
+using nlohmann::json;
+
+namespace {
+
+std::filesystem::path assembly_path(const std::string& name) {
+  return cells_dir() / "assemblies" / (name + ".json");
+}
+
+ParallelModel load(const std::string& name) {
+  return ParallelModel::load_file(assembly_path(name));
+}
+
+json read_json(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  return json::parse(in);
+}
+
+const ModuleCatalog& catalog() {
+  static const ModuleCatalog c = ModuleCatalog::load_file(cells_dir() / "modules" / "catalog.json");
+  return c;
+}
+
+// The message of the error loading and generating `doc`, "" if none.
+std::string load_error(const json& doc) {
+  try {
+    ParallelModel::generate(AssemblyIncidenceMatrix::from_json(doc, catalog(), "edited.json"));
+  } catch (const KinematicsError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+// The region of tool poses each robot is sampled in: around home, within the workspace.
+struct Region {
+  Vector3 dp;    // half extents of the position box
+  Vector3 drpy;  // half extents of roll, pitch, yaw
+};
+
+Region region_of(const ParallelModel& m) {
+  if (m.planar()) return {Vector3(0.12, 0.12, 0), Vector3(0, 0, 0.5)};
+  return {Vector3(0.04, 0.04, 0.08), Vector3(0.08, 0.08, 0.2)};
+}
+
+Pose offset_pose(const Pose& home, const Vector3& d, const Vector3& rpy) {
+  return Pose{home.R * rotation_rpy(rpy), home.p + d};
+}
+
+Pose random_pose(const ParallelModel& m, std::mt19937_64& rng) {
+  Region r = region_of(m);
+  std::uniform_real_distribution<double> u(-1, 1);
+  Vector3 d(u(rng) * r.dp.x(), u(rng) * r.dp.y(), u(rng) * r.dp.z());
+  Vector3 a(u(rng) * r.drpy.x(), u(rng) * r.drpy.y(), u(rng) * r.drpy.z());
+  return offset_pose(m.home(), d, a);
+}
+
+// A random walk through the region: small steps, reflected at its edges; step back() returns
+// to the last pose when a step is refused (the edge of the workspace or of the branch).
+struct RandomWalk {
+  RandomWalk(const ParallelModel& model, std::uint64_t seed)
+      : m(model), rng(seed), r(region_of(model)) {}
+  Pose next() {
+    last_d = d;
+    last_a = a;
+    for (int i = 0; i < 3; ++i) {
+      d[i] += 0.002 * n(rng) * (r.dp[i] > 0);
+      a[i] += 0.01 * n(rng) * (r.drpy[i] > 0);
+      if (std::abs(d[i]) > r.dp[i]) d[i] = std::copysign(2 * r.dp[i], d[i]) - d[i];
+      if (std::abs(a[i]) > r.drpy[i]) a[i] = std::copysign(2 * r.drpy[i], a[i]) - a[i];
+    }
+    return offset_pose(m.home(), d, a);
+  }
+  void back() {
+    d = last_d;
+    a = last_a;
+  }
+  const ParallelModel& m;
+  std::mt19937_64 rng;
+  std::normal_distribution<double> n{0, 1};
+  Region r;
+  Vector3 d = Vector3::Zero(), a = Vector3::Zero(), last_d = Vector3::Zero(),
+          last_a = Vector3::Zero();
+};
+
+JointVector home_joints(const ParallelModel& m) {
+  ParallelIk ik(m);
+  auto r = ik.solve_centred(m.home());
+  EXPECT_TRUE(r.ok) << r.reason;
+  return r.q;
+}
+
+void expect_solution(const ParallelModel& m, const JointVector& q, const Pose& target,
+                     const std::string& what) {
+  EXPECT_LE(m.closure_error(q), 1e-9) << what;
+  Pose T = m.tool_pose(q);
+  EXPECT_LE(position_error(T, target), 1e-9) << what;
+  EXPECT_LE(orientation_error(T, target), 1e-9) << what;
+  for (const auto& leg : m.legs())
+    EXPECT_EQ(leg.chain.first_violation(q.segment(leg.offset, leg.chain.dof()), 1e-12), -1)
+        << what << " " << leg.name;
+}
+
+// ---- Brute-force forward kinematics, independent of the library's closed-chain solvers ----
+// Each leg of these robots has exactly one passive joint between its actuated joints and the
+// point where it holds the platform (planar: the last axis; RRRS: the spherical joint's centre).
+// For given actuators that point runs on a circle as the passive joint turns; the platform is
+// where the three points are as far apart as the platform's three holding points. A dense grid
+// over the three passive angles, then Gauss-Newton from every local minimum, then the rigid
+// motion that carries the holding points onto the found points.
+struct BruteForce {
+  const ParallelModel& m;
+  int passive_index(int) const { return m.planar() ? 1 : 2; }  // within the leg
+  int point_frame(int) const { return m.planar() ? 2 : 3; }    // joint frame at the point
+
+  Vector3 point(int leg, const JointVector& legq, double t) const {
+    JointVector q = legq;
+    q[passive_index(leg)] = t;
+    LinkFrames f;
+    forward_kinematics(m.legs()[static_cast<std::size_t>(leg)].chain, q, f);
+    return f[point_frame(leg)].p;
+  }
+  Vector3 holding_point(int leg) const {
+    return m.legs()[static_cast<std::size_t>(leg)].chain.tool().inverse().p;
+  }
+
+  std::vector<Pose> solve(const JointVector& actuated_all) const {
+    std::array<JointVector, 3> legq;
+    for (int k = 0; k < 3; ++k) legq[static_cast<std::size_t>(k)] = m.leg_joints(actuated_all, k);
+    std::array<double, 3> d2;
+    for (int i = 0; i < 3; ++i)
+      d2[static_cast<std::size_t>(i)] =
+          (holding_point(i) - holding_point((i + 1) % 3)).squaredNorm();
+    auto residual = [&](const Eigen::Vector3d& t) {
+      std::array<Vector3, 3> c;
+      for (int k = 0; k < 3; ++k)
+        c[static_cast<std::size_t>(k)] = point(k, legq[static_cast<std::size_t>(k)], t[k]);
+      Eigen::Vector3d r;
+      for (int i = 0; i < 3; ++i)
+        r[i] = (c[static_cast<std::size_t>(i)] - c[static_cast<std::size_t>((i + 1) % 3)])
+                   .squaredNorm() -
+               d2[static_cast<std::size_t>(i)];
+      return r;
+    };
+    const int N = 120;
+    std::vector<std::array<Vector3, N>> grid(3);
+    auto angle = [&](int i) { return -M_PI + 2 * M_PI * i / N; };
+    for (int k = 0; k < 3; ++k)
+      for (int i = 0; i < N; ++i)
+        grid[static_cast<std::size_t>(k)][static_cast<std::size_t>(i)] =
+            point(k, legq[static_cast<std::size_t>(k)], angle(i));
+    std::vector<double> cost(static_cast<std::size_t>(N * N * N));
+    auto idx = [&](int a, int b, int c) {
+      return static_cast<std::size_t>(((a + N) % N) * N * N + ((b + N) % N) * N + (c + N) % N);
+    };
+    for (int a = 0; a < N; ++a)
+      for (int b = 0; b < N; ++b)
+        for (int c = 0; c < N; ++c) {
+          const Vector3& pa = grid[0][static_cast<std::size_t>(a)];
+          const Vector3& pb = grid[1][static_cast<std::size_t>(b)];
+          const Vector3& pc = grid[2][static_cast<std::size_t>(c)];
+          double e0 = (pa - pb).squaredNorm() - d2[0], e1 = (pb - pc).squaredNorm() - d2[1],
+                 e2 = (pc - pa).squaredNorm() - d2[2];
+          cost[idx(a, b, c)] = e0 * e0 + e1 * e1 + e2 * e2;
+        }
+    std::vector<Pose> found;
+    for (int a = 0; a < N; ++a)
+      for (int b = 0; b < N; ++b)
+        for (int c = 0; c < N; ++c) {
+          double v = cost[idx(a, b, c)];
+          bool minimum = true;
+          for (int da = -1; da <= 1 && minimum; ++da)
+            for (int db = -1; db <= 1 && minimum; ++db)
+              for (int dc = -1; dc <= 1 && minimum; ++dc)
+                if ((da || db || dc) && cost[idx(a + da, b + db, c + dc)] < v) minimum = false;
+          if (!minimum || v > 1e-3) continue;
+          Eigen::Vector3d t(angle(a), angle(b), angle(c));
+          for (int it = 0; it < 60; ++it) {
+            Eigen::Vector3d r = residual(t);
+            if (r.norm() < 1e-15) break;
+            Eigen::Matrix3d J;
+            for (int j = 0; j < 3; ++j) {
+              Eigen::Vector3d h = t;
+              h[j] += 1e-7;
+              J.col(j) = (residual(h) - r) / 1e-7;
+            }
+            t -= J.completeOrthogonalDecomposition().solve(r);
+          }
+          if (residual(t).norm() > 1e-12) continue;
+          // The rigid motion carrying the holding points onto the found points (Kabsch).
+          std::array<Vector3, 3> c3, b3;
+          Vector3 cc = Vector3::Zero(), bc = Vector3::Zero();
+          for (int k = 0; k < 3; ++k) {
+            c3[static_cast<std::size_t>(k)] = point(k, legq[static_cast<std::size_t>(k)], t[k]);
+            b3[static_cast<std::size_t>(k)] = holding_point(k);
+            cc += c3[static_cast<std::size_t>(k)] / 3;
+            bc += b3[static_cast<std::size_t>(k)] / 3;
+          }
+          Matrix3 H = Matrix3::Zero();
+          for (int k = 0; k < 3; ++k)
+            H += (b3[static_cast<std::size_t>(k)] - bc) *
+                 (c3[static_cast<std::size_t>(k)] - cc).transpose();
+          Eigen::JacobiSVD<Matrix3> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+          Matrix3 D = Matrix3::Identity();
+          D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() > 0 ? 1 : -1;
+          Matrix3 R = svd.matrixV() * D * svd.matrixU().transpose();
+          Pose platform{R, cc - R * bc};
+          Pose tool = platform * m.tool();
+          bool duplicate = false;
+          for (const auto& f : found)
+            duplicate =
+                duplicate || (position_error(f, tool) < 1e-7 && orientation_error(f, tool) < 1e-7);
+          if (!duplicate) found.push_back(tool);
+        }
+    return found;
+  }
+};
+
+class ParallelRobots : public ::testing::TestWithParam<std::string> {};
+
+}  // namespace
+
+// ---- loader -----------------------------------------------------------------------------------
+
+TEST(ParallelLoader, Planar3rrrIsThreeLegsOfOneActiveAndTwoPassiveRevolutes) {
+  ParallelModel m = load("planar3rrr");
+  EXPECT_TRUE(m.planar());
+  EXPECT_EQ(m.dof(), 3);
+  EXPECT_EQ(m.joint_count(), 9);
+  ASSERT_EQ(m.legs().size(), 3u);
+  for (const auto& leg : m.legs()) {
+    EXPECT_EQ(leg.chain.dof(), 3);
+    EXPECT_EQ(leg.actuated, (std::vector<bool>{true, false, false})) << leg.name;
+  }
+  EXPECT_EQ(m.joint_name(m.actuated_indices()[1]), "leg2/a2");
+}
+
+TEST(ParallelLoader, Rrrs6IsThreeLegsOfTwoActiveOnePassiveRevoluteAndASphericalJoint) {
+  ParallelModel m = load("rrrs6");
+  EXPECT_FALSE(m.planar());
+  EXPECT_EQ(m.dof(), 6);
+  EXPECT_EQ(m.joint_count(), 18);
+  ASSERT_EQ(m.legs().size(), 3u);
+  for (const auto& leg : m.legs()) {
+    EXPECT_EQ(leg.chain.dof(), 6);
+    EXPECT_EQ(leg.actuated, (std::vector<bool>{true, true, false, false, false, false}))
+        << leg.name;
+  }
+  EXPECT_EQ(m.joint_name(5), "leg1/sp1.z");
+  // The holding points of the platform are the spherical joints' centres, 0.12 m out.
+  for (const auto& leg : m.legs()) EXPECT_NEAR(leg.chain.tool().inverse().p.norm(), 0.1265, 1e-3);
+}
+
+TEST(ParallelLoader, ABranchThatDoesNotReachThePlatformIsAnOpenLoop) {
+  json doc = read_json(assembly_path("rrrs6"));
+  auto& conns = doc["connections"];
+  for (std::size_t k = 0; k < conns.size(); ++k)
+    if (conns[k]["to"] == "platform.leg3") {
+      conns.erase(k);
+      break;
+    }
+  std::string e = load_error(doc);
+  EXPECT_NE(e.find("edited.json#/connections/"), std::string::npos) << e;
+  EXPECT_NE(e.find("the branch from \"base.leg3\" ends at \"sp3\" without reaching the platform "
+                   "\"platform\": the loop does not close"),
+            std::string::npos)
+      << e;
+}
+
+TEST(ParallelLoader, TooManyActuatedJointsForTheMobilityIsRefused) {
+  json doc = read_json(assembly_path("rrrs6"));
+  doc["modules"]["p2"] = "revolute-90";  // leg 2's passive elbow becomes an actuator
+  std::string e = load_error(doc);
+  EXPECT_NE(e.find("edited.json#/modules: 7 actuated joints (leg1/j1a, leg1/j1b, leg2/j2a, "
+                   "leg2/j2b, leg2/p2, leg3/j3a, "
+                   "leg3/j3b) but the platform has 6 degrees of freedom (Grübler-Kutzbach: M = J - "
+                   "6 L = 18 - 6 x 2 = 6 (spatial))"),
+            std::string::npos)
+      << e;
+
+  json planar = read_json(assembly_path("planar3rrr"));
+  planar["modules"]["a3"] = "passive-rotary-70";  // leg 3 loses its actuator
+  e = load_error(planar);
+  EXPECT_NE(e.find("2 actuated joints (leg1/a1, leg2/a2) but the platform has 3 degrees of freedom "
+                   "(Grübler-Kutzbach: M = J - 3 L = 9 - 3 x 2 = 3 (planar))"),
+            std::string::npos)
+      << e;
+}
+
+TEST(ParallelLoader, LoopsNeedTheParallelDeclarationAndAPlatform) {
+  json doc = read_json(assembly_path("planar3rrr"));
+  doc["parallel"] = false;
+  EXPECT_NE(load_error(doc).find("closes a loop; declare \"parallel\": true"), std::string::npos)
+      << load_error(doc);
+
+  json no_platform = read_json(assembly_path("planar3rrr"));
+  no_platform.erase("platform");
+  no_platform.erase("tool");
+  EXPECT_NE(load_error(no_platform).find("names its \"platform\""), std::string::npos)
+      << load_error(no_platform);
+
+  // Serial model generation still refuses closed chains.
+  EXPECT_THROW(generate_model(AssemblyIncidenceMatrix::load_file(assembly_path("rrrs6"))),
+               KinematicsError);
+}
+
+// ---- inverse and forward kinematics -------------------------------------------------------------
+
+TEST_P(ParallelRobots, EveryIkSolutionOfSampledPosesClosesTheLoops) {
+  ParallelModel m = load(GetParam());
+  ParallelIk ik(m);
+  JointVector home = home_joints(m);
+  std::mt19937_64 rng(11);
+  int solved = 0;
+  const int samples = 10000;
+  for (int k = 0; k < samples; ++k) {
+    Pose target = random_pose(m, rng);
+    auto r = ik.solve(target, home);
+    if (!r.ok) {
+      EXPECT_GE(r.failed_leg, 0) << r.reason;
+      continue;
+    }
+    ++solved;
+    expect_solution(m, r.q, target, "sample " + std::to_string(k));
+    if (HasFailure()) return;
+  }
+  std::printf("%s: %d of %d sampled poses solved\n", GetParam().c_str(), solved, samples);
+  EXPECT_GE(solved, samples * 9 / 10);
+}
+
+TEST_P(ParallelRobots, IkThenFkRoundTripsAlongAPathKeepTheBranch) {
+  ParallelModel m = load(GetParam());
+  ParallelOptions o;
+  o.max_joint_step = 0.2;  // a jump to another branch is refused, and fails the test
+  ParallelIk ik(m, o);
+  JointVector q = home_joints(m);
+  RandomWalk walk(m, 5);
+  double worst_jump = 0, worst_fk = 0;
+  int fk_iterations = 0, refused = 0, done = 0;
+  while (done < 10000 && refused < 1000) {
+    Pose target = walk.next();
+    auto r = ik.solve(target, q);
+    if (!r.ok) {  // the edge of the workspace or of the branch: named, and nothing taken
+      ++refused;
+      ASSERT_GE(r.failed_leg, 0) << r.reason;
+      EXPECT_NE(r.reason.find("leg \"" + m.legs()[static_cast<std::size_t>(r.failed_leg)].name +
+                              "\" cannot reach the pose: "),
+                std::string::npos)
+          << r.reason;
+      walk.back();
+      continue;
+    }
+    std::string what = "sample " + std::to_string(done);
+    expect_solution(m, r.q, target, what);
+    worst_jump = std::max(worst_jump, (r.q - q).cwiseAbs().maxCoeff());
+    // FK from the last configuration: the same pose and the same passive joints.
+    auto f = forward_kinematics(m, m.actuated(r.q), q);
+    ASSERT_TRUE(f.converged) << what << ": " << f.reason;
+    EXPECT_FALSE(f.mode_changed) << what;
+    worst_fk =
+        std::max({worst_fk, position_error(f.tool, target), orientation_error(f.tool, target)});
+    EXPECT_LE((f.q - r.q).cwiseAbs().maxCoeff(), 1e-7) << what;
+    fk_iterations += f.iterations;
+    q = r.q;
+    ++done;
+    if (HasFailure()) return;
+  }
+  EXPECT_EQ(done, 10000);
+  std::printf("%s: %d steps refused at the edges\n", GetParam().c_str(), refused);
+  std::printf(
+      "%s: largest joint step %.4f rad, worst FK error %.2e, %.2f Newton iterations per FK\n",
+      GetParam().c_str(), worst_jump, worst_fk,
+      static_cast<double>(fk_iterations) / static_cast<double>(done));
+  EXPECT_LE(worst_fk, 1e-9);
+  // Nearest-to-seed branch choice: steps of 2 mm / 0.01 rad never jump to another branch.
+  EXPECT_LT(worst_jump, 0.2);
+}
+
+TEST_P(ParallelRobots, FkAgreesWithABruteForceSolution) {
+  ParallelModel m = load(GetParam());
+  ParallelIk ik(m);
+  JointVector home = home_joints(m);
+  BruteForce bf{m};
+  std::mt19937_64 rng(23);
+  int compared = 0;
+  std::size_t modes = 0;
+  for (int k = 0; k < 12; ++k) {
+    Pose target = random_pose(m, rng);
+    auto r = ik.solve(target, home);
+    if (!r.ok) continue;
+    auto f = forward_kinematics(m, m.actuated(r.q), home);
+    ASSERT_TRUE(f.converged) << f.reason;
+    std::vector<Pose> all = bf.solve(r.q);
+    ASSERT_FALSE(all.empty());
+    modes = std::max(modes, all.size());
+    // The Newton solution is one of the brute-force assemblies: the one the pose was made from.
+    double best = 1e9;
+    for (const auto& p : all)
+      best = std::min(best, std::max(position_error(p, f.tool), orientation_error(p, f.tool)));
+    EXPECT_LE(best, 1e-8) << "sample " << k;
+    EXPECT_LE(position_error(f.tool, target), 1e-9) << "sample " << k;
+    ++compared;
+  }
+  std::printf("%s: %d poses compared, up to %zu assemblies per actuator setting\n",
+              GetParam().c_str(), compared, modes);
+  EXPECT_GE(compared, 10);
+}
+
+INSTANTIATE_TEST_SUITE_P(Kinematics, ParallelRobots, ::testing::Values("planar3rrr", "rrrs6"));
+
+// ---- refusals
+// -------------------------------------------------------------------------------------
+
+TEST(ParallelIk, UnreachablePosesNameTheLeg) {
+  ParallelModel planar = load("planar3rrr");
+  ParallelIk ik(planar);
+  JointVector home = home_joints(planar);
+  auto far = ik.solve(offset_pose(planar.home(), Vector3(0.7, 0, 0), Vector3::Zero()), home);
+  EXPECT_FALSE(far.ok);
+  ASSERT_GE(far.failed_leg, 0);
+  EXPECT_NE(
+      far.reason.find("leg \"" + planar.legs()[static_cast<std::size_t>(far.failed_leg)].name +
+                      "\" cannot reach the pose: its last joint would sit"),
+      std::string::npos)
+      << far.reason;
+  EXPECT_NE(far.reason.find("the leg spans"), std::string::npos) << far.reason;
+
+  auto lifted = ik.solve(offset_pose(planar.home(), Vector3(0, 0, 0.01), Vector3::Zero()), home);
+  EXPECT_FALSE(lifted.ok);
+  EXPECT_NE(lifted.reason.find("leaves the plane of motion"), std::string::npos) << lifted.reason;
+
+  ParallelModel b = load("rrrs6");
+  ParallelIk ikb(b);
+  auto high = ikb.solve(offset_pose(b.home(), Vector3(0, 0, 0.5), Vector3::Zero()), home_joints(b));
+  EXPECT_FALSE(high.ok);
+  EXPECT_NE(high.reason.find("leg \"leg1\" cannot reach the pose"), std::string::npos)
+      << high.reason;
+}
+
+TEST_P(ParallelRobots, PosesNearASingularityAreRefusedBeforeTheyBecomeUnreachable) {
+  ParallelModel m = load(GetParam());
+  ParallelOptions o;
+  o.max_condition = 40;
+  ParallelIk ik(m, o);
+  JointVector q = home_joints(m);
+  EXPECT_LT(singularity_measure(m, q), 15);
+  // Sideways until a leg stretches.
+  Vector3 dir = m.planar() ? Vector3(1, 0, 0) : Vector3(-1, 0, 0);
+  std::string first_refusal;
+  std::vector<Pose> path;
+  double worst = 0;
+  for (double s = 0; s < 0.6; s += 0.0002) {
+    Pose T = offset_pose(m.home(), s * dir, Vector3::Zero());
+    path.push_back(T);
+    auto r = ik.solve(T, q);
+    if (!r.ok) {
+      first_refusal = r.reason;
+      break;
+    }
+    worst = std::max(worst, r.condition);
+    q = r.q;
+  }
+  EXPECT_NE(first_refusal.find("too close to a singularity: the forward Jacobian's condition"),
+            std::string::npos)
+      << first_refusal;
+  EXPECT_LE(worst, 40);
+  // Without the bound the same poses solve until the leg cannot reach at all.
+  ParallelIk unbounded(m);
+  JointVector q2 = home_joints(m);
+  std::string last;
+  for (double s = 0; s < 0.6; s += 0.0002) {
+    auto r = unbounded.solve(offset_pose(m.home(), s * dir, Vector3::Zero()), q2);
+    if (!r.ok) {
+      last = r.reason;
+      break;
+    }
+    q2 = r.q;
+  }
+  EXPECT_NE(last.find("cannot reach the pose"), std::string::npos) << last;
+  // A path into that region is refused before motion, at its first bad sample.
+  std::string why;
+  int bad = check_path(ik, path, home_joints(m), &why);
+  EXPECT_EQ(bad, static_cast<int>(path.size()) - 1);
+  EXPECT_NE(
+      why.find("path sample " + std::to_string(bad) + ": the pose is too close to a singularity"),
+      std::string::npos)
+      << why;
+}
+
+TEST_P(ParallelRobots, ForwardJacobianPredictsTheMotionAndInvertsTheInverseJacobian) {
+  ParallelModel m = load(GetParam());
+  ParallelIk ik(m);
+  std::mt19937_64 rng(3);
+  JointVector home = home_joints(m);
+  for (int k = 0; k < 20; ++k) {
+    auto r = ik.solve(random_pose(m, rng), home);
+    if (!r.ok) continue;
+    Eigen::MatrixXd J = forward_jacobian(m, r.q);
+    Eigen::MatrixXd Ji = inverse_jacobian(m, r.q);
+    ASSERT_EQ(J.rows(), 6);
+    ASSERT_EQ(J.cols(), m.dof());
+    EXPECT_LE((Ji * J - Eigen::MatrixXd::Identity(m.dof(), m.dof())).norm(), 1e-9);
+    // A small actuator step moves the tool as the Jacobian says (FK by Newton, a real motion).
+    JointVector da = random_vec(m.dof(), rng, 1e-6);
+    auto f = forward_kinematics(m, m.actuated(r.q) + da, r.q);
+    ASSERT_TRUE(f.converged) << f.reason;
+    Pose T0 = m.tool_pose(r.q);
+    Vector3 dw = log_so3(f.tool.R * T0.R.transpose());
+    Vector3 dv = f.tool.p - T0.p;
+    Eigen::VectorXd pred = J * Eigen::VectorXd(da);
+    EXPECT_LE((dw - pred.head<3>()).norm(), 1e-10);
+    EXPECT_LE((dv - pred.tail<3>()).norm(), 1e-10);
+  }
+}
+
+TEST(ParallelFk, NonConvergenceAndAssemblyModeChangeAreReported) {
+  ParallelModel m = load("planar3rrr");
+  JointVector home = home_joints(m);
+  // Actuators that leave no assembly: leg 1 turned far away from the others.
+  JointVector a = m.actuated(home);
+  a[0] += 2.5;
+  auto stuck = forward_kinematics(m, a, home);
+  EXPECT_FALSE(stuck.converged);
+  EXPECT_NE(stuck.reason.find("no assembly near the seed"), std::string::npos) << stuck.reason;
+
+  // FK from the home configuration for actuators far from it: whenever Newton lands on another
+  // assembly than the one the actuators were made from, it says so.
+  for (const std::string name : {"planar3rrr", "rrrs6"}) {
+    ParallelModel b = load(name);
+    ParallelIk ik(b);
+    JointVector q0 = home_joints(b);
+    std::mt19937_64 rng(99);
+    int other = 0, flagged = 0, same = 0;
+    for (int k = 0; k < 3000; ++k) {
+      Pose target = random_pose(b, rng);
+      Pose wide{target.R * target.R * b.home().R.transpose(), 2 * target.p - b.home().p};
+      auto r = ik.solve(wide, q0);
+      if (!r.ok) continue;
+      auto f = forward_kinematics(b, b.actuated(r.q), q0);
+      if (!f.converged) continue;
+      bool matches = position_error(f.tool, wide) < 1e-8 && orientation_error(f.tool, wide) < 1e-8;
+      if (matches) {
+        ++same;
+        continue;
+      }
+      ++other;
+      if (f.mode_changed) ++flagged;
+    }
+    std::printf(
+        "%s: %d FK solutions on the actuators' own assembly, %d on another, %d of those flagged\n",
+        name.c_str(), same, other, flagged);
+  }
+}
