@@ -148,10 +148,11 @@ TEST(AssemblyIncidenceMatrix, RefusesBadAssembliesWithLocatedErrors) {
   EXPECT_EQ(assembly_error(d), "test.json#/tool/at: the tool port is joined to another module");
 }
 
-TEST(AssemblyIncidenceMatrix, ParallelAssembliesAreAcceptedButNotModelled) {
+TEST(AssemblyIncidenceMatrix, ParallelAssembliesAreTracedIntoBranchesButAreNoSerialModel) {
   json d = {{"assembly", "loop"},
             {"root", "base"},
             {"parallel", true},
+            {"platform", "top"},
             {"modules",
              {{"base", "platform-90"},
               {"a", "passive-rotary-70"},
@@ -163,6 +164,13 @@ TEST(AssemblyIncidenceMatrix, ParallelAssembliesAreAcceptedButNotModelled) {
                                          {{"from", "b.out"}, {"to", "top.right"}}})}};
   auto a = AssemblyIncidenceMatrix::from_json(d, catalog(), "loop.json");
   EXPECT_TRUE(a.parallel());
+  EXPECT_EQ(a.platform(), a.find_instance("top"));
+  ASSERT_EQ(a.branches().size(), 2u);
+  EXPECT_EQ(a.branches()[0].base_port, "left");
+  ASSERT_EQ(a.branches()[0].steps.size(), 1u);
+  EXPECT_EQ(a.branches()[0].steps[0].instance, a.find_instance("a"));
+  EXPECT_EQ(a.branches()[1].platform_port, "right");
+  // Closed chains are modelled by ParallelModel (parallel_test.cpp), not as a serial model.
   EXPECT_THROW(generate_model(a), KinematicsError);
 }
 
