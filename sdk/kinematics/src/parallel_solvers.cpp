@@ -188,11 +188,14 @@ bool ParallelIk::solve_leg(int index, const Pose& platform, const JointVector* s
 
   JointVector best;
   double best_d = std::numeric_limits<double>::infinity();
-  auto consider = [&](JointVector q) {
-    for (int i = 0; i < n; ++i)
-      if (!wrap_into(q[i], c.joint(i))) return false;
-    Pose T = forward_kinematics(c, q);
-    if (position_error(T, platform) > tol || orientation_error(T, platform) > tol) return false;
+  // `verified`: the closed form has already wrapped the angles and checked the pose by FK.
+  auto consider = [&](JointVector q, bool verified = false) {
+    if (!verified) {
+      for (int i = 0; i < n; ++i)
+        if (!wrap_into(q[i], c.joint(i))) return false;
+      Pose T = forward_kinematics(c, q);
+      if (position_error(T, platform) > tol || orientation_error(T, platform) > tol) return false;
+    }
     double d = 0;
     if (seed_all) {
       d = joint_distance(q, seed);
@@ -211,7 +214,7 @@ bool ParallelIk::solve_leg(int index, const Pose& platform, const JointVector* s
     case LegSolver::Kind::spherical6: {
       ClosedFormSolutions sols;
       s.closed->solve(platform, sols, tol);
-      for (int k = 0; k < sols.count; ++k) consider(sols.q[static_cast<std::size_t>(k)]);
+      for (int k = 0; k < sols.count; ++k) consider(sols.q[static_cast<std::size_t>(k)], true);
       if (best_d == std::numeric_limits<double>::infinity())
         return fail(
             "the spherical joint's centre is out of reach, or every solution is beyond the joint "
@@ -325,7 +328,6 @@ ParallelFkResult forward_kinematics(const ParallelModel& m, const JointVector& a
   closure(m, seed, true, c);
   const double seed_det = reduced(m, c).partialPivLu().determinant();
 
-  for (std::size_t k = 0; k < act.size(); ++k) r.q[act[k]] = actuated[static_cast<Eigen::Index>(k)];
   std::array<int, kMaxJoints> passive{};
   int np = 0;
   for (int i = 0, next = 0; i < m.joint_count(); ++i) {
@@ -336,33 +338,54 @@ ParallelFkResult forward_kinematics(const ParallelModel& m, const JointVector& a
     passive[static_cast<std::size_t>(np++)] = i;
   }
 
+  // Continuation: the actuators move from the seed's to the requested values in stages no
+  // longer than continuation_step, Newton closing the loops after each, so the solution stays
+  // in the seed's assembly mode unless a forward singularity is crossed on the way (the sign of
+  // the reduced loop-closure Jacobian's determinant flips).
+  const JointVector start = m.actuated(seed);
+  const double span = (actuated - start).cwiseAbs().maxCoeff();
+  const int stages =
+      std::max(1, static_cast<int>(std::ceil(span / std::max(options.continuation_step, 1e-6))));
+  double previous_det = seed_det;
   SquareMatrix A;
-  for (r.iterations = 0;; ++r.iterations) {
-    closure(m, r.q, true, c);
-    r.residual = c.error;
-    // Newton converges quadratically: one more step takes the closure far below the tolerance,
-    // so the tool pose (the closure error amplified by the Jacobian) meets it too.
-    if (c.error <= 1e-3 * options.tolerance) break;
-    if (r.iterations >= options.max_iterations) {
-      r.reason = "no assembly near the seed: the loops stay open by " + format("%.3g", c.error) +
-                 " after " + std::to_string(r.iterations) +
-                 " iterations (the actuator positions have no assembly there, or a forward "
-                 "singularity is near)";
-      return r;
+  r.iterations = 0;
+  for (int stage = 1; stage <= stages; ++stage) {
+    const bool last = stage == stages;
+    const double tolerance = last ? 1e-3 * options.tolerance : 1e-6;
+    JointVector a =
+        last ? actuated
+             : JointVector(start + (actuated - start) * (static_cast<double>(stage) / stages));
+    for (std::size_t k = 0; k < act.size(); ++k) r.q[act[k]] = a[static_cast<Eigen::Index>(k)];
+    for (int it = 0;; ++it, ++r.iterations) {
+      closure(m, r.q, true, c);
+      r.residual = c.error;
+      // Newton converges quadratically: one more step takes the closure far below the
+      // tolerance, so the tool pose (the closure error amplified by the Jacobian) meets it too.
+      if (c.error <= tolerance) break;
+      if (it >= options.max_iterations) {
+        r.reason = "no assembly near the seed: the loops stay open by " + format("%.3g", c.error) +
+                   " after " + std::to_string(it) +
+                   " iterations (the actuator positions have no assembly there, or a forward "
+                   "singularity is near)";
+        return r;
+      }
+      A = reduced(m, c);
+      ClosureVector b = -(m.closure_rows() * c.residual);
+      Eigen::PartialPivLU<SquareMatrix> lu(A);
+      ClosureVector dp = lu.solve(b);
+      if (!dp.allFinite()) {
+        r.reason =
+            "the loop-closure Jacobian is singular: the passive joints are not determined "
+            "(forward singularity)";
+        return r;
+      }
+      double big = dp.cwiseAbs().maxCoeff();
+      if (big > options.max_step) dp *= options.max_step / big;
+      for (int i = 0; i < np; ++i) r.q[passive[static_cast<std::size_t>(i)]] += dp[i];
     }
-    A = reduced(m, c);
-    ClosureVector b = -(m.closure_rows() * c.residual);
-    Eigen::PartialPivLU<SquareMatrix> lu(A);
-    ClosureVector dp = lu.solve(b);
-    if (!dp.allFinite()) {
-      r.reason =
-          "the loop-closure Jacobian is singular: the passive joints are not determined (forward "
-          "singularity)";
-      return r;
-    }
-    double big = dp.cwiseAbs().maxCoeff();
-    if (big > options.max_step) dp *= options.max_step / big;
-    for (int i = 0; i < np; ++i) r.q[passive[static_cast<std::size_t>(i)]] += dp[i];
+    double det = reduced(m, c).partialPivLu().determinant();
+    if ((det > 0) != (previous_det > 0)) r.mode_changed = true;
+    previous_det = det;
   }
   for (int i = 0; i < np; ++i) {
     int g = passive[static_cast<std::size_t>(i)];
@@ -378,9 +401,7 @@ ParallelFkResult forward_kinematics(const ParallelModel& m, const JointVector& a
   }
   r.converged = true;
   r.tool = c.platform * m.tool();
-  double det = reduced(m, c).partialPivLu().determinant();
-  if ((det > 0) != (seed_det > 0)) {
-    r.mode_changed = true;
+  if (r.mode_changed) {
     r.reason =
         "the solution is in another assembly mode than the seed (a forward singularity lies "
         "between them)";

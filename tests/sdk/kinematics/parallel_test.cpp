@@ -540,31 +540,46 @@ TEST(ParallelFk, NonConvergenceAndAssemblyModeChangeAreReported) {
   EXPECT_FALSE(stuck.converged);
   EXPECT_NE(stuck.reason.find("no assembly near the seed"), std::string::npos) << stuck.reason;
 
-  // FK from the home configuration for actuators far from it: whenever Newton lands on another
-  // assembly than the one the actuators were made from, it says so.
+  // FK from the home configuration for actuators far from it, in one call, against the same
+  // actuator motion taken in 300 small steps, each seeded by the last: the one call
+  // lands on the same assembly, or says that it changed mode.
   for (const std::string name : {"planar3rrr", "rrrs6"}) {
     ParallelModel b = load(name);
     ParallelIk ik(b);
     JointVector q0 = home_joints(b);
     std::mt19937_64 rng(99);
-    int other = 0, flagged = 0, same = 0;
-    for (int k = 0; k < 3000; ++k) {
+    int agreed = 0, flagged = 0, compared = 0;
+    for (int k = 0; k < 200; ++k) {
       Pose target = random_pose(b, rng);
       Pose wide{target.R * target.R * b.home().R.transpose(), 2 * target.p - b.home().p};
       auto r = ik.solve(wide, q0);
       if (!r.ok) continue;
-      auto f = forward_kinematics(b, b.actuated(r.q), q0);
-      if (!f.converged) continue;
-      bool matches = position_error(f.tool, wide) < 1e-8 && orientation_error(f.tool, wide) < 1e-8;
-      if (matches) {
-        ++same;
+      JointVector a0 = b.actuated(q0), a1 = b.actuated(r.q);
+      auto once = forward_kinematics(b, a1, q0);
+      JointVector q = q0;
+      bool tracked = true, crossed = false;
+      for (int s = 1; s <= 300 && tracked; ++s) {
+        auto step = forward_kinematics(b, a0 + (a1 - a0) * (s / 300.0), q);
+        tracked = step.converged;
+        crossed = crossed || step.mode_changed;
+        q = step.q;
+      }
+      if (!tracked || !once.converged) continue;
+      ++compared;
+      if (once.mode_changed || crossed) {
+        ++flagged;
+        EXPECT_EQ(once.mode_changed, crossed) << name << " sample " << k;
         continue;
       }
-      ++other;
-      if (f.mode_changed) ++flagged;
+      Pose fine = b.tool_pose(q);
+      EXPECT_LE(position_error(once.tool, fine), 1e-8) << name << " sample " << k;
+      EXPECT_LE(orientation_error(once.tool, fine), 1e-8) << name << " sample " << k;
+      ++agreed;
     }
     std::printf(
-        "%s: %d FK solutions on the actuators' own assembly, %d on another, %d of those flagged\n",
-        name.c_str(), same, other, flagged);
+        "%s: %d far FK calls compared with small steps: %d on the same assembly, %d across a "
+        "forward singularity\n",
+        name.c_str(), compared, agreed, flagged);
+    EXPECT_GE(compared, 50);
   }
 }

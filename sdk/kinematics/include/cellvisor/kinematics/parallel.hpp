@@ -74,6 +74,9 @@ struct ParallelOptions {
   double tolerance = 1e-9;  // loop closure and target match, m and rad
   int max_iterations = 30;  // forward kinematics
   double max_step = 0.3;    // rad or m per Newton step of forward kinematics
+  // Forward kinematics moves the actuators from the seed's values in stages of at most this
+  // (rad or m), closing the loops after each, so it follows the seed's assembly mode.
+  double continuation_step = 0.05;
 };
 
 struct ParallelIkResult {
@@ -124,9 +127,10 @@ class ParallelIk {
 };
 
 // Forward kinematics: the passive joints and the tool pose for the actuated joints, by Newton
-// on the loop-closure equations starting from `seed` (all joints, e.g. the last solution).
-// Reports non-convergence, and a change of assembly mode (the sign of the reduced loop-closure
-// Jacobian's determinant differs from the seed's: a forward singularity lies between them).
+// on the loop-closure equations starting from `seed` (all joints, e.g. the last solution), the
+// actuators moved from the seed's values in stages (continuation). Reports non-convergence, and
+// a change of assembly mode (the sign of the reduced loop-closure Jacobian's determinant flips
+// between stages: a forward singularity was crossed).
 ParallelFkResult forward_kinematics(const ParallelModel& model, const JointVector& actuated,
                                     const JointVector& seed, const ParallelOptions& options = {});
 
