@@ -4,3 +4,8 @@ target_link_libraries(bench_kinematics PRIVATE cellvisor::kinematics ${orocos_kd
 target_include_directories(bench_kinematics PRIVATE ${orocos_kdl_INCLUDE_DIRS} ${PROJECT_SOURCE_DIR}/tests/sdk/kinematics)
 target_compile_definitions(bench_kinematics PRIVATE CELLVISOR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 cellvisor_warnings(bench_kinematics)
+
+add_executable(bench_parallel parallel_bench.cpp)
+target_link_libraries(bench_parallel PRIVATE cellvisor::kinematics)
+target_compile_definitions(bench_parallel PRIVATE CELLVISOR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+cellvisor_warnings(bench_parallel)
