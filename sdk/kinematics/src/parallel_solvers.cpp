@@ -3,9 +3,13 @@
 #include <Eigen/SVD>
 #include <cmath>
 #include <cstdio>
+#include <deque>
 #include <limits>
+#include <map>
 #include <numbers>
+#include <tuple>
 
+#include "cellvisor/kinematics/error.hpp"
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
 #include "cellvisor/kinematics/parallel.hpp"
@@ -457,6 +461,63 @@ double singularity_measure(const ParallelModel& m, const JointVector& all) {
   if (!(lo > 0) || !std::isfinite(s[0])) return std::numeric_limits<double>::infinity();
   double k = s[0] / lo;
   return k > 1e15 ? std::numeric_limits<double>::infinity() : k;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Workspace
+
+Workspace reachable_workspace(const ParallelModel& m, const WorkspaceOptions& options) {
+  if (!(options.step > 0)) throw KinematicsError(m.name(), "workspace step must be positive");
+  ParallelOptions po;
+  po.max_condition = options.max_condition;
+  po.max_joint_step = 0.5;  // stay on the home branch from point to point
+  ParallelIk ik(m, po);
+  Matrix3 R = options.home_orientation ? m.home().R : rotation_rpy(options.rpy);
+  const Vector3 origin = m.home().p;
+  Workspace w;
+  w.dimension = m.planar() ? 2 : 3;
+  Matrix3 axes = Matrix3::Identity();
+  if (m.planar()) {  // the plane of motion, through home
+    Vector3 n = m.legs()[0].chain.joint(0).axis;
+    LinkFrames f;
+    forward_kinematics(m.legs()[0].chain, JointVector::Zero(m.legs()[0].chain.dof()), f);
+    n = (f[0].R * n).normalized();
+    axes.col(0) = n.unitOrthogonal();
+    axes.col(1) = n.cross(axes.col(0));
+    axes.col(2) = n;
+  }
+  auto start = ik.solve_centred(Pose{R, origin});
+  if (!start.ok)
+    throw KinematicsError(
+        m.name(), "the home position is not reachable at this orientation: " + start.reason);
+  struct Cell {
+    int i, j, k;
+    bool operator<(const Cell& o) const { return std::tie(i, j, k) < std::tie(o.i, o.j, o.k); }
+  };
+  std::map<Cell, bool> seen;
+  std::deque<std::pair<Cell, JointVector>> queue;
+  queue.push_back({{0, 0, 0}, start.q});
+  seen[{0, 0, 0}] = true;
+  w.points.push_back(origin);
+  const int dirs = w.dimension == 2 ? 4 : 6;
+  const int di[6] = {1, -1, 0, 0, 0, 0}, dj[6] = {0, 0, 1, -1, 0, 0}, dk[6] = {0, 0, 0, 0, 1, -1};
+  while (!queue.empty() && w.points.size() < options.max_points) {
+    auto [c, q] = queue.front();
+    queue.pop_front();
+    for (int d = 0; d < dirs; ++d) {
+      Cell n{c.i + di[d], c.j + dj[d], c.k + dk[d]};
+      if (seen.count(n)) continue;
+      seen[n] = true;
+      Vector3 p =
+          origin + options.step * (axes.col(0) * n.i + axes.col(1) * n.j + axes.col(2) * n.k);
+      auto r = ik.solve(Pose{R, p}, q);
+      if (!r.ok) continue;
+      w.points.push_back(p);
+      queue.push_back({n, r.q});
+    }
+  }
+  w.measure = static_cast<double>(w.points.size()) * std::pow(options.step, w.dimension);
+  return w;
 }
 
 }  // namespace cellvisor::kinematics

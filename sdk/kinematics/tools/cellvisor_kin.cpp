@@ -15,6 +15,7 @@
 #include "cellvisor/kinematics/error.hpp"
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
+#include "cellvisor/kinematics/parallel.hpp"
 
 using namespace cellvisor::kinematics;
 using nlohmann::json;
@@ -234,9 +235,43 @@ int main(int argc, char** argv) {
   bench_cmd->add_option("--samples", samples, "distinct joint configurations per timing pass")
       ->check(CLI::Range(std::size_t{1}, std::size_t{10000000}));
 
+  std::vector<double> orientation;
+  std::string points_file;
+  double step = 0.01, max_condition = 0;
+  auto* ws_cmd = app.add_subcommand(
+      "workspace", "reachable workspace of a closed-chain robot at one tool orientation");
+  ws_cmd->add_option("assembly", assembly, "closed-chain assembly JSON")->required();
+  ws_cmd->add_option("--orientation", orientation, "tool roll pitch yaw (rad); default: home's")
+      ->expected(3);
+  ws_cmd->add_option("--step", step, "grid spacing (m)")->check(CLI::PositiveNumber);
+  ws_cmd->add_option("--max-condition", max_condition, "singularity bound (0 = none)");
+  ws_cmd->add_option("--points", points_file, "write the reachable points as CSV x,y,z");
+
   CLI11_PARSE(app, argc, argv);
 
   try {
+    if (*ws_cmd) {
+      ParallelModel pm = ParallelModel::load_file(assembly);
+      WorkspaceOptions wo;
+      wo.step = step;
+      wo.max_condition = max_condition;
+      if (!orientation.empty()) {
+        wo.home_orientation = false;
+        wo.rpy = Vector3(orientation[0], orientation[1], orientation[2]);
+      }
+      Workspace w = reachable_workspace(pm, wo);
+      if (!points_file.empty()) {
+        std::ofstream f(points_file);
+        f << "x,y,z\n";
+        f.precision(17);
+        for (const auto& p : w.points) f << p.x() << "," << p.y() << "," << p.z() << "\n";
+        if (!f) throw KinematicsError(points_file, "cannot write file");
+      }
+      json j{{"assembly", pm.name()}, {"step", step}, {"points", w.points.size()}};
+      j[w.dimension == 2 ? "area_m2" : "volume_m3"] = w.measure;
+      std::cout << j.dump() << "\n";
+      return 0;
+    }
     if (*model_cmd) {
       std::unique_ptr<ModuleCatalog> cat;
       if (!catalog.empty())

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iomanip>
@@ -14,6 +15,7 @@
 #include "cellvisor/kinematics/dynamics.hpp"
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
+#include "cellvisor/kinematics/parallel.hpp"
 #include "test_support.hpp"
 
 using namespace cellvisor::kinematics;
@@ -215,4 +217,39 @@ TEST(CellvisorKin, ErrorsNameTheFileAndExitNonZero) {
   r = run("fk " + assembly("serial7") + " 1 2");
   EXPECT_EQ(r.status, 1);
   EXPECT_NE(r.out.find("expected 7 values, got 2"), std::string::npos);
+}
+
+TEST(CellvisorKin, WorkspaceCountsTheReachablePointsOfAClosedChainRobot) {
+  auto points = temp("planar_ws.csv");
+  Process r = run("workspace " + assembly("planar3rrr") + " --step 0.02 --points " + points.string());
+  ASSERT_EQ(r.status, 0) << r.out;
+  json j = json::parse(r.out);
+  std::ifstream in(points);
+  std::stringstream text;
+  text << in.rdbuf();
+  auto rows = csv(text.str());
+  ASSERT_EQ(rows.size(), j["points"].get<std::size_t>());
+  EXPECT_NEAR(j["area_m2"].get<double>(), static_cast<double>(rows.size()) * 0.02 * 0.02, 1e-12);
+  // Inside the circle the legs span (base joints 0.40 m out, 0.64 m long) and in the plane.
+  EXPECT_GT(rows.size(), 100u);
+  ParallelModel m = ParallelModel::load_file(assembly("planar3rrr"));
+  ParallelIk ik(m);
+  for (std::size_t k = 0; k < rows.size(); k += 37) {
+    ASSERT_EQ(rows[k].size(), 3u);
+    EXPECT_NEAR(rows[k][2], m.home().p.z(), 1e-12);
+    EXPECT_LT(std::hypot(rows[k][0], rows[k][1]), 0.40 + 0.64);
+    auto s = ik.solve_centred(Pose{m.home().R, Vector3(rows[k][0], rows[k][1], rows[k][2])});
+    EXPECT_TRUE(s.ok) << s.reason;
+  }
+  std::filesystem::remove(points);
+  // Turned by a yaw the platform reaches another set of points; Robot B's is a volume.
+  Process turned = run("workspace " + assembly("planar3rrr") + " --step 0.02 --orientation 0 0 1.2");
+  ASSERT_EQ(turned.status, 0) << turned.out;
+  EXPECT_NE(json::parse(turned.out)["points"], j["points"]);
+  Process b = run("workspace " + assembly("rrrs6") + " --step 0.04");
+  ASSERT_EQ(b.status, 0) << b.out;
+  EXPECT_GT(json::parse(b.out)["volume_m3"].get<double>(), 0.0);
+  Process serial = run("workspace " + assembly("serial7"));
+  EXPECT_EQ(serial.status, 1);
+  EXPECT_NE(serial.out.find("not a closed-chain assembly"), std::string::npos) << serial.out;
 }

@@ -151,4 +151,21 @@ double singularity_measure(const ParallelModel& model, const JointVector& all);
 int check_path(const ParallelIk& ik, const std::vector<Pose>& path, const JointVector& seed,
                std::string* why = nullptr);
 
+// The reachable workspace at one tool orientation: the grid points (spacing `step`) connected to
+// the home position that IK reaches from a neighbour's solution (so on the home branch), within
+// the singularity bound if one is set. Planar robots are sampled in their plane (an area).
+struct WorkspaceOptions {
+  Vector3 rpy = Vector3::Zero();  // tool orientation (roll, pitch, yaw), base frame
+  bool home_orientation = true;   // ignore rpy and keep the home orientation
+  double step = 0.01;             // m
+  double max_condition = 0.0;     // 0 = no bound
+  std::size_t max_points = 2000000;
+};
+struct Workspace {
+  std::vector<Vector3> points;  // tool positions
+  int dimension = 3;            // 2 for a planar robot
+  double measure = 0.0;         // volume (m^3), or area (m^2) when dimension is 2
+};
+Workspace reachable_workspace(const ParallelModel& model, const WorkspaceOptions& options = {});
+
 }  // namespace cellvisor::kinematics
