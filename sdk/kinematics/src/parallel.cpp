@@ -71,6 +71,9 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
   W[static_cast<std::size_t>(a.root())] = a.base();
   placed[static_cast<std::size_t>(a.root())] = true;
 
+  if (a.branches().size() > 6)
+    throw KinematicsError(src + "#/connections", "more than six branches to the platform (" +
+                                                     std::to_string(a.branches().size()) + ")");
   std::vector<Pose> platform_via;  // platform frame at q = 0 through each leg
   std::vector<Vector3> revolute_axes, prismatic_axes;
   for (const Branch& b : a.branches()) {
