@@ -7,7 +7,9 @@ if(NOT TARGET canopen_bench)  # tests/sdk/canopen added it until tests/bench lis
 endif()
 
 # The CSP stream and SDO round trips over a real cellvisor-canhub process, drives in a
-# cellvisor-drive-sim process, idle and with a busy neighbour. Prints its figures.
+# cellvisor-drive-sim process, idle and with a busy neighbour. Prints its figures. With
+# --bus socketcan:vcan0 it runs on the kernel's SocketCAN instead: vm_bench.sh runs it so in the
+# QEMU guest of tests/vm (scripts/bench.sh runs both).
 if(TARGET cellvisor-canhub AND TARGET cellvisor-drive-sim)
   add_executable(canopen_hub_bench canopen_hub_bench.cpp)
   target_link_libraries(canopen_hub_bench PRIVATE cellvisor::canopen)

@@ -1,16 +1,21 @@
-// The CSP stream over a real socketcand hub, in real time, on this machine: a cellvisor-canhub
-// process, 7 CiA 402 drives in a cellvisor-drive-sim process, the master here. A listener on
-// its own thread and connection (one more client of the hub) records when each SYNC and each
-// set-point RPDO arrives: the SYNC period as a node on the bus sees it (p50, p99, max), the
-// set-point latency after its SYNC, and the largest gap between two heartbeats of a drive as
+// The CSP stream over a real bus, in real time: 7 CiA 402 drives in a cellvisor-drive-sim
+// process, the master here. By default the bus is a cellvisor-canhub process (socketcand protocol
+// on TCP loopback) on this machine; with --bus socketcan:IFACE it is the kernel's SocketCAN
+// (vcan0 in the QEMU guest of tests/vm, where tests/bench/canopen/vm_bench.sh runs it). A
+// listener on its own thread and connection (one more node on the bus) records when each SYNC
+// and each set-point RPDO arrives: the SYNC period as a node on the bus sees it (p50, p99, max),
+// the set-point latency after its SYNC, and the largest gap between two heartbeats of a drive as
 // the master sees them (what the heartbeat timeout must cover). Each figure is taken idle and
 // with a busy neighbour: one spinning process per core beside it. Then SDO round trips per
-// second over the virtual bus and over the hub, idle and busy. Figures are printed, never
-// asserted. Run build/tests/bench/canopen/canopen_hub_bench (scripts/bench.sh runs it too).
+// second over the virtual bus and over the real one, idle and busy. Figures are printed, never
+// asserted. Run build/bin/canopen_hub_bench [--bus socketcan:IFACE] [--drive-sim PATH]
+// [--seconds N] (scripts/bench.sh runs it both ways).
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
@@ -19,14 +24,12 @@
 #include <cellvisor/canopen/master.hpp>
 #include <cellvisor/canopen/simulated_drive.hpp>
 #include <cellvisor/clocks.hpp>
-
-#include "process.hpp"
-
-#include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -34,6 +37,8 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "process.hpp"
 
 using namespace cellvisor;
 using namespace cellvisor::canopen;
@@ -71,7 +76,9 @@ double percentile(std::vector<double> v, double p) {
   std::sort(v.begin(), v.end());
   return v[std::min(v.size() - 1, std::size_t(p * double(v.size())))];
 }
-double maximum(const std::vector<double>& v) { return v.empty() ? 0 : *std::max_element(v.begin(), v.end()); }
+double maximum(const std::vector<double>& v) {
+  return v.empty() ? 0 : *std::max_element(v.begin(), v.end());
+}
 
 // The hub's bus as one more node sees it, on a thread of its own.
 class Listener {
@@ -86,7 +93,8 @@ class Listener {
         syncs_.push_back(now);
       } else if (f.id == 0x201 && !syncs_.empty()) {
         // Axis 1's set-point: sent by the master right after the SYNC it follows.
-        latencies_.push_back(std::chrono::duration<double, std::micro>(now - syncs_.back()).count());
+        latencies_.push_back(
+            std::chrono::duration<double, std::micro>(now - syncs_.back()).count());
       }
     });
     thread_ = std::thread([this] {
@@ -145,8 +153,11 @@ struct Loop {
     }
     return true;
   }
-  void run_for(Duration d) { run_until([] { return false; }, d); }
-  bool all(std::vector<std::unique_ptr<Cia402Drive>>& drives, const std::function<void(Cia402Drive&, DoneHandler)>& op) {
+  void run_for(Duration d) {
+    run_until([] { return false; }, d);
+  }
+  bool all(std::vector<std::unique_ptr<Cia402Drive>>& drives,
+           const std::function<void(Cia402Drive&, DoneHandler)>& op) {
     std::size_t done = 0;
     bool ok = true;
     for (auto& d : drives)
@@ -169,7 +180,8 @@ struct CspRow {
   std::uint64_t overruns = 0, syncs = 0;
 };
 
-std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration measure, unsigned busy) {
+std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration measure,
+                              unsigned busy) {
   Loop loop;
   auto bus = can::open_bus(uri, loop.io.get_executor(), loop.clock);
   Master master(*bus, loop.clock, loop.io.get_executor());
@@ -189,10 +201,13 @@ std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration m
     o.master_heartbeat_timeout_ms = 5000;
     drives.push_back(std::make_unique<Cia402Drive>(master, NodeId(i), o));
   }
-  if (!loop.all(drives, [&](Cia402Drive& d, DoneHandler h) { master.reset_node(d.node(), h, 3s); })) return std::nullopt;
+  if (!loop.all(drives,
+                [&](Cia402Drive& d, DoneHandler h) { master.reset_node(d.node(), h, 10s); }))
+    return std::nullopt;
   if (!loop.all(drives, [](Cia402Drive& d, DoneHandler h) { d.configure(h); })) return std::nullopt;
   if (!loop.all(drives, [](Cia402Drive& d, DoneHandler h) { d.enable(h); })) return std::nullopt;
-  const auto period = std::chrono::duration_cast<Duration>(std::chrono::duration<double>(1.0 / rate_hz));
+  const auto period =
+      std::chrono::duration_cast<Duration>(std::chrono::duration<double>(1.0 / rate_hz));
   master.start_sync(period);
   if (!loop.all(drives, [](Cia402Drive& d, DoneHandler h) { d.start_csp(h); })) return std::nullopt;
   const auto t0 = loop.clock.now();
@@ -209,7 +224,9 @@ std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration m
     if (f.id < 0x701 || f.id > 0x700 + kAxes) return;
     const auto now = Steady::now();
     auto& last = last_hb[f.id - 0x700];
-    if (recording && last) worst_gap = std::max(worst_gap, std::chrono::duration<double, std::milli>(now - *last).count());
+    if (recording && last)
+      worst_gap =
+          std::max(worst_gap, std::chrono::duration<double, std::milli>(now - *last).count());
     last = now;
   });
   std::optional<BusyNeighbour> neighbour;
@@ -275,7 +292,8 @@ double sdo_virtual(unsigned busy) {
   return sdo_rate(loop, master, 1, 2s);
 }
 
-double sdo_hub(const std::string& uri, unsigned busy) {
+// SDO round trips over a real bus (the hub or SocketCAN) to node 1 in the drive process.
+double sdo_real(const std::string& uri, unsigned busy) {
   Loop loop;
   auto bus = can::open_bus(uri, loop.io.get_executor(), loop.clock);
   Master master(*bus, loop.clock, loop.io.get_executor());
@@ -287,47 +305,106 @@ double sdo_hub(const std::string& uri, unsigned busy) {
   return sdo_rate(loop, master, 1, 2s);
 }
 
+int usage(const char* why) {
+  std::fprintf(
+      stderr,
+      "canopen_hub_bench: %s\n"
+      "usage: canopen_hub_bench [--bus socketcan:IFACE] [--drive-sim PATH] [--seconds N]\n",
+      why);
+  return 2;
+}
+
 }  // namespace
 
-int main() {
-  cotest::Process hub({CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--quiet"});
-  const auto listening = hub.read_line(5000ms);
-  if (!listening) {
-    std::fprintf(stderr, "cellvisor-canhub did not start\n");
+int main(int argc, char** argv) {
+  std::string bus_arg;  // empty: a cellvisor-canhub process of our own
+  std::string drive_sim = CELLVISOR_DRIVE_SIM;
+  // A copy next to this program wins (the VM guest has no build tree).
+  if (const auto beside =
+          std::filesystem::read_symlink("/proc/self/exe").parent_path() / "cellvisor-drive-sim";
+      std::filesystem::exists(beside))
+    drive_sim = beside.string();
+  int seconds = 5;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (i + 1 >= argc) return usage(("missing value after " + a).c_str());
+    if (a == "--bus") {
+      bus_arg = argv[++i];
+      if (bus_arg.rfind("socketcan:", 0) != 0) return usage("--bus takes socketcan:IFACE");
+    } else if (a == "--drive-sim") {
+      drive_sim = argv[++i];
+    } else if (a == "--seconds") {
+      seconds = std::atoi(argv[++i]);
+      if (seconds <= 0) return usage("--seconds takes a positive number");
+    } else {
+      return usage(("unknown option " + a).c_str());
+    }
+  }
+  if (!std::filesystem::exists(drive_sim)) {
+    std::fprintf(stderr, "canopen_hub_bench: no cellvisor-drive-sim at %s\n", drive_sim.c_str());
     return 1;
   }
-  const std::string uri = "socketcand:127.0.0.1:" + listening->substr(listening->rfind(':') + 1) + "/bench";
-  std::vector<std::string> args = {CELLVISOR_DRIVE_SIM, "--bus", uri, "--heartbeat-ms", "100"};
+  std::optional<cotest::Process> hub;
+  std::string uri = bus_arg;
+  const std::string iface = bus_arg.empty() ? "" : bus_arg.substr(std::strlen("socketcan:"));
+  std::string bus_words = "over the kernel's SocketCAN on " + iface;
+  if (bus_arg.empty()) {
+    hub.emplace(std::vector<std::string>{CELLVISOR_CANHUB, "--listen", "127.0.0.1:0", "--quiet"});
+    const auto listening = hub->read_line(5000ms);
+    if (!listening) {
+      std::fprintf(stderr, "cellvisor-canhub did not start\n");
+      return 1;
+    }
+    uri = "socketcand:127.0.0.1:" + listening->substr(listening->rfind(':') + 1) + "/bench";
+    bus_words = "over a cellvisor-canhub process (socketcand protocol on TCP loopback)";
+  }
+  std::vector<std::string> args = {drive_sim, "--bus", uri, "--heartbeat-ms", "100"};
   for (int i = 1; i <= kAxes; ++i) {
     args.push_back("--node");
     args.push_back(std::to_string(i));
   }
   cotest::Process sims(args);
-  for (int i = 0; i < kAxes; ++i) sims.read_line(5000ms);  // "node N booted"
+  for (int i = 0; i < kAxes; ++i) {
+    if (!sims.read_line(15000ms)) {  // "node N booted"
+      std::fprintf(stderr, "cellvisor-drive-sim on %s did not boot its drives\n", uri.c_str());
+      return 1;
+    }
+  }
 
   const unsigned cores = std::max(1u, std::thread::hardware_concurrency());
   const double rate = 250;
-  std::printf("CSP at %.0f Hz (period %.0f us), %d axes in one cellvisor-drive-sim process, over a cellvisor-canhub "
-              "process (socketcand protocol on TCP loopback), real time, %u cores; the period and the set-point "
-              "latency (axis 1's RPDO after its SYNC) as a separate client of the hub receives them\n",
-              rate, 1e6 / rate, kAxes, cores);
-  std::printf("%-40s %9s %9s %9s %10s %10s %10s %10s %9s\n", "", "per_p50us", "per_p99us", "per_max_us", "lat_p50us",
-              "lat_p99us", "lat_max_us", "hb_gap_ms", "overruns");
+  std::printf(
+      "CSP at %.0f Hz (period %.0f us), %d axes in one cellvisor-drive-sim process, %s, real time, "
+      "%u "
+      "cores; the period and the set-point latency (axis 1's RPDO after its SYNC) as a separate "
+      "node on the "
+      "bus receives them\n",
+      rate, 1e6 / rate, kAxes, bus_words.c_str(), cores);
+  std::printf("%-40s %9s %9s %9s %10s %10s %10s %10s %9s\n", "", "per_p50us", "per_p99us",
+              "per_max_us", "lat_p50us", "lat_p99us", "lat_max_us", "hb_gap_ms", "overruns");
   for (unsigned busy : {0u, cores}) {
-    auto r = run_csp(uri, rate, 5s, busy);
+    auto r = run_csp(uri, rate, std::chrono::seconds(seconds), busy);
     if (!r) {
       std::printf("%-40s set-up failed\n", busy ? "busy neighbour" : "idle");
       continue;
     }
-    std::printf("%-40s %9.0f %9.0f %10.0f %10.0f %10.0f %10.0f %10.1f %5llu/%llu\n", r->what.c_str(), r->period_p50,
-                r->period_p99, r->period_max, r->latency_p50, r->latency_p99, r->latency_max, r->heartbeat_gap_max_ms,
-                static_cast<unsigned long long>(r->overruns), static_cast<unsigned long long>(r->syncs));
+    std::printf("%-40s %9.0f %9.0f %10.0f %10.0f %10.0f %10.0f %10.1f %5llu/%llu\n",
+                r->what.c_str(), r->period_p50, r->period_p99, r->period_max, r->latency_p50,
+                r->latency_p99, r->latency_max, r->heartbeat_gap_max_ms,
+                static_cast<unsigned long long>(r->overruns),
+                static_cast<unsigned long long>(r->syncs));
   }
   std::printf("\nSDO round trips per second (expedited upload of 0x6041, one at a time)\n");
   std::printf("%-58s %10s %10s\n", "", "idle", "busy");
-  std::printf("%-58s %10.0f %10.0f\n", "virtual bus, drive in process, no timing model", sdo_virtual(0), sdo_virtual(cores));
-  std::printf("%-58s %10.0f %10.0f\n", "socketcand hub, drive in another process", sdo_hub(uri, 0), sdo_hub(uri, cores));
-  std::printf("(SocketCAN on vcan0 is measured only for function, in the VM: its emulated CPU gives no timing "
-              "figures worth printing)\n");
+  std::printf("%-58s %10.0f %10.0f\n", "virtual bus, drive in process, no timing model",
+              sdo_virtual(0), sdo_virtual(cores));
+  const std::string real = hub ? "socketcand hub, drive in another process"
+                               : "SocketCAN " + iface + ", drive in another process";
+  std::printf("%-58s %10.0f %10.0f\n", real.c_str(), sdo_real(uri, 0), sdo_real(uri, cores));
+  if (std::getenv("CELLVISOR_IN_VM") != nullptr)
+    std::printf(
+        "(in the QEMU guest of tests/vm: one emulated CPU (TCG), its clock and scheduler those of "
+        "the guest; "
+        "the figures say how the stack behaves there, not what a real machine's kernel does)\n");
   return 0;
 }
