@@ -158,17 +158,21 @@ struct Loop {
   }
   bool all(std::vector<std::unique_ptr<Cia402Drive>>& drives,
            const std::function<void(Cia402Drive&, DoneHandler)>& op) {
-    std::size_t done = 0;
-    bool ok = true;
+    // Shared with the handlers: one that completes after a timeout here finds it still there.
+    struct Tally {
+      std::size_t done = 0;
+      bool ok = true;
+    };
+    auto tally = std::make_shared<Tally>();
     for (auto& d : drives)
-      op(*d, [&](const Status& s) {
+      op(*d, [tally](const Status& s) {
         if (!s) {
           std::fprintf(stderr, "%s\n", s.message.c_str());
-          ok = false;
+          tally->ok = false;
         }
-        ++done;
+        ++tally->done;
       });
-    return run_until([&] { return done == drives.size(); }, 30s) && ok;
+    return run_until([&] { return tally->done == drives.size(); }, 60s) && tally->ok;
   }
 };
 
@@ -199,10 +203,42 @@ std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration m
     // Generous here: the figures say what the timeouts must cover, the bench must not stop.
     o.heartbeat_timeout_ms = 5000;
     o.master_heartbeat_timeout_ms = 5000;
+    o.sdo_timeout = 3s;  // the master's 500 ms is too short for an emulated guest
     drives.push_back(std::make_unique<Cia402Drive>(master, NodeId(i), o));
   }
-  if (!loop.all(drives,
-                [&](Cia402Drive& d, DoneHandler h) { master.reset_node(d.node(), h, 10s); }))
+  // However the run ends, put the drives in pre-operational (SDO only) so that their PDOs do not
+  // crowd what comes next. On a set-up failure this runs before any handler below is registered;
+  // the measured run does it itself while its handlers' variables still exist.
+  struct QuietDrives {
+    Loop& loop;
+    Master& master;
+    bool pending = true;
+    void now() {
+      if (!pending) return;
+      pending = false;
+      master.nmt(NmtCommand::enter_preoperational, 0);
+      loop.run_for(200ms);
+    }
+    ~QuietDrives() { now(); }
+  } quiet_drives{loop, master};
+  // A slow guest can drop a frame from a socket it does not read in time: retry the reset.
+  if (!loop.all(drives, [&](Cia402Drive& d, DoneHandler h) {
+        auto attempt = std::make_shared<std::function<void(int)>>();
+        *attempt = [&master, node = d.node(), h, attempt](int left) {
+          master.reset_node(
+              node,
+              [h, attempt, left](const Status& s) {
+                if (s || left == 0) {
+                  h(s);
+                  *attempt = nullptr;  // breaks the cycle
+                } else {
+                  (*attempt)(left - 1);
+                }
+              },
+              5s);
+        };
+        (*attempt)(2);
+      }))
     return std::nullopt;
   if (!loop.all(drives, [](Cia402Drive& d, DoneHandler h) { d.configure(h); })) return std::nullopt;
   if (!loop.all(drives, [](Cia402Drive& d, DoneHandler h) { d.enable(h); })) return std::nullopt;
@@ -254,6 +290,7 @@ std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration m
   neighbour.reset();
   for (auto& d : drives) d->stop_csp();
   master.stop_sync();
+  quiet_drives.now();
   return r;
 }
 
