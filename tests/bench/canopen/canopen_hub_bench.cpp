@@ -217,7 +217,7 @@ std::optional<CspRow> run_csp(const std::string& uri, double rate_hz, Duration m
       if (!pending) return;
       pending = false;
       master.nmt(NmtCommand::enter_preoperational, 0);
-      loop.run_for(200ms);
+      loop.run_for(2s);  // a slow drive process drains what queued in its sockets meanwhile
     }
     ~QuietDrives() { now(); }
   } quiet_drives{loop, master};
@@ -421,6 +421,11 @@ int main(int argc, char** argv) {
               "per_max_us", "lat_p50us", "lat_p99us", "lat_max_us", "hb_gap_ms", "overruns");
   for (unsigned busy : {0u, cores}) {
     auto r = run_csp(uri, rate, std::chrono::seconds(seconds), busy);
+    if (!r) {
+      // An emulated guest can lose a frame from a socket its drive process reads too late.
+      std::fprintf(stderr, "canopen_hub_bench: the set-up of the drives failed; once more\n");
+      r = run_csp(uri, rate, std::chrono::seconds(seconds), busy);
+    }
     if (!r) {
       std::printf("%-40s set-up failed\n", busy ? "busy neighbour" : "idle");
       continue;
