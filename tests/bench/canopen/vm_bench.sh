@@ -7,9 +7,9 @@
 #   tests/bench/canopen/vm_bench.sh [BUILD_DIR] [-- BENCH_ARGS...]
 set -euo pipefail
 src=$(cd "$(dirname "${BASH_SOURCE[0]}")/../../.." && pwd)
-build=${1:-${CELLVISOR_BUILD_DIR:-$src/build}}
-[ $# -gt 0 ] && shift
-[ "${1:-}" = "--" ] && shift
+build=${CELLVISOR_BUILD_DIR:-$src/build}
+if [ $# -gt 0 ] && [ "$1" != "--" ]; then build=$1; shift; fi
+if [ "${1:-}" = "--" ]; then shift; fi
 bench=$build/bin/canopen_hub_bench
 sim=$build/bin/cellvisor-drive-sim
 for f in "$bench" "$sim"; do
