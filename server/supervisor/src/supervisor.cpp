@@ -1621,6 +1621,9 @@ Json Supervisor::snapshot_json() const {
               {"steps_failed", steps_failed_},
               {"devices", devices},
               {"workpiece_times", times}}}};
+  Json dropped = Json::array();
+  for (const auto& [key, n] : dropped_events_) dropped.push_back({key.first, key.second, n});
+  j["dropped_events"] = std::move(dropped);
   if (run_started_) j["run_started_ns"] = ns_of(*run_started_);
   if (run_ended_) j["run_ended_ns"] = ns_of(*run_ended_);
   return j;
@@ -1681,6 +1684,10 @@ void Supervisor::restore(const Json& s) {
   for (const auto& w : st.at("workpiece_times"))
     workpiece_times_[w.at(0).get<int>()] = {at_ns(w.at(1).get<std::int64_t>()),
                                             at_ns(w.at(2).get<std::int64_t>())};
+  dropped_events_.clear();
+  for (const auto& x : s.value("dropped_events", Json::array()))
+    dropped_events_[{x.at(0).get<std::string>(), x.at(1).get<std::string>()}] =
+        x.at(2).get<std::uint64_t>();
   if (s.contains("run_started_ns")) run_started_ = at_ns(s["run_started_ns"].get<std::int64_t>());
   if (s.contains("run_ended_ns")) run_ended_ = at_ns(s["run_ended_ns"].get<std::int64_t>());
 }
@@ -1760,6 +1767,9 @@ void Supervisor::replay(const Event& e) {
     }
     const InstructionId id = st->id;
     interrupted_.erase(id);
+  } else if (e.kind == "device.event" && d.value("outcome", "") == "dropped") {
+    dropped_events_[{d.value("device", ""), d.value("event", "")}] =
+        d.value("dropped", std::uint64_t{0});
   } else if (e.kind == "device.event" && d.value("outcome", "") == "buffered") {
     // A device event kept as a token in its event place.
     const EventMeaning* spec = cell_.find_event(d.value("device", ""), d.value("event", ""));
