@@ -282,7 +282,7 @@ int main(int argc, char** argv) {
     return kOk;
   }
 
-  const auto report = analyse_net(sup.cell().net, sup.cell().finals, limits);
+  const auto report = analyse_cell(sup.cell(), limits);
   sup.set_analysis(report.to_json());
   const std::string unsound = unsoundness(report);
   if (check) {

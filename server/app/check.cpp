@@ -9,8 +9,10 @@
 namespace cellvisor::server {
 
 petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
-                                  const CheckLimits& limits, const std::atomic<bool>* cancel) {
+                                  const CheckLimits& limits, const std::atomic<bool>* cancel,
+                                  std::vector<petri::Input> inputs) {
   petri::AnalysisOptions o;
+  o.inputs = std::move(inputs);
   o.max_states = limits.max_states;
   o.max_seconds = limits.max_seconds;
   o.reduction = limits.reduction;
@@ -23,6 +25,25 @@ petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::Part
       return !cancel || !cancel->load();
     };
   return petri::analyze(net, o);
+}
+
+std::vector<petri::Input> event_inputs(const Cell& cell) {
+  std::vector<petri::Input> out;
+  for (const auto& e : cell.events) {
+    if (!e.named) continue;
+    petri::Input in{"event \"" + e.event + "\" of device \"" + e.device + "\"", {}, e.place};
+    for (petri::TransitionId t = 0; t < cell.transitions.size(); ++t) {
+      const auto& w = cell.transitions[t].when;
+      if (w && w->device == e.device && w->event == e.event) in.transitions.push_back(t);
+    }
+    out.push_back(std::move(in));
+  }
+  return out;
+}
+
+petri::AnalysisReport analyse_cell(const Cell& cell, const CheckLimits& limits,
+                                   const std::atomic<bool>* cancel) {
+  return analyse_net(cell.net, cell.finals, limits, cancel, event_inputs(cell));
 }
 
 static std::string with_counterexample(const std::string& what, const petri::Answer& a) {
@@ -43,6 +64,10 @@ std::string unsoundness(const petri::AnalysisReport& r) {
     s += (s.empty() ? "" : "; ") + with_counterexample("the net is unbounded", r.bounded);
   if (r.resources_safe.verdict == petri::Verdict::violated)
     s += (s.empty() ? "" : "; ") + with_counterexample("a resource can hold more than one token", r.resources_safe);
+  if (r.waits_for_inputs.verdict == petri::Verdict::violated)
+    s += (s.empty() ? "" : "; ") +
+         with_counterexample("the net can wait for device events that may never come",
+                             r.waits_for_inputs);
   return s;
 }
 
@@ -55,6 +80,7 @@ std::string unproved(const petri::AnalysisReport& r) {
   note("deadlock freedom", r.deadlock_free);
   note("boundedness", r.bounded);
   note("reachability of the final marking", r.final_reachable);
+  note("independence from device events", r.waits_for_inputs);
   return s;
 }
 

@@ -19,9 +19,17 @@ struct CheckLimits {
 
 // `cancel`, when given and set (from another thread), cuts the analysis short.
 petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
-                                  const CheckLimits& limits, const std::atomic<bool>* cancel = nullptr);
-// Why the net must not run: a proved deadlock, an unbounded place or a resource that can hold
-// two tokens (a robot doing two things at once); empty when none of these.
+                                  const CheckLimits& limits,
+                                  const std::atomic<bool>* cancel = nullptr,
+                                  std::vector<petri::Input> inputs = {});
+// The same for a cell: its final markings, and its device events as inputs the supervisor does
+// not control (petri::Input), each with its event place when the event is buffered.
+petri::AnalysisReport analyse_cell(const Cell& cell, const CheckLimits& limits,
+                                   const std::atomic<bool>* cancel = nullptr);
+std::vector<petri::Input> event_inputs(const Cell& cell);
+// Why the net must not run: a proved deadlock, an unbounded place (an event place among them), a
+// resource that can hold two tokens (a robot doing two things at once), or a reachable marking
+// where only device events could move it; empty when none of these.
 std::string unsoundness(const petri::AnalysisReport& report);
 // What the analysis could not settle within its limits, for a warning; empty when all proved.
 std::string unproved(const petri::AnalysisReport& report);

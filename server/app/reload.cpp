@@ -71,7 +71,7 @@ void CellReloader::reload(const ParameterOverrides& params, Done done) {
       } else {
         job->cell = std::move(draft.cell);
         job->loaded = true;
-        if (!cancel_) job->report = analyse_net(job->cell.net, job->cell.finals, settings_.limits, &cancel_);
+        if (!cancel_) job->report = analyse_cell(job->cell, settings_.limits, &cancel_);
       }
     } catch (const std::exception& e) {
       job->failure = e.what();

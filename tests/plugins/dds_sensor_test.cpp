@@ -153,11 +153,14 @@ TEST(DdsSensor, ReadingsFromAnotherProcessFireCellvisordsEventTransitions) {
         {"final", Json::array({{{"done", 2}}})}}}};
   std::ofstream(dir + "/cell.json") << cell.dump(2);
   const std::string log = dir + "/events.jsonl";
-  // timeout: a cellvisord that never completes does not outlive the test.
-  const std::string daemon = "timeout 60 " + std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord " + dir +
-                             "/cell.json --listen 127.0.0.1:0 --autostart --exit-when-complete --log-level warn "
-                             "--event-log " + log + " > " + dir +
-                             "/daemon.out 2> " + dir + "/daemon.err &";
+  // timeout: a cellvisord that never completes does not outlive the test. --allow-unsound: the
+  // cell depends on the sensor's events, which the analysis cannot promise.
+  const std::string daemon =
+      "timeout 60 " + std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord " + dir +
+      "/cell.json --allow-unsound --listen 127.0.0.1:0 --autostart --exit-when-complete "
+      "--log-level warn "
+      "--event-log " +
+      log + " > " + dir + "/daemon.out 2> " + dir + "/daemon.err &";
   ASSERT_EQ(std::system(daemon.c_str()), 0);
   // Two parts pass the sensor; cellvisor-dds waits until cellvisord's reader matches.
   auto r = test::run(kTool + " --domain " + std::to_string(test_domain()) + " pub " + topic +

@@ -567,7 +567,119 @@ void decide_final(Context& x, const std::vector<char>& is_final) {
 
 }  // namespace
 
+namespace {
+
+// The net with the arcs from input places left out: an input's transitions may fire whenever
+// the rest of their inputs allow, as if its event had come.
+Net without_input_arcs(const Net& net, const std::vector<Input>& inputs) {
+  std::vector<char> input_place(net.place_count(), 0);
+  for (const Input& i : inputs) {
+    if (i.place && *i.place < net.place_count()) input_place[*i.place] = 1;
+  }
+  Net open;
+  for (PlaceId p = 0; p < net.place_count(); ++p) open.add_place(net.place(p));
+  for (TransitionId t = 0; t < net.transition_count(); ++t) {
+    Transition tr = net.transition(t);
+    std::erase_if(tr.in, [&](const Arc& a) { return input_place[a.place] != 0; });
+    open.add_transition(std::move(tr));
+  }
+  return open;
+}
+
+void decide_inputs(const Net& net, const AnalysisOptions& opt, const StateGraph& g,
+                   const std::vector<char>& is_final, Context& x) {
+  Answer& a = x.rep.waits_for_inputs;
+  if (opt.inputs.empty()) {
+    a.verdict = Verdict::not_applicable;
+    a.detail = "no transition waits for a device event";
+    return;
+  }
+  std::vector<int> input_of(net.transition_count(), -1);
+  for (std::size_t i = 0; i < opt.inputs.size(); ++i) {
+    for (TransitionId t : opt.inputs[i].transitions) {
+      if (t < net.transition_count()) input_of[t] = static_cast<int>(i);
+    }
+  }
+  if (g.reduced) {
+    a.verdict = Verdict::unknown;
+    a.limit = Limit::reduction;
+    a.detail = "the reduced graph does not keep every enabled transition";
+    return;
+  }
+  for (std::uint32_t s = 0; s < g.expanded; ++s) {
+    const auto b = g.edge_begin[s], e = g.edge_begin[s + 1];
+    if (b == e || is_final[s]) continue;
+    std::vector<std::string> waiting;
+    bool only_inputs = true;
+    for (auto k = b; k < e && only_inputs; ++k) {
+      const TransitionId t = x.c.actions[g.edge_action[k]].transition;
+      if (input_of[t] < 0) {
+        only_inputs = false;
+      } else {
+        const std::string w =
+            "\"" + net.transition(t).name + "\" waits for " + opt.inputs[input_of[t]].name;
+        if (std::find(waiting.begin(), waiting.end(), w) == waiting.end()) waiting.push_back(w);
+      }
+    }
+    if (!only_inputs) continue;
+    a.verdict = Verdict::violated;
+    a.method = x.graph_method();
+    a.detail = "only transitions that wait for device events are enabled (";
+    for (std::size_t i = 0; i < waiting.size(); ++i) a.detail += (i ? "; " : "") + waiting[i];
+    a.detail += "), which the supervisor does not control: if they never come the run stops here";
+    witness(x, a, s);
+    return;
+  }
+  if (g.complete) {
+    a.verdict = Verdict::holds;
+    a.method = x.graph_method();
+    a.detail = "no reachable marking waits only for a device event";
+  } else {
+    a.verdict = Verdict::unknown;
+    a.limit = x.graph_limit();
+    a.detail = "no explored marking waits only for a device event, but the search did not close";
+  }
+}
+
+}  // namespace
+
 AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
+  if (std::any_of(opt.inputs.begin(), opt.inputs.end(),
+                  [](const Input& i) { return i.place.has_value(); })) {
+    for (const Input& i : opt.inputs) {
+      if (i.place && *i.place >= net.place_count()) {
+        throw NetError("input " + i.name + ": unknown place id " + std::to_string(*i.place));
+      }
+    }
+    AnalysisOptions o = opt;
+    for (Input& i : o.inputs) i.place.reset();
+    AnalysisReport rep = analyze(without_input_arcs(net, opt.inputs), o);
+    // Arrivals are kept: a device that sends its event more often than the net consumes it
+    // fills the place without end, and nothing in the net can stop it.
+    std::string grows;
+    for (const Input& i : opt.inputs) {
+      if (!i.place) continue;
+      PlaceBound& b = rep.bounds[*i.place];
+      b.unbounded = true;
+      b.bound.reset();
+      b.exact = false;
+      b.method = "uncontrolled input";
+      grows += std::string(grows.empty() ? "" : "; ") + "place " + net.place(*i.place).name +
+               " keeps " + i.name +
+               " until a transition waiting for it consumes it, and grows without bound if it "
+               "comes more often";
+    }
+    Answer& a = rep.bounded;
+    if (a.verdict != Verdict::violated) {
+      a = Answer{};
+      a.verdict = Verdict::violated;
+      a.method = "uncontrolled input";
+      a.detail = grows + " (the drop or fault rule bounds it)";
+    } else {
+      a.detail += "; also " + grows;
+    }
+    return rep;
+  }
   AnalysisReport rep;
   detail::Budget budget(opt);
   const CompiledNet c = detail::compile(net, budget);
@@ -709,6 +821,7 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
   }
   decide_final(x, is_final);
   decide_liveness(x);
+  decide_inputs(net, opt, g, is_final, x);
   rep.seconds = budget.elapsed();
   return rep;
 }

@@ -103,7 +103,8 @@ nlohmann::json AnalysisReport::to_json() const {
                      {"final_reachable", answer_json(final_reachable)},
                      {"live", answer_json(live)},
                      {"no_dead_transitions", answer_json(no_dead_transitions)},
-                     {"resources_safe", answer_json(resources_safe)}};
+                     {"resources_safe", answer_json(resources_safe)},
+                     {"waits_for_inputs", answer_json(waits_for_inputs)}};
   json b = json::array();
   for (const PlaceBound& pb : bounds) {
     json e = {{"place", pb.place}, {"seen", pb.seen}, {"method", pb.method}};
@@ -183,6 +184,9 @@ std::string AnalysisReport::to_text() const {
   s += line_for("Live", live);
   s += line_for("No dead transitions", no_dead_transitions);
   s += line_for("Resources never above one token", resources_safe);
+  if (waits_for_inputs.verdict != Verdict::not_applicable) {
+    s += line_for("Never waits only for device events", waits_for_inputs);
+  }
   s += "\nPlace bounds:\n";
   for (const PlaceBound& b : bounds) {
     s += "  " + b.place + ": ";

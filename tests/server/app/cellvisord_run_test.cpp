@@ -197,6 +197,47 @@ TEST(Cellvisord, RefusesToRunAnUnsoundCellUnlessAllowed) {
   EXPECT_NE(allowed.err.find("deadlock"), std::string::npos) << allowed.err;
 }
 
+// Device events are inputs the supervisor does not control: --check says the cell depends on
+// them, the event place grows without bound when they are buffered, and a run allowed anyway
+// holds as soon as nothing is left that could send the missing event.
+TEST(Cellvisord, ACellThatDependsOnDeviceEventsIsNotCalledSound) {
+  const std::string cell = std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/app/event_cell.json";
+  auto check = run(kDaemon + " --check " + cell, scratch("events_check"));
+  EXPECT_EQ(check.exit_code, 2) << check.out << check.err;
+  EXPECT_NE(check.out.find("NOT SOUND"), std::string::npos) << check.out;
+  EXPECT_NE(check.out.find("the net can wait for device events that may never come"),
+            std::string::npos)
+      << check.out;
+  EXPECT_NE(check.out.find("\"see\" waits for event \"part_seen\" of device \"eye\""),
+            std::string::npos)
+      << check.out;
+  EXPECT_NE(
+      check.out.find("place events.eye.part_seen keeps event \"part_seen\" of device \"eye\""),
+      std::string::npos)
+      << check.out;
+  EXPECT_NE(check.out.find("events.eye.part_seen: unbounded [uncontrolled input]"),
+            std::string::npos)
+      << check.out;
+
+  // Dropped, the events bound nothing, but the cell still waits for them.
+  auto drop = run(
+      kDaemon + " --check --json " + cell + " --set '/events={\"eye\": {\"part_seen\": \"drop\"}}'",
+      scratch("events_drop"));
+  EXPECT_EQ(drop.exit_code, 2) << drop.err;
+  const json report = json::parse(drop.out);
+  EXPECT_FALSE(report["sound"].get<bool>());
+  EXPECT_EQ(report["analysis"]["properties"]["bounded"]["verdict"], "holds") << drop.out;
+  EXPECT_EQ(report["analysis"]["properties"]["waits_for_inputs"]["verdict"], "violated")
+      << drop.out;
+
+  auto allowed =
+      run(kDaemon + " " + cell + " --allow-unsound --virtual-time --autostart --exit-when-complete",
+          scratch("events_run"));
+  EXPECT_EQ(allowed.exit_code, 1) << allowed.err;
+  EXPECT_NE(allowed.err.find("nothing can happen any more"), std::string::npos) << allowed.err;
+  EXPECT_NE(allowed.err.find("waiting (1)"), std::string::npos) << allowed.err;
+}
+
 TEST(Cellvisord, ChecksABarePnmlNet) {
   const std::string pnml = ::testing::TempDir() + "/cellvisord_cell.pnml";
   auto exported = run(kDaemon + " " + kCell + " --export-pnml " + pnml, scratch("export"));

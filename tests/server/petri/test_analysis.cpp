@@ -1049,3 +1049,60 @@ TEST(AnalysisBudget, EachStructuralPhaseReportsTheLimitThatCutIt) {
     EXPECT_EQ(r.live.verdict, Verdict::holds);
   }
 }
+
+// A sensor event drives `see`: kept in an event place it makes that place unbounded, and either
+// way the net can reach a marking where only the event could move it.
+TEST(Analysis, DeviceEventsAreInputsTheNetDoesNotControl) {
+  Net n;
+  const PlaceId waiting = place(n, "waiting", 2), seen = place(n, "seen"), done = place(n, "done"),
+                events = place(n, "events.eye.part_seen");
+  const TransitionId see = trans(n, "see", {{waiting, 1}, {events, 1}}, {{seen, 1}});
+  trans(n, "pick", {{seen, 1}}, {{done, 1}});
+  AnalysisOptions o;
+  o.final_markings = {PartialMarking::by_name(n, {{"done", 2}})};
+
+  // Without inputs the event place is simply never marked: a deadlock at once.
+  const AnalysisReport plain = analyze(n, o);
+  EXPECT_EQ(plain.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(plain.waits_for_inputs.verdict, Verdict::not_applicable);
+
+  o.inputs = {Input{"event part_seen of device eye", {see}, events}};
+  const AnalysisReport r = analyze(n, o);
+  EXPECT_EQ(r.deadlock_free.verdict, Verdict::holds) << r.to_text();
+  EXPECT_EQ(r.final_reachable.verdict, Verdict::holds) << r.to_text();
+  EXPECT_EQ(r.bounded.verdict, Verdict::violated);
+  EXPECT_EQ(r.bounded.method, "uncontrolled input");
+  EXPECT_NE(r.bounded.detail.find("place events.eye.part_seen keeps event part_seen of device eye"),
+            std::string::npos)
+      << r.bounded.detail;
+  EXPECT_TRUE(r.bounds[events].unbounded);
+  EXPECT_FALSE(r.bounds[waiting].unbounded);
+  ASSERT_EQ(r.waits_for_inputs.verdict, Verdict::violated) << r.to_text();
+  EXPECT_TRUE(r.waits_for_inputs.has_counterexample);
+  EXPECT_TRUE(r.waits_for_inputs.counterexample.empty());  // the initial marking already waits
+  EXPECT_NE(r.waits_for_inputs.detail.find("\"see\" waits for event part_seen of device eye"),
+            std::string::npos);
+  EXPECT_NE(r.to_text().find("Never waits only for device events: violated"), std::string::npos)
+      << r.to_text();
+
+  // Without a place (the drop or fault rule) nothing grows, but the net still waits.
+  o.inputs[0].place.reset();
+  Net dropped;
+  place(dropped, "waiting", 2), place(dropped, "seen"), place(dropped, "done");
+  const TransitionId see2 = trans(dropped, "see", {{waiting, 1}}, {{seen, 1}});
+  trans(dropped, "pick", {{seen, 1}}, {{done, 1}});
+  o.inputs[0].transitions = {see2};
+  const AnalysisReport d = analyze(dropped, o);
+  EXPECT_EQ(d.bounded.verdict, Verdict::holds);
+  EXPECT_EQ(d.waits_for_inputs.verdict, Verdict::violated);
+
+  // A net where the event transition is never the only way on does not wait for it.
+  Net spare;
+  const PlaceId a = place(spare, "a", 1), b = place(spare, "b");
+  const TransitionId nudge = trans(spare, "nudge", {{a, 1}}, {{b, 1}});
+  trans(spare, "move", {{a, 1}}, {{b, 1}});
+  trans(spare, "back", {{b, 1}}, {{a, 1}});
+  AnalysisOptions so;
+  so.inputs = {Input{"event nudge of device eye", {nudge}, std::nullopt}};
+  EXPECT_EQ(analyze(spare, so).waits_for_inputs.verdict, Verdict::holds);
+}

@@ -58,6 +58,15 @@ struct AnalysisProgress {
   double seconds = 0;  // since analyze() began
 };
 
+// Something the net does not control: a device event. Its transitions fire only when it comes,
+// and it may never come, or come more often than they consume it. With a place, arrivals are
+// kept there as tokens (the transitions consume one each); nothing bounds that place.
+struct Input {
+  std::string name;                       // for messages: "event part_seen of device eye"
+  std::vector<TransitionId> transitions;  // the transitions that wait for it
+  std::optional<PlaceId> place;           // where arrivals are kept, if they are
+};
+
 struct AnalysisOptions {
   std::size_t max_states = 2'000'000;  // per search (reachability graph, coverability tree)
   double max_seconds = 30.0;           // for the whole analysis
@@ -90,6 +99,11 @@ struct AnalysisOptions {
   // it; when the graph is not complete they have the rest of max_seconds.
   double structure_time_factor = 10;
   double structure_min_seconds = 0.5;
+  // Inputs the net does not control (device events). The search treats an input's transitions
+  // as able to fire whenever the rest of their inputs allow (the event may have come): arcs from
+  // an input's place are left out. `waits_for_inputs` then says whether a marking can be
+  // reached where only they are enabled, and each input place is unbounded.
+  std::vector<Input> inputs;
 };
 
 enum class Verdict { holds, violated, unknown, not_applicable };
@@ -189,6 +203,10 @@ struct AnalysisReport {
   Answer live;             // every transition live
   Answer no_dead_transitions;
   Answer resources_safe;  // resource places never hold more than one token
+  // violated: a reachable marking, not a final one, enables only transitions that wait for an
+  // input (a device event): if the event never comes the run stops there. Not applicable
+  // without inputs.
+  Answer waits_for_inputs;
   double seconds = 0;
 
   nlohmann::json to_json() const;
