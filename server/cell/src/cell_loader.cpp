@@ -359,6 +359,10 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
     out.add("",
             "not valid JSON (" + line_column(text, e.byte == 0 ? 0 : e.byte - 1) + "): " + what);
     return finish();
+  } catch (const OJson::exception& e) {
+    // A number past what a double holds (1e400) is not a parse_error but out_of_range.
+    out.add("", std::string("not valid JSON: ") + without_quoted_input(e.what()));
+    return finish();
   }
   if (!doc.is_object()) {
     out.add("", "a cell file holds one JSON object");

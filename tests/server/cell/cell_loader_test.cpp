@@ -70,6 +70,16 @@ TEST(CellLoader, ReportsInvalidJsonWithLineAndColumn) {
   EXPECT_NE(ds[0].message.find("line 3, column"), std::string::npos) << ds[0].message;
 }
 
+// Found by cell_fuzz_load (tests/fuzz/corpus/cell_load/number_overflow): the JSON library's
+// number overflow is not a parse error and escaped the loader.
+TEST(CellLoader, ANumberOutOfRangeIsAnErrorNotAnException) {
+  auto ds = errors_of(
+      R"({"cell": "t", "devices": {"d": {"type": "sim_device"}}, "net": {"places": {"a": {"tokens": 1e400}}}})");
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_TRUE(has(ds, "", "not valid JSON"));
+  EXPECT_TRUE(has(ds, "", "number overflow"));
+}
+
 TEST(CellLoader, ReportsAMissingFile) {
   try {
     load_cell("/nonexistent/cell.json");
