@@ -2,10 +2,13 @@
 # Builds every libFuzzer target of the tree with clang (ASan + UBSan, coverage in every
 # library, in a build directory of its own) and runs each for SECONDS (default 60).
 #   tests/fuzz/run.sh [SECONDS] [TARGET...]      e.g. tests/fuzz/run.sh 20 api_fuzz_request
-# A target NAME_fuzz_WHAT starts from its seed corpus, tests/fuzz/corpus/NAME_WHAT or
-# tests/fuzz/NAME/corpus/WHAT; what it finds goes to BUILD/fuzz-corpus/TARGET (the seed
-# folder is never written), a crash to BUILD/fuzz-artifacts/. Exits non-zero if a target
-# crashed or could not run. CELLVISOR_FUZZ_BUILD_DIR overrides the build folder (build-fuzz).
+# A target NAME_fuzz_WHAT starts from its seed corpus, tests/fuzz/corpus/NAME_WHAT,
+# tests/fuzz/NAME/corpus/WHAT or tests/fuzz/corpus/WHAT; what it finds goes to
+# BUILD/fuzz-corpus/TARGET (the seed folder is never written), a crash to
+# BUILD/fuzz-artifacts/TARGET-crash-... (kept: copy it into the seed corpus once fixed, so the
+# corpus replay test in every build runs it). Exits non-zero if a target crashed or could not
+# run. CELLVISOR_FUZZ_BUILD_DIR overrides the build folder (build-fuzz); CELLVISOR_FUZZ_JOBS the
+# build's parallel jobs (all cores).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -19,12 +22,15 @@ if ! command -v clang++ >/dev/null; then
   exit 2
 fi
 
-if [ ! -f "$build_dir/build.ninja" ]; then
-  launcher=()
-  if command -v ccache >/dev/null; then
-    launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-    export CCACHE_BASEDIR="$PWD" CCACHE_NOHASHDIR=1
-  fi
+launcher=()
+if command -v ccache >/dev/null; then
+  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+  export CCACHE_BASEDIR="$PWD" CCACHE_NOHASHDIR=1
+fi
+if [ -f "$build_dir/build.ninja" ]; then
+  # Configured before: configure again, so targets added to the tree since are known.
+  cmake -S . -B "$build_dir" >/dev/null
+else
   # Every library gets coverage instrumentation (fuzzer-no-link), so the fuzzer sees into
   # the code under test and not only into the target's own file. clang's warnings are not
   # gcc's: they do not stop this build.
@@ -45,7 +51,7 @@ if [ ${#targets[@]} -eq 0 ]; then
   echo "run.sh: no fuzz targets in $build_dir" >&2
   exit 2
 fi
-cmake --build "$build_dir" -j"$(nproc)" --target "${targets[@]}"
+cmake --build "$build_dir" -j"${CELLVISOR_FUZZ_JOBS:-$(nproc)}" --target "${targets[@]}"
 
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
@@ -56,6 +62,7 @@ for t in "${targets[@]}"; do
   what=${t#*_fuzz_}
   seeds=tests/fuzz/corpus/${room}_${what}
   [ -d "$seeds" ] || seeds=tests/fuzz/$room/corpus/$what
+  [ -d "$seeds" ] || seeds=tests/fuzz/corpus/$what
   if [ ! -d "$seeds" ]; then
     echo "run.sh: $t: no seed corpus (tests/fuzz/corpus/${room}_${what})" >&2
     failed+=("$t")
@@ -64,7 +71,12 @@ for t in "${targets[@]}"; do
   work=$build_dir/fuzz-corpus/$t
   mkdir -p "$work"
   echo "== $t, $seconds s, seeds from $seeds"
-  if ! "$build_dir/bin/$t" -max_total_time="$seconds" -print_final_stats=1 -timeout=30 -rss_limit_mb=4096 \
+  if [ ! -x "$build_dir/bin/$t" ]; then
+    echo "run.sh: $t: not built ($build_dir/bin/$t)" >&2
+    failed+=("$t")
+    continue
+  fi
+  if ! "$build_dir/bin/$t" -max_total_time="$seconds" -print_final_stats=1 -timeout=30 -rss_limit_mb=2560 \
     -artifact_prefix="$build_dir/fuzz-artifacts/$t-" "$work" "$seeds"; then
     failed+=("$t")
   fi

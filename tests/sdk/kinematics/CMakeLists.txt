@@ -14,3 +14,6 @@ if(TARGET kinematics_cli_test)
   add_dependencies(kinematics_cli_test cellvisor-kin)
   target_compile_definitions(kinematics_cli_test PRIVATE CELLVISOR_KIN_EXE="$<TARGET_FILE:cellvisor-kin>")
 endif()
+# tests/CMakeLists.txt does not descend into tests/fuzz; the loaders' fuzz targets' corpus
+# replays are built with the kinematics tests.
+add_subdirectory(${PROJECT_SOURCE_DIR}/tests/fuzz/kinematics ${PROJECT_BINARY_DIR}/tests/fuzz/kinematics)
