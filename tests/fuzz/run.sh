@@ -27,19 +27,16 @@ if command -v ccache >/dev/null; then
   launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
   export CCACHE_BASEDIR="$PWD" CCACHE_NOHASHDIR=1
 fi
-if [ -f "$build_dir/build.ninja" ]; then
-  # Configured before: configure again, so targets added to the tree since are known.
-  cmake -S . -B "$build_dir" >/dev/null
-else
-  # Every library gets coverage instrumentation (fuzzer-no-link), so the fuzzer sees into
-  # the code under test and not only into the target's own file. clang's warnings are not
-  # gcc's: they do not stop this build.
-  cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-    -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
-    -DCMAKE_C_FLAGS=-fsanitize=fuzzer-no-link -DCMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link \
-    -DCELLVISOR_FUZZ=ON -DCELLVISOR_SANITIZE=ON -DCELLVISOR_WERROR=OFF -DCELLVISOR_BUILD_BENCH=OFF \
-    "${launcher[@]}"
-fi
+# Configured each time, also over an existing folder: targets added to the tree since are then
+# known, and a folder configured otherwise gets the options a fuzzing build needs.
+# Every library gets coverage instrumentation (fuzzer-no-link), so the fuzzer sees into
+# the code under test and not only into the target's own file. clang's warnings are not
+# gcc's: they do not stop this build.
+cmake -S . -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_C_COMPILER="$(command -v clang)" -DCMAKE_CXX_COMPILER="$(command -v clang++)" \
+  -DCMAKE_C_FLAGS=-fsanitize=fuzzer-no-link -DCMAKE_CXX_FLAGS=-fsanitize=fuzzer-no-link \
+  -DCELLVISOR_FUZZ=ON -DCELLVISOR_SANITIZE=ON -DCELLVISOR_WERROR=OFF -DCELLVISOR_BUILD_BENCH=OFF \
+  "${launcher[@]}"
 
 if [ $# -gt 0 ]; then
   targets=("$@")

@@ -546,7 +546,11 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
   };
 
   if (net.contains("transitions") && net["transitions"].is_object()) {
-    for (auto& [name, t] : net["transitions"].items()) {
+    for (auto& item : net["transitions"].items()) {
+      // Not a structured binding: the arcs lambda below captures t, which clang before 16
+      // refuses for a binding.
+      const std::string& name = item.key();
+      auto& t = item.value();
       const std::string ptr = "/net/transitions/" + pointer_token(name);
       if (!t.is_object()) continue;
       petri::Transition tr;
