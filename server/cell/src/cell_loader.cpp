@@ -359,6 +359,10 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
     out.add("",
             "not valid JSON (" + line_column(text, e.byte == 0 ? 0 : e.byte - 1) + "): " + what);
     return finish();
+  } catch (const OJson::exception& e) {
+    // A number past what a double holds (1e400) is not a parse_error but out_of_range.
+    out.add("", std::string("not valid JSON: ") + without_quoted_input(e.what()));
+    return finish();
   }
   if (!doc.is_object()) {
     out.add("", "a cell file holds one JSON object");
@@ -542,7 +546,11 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
   };
 
   if (net.contains("transitions") && net["transitions"].is_object()) {
-    for (auto& [name, t] : net["transitions"].items()) {
+    for (auto& item : net["transitions"].items()) {
+      // Not a structured binding: the arcs lambda below captures t, which clang before 16
+      // refuses for a binding.
+      const std::string& name = item.key();
+      auto& t = item.value();
       const std::string ptr = "/net/transitions/" + pointer_token(name);
       if (!t.is_object()) continue;
       petri::Transition tr;
