@@ -61,7 +61,7 @@ CoverabilityResult coverability(const CompiledNet& net, Budget& budget) {
     const std::size_t mask = slots.size() - 1;
     std::size_t i = hash_marking(m, np) & mask;
     for (; slots[i] != 0; i = (i + 1) & mask) {
-      if (std::memcmp(at(slots[i] - 1), m, np * sizeof(Count)) == 0) return false;
+      if (np == 0 || std::memcmp(at(slots[i] - 1), m, np * sizeof(Count)) == 0) return false;
     }
     const auto id = static_cast<std::uint32_t>(parent.size());
     marks.insert(marks.end(), m, m + width);
@@ -103,7 +103,7 @@ CoverabilityResult coverability(const CompiledNet& net, Budget& budget) {
       r.limit = lim;
       break;
     }
-    std::memcpy(cur.data(), at(s), width * sizeof(Count));
+    if (width > 0) std::memcpy(cur.data(), at(s), width * sizeof(Count));
     for (std::uint32_t a = 0; a < net.actions.size(); ++a) {
       const Action& act = net.actions[a];
       if (!net.enabled(act, cur.data())) continue;

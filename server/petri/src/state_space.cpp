@@ -109,7 +109,9 @@ class StateTable {
       }
       const std::uint32_t st = s - 1;
       const std::size_t len = g_.offset[st + 1] - g_.offset[st];
-      if (len == n && std::memcmp(g_.bytes.data() + g_.offset[st], key, n) == 0) return st;
+      // A net without places encodes every state in no bytes: nothing to compare (and
+      // memcmp must not see the null data() of empty vectors).
+      if (len == n && (n == 0 || std::memcmp(g_.bytes.data() + g_.offset[st], key, n) == 0)) return st;
     }
   }
   std::size_t memory() const { return slots_.capacity() * sizeof(std::uint32_t); }
