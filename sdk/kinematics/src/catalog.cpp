@@ -58,8 +58,10 @@ ModuleSpec read_module(const std::string& name, const json& m, const std::string
                                               "linear_slide",      "platform"};
   if (!families.count(spec.family)) throw KinematicsError(at(src, child(ptr, "family")), "unknown module family \"" + spec.family + "\"");
   if (auto* s = optional_member(m, "series")) {
-    spec.series = static_cast<int>(number(*s, src, child(ptr, "series")));
-    if (spec.series != 70 && spec.series != 90) throw KinematicsError(at(src, child(ptr, "series")), "series must be 70 or 90");
+    // Compared as read: a number far outside int (1e40) must be refused, not cast.
+    const double series = number(*s, src, child(ptr, "series"));
+    if (series != 70 && series != 90) throw KinematicsError(at(src, child(ptr, "series")), "series must be 70 or 90");
+    spec.series = static_cast<int>(series);
   }
 
   auto bptr = child(ptr, "bodies");
