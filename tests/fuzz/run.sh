@@ -8,7 +8,8 @@
 # BUILD/fuzz-artifacts/TARGET-crash-... (kept: copy it into the seed corpus once fixed, so the
 # corpus replay test in every build runs it). Exits non-zero if a target crashed or could not
 # run. CELLVISOR_FUZZ_BUILD_DIR overrides the build folder (build-fuzz); CELLVISOR_FUZZ_JOBS the
-# build's parallel jobs (all cores).
+# build's parallel jobs (all cores); CELLVISOR_FUZZ_SEED fixes libFuzzer's seed (random without),
+# so a run that found something can be repeated.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -73,7 +74,9 @@ for t in "${targets[@]}"; do
     failed+=("$t")
     continue
   fi
-  if ! "$build_dir/bin/$t" -max_total_time="$seconds" -print_final_stats=1 -timeout=30 -rss_limit_mb=2560 \
+  seed=()
+  [ -n "${CELLVISOR_FUZZ_SEED:-}" ] && seed=(-seed="$CELLVISOR_FUZZ_SEED")
+  if ! "$build_dir/bin/$t" "${seed[@]}" -max_total_time="$seconds" -print_final_stats=1 -timeout=30 -rss_limit_mb=2560 \
     -artifact_prefix="$build_dir/fuzz-artifacts/$t-" "$work" "$seeds"; then
     failed+=("$t")
   fi
