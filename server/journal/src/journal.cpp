@@ -76,6 +76,19 @@ std::string column_text(sqlite3_stmt* s, int i) {
   return t ? reinterpret_cast<const char*>(t) : "";
 }
 
+// One row of `SELECT seq, time_ns, kind, data FROM events`, of run `run` of journal `file`.
+Event event_row(sqlite3_stmt* s, const std::filesystem::path& file, std::int64_t run) {
+  Event e;
+  e.seq = static_cast<std::uint64_t>(sqlite3_column_int64(s, 0));
+  e.time = TimePoint(Duration(sqlite3_column_int64(s, 1)));
+  e.kind = column_text(s, 2);
+  e.data = Json::parse(column_text(s, 3), nullptr, false);
+  if (e.data.is_discarded())
+    throw JournalError("journal " + file.string() + ": run " + std::to_string(run) + " event " +
+                       std::to_string(e.seq) + ": its data is not JSON");
+  return e;
+}
+
 std::string utc_now() {
   const auto now = std::chrono::system_clock::now();
   const std::time_t t = std::chrono::system_clock::to_time_t(now);
@@ -341,15 +354,7 @@ std::optional<UnfinishedRun> Journal::unfinished_run() const {
   sqlite3_bind_int64(s.get(), 2, static_cast<sqlite3_int64>(out.snapshot_seq.value_or(0)));
   int rc;
   while ((rc = sqlite3_step(s.get())) == SQLITE_ROW) {
-    Event e;
-    e.seq = static_cast<std::uint64_t>(sqlite3_column_int64(s.get(), 0));
-    e.time = TimePoint(Duration(sqlite3_column_int64(s.get(), 1)));
-    e.kind = column_text(s.get(), 2);
-    e.data = Json::parse(column_text(s.get(), 3), nullptr, false);
-    if (e.data.is_discarded())
-      throw JournalError("journal " + file_.string() + ": run " + std::to_string(run) + " event " +
-                         std::to_string(e.seq) + ": its data is not JSON");
-    out.tail.push_back(std::move(e));
+    out.tail.push_back(event_row(s.get(), file_, run));
   }
   if (rc != SQLITE_DONE) fail("cannot read the last run");
   return out;
@@ -467,15 +472,7 @@ JournalPage Journal::query(const JournalQuery& q) const {
       page.more = true;
       break;
     }
-    Event e;
-    e.seq = static_cast<std::uint64_t>(sqlite3_column_int64(s.get(), 0));
-    e.time = TimePoint(Duration(sqlite3_column_int64(s.get(), 1)));
-    e.kind = column_text(s.get(), 2);
-    e.data = Json::parse(column_text(s.get(), 3), nullptr, false);
-    if (e.data.is_discarded())
-      throw JournalError("journal " + file_.string() + ": run " + std::to_string(run) + " event " +
-                         std::to_string(e.seq) + ": its data is not JSON");
-    page.events.push_back(std::move(e));
+    page.events.push_back(event_row(s.get(), file_, run));
   }
   if (rc != SQLITE_ROW && rc != SQLITE_DONE) fail("cannot query");
   return page;

@@ -495,17 +495,16 @@ void Supervisor::destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots
   slots.clear();
 }
 
+// No batch is under way: the states in which the cell may be replaced or a new run begun.
+static bool between_runs(packml::State s) {
+  return s == packml::State::Idle || s == packml::State::Stopped || s == packml::State::Complete ||
+         s == packml::State::Aborted;
+}
+
 std::optional<std::string> Supervisor::reload_refusal() const {
-  switch (state_) {
-    case State::Idle:
-    case State::Stopped:
-    case State::Complete:
-    case State::Aborted:
-      break;
-    default:
-      return std::string("the cell cannot be reloaded in state ") + packml::to_string(state_) +
-             " (only in Idle, Stopped, Complete or Aborted)";
-  }
+  if (!between_runs(state_))
+    return std::string("the cell cannot be reloaded in state ") + packml::to_string(state_) +
+           " (only in Idle, Stopped, Complete or Aborted)";
   if (!steps_.empty())
     return std::string("the cell cannot be reloaded while a manual instruction runs");
   return std::nullopt;
@@ -574,17 +573,9 @@ ReloadResult Supervisor::reload(Cell cell, Json analysis) {
 }
 
 std::optional<std::string> Supervisor::new_run_refusal() const {
-  switch (state_) {
-    case State::Idle:
-    case State::Stopped:
-    case State::Complete:
-    case State::Aborted:
-      break;
-    default:
-      return std::string(
-                 "a new run can begin only in Idle, Stopped, Complete or Aborted; the cell is ") +
-             packml::to_string(state_) + " (stop or abort it first)";
-  }
+  if (!between_runs(state_))
+    return std::string("a new run can begin only in Idle, Stopped, Complete or Aborted; the cell is ") +
+           packml::to_string(state_) + " (stop or abort it first)";
   if (!steps_.empty()) return std::string("a new run cannot begin while a manual instruction runs");
   if (!recording_error_.empty()) return unrecorded_refusal("a new run");
   return std::nullopt;
