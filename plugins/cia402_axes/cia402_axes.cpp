@@ -44,7 +44,10 @@ double read_number(const Json& config, const std::string& key, double fallback, 
   return x;
 }
 
-void read_heartbeat(const Json& config, canopen::Cia402Options& options, const Clock& clock) {
+void read_bus_timing(const Json& config, canopen::Cia402Options& options, const Clock& clock) {
+  if (config.contains("sdo_timeout_ms"))
+    options.sdo_timeout = std::chrono::milliseconds(
+        std::int64_t(read_number(config, "sdo_timeout_ms", 500, 10, 60000, true)));
   if (!clock.is_virtual()) {
     options.heartbeat_timeout_ms = kRealTimeHeartbeatTimeoutMs;
     options.master_heartbeat_timeout_ms = kRealTimeMasterHeartbeatTimeoutMs;

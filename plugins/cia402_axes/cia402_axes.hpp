@@ -61,13 +61,14 @@ std::string read_bus_uri(const Json& config, const Clock& clock);
 double read_number(const Json& config, const std::string& key, double fallback, double lo, double hi,
                    bool lo_inclusive = false);
 
-// Reads the heartbeat settings both CANopen plugins take: heartbeat_ms (the drives' producer
-// time), heartbeat_timeout_ms (the master's consumer time, longer than heartbeat_ms) and
-// master_heartbeat_timeout_ms (the drives' consumer time of the master's 100 ms heartbeat).
-// Defaults: 350 and 500 ms in virtual time; in real time 1500 and 2000 ms, and shorter ones
+// Reads the timing settings both CANopen plugins take: sdo_timeout_ms (how long the master
+// waits for each SDO answer, 500 ms unless set; a slow gateway or an emulated machine needs
+// more), heartbeat_ms (the drives' producer time), heartbeat_timeout_ms (the master's consumer
+// time, longer than heartbeat_ms) and master_heartbeat_timeout_ms (the drives' consumer time of
+// the master's 100 ms heartbeat). Heartbeat defaults: 350 and 500 ms in virtual time; in real time 1500 and 2000 ms, and shorter ones
 // than the heartbeat period plus kRealTimeLatenessMs are refused with ConfigError naming the
 // setting and the least it may be.
-void read_heartbeat(const Json& config, canopen::Cia402Options& options, const Clock& clock);
+void read_bus_timing(const Json& config, canopen::Cia402Options& options, const Clock& clock);
 
 // Reads the optional "eds" setting (a path, relative to the cell file, to the drives' EDS): the
 // PDOs they have and the objects that map are then taken from it. Throws ConfigError at "/eds".

@@ -44,7 +44,7 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
                                  {"type", "description", "on_fault", "bus", "node", "stroke_mm", "stations",
                                   "velocity_mm_s", "acceleration_mm_s2", "counts_per_mm", "following_error_mm",
                                   "move_timeout_s", "initial_mm", "simulate", "simulation_tick_ms", "heartbeat_ms", "heartbeat_timeout_ms",
-         "master_heartbeat_timeout_ms", "eds"},
+         "master_heartbeat_timeout_ms", "sdo_timeout_ms", "eds"},
                                  "linear_stage");
     cellvisor::axes::BusSettings bus;
     bus.uri = cellvisor::axes::read_bus_uri(config, ctx.clock());
@@ -94,7 +94,7 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
     axis.following_error_window = std::uint32_t(std::lround(fe_mm * counts_per_mm_));
     axis.initial_position = counts(initial_mm);
     bus.drive.move_timeout = cellvisor::from_seconds(timeout_s);
-    cellvisor::axes::read_heartbeat(config, bus.drive, ctx.clock());
+    cellvisor::axes::read_bus_timing(config, bus.drive, ctx.clock());
     cellvisor::axes::read_eds(config, ctx, bus.drive);
     bus.simulation_tick = cellvisor::from_seconds(read_number(config, "simulation_tick_ms", 1, 0.1, 100, true) / 1000.0);
     set_group(ctx, std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::vector{axis}));

@@ -115,7 +115,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
          "sync_hz", "bitrate", "velocity_scale", "acceleration_scale", "acceleration_rad_s2", "counts_per_rad",
          "counts_per_mm", "tolerance_rad", "following_error_rad", "settle_timeout_s", "approach_mm", "gripper_s",
          "initial_q", "shift", "simulation_tick_ms", "heartbeat_ms", "heartbeat_timeout_ms",
-         "master_heartbeat_timeout_ms", "eds", "virtual_bus_timing"},
+         "master_heartbeat_timeout_ms", "sdo_timeout_ms", "eds", "virtual_bus_timing"},
         "modular_robot");
     load_model(config);
     cellvisor::axes::BusSettings bus;
@@ -199,7 +199,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     bus.simulation_tick = cellvisor::from_seconds(
         read_number(config, "simulation_tick_ms", std::max(1.0, std::floor(1000.0 / sync_hz_)), 0.1, 100, true) / 1000.0);
     bus.drive.sync_tpdo = true;
-    cellvisor::axes::read_heartbeat(config, bus.drive, ctx.clock());
+    cellvisor::axes::read_bus_timing(config, bus.drive, ctx.clock());
     cellvisor::axes::read_eds(config, ctx, bus.drive);
     set_group(ctx, std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::move(axes)));
     group_->on_sync([this] { on_sync(); });

@@ -103,6 +103,9 @@ TEST(LinearStage, ConfigurationErrorsAreLocated) {
   EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "velocity": 3)")),
             "/devices/stage/velocity: unknown linear_stage setting \"velocity\"");
   EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "node": 200)")), "/devices/stage/node: node 200 is outside [1, 127]");
+  EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "sdo_timeout_ms": 5)")),
+            "/devices/stage/sdo_timeout_ms: sdo_timeout_ms 5 is outside [10, 60000]");
+  EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "sdo_timeout_ms": 2000)")), "none");
 }
 
 TEST(LinearStage, EmergencyStopQuickStopsTheMove) {

@@ -3,7 +3,7 @@
 // program): a 2-joint modular robot on vcan0 and a linear stage on vcan1, their three drives
 // cellvisor-drive-sim processes, run in real time to Complete. The drives' own candump logs show
 // what reached them. Time in the emulated guest is real but slow and uneven (slower still in a
-// sanitizer build): the cell's heartbeat timeouts are 5 s, its SYNC 50 Hz, and nothing here
+// sanitizer build): the cell's heartbeat and SDO timeouts are 5 s, its SYNC 50 Hz, and nothing here
 // asserts how fast anything ran.
 #include <gtest/gtest.h>
 #include <linux/can.h>

@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 namespace cellvisor {
 
@@ -97,6 +98,44 @@ inline std::string without_quoted_input(std::string message) {
   const auto expected = message.find("'; expected ", pos);
   message.erase(pos, expected == std::string::npos ? std::string::npos : expected + 1 - pos);
   return message;
+}
+
+// The deepest nesting of arrays and objects accepted in JSON input (a cell file, an assembly, a
+// catalog, an API request): far above any real document, far below what the recursive walks
+// over a parsed document (schema checks, substitution, printing) can take on their stack.
+inline constexpr std::size_t kMaxJsonNesting = 64;
+
+// How deeply JSON text nests arrays and objects, counted on the text without parsing it
+// (brackets inside strings do not count). Counting stops as soon as the depth passes `limit`,
+// so a hostile document costs no more than the first limit+1 brackets.
+inline std::size_t json_nesting_depth(std::string_view text,
+                                      std::size_t limit = kMaxJsonNesting) {
+  std::size_t depth = 0, deepest = 0;
+  bool in_string = false, escaped = false;
+  for (char c : text) {
+    if (in_string) {
+      if (escaped)
+        escaped = false;
+      else if (c == '\\')
+        escaped = true;
+      else if (c == '"')
+        in_string = false;
+      continue;
+    }
+    if (c == '"')
+      in_string = true;
+    else if (c == '[' || c == '{') {
+      if (++depth > deepest && (deepest = depth) > limit) return deepest;
+    } else if ((c == ']' || c == '}') && depth > 0) {
+      --depth;
+    }
+  }
+  return deepest;
+}
+
+// The words for a document that nests deeper than kMaxJsonNesting.
+inline std::string too_deeply_nested() {
+  return "nests arrays and objects deeper than " + std::to_string(kMaxJsonNesting) + " levels";
 }
 
 }  // namespace cellvisor

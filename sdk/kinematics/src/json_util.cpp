@@ -111,9 +111,11 @@ json read_file(const std::string& path) {
   } catch (const InputFileError& e) {
     throw KinematicsError(path, e.reason());
   }
+  if (json_nesting_depth(text) > kMaxJsonNesting) throw KinematicsError(path, too_deeply_nested());
   try {
     return json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {
+    // A syntax error, and just as well a number past what a double holds (1e400).
     throw KinematicsError(path, "invalid JSON: " + without_quoted_input(e.what()));
   }
 }

@@ -1,5 +1,6 @@
 // cellvisor-kin: the kinematics library on the command line.
 #include <CLI/CLI.hpp>
+#include <cellvisor/files.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -24,13 +25,19 @@ namespace {
 
 // A model file, or an assembly file whose model is generated on the spot.
 RobotModel load_model(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw KinematicsError(path, "cannot open file");
+  std::string text;
+  try {
+    text = cellvisor::read_input_file(path);
+  } catch (const cellvisor::InputFileError& e) {
+    throw KinematicsError(path, e.reason());
+  }
+  if (cellvisor::json_nesting_depth(text) > cellvisor::kMaxJsonNesting)
+    throw KinematicsError(path, cellvisor::too_deeply_nested());
   json doc;
   try {
-    doc = json::parse(in);
-  } catch (const json::parse_error& e) {
-    throw KinematicsError(path, std::string("invalid JSON: ") + e.what());
+    doc = json::parse(text);
+  } catch (const json::exception& e) {
+    throw KinematicsError(path, "invalid JSON: " + cellvisor::without_quoted_input(e.what()));
   }
   if (doc.is_object() && doc.contains("assembly"))
     return generate_model(AssemblyIncidenceMatrix::load_file(path));

@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <cellvisor/files.hpp>
 #include <cellvisor/server/api/errors.hpp>
 #include <cellvisor/server/journal.hpp>
 #include <limits>
@@ -9,8 +10,6 @@
 namespace cellvisor::server::api {
 
 namespace {
-
-constexpr std::size_t kMaxDepth = 64;
 
 std::string dump(const Json& j) {
   return j.dump(-1, ' ', false, Json::error_handler_t::replace);
@@ -67,30 +66,6 @@ std::string reply_with_id_text(std::string_view id_text, const Result& r) {
   }
   s += '}';
   return s;
-}
-
-std::size_t nesting_depth(std::string_view text, std::size_t limit) {
-  std::size_t depth = 0, deepest = 0;
-  bool in_string = false, escaped = false;
-  for (char c : text) {
-    if (in_string) {
-      if (escaped)
-        escaped = false;
-      else if (c == '\\')
-        escaped = true;
-      else if (c == '"')
-        in_string = false;
-      continue;
-    }
-    if (c == '"')
-      in_string = true;
-    else if (c == '[' || c == '{') {
-      if (++depth > deepest && (deepest = depth) > limit) return deepest;
-    } else if ((c == ']' || c == '}') && depth > 0) {
-      --depth;
-    }
-  }
-  return deepest;
 }
 
 namespace {
@@ -730,7 +705,7 @@ std::optional<Result> Dispatcher::check_integers(const Json& schema, const Json&
 }
 
 bool Dispatcher::is_login(std::string_view line) {
-  if (nesting_depth(line, kMaxDepth) > kMaxDepth) return false;
+  if (json_nesting_depth(line) > kMaxJsonNesting) return false;
   try {
     const Json doc = Json::parse(line);
     const auto m = doc.is_object() ? doc.find("method") : doc.end();
@@ -754,9 +729,8 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
   auto fail = [&](int code, std::string message, Json data = {}) {
     out(reply_text(nullptr, Result::failure(code, std::move(message), std::move(data))));
   };
-  if (nesting_depth(line, kMaxDepth) > kMaxDepth)
-    return fail(code::kParseError, "parse error: arrays and objects nest deeper than " +
-                                       std::to_string(kMaxDepth) + " levels");
+  if (json_nesting_depth(line) > kMaxJsonNesting)
+    return fail(code::kParseError, "parse error: the request " + too_deeply_nested());
   Json doc;
   // Every exception of the JSON library is the client's input, never the end of the server:
   // a syntax error, and just as well a number out of range (1e400) or bad UTF-8.

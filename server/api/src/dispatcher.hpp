@@ -36,8 +36,6 @@ std::string reply_with_id_text(std::string_view id_text, const Result& r);
 // number such as 123456789012345678901234567890, 2^64, -0 or 1.50 does not survive a double.
 // `text` must be JSON that has parsed.
 std::vector<std::string> raw_numeric_ids(std::string_view text);
-// How deep arrays and objects nest in `text`, counting stops once past `limit`.
-std::size_t nesting_depth(std::string_view text, std::size_t limit);
 
 class Dispatcher {
  public:

@@ -350,6 +350,10 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
     draft.diagnostics = std::move(out.diags());
     return std::move(draft);
   };
+  if (json_nesting_depth(text) > kMaxJsonNesting) {
+    out.add("", "not a cell file: it " + too_deeply_nested());
+    return finish();
+  }
   OJson doc;
   try {
     doc = OJson::parse(text);

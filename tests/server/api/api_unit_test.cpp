@@ -4,10 +4,13 @@
 #include <cellvisor/server/api/endpoint.hpp>
 #include <cellvisor/server/api/tokens.hpp>
 
+#include <cellvisor/files.hpp>
+
 #include "dispatcher.hpp"
 
 using namespace cellvisor::server::api;
 using cellvisor::Json;
+using cellvisor::json_nesting_depth;
 
 TEST(ApiTokens, Sha256MatchesTheStandardVector) {
   EXPECT_EQ(sha256_hex("abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
@@ -70,9 +73,9 @@ TEST(ApiReply, TextIsJsonRpc) {
 }
 
 TEST(ApiReply, NestingDepthIgnoresStrings) {
-  EXPECT_EQ(nesting_depth(R"({"a":[1,{"b":2}]})", 64), 3u);
-  EXPECT_EQ(nesting_depth(R"({"a":"[[[[[[\"[[["})", 64), 1u);
-  EXPECT_GT(nesting_depth(std::string(10000, '['), 64), 64u);
+  EXPECT_EQ(json_nesting_depth(R"({"a":[1,{"b":2}]})", 64), 3u);
+  EXPECT_EQ(json_nesting_depth(R"({"a":"[[[[[[\"[[["})", 64), 1u);
+  EXPECT_GT(json_nesting_depth(std::string(10000, '['), 64), 64u);
 }
 
 TEST(ApiFilter, KindsDevicesTransitions) {

@@ -80,6 +80,19 @@ TEST(CellLoader, ANumberOutOfRangeIsAnErrorNotAnException) {
   EXPECT_TRUE(has(ds, "", "number overflow"));
 }
 
+// The corpus of cell_fuzz_load holds a document of deeply nested arrays: the loader's walks over
+// a parsed document recurse, and under AddressSanitizer's larger frames it overflowed the stack.
+TEST(CellLoader, ADocumentNestedDeeperThanTheLimitIsRefusedBeforeItIsParsed) {
+  const std::string deep = R"({"cell": "t", "parameters": {"p": )" + std::string(100000, '[') +
+                           std::string(100000, ']') + "}}";
+  auto ds = errors_of(deep);
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_TRUE(has(ds, "", "nests arrays and objects deeper than 64 levels"));
+  // 64 levels are still a document like any other: the loader goes on to its checks.
+  const std::string ok = R"({"cell": "t", "x": )" + std::string(62, '[') + std::string(62, ']') + "}";
+  EXPECT_FALSE(has(errors_of(ok), "", "deeper than"));
+}
+
 TEST(CellLoader, ReportsAMissingFile) {
   try {
     load_cell("/nonexistent/cell.json");
