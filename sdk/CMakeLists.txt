@@ -12,7 +12,7 @@ install(TARGETS cellvisor_sdk EXPORT cellvisorTargets)
 install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 
 # Field libraries, one target each (cellvisor::can, cellvisor::canopen, cellvisor::kinematics, ...).
-set(CELLVISOR_SDK_PARTS "can;canopen;kinematics;dds" CACHE STRING "SDK field libraries to build")
+set(CELLVISOR_SDK_PARTS "can;canopen;kinematics;design;dds" CACHE STRING "SDK field libraries to build")
 foreach(part ${CELLVISOR_SDK_PARTS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
