@@ -81,6 +81,8 @@ json evaluation_json(const Evaluator& ev, const Evaluation& e) {
 // Why a runner-up lost to the best, in words.
 std::string why_lost(const Evaluation& best, const Evaluation& e) {
   if (!e.feasible) return "infeasible: " + e.reason;
+  if (std::abs(e.cost - best.cost) < 1e-9)
+    return "ties with the best (same cost; listed after it by design key)";
   std::string s = "costs " + fixed(e.cost - best.cost, 2) + " more";
   std::vector<std::string> parts;
   if (e.actuators != best.actuators)
