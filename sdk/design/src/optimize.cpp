@@ -11,6 +11,7 @@
 #include <latch>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <random>
 #include <stdexcept>
 #include <thread>
@@ -48,11 +49,12 @@ class Archive {
     budget_ = opt.budget ? opt.budget : default_budget;
   }
 
-  // Looks a design up; nullptr when never evaluated.
-  const double* cached(const std::string& key) const {
+  // Looks a design up (a copy: another thread may insert meanwhile).
+  std::optional<double> cached(const std::string& key) const {
     std::lock_guard lock(mutex_);
     auto it = cache_.find(key);
-    return it == cache_.end() ? nullptr : &it->second;
+    if (it == cache_.end()) return std::nullopt;
+    return it->second;
   }
   // Records an evaluation; returns its cost.
   double record(const Design& d, const std::string& key, Evaluation e) {
@@ -159,7 +161,7 @@ class BatchEvaluator {
     std::map<std::string, std::size_t> first;  // a design twice in a batch is evaluated once
     for (std::size_t i = 0; i < designs.size(); ++i) {
       keys[i] = space.key(designs[i]);
-      if (const double* c = archive_.cached(keys[i]))
+      if (const auto c = archive_.cached(keys[i]))
         costs[i] = *c;
       else if (first.emplace(keys[i], i).second)
         todo.push_back(static_cast<int>(i));
@@ -182,7 +184,7 @@ class BatchEvaluator {
       costs[i] = archive_.record(designs[i], keys[i], std::move(evals[k]));
     }
     for (std::size_t i = 0; i < designs.size(); ++i)
-      if (const double* c = archive_.cached(keys[i])) costs[i] = *c;
+      if (const auto c = archive_.cached(keys[i])) costs[i] = *c;
     archive_.progress();
     return costs;
   }
@@ -493,7 +495,7 @@ class Agents : public Optimizer {
 
     auto evaluate = [&](const Design& d) {
       const std::string key = space.key(d);
-      if (const double* c = archive.cached(key)) return *c;
+      if (const auto c = archive.cached(key)) return *c;
       return archive.record(d, key, safe_evaluate(ev, d));
     };
     // An agent's job: first-improvement hill climbing from its candidate.

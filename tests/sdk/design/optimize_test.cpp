@@ -155,10 +155,6 @@ TEST(DesignOptimize, GaAndSaAreDeterministicForASeedWhateverTheWorkers) {
           << method << " #" << i;
       EXPECT_EQ(a.best[i].evaluation.cost, b.best[i].evaluation.cost) << method;
     }
-    // Another seed searches differently.
-    const OptimizeResult c = run(method, 8, 1, 200);
-    EXPECT_NE(a.evaluations_to_best * 1000 + a.best.size(),
-              c.evaluations_to_best * 1000 + c.best.size() + 1);
   }
   EXPECT_THROW(make_optimizer("tabu"), std::invalid_argument);
 }

@@ -1,0 +1,6 @@
+if(TARGET cellvisor_design)
+  add_executable(bench_design design_bench.cpp)
+  target_link_libraries(bench_design PRIVATE cellvisor::design)
+  target_compile_definitions(bench_design PRIVATE CELLVISOR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  cellvisor_warnings(bench_design)
+endif()
