@@ -213,6 +213,23 @@ class Moves {
       d = space_.canonical(d);
       if (space_.check(d).ok) return d;
     }
+    // A tight inventory refuses most designs drawn whole: draw stage by stage, each until the
+    // chain so far keeps to the inventory and the series rules.
+    for (int tries = 0; tries < 200; ++tries) {
+      Design d;
+      d.joints = std::uniform_int_distribution<int>(inv_.min_joints, inv_.max_joints)(rng);
+      d.base = pick(static_cast<int>(space_.base_offsets().size()), rng);
+      bool ok = true;
+      for (int i = 0; i < d.joints && ok; ++i) {
+        ok = false;
+        for (int k = 0; k < 50 && !ok; ++k) {
+          randomise_stage(d.stages[static_cast<std::size_t>(i)], rng);
+          ok = space_.check_prefix(space_.canonical(d), i + 1).ok;
+        }
+      }
+      d = space_.canonical(d);
+      if (ok && space_.check(d).ok) return d;
+    }
     throw std::runtime_error(
         "the search space has no valid design to start from (see the inventory)");
   }

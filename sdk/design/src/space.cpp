@@ -107,6 +107,7 @@ Design SearchSpace::canonical(Design d) const {
       s.bend_out = s.straight = s.bend_in = -1;
       continue;
     }
+    if (s.joint < 0 || s.joint >= static_cast<int>(joints_.size())) continue;  // not drawn yet
     if (s.bend_out >= 0 && s.straight < 0 && s.bend_in < 0) std::swap(s.bend_out, s.bend_in);
     if (joint_revolute_[static_cast<std::size_t>(s.joint)]) {
       if (s.bend_out > 0) s.bend_out = 0;

@@ -10,6 +10,7 @@
 #include <cellvisor/kinematics/kinematics.hpp>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 using namespace cellvisor::design;
@@ -157,4 +158,28 @@ TEST(DesignOptimize, GaAndSaAreDeterministicForASeedWhateverTheWorkers) {
     }
   }
   EXPECT_THROW(make_optimizer("tabu"), std::invalid_argument);
+}
+
+TEST(DesignOptimize, ATightInventoryStillGivesRandomDesigns) {
+  // Four joints from four joint modules and four bends: most designs drawn whole break the
+  // inventory; the GA draws immigrants stage by stage then (seed 15 once ran out of tries).
+  json inv = small_inventory();
+  inv["modules"]["revolute-70"] = 3;
+  inv["modules"]["angular-70"] = 4;
+  inv["modules"].erase("cylindrical-70-200");
+  inv["modules"]["cylindrical-70-250"] = 1;
+  inv["rules"] = {{"min_joints", 4}, {"max_joints", 4}};
+  const Inventory inventory = Inventory::from_json(inv, "tight.json", kCells / "inventories");
+  json t = json::parse(std::ifstream(kCells / "tasks" / "light-machining-pick.json"));
+  t["base"] = {{"xyz", {0, 0, 0.04}}};
+  const Task task = Task::from_json(t, "tight-task");
+  const SearchSpace space(inventory, task);
+  const Evaluator ev(task, space);
+  OptimizeOptions o;
+  o.seed = 15;
+  o.budget = 1823;
+  o.workers = 2;
+  OptimizeResult r;
+  ASSERT_NO_THROW(r = make_optimizer("ga")->run(ev, o));
+  EXPECT_GE(r.evaluations, o.budget);
 }
