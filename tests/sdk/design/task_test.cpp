@@ -8,7 +8,9 @@
 #include <cellvisor/kinematics/assembly.hpp>
 #include <cellvisor/kinematics/error.hpp>
 #include <cellvisor/kinematics/model.hpp>
+#if CELLVISOR_HAVE_CELL_SCHEMA
 #include <cellvisor/server/json_schema.hpp>
+#endif
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
@@ -51,6 +53,7 @@ json minimal_task() {
 
 }  // namespace
 
+#if CELLVISOR_HAVE_CELL_SCHEMA
 TEST(DesignFiles, ShippedFilesMatchTheirSchemas) {
   const cellvisor::server::JsonSchema task_schema(read(kCells / "tasks" / "task.schema.json"));
   const cellvisor::server::JsonSchema inv_schema(
@@ -80,6 +83,7 @@ TEST(DesignFiles, ShippedFilesMatchTheirSchemas) {
   EXPECT_FALSE(task_schema.validate(bad).empty());
   EXPECT_EQ(task_error(bad), "t.json#/poses/0/xyz: expected an array of 3 numbers");
 }
+#endif
 
 TEST(DesignFiles, TaskErrorsNameTheFileAndPointer) {
   EXPECT_EQ(task_error(minimal_task()), "");
