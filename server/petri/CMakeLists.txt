@@ -9,7 +9,9 @@ cellvisor_add_library(petri
   src/structure.cpp
   src/analysis.cpp
   src/report.cpp
-  src/pnml.cpp)
+  src/pnml.cpp
+  src/property.cpp
+  src/mcc.cpp)
 target_compile_features(cellvisor_petri PUBLIC cxx_std_20)
 target_link_libraries(cellvisor_petri PUBLIC nlohmann_json::nlohmann_json PRIVATE pugixml::pugixml)
 

@@ -567,11 +567,9 @@ void decide_final(Context& x, const std::vector<char>& is_final) {
 
 }  // namespace
 
-namespace {
-
 // The net with the arcs from input places left out: an input's transitions may fire whenever
 // the rest of their inputs allow, as if its event had come.
-Net without_input_arcs(const Net& net, const std::vector<Input>& inputs) {
+Net detail::without_input_arcs(const Net& net, const std::vector<Input>& inputs) {
   std::vector<char> input_place(net.place_count(), 0);
   for (const Input& i : inputs) {
     if (i.place && *i.place < net.place_count()) input_place[*i.place] = 1;
@@ -585,6 +583,8 @@ Net without_input_arcs(const Net& net, const std::vector<Input>& inputs) {
   }
   return open;
 }
+
+namespace {
 
 void decide_inputs(const Net& net, const AnalysisOptions& opt, const StateGraph& g,
                    const std::vector<char>& is_final, Context& x) {
@@ -653,7 +653,7 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
     }
     AnalysisOptions o = opt;
     for (Input& i : o.inputs) i.place.reset();
-    AnalysisReport rep = analyze(without_input_arcs(net, opt.inputs), o);
+    AnalysisReport rep = analyze(detail::without_input_arcs(net, opt.inputs), o);
     // Arrivals are kept: a device that sends its event more often than the net consumes it
     // fills the place without end, and nothing in the net can stop it.
     std::string grows;

@@ -208,6 +208,9 @@ struct CoverabilityResult {
   std::optional<PlaceId> overflow;  // a place whose count would pass kMaxTokens
 };
 
+// The net with the arcs from the inputs' places left out (see AnalysisOptions::inputs).
+Net without_input_arcs(const Net& net, const std::vector<Input>& inputs);
+
 CoverabilityResult coverability(const CompiledNet& net, Budget& budget);
 
 // The structure in two parts: the cheap one (P-invariants, which bound places, free choice)

@@ -16,6 +16,12 @@ cellvisor_gtest(test_petri_pnml
   TIMEOUT 60
   LABELS petri)
 
+cellvisor_gtest(test_petri_property
+  SOURCES test_property.cpp test_mcc.cpp
+  LIBS cellvisor::petri
+  TIMEOUT 300
+  LABELS petri)
+
 # tests/CMakeLists.txt does not descend into tests/fuzz; the PNML fuzz target's corpus test
 # is built from here.
 add_subdirectory(${PROJECT_SOURCE_DIR}/tests/fuzz/petri ${PROJECT_BINARY_DIR}/tests/fuzz/petri)

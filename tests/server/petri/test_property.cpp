@@ -1,0 +1,280 @@
+// User-stated properties on hand-made nets whose answers are known: every CTL operator, the
+// corner cases of deadlocks and of no fairness, running() on two-phase tasks, limits, and a
+// replay of every counterexample and witness.
+#include <gtest/gtest.h>
+
+#include <cellvisor/petri/property.hpp>
+#include <nlohmann/json.hpp>
+
+using namespace cellvisor::petri;
+using nlohmann::json;
+
+namespace {
+
+Net ring(int n, Tokens tokens = 1) {
+  Net net;
+  for (int i = 0; i < n; ++i)
+    net.add_place({"p" + std::to_string(i), i == 0 ? tokens : 0, {}, false});
+  for (int i = 0; i < n; ++i) {
+    Transition t;
+    t.name = "t" + std::to_string(i) + std::to_string((i + 1) % n);
+    t.in = {{static_cast<PlaceId>(i), 1}};
+    t.out = {{static_cast<PlaceId>((i + 1) % n), 1}};
+    net.add_transition(t);
+  }
+  return net;
+}
+
+// p0 can loop on itself forever (t_loop) or end in `done`, a deadlock.
+Net loop_or_end() {
+  Net net;
+  const PlaceId p0 = net.add_place({"p0", 1, {}, false});
+  const PlaceId done = net.add_place({"done", 0, {}, false});
+  Transition loop{"t_loop", {{p0, 1}}, {{p0, 1}}, {}, {}, 0, false};
+  Transition end{"t_end", {{p0, 1}}, {{done, 1}}, {}, {}, 0, false};
+  net.add_transition(loop);
+  net.add_transition(end);
+  return net;
+}
+
+PropertyAnswer check(const Net& net, const json& j, const AnalysisOptions& o = {}) {
+  return check_properties(net, {parse_formula(net, j, "/p")}, o).at(0);
+}
+
+Verdict verdict(const Net& net, const json& j) {
+  return check(net, j).answer.verdict;
+}
+
+// Fires the sequence in the engine (a task as start then complete, "x (start)" and "x (fail)"
+// as their phases) and returns the marking it ends in, with the tasks still in flight.
+struct Replayed {
+  Marking marking;
+  std::vector<std::uint32_t> in_flight;
+};
+Replayed replay(const Net& net, const std::vector<std::string>& steps) {
+  PetriNet pn(net);
+  for (const std::string& s : steps) {
+    auto strip = [&](const std::string& suffix) -> std::optional<TransitionId> {
+      if (s.size() <= suffix.size() ||
+          s.compare(s.size() - suffix.size(), suffix.size(), suffix) != 0)
+        return std::nullopt;
+      return net.find_transition(s.substr(0, s.size() - suffix.size()));
+    };
+    if (auto st = strip(" (start)")) {
+      pn.start(*st);
+    } else if (auto f = strip(" (fail)")) {
+      if (pn.in_flight(*f) == 0) pn.start(*f);
+      pn.fail(*f);
+    } else {
+      const auto t = net.find_transition(s);
+      if (!t) throw NetError("no transition " + s);
+      if (!net.transition(*t).task) {
+        pn.fire(*t);
+      } else {
+        if (pn.in_flight(*t) == 0) pn.start(*t);
+        pn.complete(*t);
+      }
+    }
+  }
+  Replayed r{pn.marking(), {}};
+  for (TransitionId t = 0; t < net.transition_count(); ++t) r.in_flight.push_back(pn.in_flight(t));
+  return r;
+}
+
+TEST(Property, InvariantHoldsOrFailsWithTheShortestReplayableCounterexample) {
+  const Net net = ring(4);
+  EXPECT_EQ(verdict(net, {{"invariant", {{"==", {json{{"sum", {"p0", "p1", "p2", "p3"}}}, 1}}}}}),
+            Verdict::holds);
+  const json p = {{"<=", {"p2", 0}}};
+  const PropertyAnswer a = check(net, {{"invariant", p}});
+  ASSERT_EQ(a.answer.verdict, Verdict::violated);
+  ASSERT_TRUE(a.answer.has_counterexample);
+  EXPECT_FALSE(a.witness);
+  EXPECT_EQ(a.answer.counterexample, (std::vector<std::string>{"t01", "t12"}));
+  const Replayed r = replay(net, a.answer.counterexample);
+  EXPECT_FALSE(parse_formula(net, p, "").holds(net, r.marking, r.in_flight));
+  EXPECT_EQ(a.answer.reached, (std::vector<std::pair<std::string, Tokens>>{{"p2", 1}}));
+}
+
+TEST(Property, PossiblyGivesAShortestWitness) {
+  const Net net = ring(5);
+  const json p = {{">=", {"p3", 1}}};
+  const PropertyAnswer a = check(net, {{"possibly", p}});
+  ASSERT_EQ(a.answer.verdict, Verdict::holds);
+  EXPECT_TRUE(a.witness);
+  EXPECT_EQ(a.answer.counterexample.size(), 3u);
+  const Replayed r = replay(net, a.answer.counterexample);
+  EXPECT_TRUE(parse_formula(net, p, "").holds(net, r.marking, r.in_flight));
+  EXPECT_EQ(verdict(net, {{"EF", {{">=", {"p3", 2}}}}}), Verdict::violated);
+}
+
+TEST(Property, NextOperators) {
+  const Net net = ring(3);
+  EXPECT_EQ(verdict(net, {{"EX", {{"==", {"p1", 1}}}}}), Verdict::holds);
+  EXPECT_EQ(verdict(net, {{"AX", {{"==", {"p1", 1}}}}}), Verdict::holds);
+  EXPECT_EQ(verdict(net, {{"EX", {{"==", {"p2", 1}}}}}), Verdict::violated);
+  const Net le = loop_or_end();
+  EXPECT_EQ(verdict(le, {{"EX", {{"==", {"done", 1}}}}}), Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"AX", {{"==", {"done", 1}}}}}), Verdict::violated);
+  // A deadlock has no next state: EX and AX are false there, whatever they ask.
+  EXPECT_EQ(verdict(le, {{"AX", {{"EX", true}}}}), Verdict::violated);
+  EXPECT_EQ(verdict(le, {{"EF", {{"not", {{"EX", true}}}}}}), Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"EF", {{"AX", true}}}}), Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"AG", {{"AX", true}}}}), Verdict::violated);
+}
+
+TEST(Property, InevitablyAssumesNoFairness) {
+  const Net ringed = ring(3);
+  EXPECT_EQ(verdict(ringed, {{"inevitably", {{"==", {"p2", 1}}}}}), Verdict::holds);
+  // t_loop may be chosen forever: no fairness makes t_end fire, so `done` is not inevitable,
+  // though it is always possible.
+  const Net le = loop_or_end();
+  const json done = {{"==", {"done", 1}}};
+  EXPECT_EQ(verdict(le, {{"inevitably", done}}), Verdict::violated);
+  EXPECT_EQ(verdict(le, {{"possibly", done}}), Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"always_possible", done}}), Verdict::holds);
+  // A path ending in a deadlock that never saw p ends without p.
+  EXPECT_EQ(verdict(le, {{"AF", {{"==", {"p0", 0}}}}}), Verdict::violated);
+  Net line;
+  const PlaceId a = line.add_place({"a", 1, {}, false});
+  const PlaceId b = line.add_place({"b", 0, {}, false});
+  line.add_place({"c", 0, {}, false});
+  line.add_transition({"ab", {{a, 1}}, {{b, 1}}, {}, {}, 0, false});
+  EXPECT_EQ(verdict(line, {{"AF", {{"==", {"b", 1}}}}}), Verdict::holds);
+  EXPECT_EQ(verdict(line, {{"AF", {{"==", {"c", 1}}}}}), Verdict::violated);
+}
+
+TEST(Property, GloballyOnPathsThatLoopOrEndInADeadlock) {
+  const Net le = loop_or_end();
+  EXPECT_EQ(verdict(le, {{"EG", {{"==", {"p0", 1}}}}}), Verdict::holds);  // loop forever
+  EXPECT_EQ(verdict(le, {{"AG", {{"==", {"p0", 1}}}}}), Verdict::violated);
+  // The maximal path p0 -> done keeps "p0 + done == 1" all the way to its deadlock.
+  EXPECT_EQ(verdict(le, {{"EG", {{"==", {json{{"sum", {"p0", "done"}}}, 1}}}}}), Verdict::holds);
+  const Net r = ring(3);
+  EXPECT_EQ(verdict(r, {{"EG", {{"==", {"p2", 0}}}}}), Verdict::violated);
+  EXPECT_EQ(verdict(r, {{"EG", true}}), Verdict::holds);
+  // always_possible fails once the loop is left: back to p0 is impossible from done.
+  const PropertyAnswer a = check(le, {{"always_possible", {{"==", {"p0", 1}}}}});
+  ASSERT_EQ(a.answer.verdict, Verdict::violated);
+  EXPECT_EQ(a.answer.counterexample, (std::vector<std::string>{"t_end"}));
+}
+
+TEST(Property, UntilOperators) {
+  const Net r = ring(3);
+  const json p0 = {{"==", {"p0", 1}}}, p1 = {{"==", {"p1", 1}}}, p2 = {{"==", {"p2", 1}}};
+  EXPECT_EQ(verdict(r, {{"EU", {p0, p1}}}), Verdict::holds);
+  EXPECT_EQ(verdict(r, {{"EU", {p0, p2}}}), Verdict::violated);  // p1 comes between
+  EXPECT_EQ(verdict(r, {{"AU", {json{{"or", {p0, p1}}}, p2}}}), Verdict::holds);
+  EXPECT_EQ(verdict(r, {{"AU", {p0, p2}}}), Verdict::violated);
+  const Net le = loop_or_end();
+  const json lp0 = {{"==", {"p0", 1}}}, done = {{"==", {"done", 1}}};
+  EXPECT_EQ(verdict(le, {{"EU", {lp0, done}}}), Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"AU", {lp0, done}}}), Verdict::violated);  // the loop never ends
+}
+
+TEST(Property, StatePredicatesAndEnabled) {
+  const Net le = loop_or_end();
+  EXPECT_EQ(verdict(le, {{"enabled", "t_end"}}), Verdict::holds);
+  EXPECT_EQ(
+      verdict(
+          le,
+          {{"and", {json{{"enabled", {"t_loop", "t_end"}}}, json{{"not", {{">", {"done", 0}}}}}}}}),
+      Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"or", {false, json{{"!=", {"p0", 1}}}}}}), Verdict::violated);
+  EXPECT_EQ(verdict(le, {{"invariant",
+                          {{"or", {json{{"enabled", "t_loop"}}, json{{"==", {"done", 1}}}}}}}}),
+            Verdict::holds);
+  EXPECT_EQ(verdict(le, {{"invariant", {{"enabled", "t_end"}}}}), Verdict::violated);
+  EXPECT_EQ(verdict(le, {{"<", {1, 2}}}), Verdict::holds);
+}
+
+TEST(Property, RunningSeesTheTasksInFlight) {
+  Net net;
+  const PlaceId idle = net.add_place({"robot.idle", 1, {}, true});
+  const PlaceId raw = net.add_place({"raw", 2, {}, false});
+  const PlaceId held = net.add_place({"robot.holding", 0, {}, false});
+  Transition pick{"pick", {{idle, 1}, {raw, 1}}, {{held, 1}}, {}, {}, 0, true};
+  Transition drop{"drop", {{held, 1}}, {{idle, 1}}, {}, {}, 0, false};
+  net.add_transition(pick);
+  net.add_transition(drop);
+  // While pick runs the robot is neither idle nor holding: only the two-phase model shows it.
+  const json nowhere = {
+      {"and", {json{{"==", {"robot.idle", 0}}}, json{{"==", {"robot.holding", 0}}}}}};
+  EXPECT_EQ(verdict(net, {{"possibly", nowhere}}), Verdict::violated);
+  const PropertyAnswer a =
+      check(net, {{"possibly", {{"and", {json{{"running", "pick"}}, nowhere}}}}});
+  ASSERT_EQ(a.answer.verdict, Verdict::holds);
+  EXPECT_EQ(a.answer.counterexample, (std::vector<std::string>{"pick (start)"}));
+  const Replayed r = replay(net, a.answer.counterexample);
+  EXPECT_EQ(r.in_flight[0], 1u);
+  EXPECT_TRUE(parse_formula(net, {{"running", "pick"}}, "").holds(net, r.marking, r.in_flight));
+  EXPECT_EQ(
+      verdict(net, {{"invariant", {{"<=", {json{{"sum", {"robot.idle", "robot.holding"}}}, 1}}}}}),
+      Verdict::holds);
+  EXPECT_NE(check(net, {{"invariant", {{"not", {{"running", "pick"}}}}}})
+                .answer.method.find("two phases"),
+            std::string::npos);
+  try {
+    parse_formula(net, {{"running", "drop"}}, "/properties/x");
+    FAIL();
+  } catch (const PropertyError& e) {
+    EXPECT_EQ(e.pointer(), "/properties/x/running");
+  }
+}
+
+TEST(Property, AStateLimitLeavesOnlyWhatThePartialGraphSettles) {
+  // An unbounded net: t_make adds a token to p for ever.
+  Net net;
+  const PlaceId p = net.add_place({"p", 0, {}, false});
+  net.add_transition({"t_make", {}, {{p, 1}}, {}, {}, 0, false});
+  AnalysisOptions o;
+  o.max_states = 20;
+  const PropertyAnswer bad = check(net, {{"invariant", {{"<=", {"p", 5}}}}}, o);
+  ASSERT_EQ(bad.answer.verdict, Verdict::violated);
+  EXPECT_EQ(bad.answer.counterexample.size(), 6u);
+  const PropertyAnswer open = check(net, {{"invariant", {{"<=", {"p", 50}}}}}, o);
+  EXPECT_EQ(open.answer.verdict, Verdict::unknown);
+  EXPECT_EQ(open.answer.limit, Limit::states);
+  EXPECT_NE(open.answer.detail.find("cut short"), std::string::npos);
+  EXPECT_EQ(check(net, {{"possibly", {{">=", {"p", 3}}}}}, o).answer.verdict, Verdict::holds);
+  EXPECT_EQ(check(net, {{"inevitably", {{">=", {"p", 3}}}}}, o).answer.verdict, Verdict::unknown);
+  const auto b = upper_bounds(net, {{p}}, o);
+  EXPECT_EQ(b[0].answer.verdict, Verdict::unknown);
+  const auto rb = upper_bounds(ring(3, 2), {{0}, {0, 1, 2}});
+  EXPECT_EQ(rb[0].bound, 2u);
+  EXPECT_EQ(rb[1].bound, 2u);
+  EXPECT_EQ(rb[1].answer.verdict, Verdict::holds);
+}
+
+TEST(Property, ErrorsNameThePointer) {
+  const Net net = ring(3);
+  auto pointer_of = [&](const json& j) {
+    try {
+      parse_formula(net, j, "/properties/zone");
+    } catch (const PropertyError& e) {
+      return e.pointer() + " | " + e.what();
+    }
+    return std::string("accepted");
+  };
+  EXPECT_EQ(pointer_of({{"invariant", {{"<=", {"nope", 1}}}}}),
+            "/properties/zone/invariant/<=/0 | /properties/zone/invariant/<=/0: no place \"nope\"");
+  EXPECT_NE(pointer_of({{"enabled", {"t01", "t99"}}}).find("/properties/zone/enabled/1"),
+            std::string::npos);
+  EXPECT_NE(pointer_of({{"sometimes", true}}).find("unknown operator \"sometimes\""),
+            std::string::npos);
+  EXPECT_NE(pointer_of({{"EU", {true}}}).find("two formulas"), std::string::npos);
+  EXPECT_NE(pointer_of(json::array()).find("expected true, false"), std::string::npos);
+}
+
+TEST(Property, TheJsonFormRoundTrips) {
+  const Net net = ring(3);
+  const json j = {
+      {"AG",
+       {{"or", {json{{"<=", {json{{"sum", {"p0", "p1"}}}, 1}}}, json{{"enabled", {"t01"}}}}}}}};
+  const Formula f = parse_formula(net, j, "");
+  const Formula g = parse_formula(net, formula_to_json(net, f), "");
+  EXPECT_EQ(f.to_string(net), g.to_string(net));
+  EXPECT_EQ(f.to_string(net), "AG ((p0 + p1 <= 1) or (enabled(t01)))");
+}
+
+}  // namespace
