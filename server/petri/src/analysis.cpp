@@ -1,6 +1,8 @@
 // The properties, decided from the reachability graph where it is complete and from the
 // coverability tree and the structure where it is not.
 #include <algorithm>
+#include <cellvisor/petri/property.hpp>
+#include <chrono>
 
 #include "analysis_internal.hpp"
 
@@ -643,7 +645,9 @@ void decide_inputs(const Net& net, const AnalysisOptions& opt, const StateGraph&
 
 }  // namespace
 
-AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
+namespace {
+
+AnalysisReport analyze_soundness(const Net& net, const AnalysisOptions& opt) {
   if (std::any_of(opt.inputs.begin(), opt.inputs.end(),
                   [](const Input& i) { return i.place.has_value(); })) {
     for (const Input& i : opt.inputs) {
@@ -653,7 +657,7 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
     }
     AnalysisOptions o = opt;
     for (Input& i : o.inputs) i.place.reset();
-    AnalysisReport rep = analyze(detail::without_input_arcs(net, opt.inputs), o);
+    AnalysisReport rep = analyze_soundness(detail::without_input_arcs(net, opt.inputs), o);
     // Arrivals are kept: a device that sends its event more often than the net consumes it
     // fills the place without end, and nothing in the net can stop it.
     std::string grows;
@@ -823,6 +827,27 @@ AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
   decide_liveness(x);
   decide_inputs(net, opt, g, is_final, x);
   rep.seconds = budget.elapsed();
+  return rep;
+}
+
+}  // namespace
+
+AnalysisReport analyze(const Net& net, const AnalysisOptions& opt) {
+  if (opt.properties.empty()) return analyze_soundness(net, opt);
+  const auto start = std::chrono::steady_clock::now();
+  AnalysisOptions o = opt;
+  o.properties.clear();
+  AnalysisReport rep = analyze_soundness(net, o);
+  std::vector<Formula> formulas;
+  for (const NamedFormula& f : opt.properties) formulas.push_back(f.formula);
+  // The properties get the time the soundness answers left, and at least a second.
+  o.max_seconds = std::max(1.0, opt.max_seconds - rep.seconds);
+  const auto answers = check_properties(net, formulas, o);
+  for (std::size_t i = 0; i < formulas.size(); ++i) {
+    rep.properties.push_back({opt.properties[i].name, formulas[i].to_string(net), answers[i].answer,
+                              answers[i].witness});
+  }
+  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return rep;
 }
 

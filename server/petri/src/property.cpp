@@ -775,6 +775,13 @@ std::unique_ptr<Explored> explore_model(const Net& net, bool two_phase, const An
   return x;
 }
 
+// The places a formula reads.
+void places_read(const Formula& f, std::vector<PlaceId>& out) {
+  for (const auto& [p, w] : f.lhs.places) out.push_back(p);
+  for (const auto& [p, w] : f.rhs.places) out.push_back(p);
+  for (const Formula& a : f.args) places_read(a, out);
+}
+
 }  // namespace
 
 std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<Formula>& formulas,
@@ -801,6 +808,23 @@ std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<F
     gr.g = &x->graph;
     Evaluator ev{gr, x->model.net};
     for (std::size_t i : mine) {
+      // A device event's place fills as the events come, which the model leaves open (its
+      // transitions fire as if the event had come): a formula that reads it is not decided.
+      std::vector<PlaceId> read;
+      places_read(formulas[i], read);
+      const Input* reads_input = nullptr;
+      for (const Input& in : options.inputs) {
+        if (in.place && std::find(read.begin(), read.end(), *in.place) != read.end())
+          reads_input = &in;
+      }
+      if (reads_input != nullptr) {
+        out[i].answer.verdict = Verdict::unknown;
+        out[i].answer.method = "not decided";
+        out[i].answer.detail = "it reads place " + net.place(*reads_input->place).name +
+                               ", which keeps " + reads_input->name +
+                               " as it comes: the analysis does not model when";
+        continue;
+      }
       out[i] = decide(gr, ev, to_model(formulas[i], x->model));
       if (two_phase) out[i].answer.method += " (tasks in two phases)";
     }

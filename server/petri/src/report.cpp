@@ -105,6 +105,15 @@ nlohmann::json AnalysisReport::to_json() const {
                      {"no_dead_transitions", answer_json(no_dead_transitions)},
                      {"resources_safe", answer_json(resources_safe)},
                      {"waits_for_inputs", answer_json(waits_for_inputs)}};
+  json up = json::array();
+  for (const PropertyResult& r : properties) {
+    json e = answer_json(r.answer);
+    e["name"] = r.name;
+    e["formula"] = r.formula;
+    if (r.answer.has_counterexample) e["witness"] = r.witness;
+    up.push_back(std::move(e));
+  }
+  j["user_properties"] = std::move(up);
   json b = json::array();
   for (const PlaceBound& pb : bounds) {
     json e = {{"place", pb.place}, {"seen", pb.seen}, {"method", pb.method}};
@@ -186,6 +195,14 @@ std::string AnalysisReport::to_text() const {
   s += line_for("Resources never above one token", resources_safe);
   if (waits_for_inputs.verdict != Verdict::not_applicable) {
     s += line_for("Never waits only for device events", waits_for_inputs);
+  }
+  for (const PropertyResult& r : properties) {
+    std::string l = line_for(("Property " + r.name + " [" + r.formula + "]").c_str(), r.answer);
+    if (r.witness) {
+      const auto at = l.find("    counterexample: ");
+      if (at != std::string::npos) l.replace(at, 20, "    witness: ");
+    }
+    s += l;
   }
   s += "\nPlace bounds:\n";
   for (const PlaceBound& b : bounds) {

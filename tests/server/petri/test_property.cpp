@@ -246,6 +246,26 @@ TEST(Property, AStateLimitLeavesOnlyWhatThePartialGraphSettles) {
   EXPECT_EQ(rb[1].answer.verdict, Verdict::holds);
 }
 
+TEST(Property, DeviceEventsAreInputsAndTheirPlacesAreNotDecided) {
+  // `see` waits for an event kept in `ev`; the model lets it fire whenever `waiting` allows.
+  Net net;
+  const PlaceId waiting = net.add_place({"waiting", 2, {}, false});
+  const PlaceId ev = net.add_place({"events.eye.seen", 0, {}, false});
+  const PlaceId seen = net.add_place({"seen", 0, {}, false});
+  const TransitionId see =
+      net.add_transition({"see", {{waiting, 1}, {ev, 1}}, {{seen, 1}}, {}, {}, 0, false});
+  AnalysisOptions o;
+  o.inputs.push_back({"event \"seen\" of device \"eye\"", {see}, ev});
+  const auto ok = check(net, {{"possibly", {{"==", {"seen", 2}}}}}, o);
+  EXPECT_EQ(ok.answer.verdict, Verdict::holds);
+  EXPECT_EQ(ok.answer.counterexample, (std::vector<std::string>{"see", "see"}));
+  EXPECT_EQ(check(net, {{"possibly", {{"==", {"seen", 2}}}}}).answer.verdict, Verdict::violated);
+  const auto open = check(net, {{"invariant", {{"<=", {"events.eye.seen", 1}}}}}, o);
+  EXPECT_EQ(open.answer.verdict, Verdict::unknown);
+  EXPECT_NE(open.answer.detail.find("keeps event \"seen\" of device \"eye\""), std::string::npos)
+      << open.answer.detail;
+}
+
 TEST(Property, ErrorsNameThePointer) {
   const Net net = ring(3);
   auto pointer_of = [&](const json& j) {

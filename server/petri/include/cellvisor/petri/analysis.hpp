@@ -10,6 +10,7 @@
 // so every interleaving is explored.
 #pragma once
 
+#include <cellvisor/petri/formula.hpp>
 #include <cellvisor/petri/net.hpp>
 #include <cstddef>
 #include <cstdint>
@@ -104,6 +105,9 @@ struct AnalysisOptions {
   // an input's place are left out. `waits_for_inputs` then says whether a marking can be
   // reached where only they are enabled, and each input place is unbounded.
   std::vector<Input> inputs;
+  // Properties the user states (a cell's "properties" and "zones"), decided after the soundness
+  // answers on a full reachability graph of their own under the same limits (property.hpp).
+  std::vector<NamedFormula> properties;
 };
 
 enum class Verdict { holds, violated, unknown, not_applicable };
@@ -189,6 +193,15 @@ struct StructureReport {
   Limit traps_limit = Limit::none;
 };
 
+// The verdict on one stated property: holds, violated (with the shortest firing sequence when
+// one shows it: a counterexample, or for a possibly-property a witness) or unknown (the limit).
+struct PropertyResult {
+  std::string name;
+  std::string formula;  // readable
+  Answer answer;
+  bool witness = false;  // answer.counterexample is a witness of a holding property
+};
+
 struct AnalysisReport {
   StateSpaceStats state_space;
   CoverabilityStats coverability;
@@ -207,6 +220,7 @@ struct AnalysisReport {
   // input (a device event): if the event never comes the run stops there. Not applicable
   // without inputs.
   Answer waits_for_inputs;
+  std::vector<PropertyResult> properties;  // AnalysisOptions::properties, in order
   double seconds = 0;
 
   nlohmann::json to_json() const;
