@@ -81,7 +81,7 @@ int main(int argc, char** argv) {
   std::vector<std::string> plugin_paths, params, sets;
   std::string log_level = "info", summary_json, event_log;
   bool json_report = false, allow_unsound = false;
-  std::string export_pnml;
+  std::string export_pnml, mcc_properties;
   CheckLimits limits;
   app.add_option("cell", cell_path, "The cell file (JSON), or with --check a bare PNML net (.pnml)")
       ->required();
@@ -89,6 +89,8 @@ int main(int argc, char** argv) {
                "Validate the cell (schema, plugins, devices, bindings), analyse its net, print the "
                "report and exit");
   app.add_flag("--json", json_report, "With --check: print the report as JSON");
+  app.add_option("--properties", mcc_properties,
+                 "With --check NET.pnml: a Model Checking Contest property file (XML) to answer");
   app.add_flag("--allow-unsound", allow_unsound,
                "Run a cell even if its net can deadlock or is unbounded");
   app.add_option("--analysis-max-states", limits.max_states, "States the net analysis may explore")
@@ -211,6 +213,11 @@ int main(int argc, char** argv) {
   if (check && std::filesystem::path(cell_path).extension() == ".pnml") {
     try {
       const petri::Net net = petri::read_pnml(read_input_file(cell_path));
+      if (!mcc_properties.empty()) {
+        for (const auto& line : check_mcc_properties(net, mcc_properties, limits))
+          std::cout << line << "\n";
+        return kOk;
+      }
       const auto report = analyse_net(net, {}, limits);
       if (json_report) {
         Json j = report.to_json();

@@ -2,6 +2,7 @@
 
 #include <boost/asio/io_context.hpp>
 #include <cellvisor/clocks.hpp>
+#include <cellvisor/petri/mcc.hpp>
 #include <cellvisor/server/supervisor.hpp>
 #include <cstdio>
 #include <spdlog/spdlog.h>
@@ -10,9 +11,11 @@ namespace cellvisor::server {
 
 petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
                                   const CheckLimits& limits, const std::atomic<bool>* cancel,
-                                  std::vector<petri::Input> inputs) {
+                                  std::vector<petri::Input> inputs,
+                                  std::vector<petri::NamedFormula> properties) {
   petri::AnalysisOptions o;
   o.inputs = std::move(inputs);
+  o.properties = std::move(properties);
   o.max_states = limits.max_states;
   o.max_seconds = limits.max_seconds;
   o.reduction = limits.reduction;
@@ -43,7 +46,7 @@ std::vector<petri::Input> event_inputs(const Cell& cell) {
 
 petri::AnalysisReport analyse_cell(const Cell& cell, const CheckLimits& limits,
                                    const std::atomic<bool>* cancel) {
-  return analyse_net(cell.net, cell.finals, limits, cancel, event_inputs(cell));
+  return analyse_net(cell.net, cell.finals, limits, cancel, event_inputs(cell), cell.properties);
 }
 
 static std::string with_counterexample(const std::string& what, const petri::Answer& a) {
@@ -68,6 +71,11 @@ std::string unsoundness(const petri::AnalysisReport& r) {
     s += (s.empty() ? "" : "; ") +
          with_counterexample("the net can wait for device events that may never come",
                              r.waits_for_inputs);
+  for (const auto& p : r.properties) {
+    if (p.answer.verdict == petri::Verdict::violated)
+      s += (s.empty() ? "" : "; ") +
+           with_counterexample("property \"" + p.name + "\" is violated", p.answer);
+  }
   return s;
 }
 
@@ -81,7 +89,23 @@ std::string unproved(const petri::AnalysisReport& r) {
   note("boundedness", r.bounded);
   note("reachability of the final marking", r.final_reachable);
   note("independence from device events", r.waits_for_inputs);
+  for (const auto& p : r.properties) {
+    if (p.answer.verdict != petri::Verdict::unknown) continue;
+    s += std::string(s.empty() ? "" : ", ") + "property \"" + p.name + "\" (" +
+         (p.answer.limit != petri::Limit::none
+              ? "cut short by " + std::string(petri::to_string(p.answer.limit))
+              : p.answer.detail) +
+         ")";
+  }
   return s;
+}
+
+std::vector<std::string> check_mcc_properties(const petri::Net& net, const std::string& file,
+                                              const CheckLimits& limits) {
+  petri::AnalysisOptions o;
+  o.max_states = limits.max_states;
+  o.max_seconds = limits.max_seconds;
+  return petri::mcc_answers(net, petri::read_mcc_properties_file(net, file), o);
 }
 
 std::vector<Diagnostic> every_problem(const PluginRegistry& plugins, CellDraft draft) {

@@ -21,7 +21,8 @@ struct CheckLimits {
 petri::AnalysisReport analyse_net(const petri::Net& net, std::vector<petri::PartialMarking> finals,
                                   const CheckLimits& limits,
                                   const std::atomic<bool>* cancel = nullptr,
-                                  std::vector<petri::Input> inputs = {});
+                                  std::vector<petri::Input> inputs = {},
+                                  std::vector<petri::NamedFormula> properties = {});
 // The same for a cell: its final markings, and its device events as inputs the supervisor does
 // not control (petri::Input), each with its event place when the event is buffered.
 petri::AnalysisReport analyse_cell(const Cell& cell, const CheckLimits& limits,
@@ -33,6 +34,11 @@ std::vector<petri::Input> event_inputs(const Cell& cell);
 std::string unsoundness(const petri::AnalysisReport& report);
 // What the analysis could not settle within its limits, for a warning; empty when all proved.
 std::string unproved(const petri::AnalysisReport& report);
+
+// `cellvisord --check NET.pnml --properties FILE.xml`: the Model Checking Contest's answer
+// lines for the property file (one "FORMULA <id> ..." line per formula).
+std::vector<std::string> check_mcc_properties(const petri::Net& net, const std::string& file,
+                                              const CheckLimits& limits);
 
 // The file's problems, and those of the devices of what could be read: the draft's devices are
 // created and configured on a scratch supervisor, in virtual time, and their bindings checked,

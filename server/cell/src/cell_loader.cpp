@@ -342,6 +342,58 @@ std::vector<std::string> keys_of(const OJson& j) {
 // The checks go as far as the document allows: a mistake found by the schema leaves that part
 // out (or at its default) and the rest is checked on, so one run reports every independent
 // problem. Only a file that is not a JSON object stops at once.
+namespace {
+
+// The cell's "properties" (formulas, petri::parse_formula) and the exclusive "zones" (at most
+// one token in the zone's places together, an invariant), each located by its JSON pointer.
+void read_properties(const OJson& doc, Cell& cell, Collector& out) {
+  if (doc.contains("properties") && doc["properties"].is_object()) {
+    for (const auto& item : doc["properties"].items()) {
+      const std::string ptr = "/properties/" + pointer_token(item.key());
+      try {
+        cell.properties.push_back(
+            {item.key(),
+             petri::parse_formula(cell.net, nlohmann::json::parse(item.value().dump()), ptr)});
+        cell.property_pointers.push_back(ptr);
+      } catch (const petri::PropertyError& e) {
+        out.add(e.pointer(), std::string(e.what()).substr(e.pointer().size() + 2));
+      }
+    }
+  }
+  if (doc.contains("zones") && doc["zones"].is_object()) {
+    for (const auto& item : doc["zones"].items()) {
+      const std::string ptr = "/zones/" + pointer_token(item.key());
+      const OJson& z = item.value();
+      if (!z.is_object() || !z.contains("places") || !z["places"].is_array())
+        continue;  // the schema said
+      petri::TokenSum inside;
+      bool ok = true;
+      for (std::size_t i = 0; i < z["places"].size(); ++i) {
+        const OJson& p = z["places"][i];
+        const auto id = p.is_string() ? cell.net.find_place(p.get<std::string>()) : std::nullopt;
+        if (!id) {
+          if (p.is_string())
+            out.add(ptr + "/places/" + std::to_string(i),
+                    "no place \"" + p.get<std::string>() + "\"");
+          ok = false;
+          continue;
+        }
+        inside.places.emplace_back(*id, 1);
+      }
+      if (!ok || !z.value("exclusive", false)) continue;
+      petri::TokenSum one;
+      one.constant = 1;
+      cell.properties.push_back(
+          {"zone " + item.key(),
+           petri::Formula::unary(petri::Formula::Op::ag,
+                                 petri::Formula::compare(inside, petri::Compare::le, one))});
+      cell.property_pointers.push_back(ptr);
+    }
+  }
+}
+
+}  // namespace
+
 CellDraft inspect_cell(const std::string& text, const fs::path& file,
                        const ParameterOverrides& overrides, const CellPatches& patches) {
   CellDraft draft;
@@ -411,7 +463,7 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
       out.add("/parameters",
               "no parameter \"" + name + "\" to set" +
                   did_you_mean(name, keys_of(doc.value("parameters", OJson::object()))));
-  for (const char* section : {"devices", "net"})
+  for (const char* section : {"devices", "net", "properties"})
     if (doc.contains(section))
       substitute(doc[section], std::string("/") + section, cell.parameters, out);
 
@@ -722,6 +774,7 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
       cell.finals.push_back(std::move(m));
     }
   }
+  read_properties(doc, cell, out);
   draft.checkable = true;
   return finish();
 }

@@ -3,9 +3,11 @@
 // step named, validates with --check, and refuses bad cells and arguments with one clear line.
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "support/run.hpp"
 
@@ -247,4 +249,62 @@ TEST(Cellvisord, ChecksABarePnmlNet) {
   const json report = json::parse(r.out);
   EXPECT_GT(report.dump().size(), 100u);
   EXPECT_NE(r.out.find("deadlock"), std::string::npos);
+}
+
+// The cell's stated properties (the stage zone and two more) are proved by --check; a zone that
+// the net can break makes the cell unsound, with the steps that break it, and refuses to run.
+TEST(Cellvisord, ChecksTheStatedPropertiesAndRefusesACellThatBreaksOne) {
+  auto ok = run(kDaemon + " --check " + kCell, scratch("properties_check"));
+  EXPECT_EQ(ok.exit_code, 0) << ok.out << ok.err;
+  EXPECT_NE(ok.out.find("Property zone stage [AG (robotA.holding + robotA.returning + "
+                        "robotB.roughed <= 1)]: holds"),
+            std::string::npos)
+      << ok.out;
+  EXPECT_NE(ok.out.find("Property batch_can_finish"), std::string::npos) << ok.out;
+  EXPECT_NE(ok.out.find("Property stage_still_while_worked"), std::string::npos) << ok.out;
+
+  // Robot A idle while Robot B mills is normal: as a zone it is broken at once.
+  const std::string broken = " --set '/zones/stage/places=[\"robotA.idle\",\"robotB.roughed\"]'";
+  auto bad = run(kDaemon + " --check " + kCell + broken, scratch("properties_bad"));
+  EXPECT_EQ(bad.exit_code, 2) << bad.out << bad.err;
+  EXPECT_NE(bad.out.find("NOT SOUND: property \"zone stage\" is violated"), std::string::npos)
+      << bad.out;
+  EXPECT_NE(bad.out.find("(shortest firing sequence: A_pick_raw A_place_stage S_to_B B_mill)"),
+            std::string::npos)
+      << bad.out;
+  auto refused =
+      run(kDaemon + " " + kCell + broken + " --virtual-time --autostart --exit-when-complete",
+          scratch("properties_refused"));
+  EXPECT_EQ(refused.exit_code, 2);
+  EXPECT_NE(refused.err.find("property \"zone stage\" is violated"), std::string::npos)
+      << refused.err;
+}
+
+TEST(Cellvisord, AnswersAContestPropertyFileInTheContestsFormat) {
+  const std::string dir =
+      std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/petri/mcc/FMS-PT-00002/";
+  auto r =
+      run(kDaemon + " --check " + dir + "model.pnml --properties " + dir + "CTLFireability.xml",
+          scratch("mcc"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::ifstream expected_file(dir + "FMS-PT-00002-CTLF.out");
+  std::map<std::string, std::string> expected, got;
+  auto read = [](std::istream& in, std::map<std::string, std::string>& out) {
+    for (std::string line; std::getline(in, line);) {
+      std::istringstream words(line);
+      std::string formula, id, value;
+      if (words >> formula >> id >> value && formula == "FORMULA") out[id] = value;
+    }
+  };
+  read(expected_file, expected);
+  std::istringstream out(r.out);
+  read(out, got);
+  EXPECT_EQ(got.size(), 16u) << r.out;
+  EXPECT_EQ(got, expected);
+
+  auto missing = run(kDaemon + " --check " + dir + "model.pnml --properties " + dir + "nothing.xml",
+                     scratch("mcc_missing"));
+  EXPECT_EQ(missing.exit_code, 2);
+  EXPECT_NE(missing.err.find("nothing.xml: cannot open the file"), std::string::npos)
+      << missing.err;
 }

@@ -86,3 +86,77 @@ TEST(LightMachiningAnalysis, APickThatDoesNotTakeRobotAIsAResourceViolation) {
   for (const auto& [place, n] : r.resources_safe.reached) two_robots |= place == "robotA.idle" && n >= 2;
   EXPECT_TRUE(two_robots) << r.to_text();
 }
+
+namespace {
+
+petri::AnalysisReport analyse_with_properties(const Cell& c) {
+  petri::AnalysisOptions o;
+  o.final_markings = c.finals;
+  o.max_seconds = 120;
+  o.properties = c.properties;
+  return petri::analyze(c.net, o);
+}
+
+const petri::PropertyResult* find(const petri::AnalysisReport& r, const std::string& name) {
+  for (const auto& p : r.properties)
+    if (p.name == name) return &p;
+  return nullptr;
+}
+
+}  // namespace
+
+TEST(LightMachiningAnalysis, TheStageZoneAndTheStatedPropertiesAreProved) {
+  for (long n : {1L, 4L}) {
+    SCOPED_TRACE("workpieces = " + std::to_string(n));
+    const Cell c = load_cell(kCell, {{"workpieces", n}});
+    ASSERT_EQ(c.properties.size(), 3u);
+    const auto r = analyse_with_properties(c);
+    ASSERT_EQ(r.properties.size(), 3u);
+    for (const char* name : {"stage_still_while_worked", "batch_can_finish", "zone stage"}) {
+      const auto* p = find(r, name);
+      ASSERT_NE(p, nullptr) << name;
+      EXPECT_EQ(p->answer.verdict, petri::Verdict::holds) << name << ": " << p->answer.detail;
+    }
+    EXPECT_EQ(find(r, "zone stage")->formula,
+              "AG (robotA.holding + robotA.returning + robotB.roughed <= 1)");
+    EXPECT_NE(find(r, "stage_still_while_worked")->answer.method.find("two phases"),
+              std::string::npos);
+  }
+}
+
+TEST(LightMachiningAnalysis, PickingBeforeTheStageIsFreeBreaksTheStageZoneAndTheStepsShowHow) {
+  // The broken variant above: Robot A may carry the next workpiece while Robot B mills one.
+  const Cell c = load_cell(
+      kCell, {{"workpieces", 3}},
+      {{"/net/transitions/A_pick_raw/in",
+        Json{{"fixture.raw", 1}, {"fixture.ready", 1}, {"robotA.idle", 1}}},
+       {"/net/transitions/A_place_stage/in", Json{{"robotA.holding", 1}, {"stage.free_A", 1}}}});
+  const auto r = analyse_with_properties(c);
+  const auto* zone = find(r, "zone stage");
+  ASSERT_NE(zone, nullptr);
+  ASSERT_EQ(zone->answer.verdict, petri::Verdict::violated) << r.to_text();
+  ASSERT_TRUE(zone->answer.has_counterexample);
+  EXPECT_FALSE(zone->witness);
+  const auto& seq = zone->answer.counterexample;
+  EXPECT_EQ(seq.front(), "A_pick_raw");
+  EXPECT_EQ(seq.back(), "A_pick_raw");  // the second pick while B mills the first
+  EXPECT_NE(std::find(seq.begin(), seq.end(), "B_mill"), seq.end());
+  // The sequence replays on the engine and ends where the zone holds two.
+  petri::PetriNet pn(c.net);
+  for (const auto& step : seq) {
+    const auto t = c.net.find_transition(step);
+    ASSERT_TRUE(t) << step;
+    if (c.net.transition(*t).task) {
+      pn.start(*t);
+      pn.complete(*t);
+    } else {
+      pn.fire(*t);
+    }
+  }
+  const auto tokens = [&](const char* p) { return pn.tokens(*c.net.find_place(p)); };
+  EXPECT_EQ(tokens("robotA.holding") + tokens("robotA.returning") + tokens("robotB.roughed"), 2u);
+  EXPECT_NE(r.to_text().find("Property zone stage [AG (robotA.holding + robotA.returning + "
+                             "robotB.roughed <= 1)]: violated"),
+            std::string::npos)
+      << r.to_text();
+}

@@ -321,3 +321,34 @@ TEST(CellLoader, TakesTheNetFromAPnmlFileWithBindingsFromTheCell) {
   ASSERT_FALSE(missing.empty());
   EXPECT_EQ(missing[0].pointer, "/net/pnml");
 }
+
+TEST(CellLoader, PropertiesAndZonesNameTheirPlacesAndTransitionsWithPointers) {
+  const std::string cell = R"({"cell": "p", "devices": {"robotA": {"type": "sim_device"}},
+    "net": {"places": {"a": {"tokens": 1}, "b": {}}, "transitions": {"ab": {"in": {"a": 1}, "out": {"b": 1}}}},
+    "zones": {"z": {"places": ["a", "nowhere"], "exclusive": true}},
+    "properties": {"bad_place": {"invariant": {"<=": [{"sum": ["a", "nope"]}, 1]}},
+                   "bad_transition": {"possibly": {"enabled": "ba"}},
+                   "bad_op": {"sometimes": true},
+                   "good": {"invariant": {"<=": [{"sum": ["a", "b"]}, 1]}}}})";
+  const auto ds = errors_of(cell);
+  EXPECT_TRUE(has(ds, "/zones/z/places/1", "no place \"nowhere\""));
+  EXPECT_TRUE(has(ds, "/properties/bad_place/invariant/<=/0/sum/1", "no place \"nope\""));
+  EXPECT_TRUE(has(ds, "/properties/bad_transition/possibly/enabled", "no transition \"ba\""));
+  EXPECT_TRUE(has(ds, "/properties/bad_op/sometimes", "unknown operator \"sometimes\""));
+  EXPECT_EQ(ds.size(), 4u);
+}
+
+TEST(CellLoader, AnExclusiveZoneIsAnInvariantAndPropertiesTakeParameters) {
+  const Cell c = parse_cell(
+      R"({"cell": "p", "devices": {"robotA": {"type": "sim_device"}}, "parameters": {"n": {"default": 3}},
+    "net": {"places": {"a": {"tokens": "${n}"}, "b": {}}, "transitions": {"ab": {"in": {"a": 1}, "out": {"b": 1}}}},
+    "zones": {"z": {"places": ["a", "b"], "exclusive": true}, "open": {"places": ["a"]}},
+    "properties": {"all_moved": {"possibly": {"==": ["b", "${n}"]}}}})",
+      "/tmp/p.json");
+  ASSERT_EQ(c.properties.size(), 2u);
+  EXPECT_EQ(c.properties[0].name, "all_moved");
+  EXPECT_EQ(c.properties[0].formula.to_string(c.net), "EF (b == 3)");
+  EXPECT_EQ(c.properties[1].name, "zone z");
+  EXPECT_EQ(c.properties[1].formula.to_string(c.net), "AG (a + b <= 1)");
+  EXPECT_EQ(c.property_pointers[1], "/zones/z");
+}

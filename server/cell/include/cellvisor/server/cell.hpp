@@ -4,6 +4,7 @@
 
 #include <cellvisor/device.hpp>
 #include <cellvisor/petri/analysis.hpp>
+#include <cellvisor/petri/formula.hpp>
 #include <cellvisor/petri/net.hpp>
 #include <cellvisor/server/diagnostic.hpp>
 #include <filesystem>
@@ -81,6 +82,10 @@ struct Cell {
   // Every event the net names or the cell gives a rule for; an event in neither is only
   // published (device.event) and journalled.
   std::vector<EventMeaning> events;
+  // The properties the cell states ("properties", then the exclusive "zones" as
+  // "zone <name>"), in declaration order; each one's JSON pointer beside it.
+  std::vector<petri::NamedFormula> properties;
+  std::vector<std::string> property_pointers;
 
   const EventMeaning* find_event(std::string_view device, std::string_view event) const;
 
