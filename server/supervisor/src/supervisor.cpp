@@ -858,6 +858,7 @@ void Supervisor::pump() {
       if (tr.task) {
         net_->start(*pick);
         dispatch(*pick, std::move(wp));
+        watch_invariants("the start of " + tr.name);
       } else {
         net_->fire(*pick);
         put_workpieces(tr, tr.out, wp);
@@ -865,6 +866,7 @@ void Supervisor::pump() {
           publish("fire", {{"transition", tr.name}, {"event", w->event}, {"device", w->device}});
         else
           publish("fire", {{"transition", tr.name}});
+        watch_invariants(tr.name);
       }
       if (budget == 1) schedule_pump();
     }
@@ -987,8 +989,47 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
   }
 }
 
+void Supervisor::watch_invariants(const std::string& after) {
+  if (watched_.empty()) return;
+  std::vector<std::uint32_t> in_flight;
+  if (watch_running_)
+    for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t)
+      in_flight.push_back(net_->in_flight(t));
+  for (std::size_t i : watched_) {
+    const petri::NamedFormula& p = cell_.properties[i];
+    if (p.formula.args[0].holds(cell_.net, net_->marking(), in_flight)) continue;
+    if (violated_ == p.name) return;  // already held for it
+    violated_ = p.name;
+    const std::string why = "property \"" + p.name + "\" violated after " + after + ": " +
+                            p.formula.args[0].to_string(cell_.net) + " no longer holds";
+    spdlog::error("{}", why);
+    Json marking = Json::object();
+    for (petri::PlaceId q = 0; q < cell_.net.place_count(); ++q)
+      if (net_->tokens(q) > 0) marking[cell_.net.place(q).name] = net_->tokens(q);
+    publish("property.violated", {{"property", p.name},
+                                  {"formula", p.formula.to_string(cell_.net)},
+                                  {"after", after},
+                                  {"marking", std::move(marking)}});
+    if (state_ == State::Execute || state_ == State::Starting || state_ == State::Unholding ||
+        state_ == State::Unsuspending)
+      enter(State::Holding, why);
+    return;
+  }
+  violated_.clear();
+}
+
 void Supervisor::reset_net() {
   net_ = std::make_unique<petri::PetriNet>(cell_.net);
+  violated_.clear();
+  watched_.clear();
+  watch_running_ = false;
+  for (std::size_t i = 0; i < cell_.properties.size(); ++i) {
+    const petri::Formula& f = cell_.properties[i].formula;
+    if (f.op == petri::Formula::Op::ag && f.args[0].is_state_predicate()) {
+      watched_.push_back(i);
+      watch_running_ = watch_running_ || f.mentions_running();
+    }
+  }
   place_workpieces_.assign(cell_.net.place_count(), {});
   next_workpiece_ = 1;
   for (petri::PlaceId p = 0; p < cell_.net.place_count(); ++p)
@@ -1113,6 +1154,7 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
     put_workpieces(tr, tr.out, s.workpieces);
     d["result"] = outcome.result;
     publish("step.complete", std::move(d));
+    watch_invariants("the completion of " + tr.name);
   } else {
     ++steps_failed_;
     d["error"] = {{"code", outcome.code}, {"message", outcome.message}};
@@ -1123,6 +1165,7 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
       put_workpieces(tr, tr.fail_out, s.workpieces);
       d["routed"] = "fail";
       publish("step.fail", std::move(d));
+      watch_invariants("the failure of " + tr.name);
     } else {
       // The inputs stay consumed and the step is sent again on Unhold / Start: nothing is
       // lost, and nothing the device did finish is done twice.
@@ -1161,6 +1204,7 @@ void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json
     d["outcome"] = "buffered";
     d["buffered"] = net_->tokens(*spec->place);
     publish("device.event", std::move(d));
+    watch_invariants("event \"" + name + "\" of device \"" + slot.spec.name + "\"");
     schedule_pump();
     return;
   }
@@ -1177,6 +1221,8 @@ void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json
         net_->fire(t);
         put_workpieces(tr, tr.out, wp);
         publish("fire", {{"transition", tr.name}, {"event", name}, {"device", slot.spec.name}});
+        watch_invariants(tr.name + " on event \"" + name + "\" of device \"" + slot.spec.name +
+                         "\"");
         schedule_pump();
         return;  // one event fires one transition
       }
@@ -1270,10 +1316,12 @@ CommandResult Supervisor::fire(const std::string& name) {
   if (tr.task) {
     net_->start(*t);
     dispatch(*t, std::move(wp));
+    watch_invariants("the start of " + tr.name);
   } else {
     net_->fire(*t);
     put_workpieces(tr, tr.out, wp);
     publish("fire", {{"transition", tr.name}, {"manual", true}});
+    watch_invariants(tr.name);
   }
   return {true, {}, state_};
 }
@@ -1423,6 +1471,25 @@ Json Supervisor::describe_json() const {
             {"devices", devices_json()},
             {"net", {{"places", places}, {"transitions", transitions}}}};
   if (!analysis_.is_null()) j["analysis"] = analysis_;
+  // The stated properties, each with the start-up analysis' verdict when there was one.
+  Json props = Json::array();
+  for (std::size_t i = 0; i < cell_.properties.size(); ++i) {
+    const auto& p = cell_.properties[i];
+    Json e = {{"name", p.name},
+              {"formula", petri::formula_to_json(cell_.net, p.formula)},
+              {"text", p.formula.to_string(cell_.net)},
+              {"watched", std::find(watched_.begin(), watched_.end(), i) != watched_.end()},
+              {"verdict", "not analysed"}};
+    if (i < cell_.property_pointers.size()) e["pointer"] = cell_.property_pointers[i];
+    if (analysis_.is_object() && analysis_.contains("user_properties"))
+      for (const auto& r : analysis_["user_properties"])
+        if (r.value("name", "") == p.name) {
+          e["verdict"] = r.value("verdict", "unknown");
+          if (r.contains("counterexample")) e["counterexample"] = r["counterexample"];
+        }
+    props.push_back(std::move(e));
+  }
+  j["properties"] = std::move(props);
   return j;
 }
 

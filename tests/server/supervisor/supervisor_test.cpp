@@ -6,6 +6,7 @@
 #include <cellvisor/server/supervisor.hpp>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 #include <set>
 
@@ -322,6 +323,56 @@ TEST(Supervisor, BufferedEventsAreKeptAsTokensInTheirEventPlace) {
     EXPECT_EQ(h.of_kind("device.event").back().data["buffered"], 3);
     EXPECT_TRUE(outcomes(h, "dropped").empty());
   }
+}
+
+// The cell states that at most one part waits unseen; the eye reports more parts than the net
+// takes, so the buffered arrivals break the invariant: the cell holds at once, naming it, and
+// the violation is journalled before anyone hears of it.
+TEST(Supervisor, AnEventThatBreaksAStatedInvariantHoldsTheCellNamingIt) {
+  std::string text = five_events_cell("buffer");
+  text.insert(
+      text.rfind('}'),
+      R"(, "properties": {"one_part_waiting": {"invariant": {"<=": ["events.eye.part_arrived", 1]}}})");
+  Harness h(text);
+  ASSERT_TRUE(h.diagnostics.empty());
+  std::vector<std::string> recorded;
+  h.sup->set_recorder([&](const Event& e, const Json*) { recorded.push_back(e.kind); });
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held))
+      << packml::to_string(h.sup->state()) << " " << h.sup->state_reason();
+  const std::string why = h.sup->state_reason();
+  EXPECT_NE(
+      why.find(
+          "property \"one_part_waiting\" violated after event \"part_arrived\" of device \"eye\""),
+      std::string::npos)
+      << why;
+  const auto violations = h.of_kind("property.violated");
+  ASSERT_EQ(violations.size(), 1u);
+  EXPECT_EQ(violations[0].data["property"], "one_part_waiting");
+  EXPECT_EQ(violations[0].data["marking"]["events.eye.part_arrived"], 2);
+  EXPECT_NE(std::find(recorded.begin(), recorded.end(), "property.violated"), recorded.end());
+  // Every arrival is buffered; 1 and 2 were taken from the buffer, 3 stayed, 4 broke it, and 5
+  // came while it stayed broken and is not reported again.
+  EXPECT_EQ(outcomes(h, "buffered").size(), 5u);
+  EXPECT_EQ(h.count("fire", "take"), 2);
+}
+
+// The same invariant while it holds: the cell runs to Complete and nothing is reported.
+TEST(Supervisor, AnInvariantThatHoldsIsWatchedSilently) {
+  std::string text = five_events_cell("drop");
+  text.insert(text.rfind('}'),
+              R"(, "properties": {"arm_once": {"invariant": {"<=": ["arm.idle", 1]}}})");
+  Harness h(text);
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_TRUE(h.of_kind("property.violated").empty());
+  const Json props = h.sup->describe_json()["properties"];
+  ASSERT_EQ(props.size(), 1u);
+  EXPECT_EQ(props[0]["name"], "arm_once");
+  EXPECT_EQ(props[0]["text"], "AG (arm.idle <= 1)");
+  EXPECT_EQ(props[0]["watched"], true);
+  EXPECT_EQ(props[0]["pointer"], "/properties/arm_once");
 }
 
 TEST(Supervisor, DroppedEventsAreLoggedAndJournalledAsDropped) {

@@ -274,6 +274,10 @@ class Supervisor {
   void put_workpieces(const petri::Transition& t, const std::vector<petri::Arc>& arcs,
                       const std::vector<int>& workpieces);
   void reset_net();
+  // The cell's state invariants (AG of a state predicate) are checked after every change of
+  // the marking; a violation holds the cell at once, naming the property, and is journalled
+  // ("property.violated"). `after` says what changed it.
+  void watch_invariants(const std::string& after);
   DeviceSlot* find_slot(const std::string& name);
   const DeviceSlot* find_slot(const std::string& name) const;
   Json step_json(const Step& s) const;
@@ -313,6 +317,9 @@ class Supervisor {
   packml::State state_ = packml::State::Stopped;
   packml::Mode mode_ = packml::Mode::Production;
   std::string reason_;
+  std::vector<std::size_t> watched_;  // indices into cell_.properties: the state invariants
+  bool watch_running_ = false;        // some watched invariant reads running()
+  std::string violated_;              // the invariant found violated last, until it holds again
   std::optional<TimePoint> run_started_, run_ended_;
   InstructionId next_instruction_ = 1;
   bool pump_scheduled_ = false;
