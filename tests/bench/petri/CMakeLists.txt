@@ -5,3 +5,8 @@ cellvisor_warnings(bench_petri_fire)
 add_executable(bench_petri_analysis bench_analysis.cpp)
 target_link_libraries(bench_petri_analysis PRIVATE cellvisor::petri)
 cellvisor_warnings(bench_petri_analysis)
+
+add_executable(bench_petri_properties bench_properties.cpp)
+target_link_libraries(bench_petri_properties PRIVATE cellvisor::petri cellvisor::cell)
+target_compile_definitions(bench_petri_properties PRIVATE CELLVISOR_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+cellvisor_warnings(bench_petri_properties)
