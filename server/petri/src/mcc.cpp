@@ -60,9 +60,12 @@ struct Reader {
       try {
         std::size_t used = 0;
         s.constant = std::stoll(t, &used);
-        if (used != t.size()) throw std::invalid_argument(t);
+        // As in the JSON form: far from where a sum of 32-bit counts could overflow.
+        if (used != t.size() || s.constant < -(std::int64_t{1} << 40) ||
+            s.constant > (std::int64_t{1} << 40))
+          throw std::invalid_argument(t);
       } catch (const std::exception&) {
-        throw PropertyError(id, "<integer-constant> \"" + t + "\" is not an integer");
+        throw PropertyError(id, "<integer-constant> \"" + t + "\" is not an integer within +-2^40");
       }
       return s;
     }

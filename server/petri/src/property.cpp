@@ -294,14 +294,18 @@ PlaceId place_named(const Net& net, const json& j, const std::string& ptr) {
 
 TokenSum parse_sum(const Net& net, const json& j, const std::string& ptr) {
   TokenSum s;
-  if (j.is_number_integer()) {
-    s.constant = j.get<std::int64_t>();
+  // Constants within +-2^40 keep every sum far from overflow (token counts are 32 bits).
+  constexpr std::int64_t kMaxConstant = std::int64_t{1} << 40;
+  if (j.is_number_unsigned()) {
+    if (j.get<std::uint64_t>() > static_cast<std::uint64_t>(kMaxConstant))
+      throw PropertyError(ptr, "a constant above 2^40");
+    s.constant = static_cast<std::int64_t>(j.get<std::uint64_t>());
     return s;
   }
-  if (j.is_number_unsigned()) {
-    if (j.get<std::uint64_t>() > 0xffffffffull)
-      throw PropertyError(ptr, "a constant above 4294967295");
-    s.constant = static_cast<std::int64_t>(j.get<std::uint64_t>());
+  if (j.is_number_integer()) {
+    s.constant = j.get<std::int64_t>();
+    if (s.constant < -kMaxConstant || s.constant > kMaxConstant)
+      throw PropertyError(ptr, "a constant outside +-2^40");
     return s;
   }
   if (j.is_string()) {

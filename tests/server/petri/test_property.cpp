@@ -284,6 +284,11 @@ TEST(Property, ErrorsNameThePointer) {
             std::string::npos);
   EXPECT_NE(pointer_of({{"EU", {true}}}).find("two formulas"), std::string::npos);
   EXPECT_NE(pointer_of(json::array()).find("expected true, false"), std::string::npos);
+  EXPECT_NE(pointer_of({{"<=", {"p0", json(std::uint64_t{1} << 63)}}})
+                .find("/properties/zone/<=/1: a constant above"),
+            std::string::npos);
+  EXPECT_NE(pointer_of({{"<=", {"p0", -(std::int64_t{1} << 50)}}}).find("a constant outside"),
+            std::string::npos);
 }
 
 TEST(Property, TheJsonFormRoundTrips) {
