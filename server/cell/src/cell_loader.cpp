@@ -350,6 +350,7 @@ void read_properties(const OJson& doc, Cell& cell, Collector& out) {
   if (doc.contains("properties") && doc["properties"].is_object()) {
     for (const auto& item : doc["properties"].items()) {
       const std::string ptr = "/properties/" + pointer_token(item.key());
+      if (!item.value().is_object() && !item.value().is_boolean()) continue;  // the schema said
       try {
         cell.properties.push_back(
             {item.key(),
