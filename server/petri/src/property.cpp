@@ -5,6 +5,7 @@
 #include <deque>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "analysis_internal.hpp"
 
@@ -705,6 +706,44 @@ std::string limit_words(const StateGraph& g) {
          std::to_string(g.size()) + " states";
 }
 
+// For AF p violated: a maximal path that never meets p, as a firing sequence. It stays inside
+// EG (not p): from the initial state, a successor in that set is taken until the path ends in a
+// deadlock or comes back to a state it passed (a lasso; `detail` says where it repeats from).
+void avoiding_path(Graph& gr, Evaluator& ev, const Formula& p, Answer& a) {
+  Labels np = ev.eval(p);
+  for (char& c : np) c = !c;
+  const Labels eg = globally_exists(gr, np);
+  if (!eg[0]) return;
+  std::vector<std::uint32_t> visited_at(gr.n(), 0);  // 1 + step index, 0: not on the path
+  std::uint32_t s = 0;
+  std::uint32_t step = 0;
+  visited_at[0] = 1;
+  for (;;) {
+    std::optional<std::uint64_t> next;
+    for (std::uint64_t e = gr.out_begin(s); e < gr.out_end(s) && !next; ++e) {
+      if (eg[gr.g->edge_to[e]]) next = e;
+    }
+    if (!next) {
+      a.detail += "; this path avoids it and ends in a deadlock";
+      break;
+    }
+    a.counterexample.push_back(gr.c->actions[gr.g->edge_action[*next]].name);
+    s = gr.g->edge_to[*next];
+    ++step;
+    if (visited_at[s] != 0) {
+      a.detail += "; this path avoids it for ever: it repeats from step " +
+                  std::to_string(visited_at[s]) + " (no fairness is assumed)";
+      break;
+    }
+    visited_at[s] = step + 1;
+  }
+  const Marking m = gr.g->marking(s);
+  for (PlaceId q = 0; q < m.size(); ++q) {
+    if (m[q] > 0) a.reached.emplace_back(gr.c->net->place(q).name, m[q]);
+  }
+  a.has_counterexample = true;
+}
+
 // One formula on one explored graph.
 PropertyAnswer decide(Graph& gr, Evaluator& ev, const Formula& f) {
   PropertyAnswer out;
@@ -751,7 +790,9 @@ PropertyAnswer decide(Graph& gr, Evaluator& ev, const Formula& f) {
   const bool v = ev.eval(f)[0] != 0;
   a.verdict = v ? Verdict::holds : Verdict::violated;
   a.detail = v ? "it holds in the initial marking" : "it does not hold in the initial marking";
-  if (!v && (f.op == Op::ax || f.op == Op::af || f.op == Op::au) && gr.deadlock(0)) {
+  if (!v && f.op == Op::af) {
+    avoiding_path(gr, ev, f.args[0], a);
+  } else if (!v && (f.op == Op::ax || f.op == Op::au) && gr.deadlock(0)) {
     a.detail += " (the initial marking is a deadlock)";
   }
   return out;

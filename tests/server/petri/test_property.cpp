@@ -130,7 +130,12 @@ TEST(Property, InevitablyAssumesNoFairness) {
   // though it is always possible.
   const Net le = loop_or_end();
   const json done = {{"==", {"done", 1}}};
-  EXPECT_EQ(verdict(le, {{"inevitably", done}}), Verdict::violated);
+  const PropertyAnswer loops = check(le, {{"inevitably", done}});
+  EXPECT_EQ(loops.answer.verdict, Verdict::violated);
+  // The counterexample is the loop: t_loop for ever, from step 1.
+  EXPECT_EQ(loops.answer.counterexample, (std::vector<std::string>{"t_loop"}));
+  EXPECT_NE(loops.answer.detail.find("repeats from step 1"), std::string::npos)
+      << loops.answer.detail;
   EXPECT_EQ(verdict(le, {{"possibly", done}}), Verdict::holds);
   EXPECT_EQ(verdict(le, {{"always_possible", done}}), Verdict::holds);
   // A path ending in a deadlock that never saw p ends without p.
@@ -141,7 +146,12 @@ TEST(Property, InevitablyAssumesNoFairness) {
   line.add_place({"c", 0, {}, false});
   line.add_transition({"ab", {{a, 1}}, {{b, 1}}, {}, {}, 0, false});
   EXPECT_EQ(verdict(line, {{"AF", {{"==", {"b", 1}}}}}), Verdict::holds);
-  EXPECT_EQ(verdict(line, {{"AF", {{"==", {"c", 1}}}}}), Verdict::violated);
+  const PropertyAnswer never = check(line, {{"AF", {{"==", {"c", 1}}}}});
+  EXPECT_EQ(never.answer.verdict, Verdict::violated);
+  EXPECT_EQ(never.answer.counterexample, (std::vector<std::string>{"ab"}));
+  EXPECT_NE(never.answer.detail.find("ends in a deadlock"), std::string::npos)
+      << never.answer.detail;
+  EXPECT_EQ(never.answer.reached, (std::vector<std::pair<std::string, Tokens>>{{"b", 1}}));
 }
 
 TEST(Property, GloballyOnPathsThatLoopOrEndInADeadlock) {
