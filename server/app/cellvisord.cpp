@@ -92,7 +92,7 @@ int main(int argc, char** argv) {
   app.add_option("--properties", mcc_properties,
                  "With --check NET.pnml: a Model Checking Contest property file (XML) to answer");
   app.add_flag("--allow-unsound", allow_unsound,
-               "Run a cell even if its net can deadlock or is unbounded");
+               "Run a cell even if its net can deadlock, is unbounded or breaks a stated property");
   app.add_option("--analysis-max-states", limits.max_states, "States the net analysis may explore")
       ->capture_default_str();
   app.add_option("--analysis-max-seconds", limits.max_seconds, "Seconds the net analysis may take")
