@@ -238,6 +238,11 @@ int main(int argc, char** argv) {
     }
   }
 
+  if (!mcc_properties.empty()) {
+    std::cerr << "cellvisord: --properties needs --check and a .pnml net (a cell file states its "
+                 "properties in \"properties\")\n";
+    return kBadUsage;
+  }
   ParameterOverrides overrides;
   for (const auto& p : params) {
     auto eq = p.find('=');
