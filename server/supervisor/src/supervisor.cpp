@@ -1953,6 +1953,7 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
     publish("step.fail", std::move(ev));
   }
   for (const auto& [id, st] : interrupted_) sum.unresolved.push_back(interrupted_json(st).dump());
+  watch_invariants("the outcomes of the steps that ran before the restart");
 
   // A resumed cell does not move by itself: a producing cell comes back Held for the operator.
   std::string why = "resumed run " + std::to_string(run_) + " after a restart";
@@ -2034,6 +2035,7 @@ CommandResult Supervisor::resolve(InstructionId id, Resolution outcome, const st
   }
   spdlog::info("interrupted step {} ({} {}) resolved as {} by {}", id, st.device, st.instruction,
                names[static_cast<int>(outcome)], by);
+  watch_invariants("the operator's resolution of an interrupted step of " + tr.name);
   if (interrupted_.empty() && state_ == State::Held &&
       reason_.find("interrupted step") != std::string::npos)
     reason_ =
