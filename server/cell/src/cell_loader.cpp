@@ -115,6 +115,7 @@ OJson net_from_pnml(const OJson& net, const fs::path& dir, Collector& out) {
     if (!tr.out.empty()) j["out"] = arcs(tr.out);
     if (!tr.inhibit.empty()) j["inhibit"] = arcs(tr.inhibit);
     if (!tr.fail_out.empty()) j["fail"] = arcs(tr.fail_out);
+    for (const auto& r : tr.fail_routes) j["on_failure"][r.code] = arcs(r.out);
     if (tr.priority != 0) j["priority"] = tr.priority;
     transitions[tr.name] = std::move(j);
   }
@@ -142,7 +143,8 @@ OJson net_from_pnml(const OJson& net, const fs::path& dir, Collector& out) {
         continue;
       }
       for (auto& [k, v] : extra.items()) {
-        if (k == "in" || k == "out" || k == "inhibit" || k == "fail" || k == "priority")
+        if (k == "in" || k == "out" || k == "inhibit" || k == "fail" || k == "on_failure" ||
+            k == "priority")
           out.add(ptr + "/" + k, "comes from " + file + "; change it there");
         else
           transitions[name][k] = v;
@@ -267,6 +269,14 @@ Cell parse_cell(const std::string& text, const fs::path& file, const ParameterOv
 }
 
 namespace {
+
+// A failure code as devices and the supervisor name them: "timeout", "following_error".
+bool valid_failure_code(std::string_view code) {
+  if (code.empty() || code.size() > 64 || !(code[0] >= 'a' && code[0] <= 'z')) return false;
+  return std::all_of(code.begin(), code.end(), [](char c) {
+    return (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_';
+  });
+}
 
 // True if a diagnostic among the first `count` is at `pointer` or inside it.
 bool diagnosed(const std::vector<Diagnostic>& ds, std::size_t count, const std::string& pointer) {
@@ -562,10 +572,11 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
       if (t.contains("priority") && t["priority"].is_number_integer() && !broken(ptr + "/priority"))
         tr.priority = t["priority"].get<int>();
       bool ok = true;
-      auto arcs = [&](const char* member, std::vector<petri::Arc>& into) {
-        if (!t.contains(member) || !t[member].is_object()) return;
-        for (auto& [place, w] : t[member].items()) {
-          const std::string at = ptr + "/" + member + "/" + pointer_token(place);
+      // The arcs of one member (`in`, `out`, a failure route), found at `base`.
+      auto arcs_at = [&](const OJson& member, const std::string& base,
+                         std::vector<petri::Arc>& into) {
+        for (auto& [place, w] : member.items()) {
+          const std::string at = base + "/" + pointer_token(place);
           check_count(w, at, out);
           auto weight = tokens_of(w);
           auto id = cell.net.find_place(place);
@@ -582,10 +593,29 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
           into.push_back({*id, *weight});
         }
       };
+      auto arcs = [&](const char* member, std::vector<petri::Arc>& into) {
+        if (t.contains(member) && t[member].is_object())
+          arcs_at(t[member], ptr + "/" + member, into);
+      };
       arcs("in", tr.in);
       arcs("out", tr.out);
       arcs("inhibit", tr.inhibit);
       arcs("fail", tr.fail_out);
+      if (t.contains("on_failure") && t["on_failure"].is_object()) {
+        for (auto& [code, route] : t["on_failure"].items()) {
+          const std::string at = ptr + "/on_failure/" + pointer_token(code);
+          if (!valid_failure_code(code)) {
+            out.add(at, "\"" + code +
+                            "\" is not a failure code: lower-case letters, digits and _, like "
+                            "\"timeout\" or \"following_error\"");
+            ok = false;
+            continue;
+          }
+          petri::FailureRoute r{code, {}};
+          if (route.is_object()) arcs_at(route, at, r.out);
+          if (!r.out.empty()) tr.fail_routes.push_back(std::move(r));
+        }
+      }
 
       TransitionInfo info;
       info.description = string_at(t, "description");
@@ -616,6 +646,8 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
           out.add(ptr + "/timeout_s", "a timeout needs a task (\"do\")"), ok = false;
         if (t.contains("fail"))
           out.add(ptr + "/fail", "fail arcs need a task (\"do\")"), ok = false;
+        if (t.contains("on_failure"))
+          out.add(ptr + "/on_failure", "failure routes need a task (\"do\")"), ok = false;
       }
       const bool has_when = t.contains("when") && t["when"].is_object();
       if (has_when) {
@@ -753,10 +785,11 @@ std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput&
           out.push_back({file, transition_pointer(cell, t, "do/args") + v.pointer,
                          "argument of " + info.step->device + "." + spec->name + ": " + v.message});
         if (violations.empty() && devices.check_instruction) {
-          if (auto why = devices.check_instruction(info.step->device,
-                                                   Instruction{0, info.step->instruction, info.step->args}))
-            out.push_back({file, transition_pointer(cell, t, "do/args"),
-                           info.step->device + "." + spec->name + " can never be carried out: " + *why});
+          if (auto why = devices.check_instruction(
+                  info.step->device, Instruction{0, info.step->instruction, info.step->args}))
+            out.push_back(
+                {file, transition_pointer(cell, t, "do/args"),
+                 info.step->device + "." + spec->name + " can never be carried out: " + *why});
         }
       } catch (const std::invalid_argument& e) {
         out.push_back({file, transition_pointer(cell, t, "do/instruction"),

@@ -28,6 +28,7 @@ struct CapCheck {
 struct Action {
   TransitionId transition = 0;
   bool fail = false;
+  std::int16_t fail_route = -1;  // failing into this route of fail_routes; -1: into fail_out
   std::string name;
   std::vector<Arc> in;
   std::vector<Arc> out;

@@ -89,7 +89,22 @@ TransitionId Net::add_transition(Transition t) {
   check_arcs(t.name, t.out, "output", places_);
   check_arcs(t.name, t.inhibit, "inhibitor", places_);
   check_arcs(t.name, t.fail_out, "fail", places_);
-  if (!t.task && !t.fail_out.empty()) {
+  if (t.fail_routes.size() > 0x7fff)
+    throw NetError("transition " + quoted(t.name) + ": more than 32767 failure routes");
+  for (std::size_t i = 0; i < t.fail_routes.size(); ++i) {
+    const FailureRoute& r = t.fail_routes[i];
+    if (r.code.empty())
+      throw NetError("transition " + quoted(t.name) + ": a failure route without a code");
+    for (std::size_t j = 0; j < i; ++j)
+      if (t.fail_routes[j].code == r.code)
+        throw NetError("transition " + quoted(t.name) + ": two routes for failure code " +
+                       quoted(r.code));
+    if (r.out.empty())
+      throw NetError("transition " + quoted(t.name) + ": the route for failure code " +
+                     quoted(r.code) + " produces nothing");
+    check_arcs(t.name, r.out, ("fail (" + r.code + ")").c_str(), places_);
+  }
+  if (!t.task && t.can_fail_into_net()) {
     throw NetError("transition " + quoted(t.name) +
                    ": fail arcs are declared but it is not a task (only tasks can fail)");
   }
@@ -129,7 +144,6 @@ TransitionId Net::add_transition(Transition t) {
   };
   flat(t.in, code.in_begin, code.in_end);
   flat(t.out, code.out_begin, code.out_end);
-  flat(t.fail_out, code.fail_begin, code.fail_end);
   for (const Arc& a : t.in) conditions_[a.place].push_back({id, CondKind::input, a.weight});
   for (const Arc& a : t.inhibit)
     conditions_[a.place].push_back({id, CondKind::inhibitor, a.weight});
@@ -419,7 +433,7 @@ void PetriNet::complete(TransitionId t) {
   }
 }
 
-FailRoute PetriNet::fail(TransitionId t) {
+FailRoute PetriNet::fail(TransitionId t, std::string_view code) {
   if (t >= unmet_.size()) {
     throw NetError("fail: unknown transition id " + std::to_string(t));
   }
@@ -427,11 +441,11 @@ FailRoute PetriNet::fail(TransitionId t) {
     throw NetError(std::string("fail: transition \"") + name_of(t) +
                    "\" has no started occurrence in flight");
   }
-  const Net::Code& code = net_->code_[t];
-  const Arc* arcs = net_->arcs_.data();
-  for (std::uint32_t i = code.fail_begin; i < code.fail_end; ++i) {
-    if (marking_[arcs[i].place] > 0xffffffffu - arcs[i].weight) {
-      add_tokens(arcs[i].place, arcs[i].weight, "fail", t);  // throws, nothing moved
+  // A failure is rare: its arcs are read from the transition itself, not the flat code.
+  const std::vector<Arc>& arcs = net_->transitions_[t].failure_out(code);
+  for (const Arc& a : arcs) {
+    if (marking_[a.place] > 0xffffffffu - a.weight) {
+      add_tokens(a.place, a.weight, "fail", t);  // throws, nothing moved
     }
   }
   --in_flight_[t];
@@ -439,11 +453,8 @@ FailRoute PetriNet::fail(TransitionId t) {
   for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
     set_reserved(c.place, reserved_[c.place] - c.out);
   }
-  if (code.fail_begin == code.fail_end) return FailRoute::fault;
-  for (std::uint32_t i = code.fail_begin; i < code.fail_end; ++i) {
-    const PlaceId p = arcs[i].place;
-    set_marking(p, marking_[p] + arcs[i].weight);
-  }
+  if (arcs.empty()) return FailRoute::fault;
+  for (const Arc& a : arcs) set_marking(a.place, marking_[a.place] + a.weight);
   return FailRoute::fail_arcs;
 }
 

@@ -109,6 +109,7 @@ struct RawArc {
   std::string target;
   Tokens weight = 1;
   ArcKind kind = ArcKind::normal;
+  std::string fail_code;  // a fail arc's failure code ("fail:timeout"); empty: every other code
 };
 
 // Elements of a high-level or coloured net: a P/T importer would have to drop their meaning.
@@ -291,7 +292,13 @@ class Reader {
     }
     std::optional<ArcKind> kind;
     std::string first;
-    for (const auto& [spelling, found] : kinds) {
+    for (const auto& [written, found] : kinds) {
+      // cellvisor's own spelling of a failure route's arc: "fail:<code>".
+      std::string spelling = written;
+      if (spelling.rfind("fail:", 0) == 0 && spelling.size() > 5) {
+        r.fail_code = spelling.substr(5);
+        spelling = "fail";
+      }
       const std::optional<ArcKind> k = arc_kind(spelling);
       if (!k) {
         throw PnmlError("pnml: " + where + " has arc type \"" + spelling +
@@ -448,7 +455,16 @@ class Reader {
             add_arc(t.out, p, a.weight, a, "output");
             break;
           case ArcKind::fail:
-            add_arc(t.fail_out, p, a.weight, a, "fail");
+            if (a.fail_code.empty()) {
+              add_arc(t.fail_out, p, a.weight, a, "fail");
+            } else {
+              auto route =
+                  std::find_if(t.fail_routes.begin(), t.fail_routes.end(),
+                               [&](const FailureRoute& r) { return r.code == a.fail_code; });
+              if (route == t.fail_routes.end())
+                route = t.fail_routes.insert(t.fail_routes.end(), FailureRoute{a.fail_code, {}});
+              add_arc(route->out, p, a.weight, a, "fail");
+            }
             break;
           case ArcKind::inhibitor:
           case ArcKind::read:
@@ -624,6 +640,8 @@ std::string write_pnml(const Net& net, const PnmlOptions& options) {
     for (const Arc& a : tr.out) arc(tid[t], pid[a.place], a.weight, nullptr);
     for (const Arc& a : tr.inhibit) arc(pid[a.place], tid[t], a.weight, "inhibitor");
     for (const Arc& a : tr.fail_out) arc(tid[t], pid[a.place], a.weight, "fail");
+    for (const FailureRoute& r : tr.fail_routes)
+      for (const Arc& a : r.out) arc(tid[t], pid[a.place], a.weight, ("fail:" + r.code).c_str());
   }
   std::ostringstream out;
   doc.save(out, "  ", pugi::format_default, pugi::encoding_utf8);

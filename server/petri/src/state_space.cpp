@@ -27,14 +27,20 @@ void add_action(CompiledNet& c, const Action& a) {
   c.actions.push_back(a);
 }
 
-Action make_action(const Net& net, TransitionId id, bool fail) {
+// An occurrence of a transition: firing (or completing) it, or, for a task, failing it into
+// fail_out (fail_route -1) or into one of its failure routes.
+Action make_action(const Net& net, TransitionId id, bool fail, int fail_route = -1) {
   const Transition& t = net.transition(id);
   Action a;
   a.transition = id;
   a.fail = fail;
-  a.name = fail ? t.name + " (fail)" : t.name;
+  a.fail_route = static_cast<std::int16_t>(fail ? fail_route : -1);
+  a.name = !fail ? t.name
+           : fail_route < 0
+               ? t.name + " (fail)"
+               : t.name + " (fail: " + t.fail_routes[std::size_t(fail_route)].code + ")";
   a.in = t.in;
-  a.out = fail ? t.fail_out : t.out;
+  a.out = !fail ? t.out : fail_route >= 0 ? t.fail_routes[std::size_t(fail_route)].out : t.fail_out;
   a.inhibit = t.inhibit;
   // A failing task was started like any other, so it passed the same capacity check.
   for (const Arc& o : t.out) {
@@ -111,7 +117,8 @@ class StateTable {
       const std::size_t len = g_.offset[st + 1] - g_.offset[st];
       // A net without places encodes every state in no bytes: nothing to compare (and
       // memcmp must not see the null data() of empty vectors).
-      if (len == n && (n == 0 || std::memcmp(g_.bytes.data() + g_.offset[st], key, n) == 0)) return st;
+      if (len == n && (n == 0 || std::memcmp(g_.bytes.data() + g_.offset[st], key, n) == 0))
+        return st;
     }
   }
   std::size_t memory() const { return slots_.capacity() * sizeof(std::uint32_t); }
@@ -254,7 +261,9 @@ CompiledNet compile(const Net& net, Budget& budget) {
     c.has_capacities = c.has_capacities || net.place(p).capacity;
   for (TransitionId t = 0; t < net.transition_count(); ++t) {
     const Transition& tr = net.transition(t);
-    const std::size_t arcs = tr.in.size() + tr.out.size() + tr.inhibit.size() + tr.fail_out.size();
+    std::size_t arcs = tr.in.size() + tr.out.size() + tr.inhibit.size() + tr.fail_out.size();
+    for (const FailureRoute& r : tr.fail_routes)
+      arcs += tr.in.size() + tr.inhibit.size() + r.out.size();
     bytes += 2 * sizeof(Action) + tr.name.size() + 64 * 2 + arcs * (sizeof(Arc) + 16 + 8) * 2;
     budget.charge(arcs + 1);
     Limit lim = budget.memory(bytes);
@@ -265,6 +274,9 @@ CompiledNet compile(const Net& net, Budget& budget) {
     }
     add_action(c, make_action(net, t, false));
     if (tr.task && !tr.fail_out.empty()) add_action(c, make_action(net, t, true));
+    if (tr.task)
+      for (std::size_t r = 0; r < tr.fail_routes.size(); ++r)
+        add_action(c, make_action(net, t, true, int(r)));
   }
   for (std::uint32_t a = 0; a < c.actions.size(); ++a) {
     if (c.actions[a].in.empty()) c.sourceless.push_back(a);

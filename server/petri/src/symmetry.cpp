@@ -7,6 +7,7 @@
 // canonical one merely merges more.
 #include <algorithm>
 #include <array>
+#include <functional>
 #include <map>
 #include <numeric>
 
@@ -95,7 +96,8 @@ bool is_automorphism(const CompiledNet& net, const std::vector<std::uint32_t>& m
       const Action& act = net.actions[a];
       const std::uint64_t av = mapped ? map[net.places + a] : net.places + a;
       auto add = [&](const std::vector<Arc>& list, std::uint64_t kind) {
-        for (const Arc& x : list) v.push_back({av, mapped ? map[x.place] : x.place, kind, x.weight});
+        for (const Arc& x : list)
+          v.push_back({av, mapped ? map[x.place] : x.place, kind, x.weight});
       };
       add(act.in, 1);
       add(act.out, 2);
@@ -145,7 +147,13 @@ Symmetries find_symmetries(const CompiledNet& net, const std::vector<PartialMark
         }
       } else {
         const Action& a = net.actions[v - np];
-        key = {1, a.fail ? 1 : 0};
+        // A failure route's code is part of what the action is: routes of different codes are
+        // never symmetric to each other.
+        const std::string& code =
+            a.fail_route < 0
+                ? std::string()
+                : net.net->transition(a.transition).fail_routes[std::size_t(a.fail_route)].code;
+        key = {1, a.fail ? 1 : 0, static_cast<std::int64_t>(std::hash<std::string>{}(code))};
         for (const CapCheck& c : a.caps) key.insert(key.end(), {c.in, c.out, c.capacity});
       }
       names.emplace(key, static_cast<std::uint32_t>(names.size()));
@@ -189,7 +197,8 @@ Symmetries find_symmetries(const CompiledNet& net, const std::vector<PartialMark
       // Individualise until every class is a single vertex, preferring to fix a vertex where
       // both colourings allow it.
       for (std::size_t guard = 0; ok && guard < g.size; ++guard) {
-        std::map<std::uint32_t, std::pair<std::vector<std::uint32_t>, std::vector<std::uint32_t>>> by;
+        std::map<std::uint32_t, std::pair<std::vector<std::uint32_t>, std::vector<std::uint32_t>>>
+            by;
         for (std::uint32_t v = 0; v < g.size; ++v) {
           by[a[v]].first.push_back(v);
           by[b[v]].second.push_back(v);

@@ -574,7 +574,8 @@ ReloadResult Supervisor::reload(Cell cell, Json analysis) {
 
 std::optional<std::string> Supervisor::new_run_refusal() const {
   if (!between_runs(state_))
-    return std::string("a new run can begin only in Idle, Stopped, Complete or Aborted; the cell is ") +
+    return std::string(
+               "a new run can begin only in Idle, Stopped, Complete or Aborted; the cell is ") +
            packml::to_string(state_) + " (stop or abort it first)";
   if (!steps_.empty()) return std::string("a new run cannot begin while a manual instruction runs");
   if (!recording_error_.empty()) return unrecorded_refusal("a new run");
@@ -987,6 +988,22 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
   }
 }
 
+bool Supervisor::route_failure(petri::TransitionId t, const std::string& code,
+                               const std::vector<int>& workpieces, Json& ev) {
+  const auto& tr = cell_.net.transition(t);
+  const auto& arcs = tr.failure_out(code);
+  if (arcs.empty()) {
+    retries_.push_back({t, workpieces});
+    ev["routed"] = "retry";
+    return false;
+  }
+  net_->fail(t, code);
+  put_workpieces(tr, arcs, workpieces);
+  ev["routed"] = "fail";
+  if (&arcs != &tr.fail_out) ev["route"] = code;
+  return true;
+}
+
 void Supervisor::reset_net() {
   net_ = std::make_unique<petri::PetriNet>(cell_.net);
   place_workpieces_.assign(cell_.net.place_count(), {});
@@ -1118,23 +1135,23 @@ void Supervisor::finish_step(Step& s, const Outcome& outcome) {
     d["error"] = {{"code", outcome.code}, {"message", outcome.message}};
     const bool interrupted = (outcome.code == "cancelled" || outcome.code == "emergency_stop") &&
                              (state_ == State::Stopping || state_ == State::Aborting);
-    if (!interrupted && !tr.fail_out.empty()) {
-      net_->fail(s.transition);
-      put_workpieces(tr, tr.fail_out, s.workpieces);
-      d["routed"] = "fail";
-      publish("step.fail", std::move(d));
-    } else {
-      // The inputs stay consumed and the step is sent again on Unhold / Start: nothing is
-      // lost, and nothing the device did finish is done twice.
+    // A step interrupted by Stop or Abort is sent again on the next Start. A failed one goes
+    // into the net by its failure's route; without one, it is sent again on Unhold, and the
+    // cell holds. Either way its inputs stay consumed: nothing is lost, and nothing the device
+    // did finish is done twice.
+    bool routed = false;
+    if (interrupted) {
       retries_.push_back({s.transition, s.workpieces});
       d["routed"] = "retry";
-      publish("step.fail", std::move(d));
-      if (!interrupted &&
-          (state_ == State::Execute || state_ == State::Unholding || state_ == State::Unsuspending))
-        enter(State::Holding, "step " + tr.name + " on " + dev.spec.name +
-                                  " failed: " + outcome.code +
-                                  (outcome.message.empty() ? "" : " (" + outcome.message + ")"));
+    } else {
+      routed = route_failure(s.transition, outcome.code, s.workpieces, d);
     }
+    publish("step.fail", std::move(d));
+    if (!interrupted && !routed &&
+        (state_ == State::Execute || state_ == State::Unholding || state_ == State::Unsuspending))
+      enter(State::Holding, "step " + tr.name + " on " + dev.spec.name +
+                                " failed: " + outcome.code +
+                                (outcome.message.empty() ? "" : " (" + outcome.message + ")"));
   }
   schedule_pump();
 }
@@ -1405,6 +1422,7 @@ Json Supervisor::describe_json() const {
         {"name", tr.name}, {"in", arcs(tr.in)}, {"out", arcs(tr.out)}, {"priority", tr.priority}};
     if (!tr.inhibit.empty()) j["inhibit"] = arcs(tr.inhibit);
     if (!tr.fail_out.empty()) j["fail"] = arcs(tr.fail_out);
+    for (const auto& r : tr.fail_routes) j["on_failure"][r.code] = arcs(r.out);
     if (info.step) {
       j["do"] = {{"device", info.step->device},
                  {"instruction", info.step->instruction},
@@ -1749,8 +1767,13 @@ void Supervisor::replay(const Event& e) {
       } else {
         ++steps_failed_;
         if (d.value("routed", "") == "fail") {
-          net_->fail(*st->transition);
-          put_workpieces(tr, tr.fail_out, st->workpieces);
+          // As it was routed then: by its code's route or the fail arcs.
+          const auto* err = d.contains("error") && d["error"].is_object() ? &d["error"] : nullptr;
+          const std::string code = err && err->contains("code") && (*err)["code"].is_string()
+                                       ? (*err)["code"].get<std::string>()
+                                       : "";
+          net_->fail(*st->transition, code);
+          put_workpieces(tr, tr.failure_out(code), st->workpieces);
         } else {
           retries_.push_back({*st->transition, st->workpieces});
         }
@@ -1873,12 +1896,11 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
     }
     const bool failed = q.kind == Kind::failed;
     if (failed) ++steps_failed_;
-    ev["error"] = {{"code", failed ? (q.code.empty() ? "failed" : q.code) : "not_started"},
+    const std::string code = failed ? (q.code.empty() ? "failed" : q.code) : "not_started";
+    ev["error"] = {{"code", code},
                    {"message", failed ? q.message : "the device never received it"}};
-    if (failed && !tr.fail_out.empty()) {
-      net_->fail(*st.transition);
-      put_workpieces(tr, tr.fail_out, st.workpieces);
-      ev["routed"] = "fail";
+    if (failed) {
+      route_failure(*st.transition, code, st.workpieces, ev);
     } else {
       retries_.push_back({*st.transition, st.workpieces});  // sent again on Unhold or Start
       ev["routed"] = "retry";
@@ -1955,10 +1977,8 @@ CommandResult Supervisor::resolve(InstructionId id, Resolution outcome, const st
     ev["error"] = {{"code", "interrupted"},
                    {"message", std::string("the operator resolved it as ") +
                                    names[static_cast<int>(outcome)]}};
-    if (outcome == Resolution::failed && !tr.fail_out.empty()) {
-      net_->fail(*st.transition);
-      put_workpieces(tr, tr.fail_out, st.workpieces);
-      ev["routed"] = "fail";
+    if (outcome == Resolution::failed) {
+      route_failure(*st.transition, "interrupted", st.workpieces, ev);
     } else {
       retries_.push_back({*st.transition, st.workpieces});
       ev["routed"] = "retry";

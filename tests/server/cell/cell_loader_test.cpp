@@ -187,6 +187,31 @@ TEST(CellLoader, TimeoutsAndFailArcsNeedATask) {
   EXPECT_TRUE(has(ds, "/net/transitions/t/fail", "need a task"));
 }
 
+TEST(CellLoader, FailureRoutesCompileByCodeAndTheirMistakesAreLocated) {
+  const Cell c = parse_cell(
+      cell_with(
+          R"({"t": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "go"},
+                        "fail": {"a": 1}, "on_failure": {"timeout": {"b": 2}, "following_error": {"a": 1, "b": 1}}}})"),
+      "/srv/cells/t.json");
+  const auto& t = c.net.transition(0);
+  ASSERT_EQ(t.fail_routes.size(), 2u);
+  EXPECT_EQ(t.fail_routes[0].code, "timeout");
+  EXPECT_EQ(t.failure_out("timeout").size(), 1u);
+  EXPECT_EQ(t.failure_out("timeout")[0].weight, 2u);
+  EXPECT_EQ(t.failure_out("following_error").size(), 2u);
+  EXPECT_EQ(&t.failure_out("refused"), &t.fail_out);
+
+  auto ds = errors_of(cell_with(
+      R"({"t": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "go"},
+                "on_failure": {"Time Out": {"b": 1}, "timeout": {"bb": 1}, "refused": {}}},
+          "p": {"in": {"b": 1}, "out": {"a": 1}, "on_failure": {"timeout": {"a": 1}}}})"));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/on_failure/Time Out", "is not a failure code"));
+  EXPECT_TRUE(
+      has(ds, "/net/transitions/t/on_failure/timeout/bb", "no place \"bb\" (did you mean \"b\"?)"));
+  EXPECT_TRUE(has(ds, "/net/transitions/t/on_failure/refused", "fewer than 1 properties"));
+  EXPECT_TRUE(has(ds, "/net/transitions/p/on_failure", "failure routes need a task"));
+}
+
 TEST(CellLoader, TransitionsWithoutInputsAreRefused) {
   auto ds = errors_of(cell_with(R"({"source": {"out": {"a": 1}}})"));
   EXPECT_TRUE(has(ds, "/net/transitions/source/in", "fire forever"));

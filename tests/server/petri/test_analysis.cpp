@@ -307,6 +307,41 @@ TEST(Analysis, FinalMarkingsAllowTheCellToStop) {
   EXPECT_THROW(PartialMarking::by_name(ok, {{"nowhere", 1}}), NetError);
 }
 
+// A recovery sub-net is part of the net the analysis explores: each failure route is one more
+// way the task can end, and a route into a dead end is found with the route named.
+TEST(Analysis, FailureRoutesAreExploredWithTheirCodes) {
+  auto cell = [](bool give_up_returns_the_robot) {
+    Net net;
+    const PlaceId raw = place(net, "raw", 1);
+    const PlaceId robot = place(net, "robot", 1, true);
+    const PlaceId done = place(net, "done");
+    const PlaceId retry = place(net, "retry");
+    const PlaceId scrap = place(net, "scrap");
+    Transition mill;
+    mill.name = "mill";
+    mill.task = true;
+    mill.in = {{raw, 1}, {robot, 1}};
+    mill.out = {{done, 1}, {robot, 1}};
+    mill.fail_routes = {{"timeout", {{retry, 1}, {robot, 1}}}, {"following_error", {{scrap, 1}}}};
+    if (give_up_returns_the_robot) mill.fail_routes[1].out.push_back({robot, 1});
+    net.add_transition(mill);
+    trans(net, "again", {{retry, 1}}, {{raw, 1}});
+    AnalysisOptions opt;
+    opt.final_markings.push_back(
+        PartialMarking::by_name(net, {{"raw", 0}, {"retry", 0}, {"robot", 1}}));
+    return analyze(net, opt);
+  };
+  const AnalysisReport lost = cell(false);
+  EXPECT_EQ(lost.deadlock_free.verdict, Verdict::violated);
+  EXPECT_EQ(lost.deadlock_free.counterexample,
+            (std::vector<std::string>{"mill (fail: following_error)"}));
+  const AnalysisReport sound = cell(true);
+  EXPECT_EQ(sound.deadlock_free.verdict, Verdict::holds);
+  EXPECT_EQ(sound.final_reachable.verdict, Verdict::holds);
+  // The first marking, done, retry (the timeout route's) and scrap (the following error's).
+  EXPECT_EQ(sound.state_space.states, 4u);
+}
+
 TEST(Analysis, InhibitorsAndCapacitiesShapeTheStateSpace) {
   Net net;
   const PlaceId src = place(net, "src", 1);

@@ -387,6 +387,80 @@ TEST(PetriNetTask, FailRoutesToFailArcsOrReportsAFault) {
   EXPECT_EQ(pn.in_flight(weld), 0u);
 }
 
+TEST(PetriNetTask, AFailureGoesByTheRouteOfItsCodeElseByTheFailArcs) {
+  Net n;
+  const PlaceId raw = place(n, "raw", 3);
+  const PlaceId idle = place(n, "idle", 1);
+  const PlaceId ok = place(n, "ok");
+  const PlaceId retry = place(n, "retry");
+  const PlaceId scrap = place(n, "scrap");
+  Transition t;
+  t.name = "mill";
+  t.task = true;
+  t.in = {{raw, 1}, {idle, 1}};
+  t.out = {{ok, 1}, {idle, 1}};
+  t.fail_out = {{scrap, 1}, {idle, 1}};
+  t.fail_routes = {{"timeout", {{retry, 1}, {idle, 1}}}};
+  const TransitionId mill = n.add_transition(t);
+  EXPECT_EQ(&n.transition(mill).failure_out("timeout"), &n.transition(mill).fail_routes[0].out);
+  EXPECT_EQ(&n.transition(mill).failure_out("following_error"), &n.transition(mill).fail_out);
+  PetriNet pn(n);
+  pn.start(mill);
+  EXPECT_EQ(pn.fail(mill, "timeout"), FailRoute::fail_arcs);
+  EXPECT_EQ(pn.tokens(retry), 1u);
+  EXPECT_EQ(pn.tokens(scrap), 0u);
+  EXPECT_EQ(pn.tokens(idle), 1u);
+  pn.start(mill);
+  EXPECT_EQ(pn.fail(mill, "following_error"), FailRoute::fail_arcs);  // no route: the fail arcs
+  EXPECT_EQ(pn.tokens(scrap), 1u);
+  EXPECT_EQ(pn.tokens(retry), 1u);
+
+  // Only a route and no fail arcs: another code is not routed into the net.
+  Net m;
+  const PlaceId a = place(m, "a", 1);
+  const PlaceId b = place(m, "b");
+  const PlaceId c = place(m, "c");
+  Transition u;
+  u.name = "go";
+  u.task = true;
+  u.in = {{a, 1}};
+  u.out = {{b, 1}};
+  u.fail_routes = {{"timeout", {{c, 1}}}};
+  const TransitionId go = m.add_transition(u);
+  PetriNet pm(m);
+  pm.start(go);
+  EXPECT_EQ(pm.fail(go, "refused"), FailRoute::fault);
+  EXPECT_EQ(pm.tokens(c), 0u);
+}
+
+TEST(PetriNetValidation, FailureRoutesAreCheckedNamingTheTransitionAndCode) {
+  Net n;
+  const PlaceId a = place(n, "a", 1);
+  const PlaceId b = place(n, "b");
+  Transition t;
+  t.name = "go";
+  t.task = true;
+  t.in = {{a, 1}};
+  t.out = {{b, 1}};
+  t.fail_routes = {{"timeout", {{b, 1}}}, {"timeout", {{a, 1}}}};
+  EXPECT_EQ(error_of([&] { n.add_transition(t); }),
+            "transition \"go\": two routes for failure code \"timeout\"");
+  t.fail_routes = {{"timeout", {}}};
+  EXPECT_EQ(error_of([&] { n.add_transition(t); }),
+            "transition \"go\": the route for failure code \"timeout\" produces nothing");
+  t.fail_routes = {{"", {{b, 1}}}};
+  EXPECT_EQ(error_of([&] { n.add_transition(t); }),
+            "transition \"go\": a failure route without a code");
+  t.fail_routes = {{"timeout", {{7, 1}}}};
+  EXPECT_NE(error_of([&] { n.add_transition(t); }).find("names unknown place"), std::string::npos);
+  t.fail_routes = {{"timeout", {{b, 1}}}};
+  t.task = false;
+  EXPECT_EQ(error_of([&] { n.add_transition(t); }),
+            "transition \"go\": fail arcs are declared but it is not a task (only tasks can "
+            "fail)");
+  EXPECT_EQ(n.transition_count(), 0u);
+}
+
 TEST(PetriNetLarge, RingOfTenThousandTransitions) {
   // 10,000 places in a ring, one transition between each neighbour pair, 100 tokens spread
   // around; the token count is conserved and the incremental set matches a recomputation.

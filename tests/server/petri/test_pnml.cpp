@@ -38,6 +38,12 @@ void expect_same_net(const Net& a, const Net& b) {
     expect_same_arcs(x.out, y.out, x.name + " out");
     expect_same_arcs(x.inhibit, y.inhibit, x.name + " inhibit");
     expect_same_arcs(x.fail_out, y.fail_out, x.name + " fail_out");
+    ASSERT_EQ(x.fail_routes.size(), y.fail_routes.size()) << x.name;
+    for (std::size_t r = 0; r < x.fail_routes.size(); ++r) {
+      EXPECT_EQ(x.fail_routes[r].code, y.fail_routes[r].code) << x.name;
+      expect_same_arcs(x.fail_routes[r].out, y.fail_routes[r].out,
+                       x.name + " " + x.fail_routes[r].code);
+    }
   }
 }
 
@@ -82,6 +88,7 @@ TEST(Pnml, RoundTripKeepsEveryFeature) {
   pick.out = {{2, 2}};
   pick.inhibit = {{2, 3}};
   pick.fail_out = {{3, 1}, {1, 1}};
+  pick.fail_routes = {{"timeout", {{0, 2}, {1, 1}}}, {"following_error", {{3, 1}}}};
   pick.task = true;
   pick.priority = -4;
   net.add_transition(pick);

@@ -169,6 +169,61 @@ TEST(Supervisor, FailArcsRouteTheWorkpieceWithoutHolding) {
   EXPECT_EQ(h.sup->marking_json()["places"]["scrap"], 1);
 }
 
+// A recovery sub-net by failure code: a failed press goes back to the rack twice at most (a
+// counter place), then to scrap. The cell never holds, and every workpiece keeps its number.
+TEST(Supervisor, FailuresGoByTheirCodeIntoARecoverySubNet) {
+  std::string text = line_cell(
+      R"(, "fail_on": [1, 2, 3])",
+      R"(, "fail": {"press.idle": 1},
+                          "on_failure": {"simulated_failure": {"retry": 1, "attempts": 1, "press.idle": 1}})",
+      R"(, "retry": {"kind": "workpiece"}, "attempts": {}, "scrap": {"kind": "workpiece"})",
+      R"([{"good": 2, "scrap": 1}])");
+  const std::string inspect = R"("inspect": {"in")";
+  text.replace(text.find(inspect), inspect.size(),
+               R"("again": {"in": {"retry": 1}, "out": {"raw": 1}, "inhibit": {"attempts": 3}},
+                  "give_up": {"in": {"retry": 1, "attempts": 3}, "out": {"scrap": 1, "attempts": 3}},
+                  )" +
+                   inspect);
+  Harness h(text);
+  ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  for (const auto& e : h.of_kind("state")) EXPECT_NE(e.data["state"], "Held");
+  auto fails = h.of_kind("step.fail");
+  ASSERT_EQ(fails.size(), 3u);
+  for (const auto& f : fails) {
+    EXPECT_EQ(f.data["routed"], "fail");
+    EXPECT_EQ(f.data["route"], "simulated_failure");
+  }
+  // Parts 1 and 2 failed and came round again; part 3's failure was the third: scrapped.
+  EXPECT_EQ(fails[0].data["workpiece"], 1);
+  EXPECT_EQ(fails[1].data["workpiece"], 2);
+  EXPECT_EQ(fails[2].data["workpiece"], 3);
+  EXPECT_EQ(h.count("step.complete", "press"), 2);
+  const Json m = h.sup->marking_json()["places"];
+  EXPECT_EQ(m["scrap"], 1);
+  EXPECT_EQ(m["good"], 2);
+  EXPECT_EQ(m["attempts"], 3);
+}
+
+// A code the net has no route for, and no fail arcs: held as before, to be retried on Unhold.
+TEST(Supervisor, AFailureWithoutARouteForItsCodeHoldsTheCell) {
+  Harness h(line_cell(R"(, "fail_on": [1])",
+                      R"(, "on_failure": {"timeout": {"scrap": 1, "press.idle": 1}})",
+                      R"(, "scrap": {"kind": "workpiece"})"));
+  ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  EXPECT_NE(h.sup->state_reason().find("step press on press failed: simulated_failure"),
+            std::string::npos)
+      << h.sup->state_reason();
+  EXPECT_EQ(h.of_kind("step.fail").at(0).data["routed"], "retry");
+  ASSERT_TRUE(h.sup->command(Command::Unhold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_EQ(h.sup->marking_json()["places"]["good"], 3);
+  EXPECT_EQ(h.sup->marking_json()["places"]["scrap"], 0);
+}
+
 TEST(Supervisor, EmergencyStopAbortsAndInterruptedStepsResumeAfterReset) {
   Harness h(line_cell());
   start(h);

@@ -32,14 +32,31 @@ struct Place {
   bool resource = false;           // a resource (a robot, the stage): must never hold > 1 token
 };
 
+// Where a task's failure with one code goes ("timeout", "following_error", ...): the tokens
+// produced instead of the outputs, so a recovery sub-net can handle that failure.
+struct FailureRoute {
+  std::string code;
+  std::vector<Arc> out;
+};
+
 struct Transition {
   std::string name;
   std::vector<Arc> in;        // consumed on fire (or on start, for a task)
   std::vector<Arc> out;       // produced on fire (or on complete, for a task)
   std::vector<Arc> inhibit;   // enabled only while tokens(place) < weight
-  std::vector<Arc> fail_out;  // produced when a task fails, if any are declared
-  int priority = 0;           // higher first; ties go to declaration order
-  bool task = false;          // two-phase: start() then complete() or fail()
+  std::vector<Arc> fail_out;  // produced when a task fails with a code that has no route
+  std::vector<FailureRoute> fail_routes;  // per failure code, ahead of fail_out
+  int priority = 0;                       // higher first; ties go to declaration order
+  bool task = false;                      // two-phase: start() then complete() or fail()
+
+  // What a failure with `code` produces: its route's arcs, else fail_out; empty when the
+  // failure is not routed into the net.
+  const std::vector<Arc>& failure_out(std::string_view code) const {
+    for (const FailureRoute& r : fail_routes)
+      if (r.code == code) return r.out;
+    return fail_out;
+  }
+  bool can_fail_into_net() const { return !fail_out.empty() || !fail_routes.empty(); }
 };
 
 class NetError : public std::runtime_error {
@@ -99,7 +116,6 @@ class Net {
     std::uint32_t take_begin, give_begin, effect_end;  // into effects_ (fire): takes, then gives
     std::uint32_t in_begin, in_end;                    // into arcs_ (start)
     std::uint32_t out_begin, out_end;                  // into arcs_ (complete)
-    std::uint32_t fail_begin, fail_end;                // into arcs_ (fail)
     std::uint32_t never;                               // capacities no marking can satisfy
     bool task;
   };
@@ -141,10 +157,11 @@ class PetriNet {
   // Atomic firing: consume in, produce out. Throws NetError if t is not enabled.
   void fire(TransitionId t);
   // Two-phase task transitions: start consumes the inputs (t must be enabled), complete
-  // produces the outputs, fail produces the fail arcs (fail_arcs) or nothing (fault).
+  // produces the outputs, fail produces what a failure with `code` produces (failure_out:
+  // fail_arcs) or nothing (fault).
   void start(TransitionId t);
   void complete(TransitionId t);
-  FailRoute fail(TransitionId t);
+  FailRoute fail(TransitionId t, std::string_view code = {});
   // An occurrence of task t started before this marking was restored (resume after a restart):
   // counted in flight, with its reservations, without consuming anything (its inputs are
   // already gone from the restored marking). Throws NetError for a plain transition.

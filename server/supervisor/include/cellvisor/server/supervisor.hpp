@@ -273,6 +273,10 @@ class Supervisor {
   std::vector<int> take_workpieces(const petri::Transition& t);
   void put_workpieces(const petri::Transition& t, const std::vector<petri::Arc>& arcs,
                       const std::vector<int>& workpieces);
+  // A failed step of task t: into the net by the route of its failure code (or the fail arcs),
+  // or, when the net has none for it, kept to be sent again. Says which in ev["routed"].
+  bool route_failure(petri::TransitionId t, const std::string& code,
+                     const std::vector<int>& workpieces, Json& ev);
   void reset_net();
   DeviceSlot* find_slot(const std::string& name);
   const DeviceSlot* find_slot(const std::string& name) const;
