@@ -495,6 +495,13 @@ Model make_model(const Net& net, bool two_phase) {
       f.out = tr.fail_out;
       m.net.add_transition(f);
     }
+    for (const FailureRoute& r : tr.fail_routes) {
+      Transition f;
+      f.name = tr.name + " (fail: " + r.code + ")";
+      f.in = {{m.running[t], 1}};
+      f.out = r.out;
+      m.net.add_transition(f);
+    }
   }
   return m;
 }
