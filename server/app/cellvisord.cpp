@@ -138,6 +138,12 @@ int main(int argc, char** argv) {
   app.add_option("--journal-keep-runs", journal_keep_runs,
                  "Keep only the newest N runs in the journal (0: all)")
       ->capture_default_str();
+  std::uint64_t snapshot_every = SupervisorOptions{}.snapshot_every;
+  app.add_option("--snapshot-every", snapshot_every,
+                 "Record the run's whole state in the journal at least every N events, so a "
+                 "resume replays at most N events (state changes always take one)")
+      ->check(CLI::Range(std::uint64_t{1}, std::uint64_t{1000000}))
+      ->capture_default_str();
   bool new_run = false;
   app.add_flag("--new-run", new_run,
                "With --journal: begin a new run even if the journal's last run did not end (it is "
@@ -316,6 +322,7 @@ int main(int argc, char** argv) {
   SupervisorOptions sup_options;
   sup_options.watchdog = std::chrono::duration_cast<std::chrono::nanoseconds>(
       std::chrono::duration<double>(watchdog_s));
+  sup_options.snapshot_every = snapshot_every;
   Supervisor sup(io, *clock, plugins, std::move(*cell), sup_options);
   if (auto diags = sup.prepare(); !diags.empty()) {
     print_diagnostics(diags);

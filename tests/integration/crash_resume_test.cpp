@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <map>
 #include <random>
 #include <set>
@@ -141,6 +142,36 @@ std::map<std::string, int> device_done(const fs::path& log, std::vector<std::str
   return out;
 }
 
+// The journal of a run that completed: every event of run 1 numbered without a gap, and every
+// workpiece through every step of its path exactly once (A_shift between workpieces).
+void expect_every_step_once(const Stored& j, int& completions) {
+  const std::vector<std::string> path = {"A_pick_raw",  "A_place_stage",  "S_to_B",
+                                         "B_mill",      "B_finish",       "S_to_A",
+                                         "A_pick_done", "A_place_fixture"};
+  std::map<std::pair<std::string, int>, int> completed;
+  int shifts = 0;
+  completions = 0;
+  for (const auto& e : j.events)
+    if (e.kind == "step.complete") {
+      ++completions;
+      const std::string t = e.data.value("transition", "");
+      if (t == "A_shift")
+        ++shifts;
+      else
+        ++completed[{t, e.data.value("workpiece", 0)}];
+    }
+  std::set<int> workpieces;
+  for (const auto& [key, n] : completed) {
+    EXPECT_EQ(n, 1) << key.first << " workpiece " << key.second;
+    workpieces.insert(key.second);
+  }
+  EXPECT_EQ(workpieces.size(), static_cast<std::size_t>(kWorkpieces));
+  for (const auto& t : path)
+    for (int wp : workpieces)
+      EXPECT_EQ(completed[std::make_pair(t, wp)], 1) << t << " workpiece " << wp;
+  EXPECT_EQ(shifts, kWorkpieces - 1);
+}
+
 }  // namespace
 
 TEST(CrashResume, KilledAtSeededMomentsTheRunResumesAndEveryStepRunsExactlyOnce) {
@@ -213,30 +244,8 @@ TEST(CrashResume, KilledAtSeededMomentsTheRunResumesAndEveryStepRunsExactlyOnce)
   EXPECT_EQ(resumes, resumed);
 
   // From the journal: every workpiece completed every step of its path exactly once.
-  const std::vector<std::string> path = {"A_pick_raw",  "A_place_stage",  "S_to_B",
-                                         "B_mill",      "B_finish",       "S_to_A",
-                                         "A_pick_done", "A_place_fixture"};
-  std::map<std::pair<std::string, int>, int> completed;
-  int shifts = 0, journal_completions = 0;
-  for (const auto& e : j.events)
-    if (e.kind == "step.complete") {
-      ++journal_completions;
-      const std::string t = e.data.value("transition", "");
-      if (t == "A_shift")
-        ++shifts;
-      else
-        ++completed[{t, e.data.value("workpiece", 0)}];
-    }
-  std::set<int> workpieces;
-  for (const auto& [key, n] : completed) {
-    EXPECT_EQ(n, 1) << key.first << " workpiece " << key.second;
-    workpieces.insert(key.second);
-  }
-  EXPECT_EQ(workpieces.size(), static_cast<std::size_t>(kWorkpieces));
-  for (const auto& t : path)
-    for (int wp : workpieces)
-      EXPECT_EQ(completed[std::make_pair(t, wp)], 1) << t << " workpiece " << wp;
-  EXPECT_EQ(shifts, kWorkpieces - 1);
+  int journal_completions = 0;
+  expect_every_step_once(j, journal_completions);
 
   // From the devices' own logs: what each executed to the end, exactly what the path needs.
   std::map<std::string, std::map<std::string, int>>
@@ -390,4 +399,82 @@ TEST(CrashResume, StepsNoDeviceCanAccountForWaitForTheOperatorAndARetryIsSentOnc
   EXPECT_EQ(retried_starts, 1);
   EXPECT_EQ(resolved, static_cast<int>(interrupted.size()));
   EXPECT_EQ(op.call("net.marking")["places"]["fixture.done"], kWorkpieces);
+}
+
+// What a crash of the machine leaves on disk is the journal file and its WAL as they were at one
+// instant. With --journal-sync full, each commit is on disk before the event is acted on. The
+// daemon is frozen (SIGSTOP) at seeded moments of a real-time run, both files are copied as they
+// are, and it is let go; then every copy, started on as a crash would leave it, passes
+// integrity_check, resumes the run with its events up to the last one it holds (no gap), and
+// runs it to Complete with every step done exactly once.
+TEST(CrashResume, TheJournalAsACrashLeavesItAtAnyMomentOpensAndResumes) {
+  Scratch scratch;
+  // Snapshots often, so that the copies end between snapshots as well as at one.
+  const auto args =
+      daemon_args(scratch.dir, false, {"--journal-sync", "full", "--snapshot-every", "7"});
+  const unsigned seed = 20261218;
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> delay_ms(20, 250);
+  std::vector<fs::path> copies;
+  {
+    Daemon d(args, true, true, light_machining());
+    auto op = d.client(kOperatorToken);
+    ASSERT_EQ(wait_state(op, {"Idle"}, std::chrono::seconds(20)), "Idle");
+    op.call("cell.command", {{"command", "start"}});
+    for (int i = 0; i < 6; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
+      if (op.call("cell.state")["state"] != "Execute") break;
+      ASSERT_EQ(::kill(d.pid(), SIGSTOP), 0);
+      const fs::path copy = scratch.dir / ("cut" + std::to_string(i));
+      fs::create_directories(copy);
+      for (const char* f : {"journal.db", "journal.db-wal"})
+        if (fs::exists(scratch.dir / f)) fs::copy_file(scratch.dir / f, copy / f);
+      ASSERT_EQ(::kill(d.pid(), SIGCONT), 0);
+      copies.push_back(copy);
+    }
+    wait_state(op, {"Complete", "Held", "Aborted"}, std::chrono::seconds(40));
+  }
+  ASSERT_GE(copies.size(), 2u) << "the run completed before the copies (seed " << seed << ")";
+  for (const auto& copy : copies) {
+    SCOPED_TRACE(copy.filename().string());
+    auto resumed_args = args;
+    resumed_args[1] = (copy / "journal.db").string();
+    // As the crash left it: intact, one run, numbered without a gap.
+    const Stored cut = read_journal(copy / "journal.db");
+    EXPECT_EQ(cut.integrity, "ok");
+    for (std::size_t i = 0; i < cut.events.size(); ++i)
+      ASSERT_EQ(cut.events[i].seq, static_cast<std::int64_t>(i + 1)) << cut.events[i].kind;
+    {
+      Daemon d(resumed_args, true, true, light_machining());
+      auto op = d.client(kOperatorToken);
+      const std::string s = wait_state(op, {"Held", "Idle"}, std::chrono::seconds(20));
+      ASSERT_EQ(s, "Held") << d.stderr_text();
+      EXPECT_NE(d.stderr_text().find("resuming run 1 of light-machining: "), std::string::npos)
+          << d.stderr_text();
+      // sim_device without a log cannot say what became of the steps that were running: the
+      // operator lets them run again (none of them had completed, or the journal would say so).
+      json st = op.call("cell.state");
+      for (const auto& step : st.value("steps_interrupted", json::array()))
+        op.call("journal.resolve", {{"step", step["id"]}, {"outcome", "retry"}});
+      op.call("cell.command", {{"command", "unhold"}});
+      ASSERT_EQ(wait_state(op, {"Complete", "Held", "Aborted"}, std::chrono::seconds(40)),
+                "Complete")
+          << op.call("cell.state").dump() << "\n"
+          << d.stderr_text();
+      EXPECT_EQ(op.call("net.marking")["places"]["fixture.done"], kWorkpieces);
+    }
+    const Stored j = read_journal(copy / "journal.db");
+    EXPECT_EQ(j.integrity, "ok");
+    EXPECT_EQ(j.runs, 1);
+    // What the crash left is kept as it was, and the resumed run goes on after it.
+    ASSERT_GT(j.events.size(), cut.events.size());
+    for (std::size_t i = 0; i < j.events.size(); ++i) {
+      ASSERT_EQ(j.events[i].seq, static_cast<std::int64_t>(i + 1)) << j.events[i].kind;
+      if (i < cut.events.size()) EXPECT_EQ(j.events[i].data, cut.events[i].data);
+    }
+    EXPECT_TRUE(std::any_of(j.events.begin() + std::ptrdiff_t(cut.events.size()), j.events.end(),
+                            [](const StoredEvent& e) { return e.kind == "run.resumed"; }));
+    int completions = 0;
+    expect_every_step_once(j, completions);
+  }
 }

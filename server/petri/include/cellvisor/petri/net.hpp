@@ -45,9 +45,9 @@ struct Transition {
   std::vector<Arc> out;       // produced on fire (or on complete, for a task)
   std::vector<Arc> inhibit;   // enabled only while tokens(place) < weight
   std::vector<Arc> fail_out;  // produced when a task fails with a code that has no route
+  int priority = 0;           // higher first; ties go to declaration order
+  bool task = false;          // two-phase: start() then complete() or fail()
   std::vector<FailureRoute> fail_routes;  // per failure code, ahead of fail_out
-  int priority = 0;                       // higher first; ties go to declaration order
-  bool task = false;                      // two-phase: start() then complete() or fail()
 
   // What a failure with `code` produces: its route's arcs, else fail_out; empty when the
   // failure is not routed into the net.
