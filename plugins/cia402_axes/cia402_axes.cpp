@@ -13,11 +13,55 @@ using canopen::Status;
 using canopen::Step;
 namespace cia402 = canopen::cia402;
 
+Json bus_settings_properties() {
+  const auto ms = [](int lo, int hi, const char* what) {
+    return Json{{"type", "integer"}, {"minimum", lo}, {"maximum", hi}, {"description", what}};
+  };
+  return {
+      {"bus",
+       {{"type", "string"},
+        {"description",
+         "the CAN bus: virtual:<name>, socketcan:<ifname> or socketcand:<host>:<port>/<bus>; "
+         "a virtual: bus in virtual time"}}},
+      {"node",
+       {{"type", "integer"},
+        {"minimum", 1},
+        {"maximum", 127},
+        {"default", 1},
+        {"description", "CANopen node id"}}},
+      {"simulate",
+       {{"type", "boolean"},
+        {"default", false},
+        {"description", "simulated CiA 402 drives on the same bus"}}},
+      {"simulation_tick_ms",
+       {{"type", "number"},
+        {"minimum", 0.1},
+        {"maximum", 100},
+        {"description", "control period of a simulated drive"}}},
+      {"eds",
+       {{"type", "string"}, {"description", "the drives' EDS file, relative to the cell file"}}},
+      {"sdo_timeout_ms",
+       {{"type", "integer"},
+        {"minimum", 10},
+        {"maximum", 60000},
+        {"description", "how long the master waits for each SDO answer (500 unless set)"}}},
+      {"heartbeat_ms",
+       {{"type", "integer"},
+        {"minimum", 0},
+        {"maximum", 10000},
+        {"default", 100},
+        {"description", "the drives' heartbeat period; 0 turns it off"}}},
+      {"heartbeat_timeout_ms", ms(0, 60000,
+                                  "the master's heartbeat consumer time, above heartbeat_ms (500 "
+                                  "in virtual time, 1500 in real time)")},
+      {"master_heartbeat_timeout_ms",
+       ms(150, 60000,
+          "the drives' consumer time of the master's 100 ms heartbeat (2000 in real time)")},
+  };
+}
+
 std::string read_bus_uri(const Json& config, const Clock& clock) {
-  if (!config.contains("bus")) throw ConfigError("/bus", "missing bus (a CAN bus URI such as \"virtual:stage\")");
-  const Json& v = config["bus"];
-  if (!v.is_string()) throw ConfigError("/bus", "expected a CAN bus URI string");
-  const std::string uri = v.get<std::string>();
+  const std::string uri = config.at("bus").get<std::string>();
   const bool is_virtual = uri.rfind("virtual:", 0) == 0 && uri.size() > 8;
   const bool known = is_virtual || uri.rfind("socketcan:", 0) == 0 || uri.rfind("socketcand:", 0) == 0;
   if (!known)
@@ -29,34 +73,17 @@ std::string read_bus_uri(const Json& config, const Clock& clock) {
   return uri;
 }
 
-double read_number(const Json& config, const std::string& key, double fallback, double lo, double hi,
-                   bool lo_inclusive) {
-  if (!config.contains(key)) return fallback;
-  const Json& v = config[key];
-  if (!v.is_number()) throw ConfigError("/" + key, "expected a number");
-  const double x = v.get<double>();
-  const bool above = lo_inclusive ? x >= lo : x > lo;
-  if (!above || x > hi || !std::isfinite(x)) {
-    char range[96];
-    std::snprintf(range, sizeof range, "%s%g, %g]", lo_inclusive ? "[" : "(", lo, hi);
-    throw ConfigError("/" + key, key + " " + v.dump() + " is outside " + range);
-  }
-  return x;
-}
-
 void read_bus_timing(const Json& config, canopen::Cia402Options& options, const Clock& clock) {
   if (config.contains("sdo_timeout_ms"))
-    options.sdo_timeout = std::chrono::milliseconds(
-        std::int64_t(read_number(config, "sdo_timeout_ms", 500, 10, 60000, true)));
+    options.sdo_timeout = std::chrono::milliseconds(config["sdo_timeout_ms"].get<std::int64_t>());
   if (!clock.is_virtual()) {
     options.heartbeat_timeout_ms = kRealTimeHeartbeatTimeoutMs;
     options.master_heartbeat_timeout_ms = kRealTimeMasterHeartbeatTimeoutMs;
   }
-  options.heartbeat_ms = std::uint16_t(read_number(config, "heartbeat_ms", options.heartbeat_ms, 0, 10000));
-  options.heartbeat_timeout_ms =
-      std::uint16_t(read_number(config, "heartbeat_timeout_ms", options.heartbeat_timeout_ms, 0, 60000));
-  options.master_heartbeat_timeout_ms = std::uint16_t(
-      read_number(config, "master_heartbeat_timeout_ms", options.master_heartbeat_timeout_ms, 150, 60000, true));
+  options.heartbeat_ms = config.value("heartbeat_ms", options.heartbeat_ms);
+  options.heartbeat_timeout_ms = config.value("heartbeat_timeout_ms", options.heartbeat_timeout_ms);
+  options.master_heartbeat_timeout_ms =
+      config.value("master_heartbeat_timeout_ms", options.master_heartbeat_timeout_ms);
   if (options.heartbeat_timeout_ms <= options.heartbeat_ms)
     throw ConfigError(config.contains("heartbeat_timeout_ms") ? "/heartbeat_timeout_ms" : "/heartbeat_ms",
                       "heartbeat_timeout_ms (" + std::to_string(options.heartbeat_timeout_ms) +
@@ -82,20 +109,12 @@ void read_bus_timing(const Json& config, canopen::Cia402Options& options, const 
 
 void read_eds(const Json& config, DeviceContext& ctx, canopen::Cia402Options& options) {
   if (!config.contains("eds")) return;
-  if (!config["eds"].is_string()) throw ConfigError("/eds", "expected a path to the drives' EDS file");
   const auto path = ctx.resolve_path(config["eds"].get<std::string>());
   try {
     options.eds = std::make_shared<const canopen::Eds>(canopen::read_eds(path));
   } catch (const std::exception& e) {
     throw ConfigError("/eds", e.what());
   }
-}
-
-void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type) {
-  if (!config.is_object()) throw ConfigError("", "a " + type + " is configured by an object");
-  for (auto& [k, v] : config.items())
-    if (std::find(known.begin(), known.end(), k) == known.end())
-      throw ConfigError("/" + k, "unknown " + type + " setting \"" + k + "\"");
 }
 
 AxisGroup::AxisGroup(DeviceContext& ctx, BusSettings bus, std::vector<AxisSettings> axes)

@@ -51,31 +51,28 @@ struct BusSettings {
   can::BusOptions bus_options{};
 };
 
-// Reads the "bus" setting: a string naming a bus the SDK can open (virtual:, socketcan:,
-// socketcand:), and a virtual: bus when the cell runs in virtual time (hardware cannot follow
-// a clock that jumps). Throws ConfigError at "/bus".
+// The settings both CANopen plugins take, as JSON Schema properties (plugin.hpp, "Settings"):
+// bus, node, simulate, simulation_tick_ms, eds, sdo_timeout_ms, heartbeat_ms,
+// heartbeat_timeout_ms and master_heartbeat_timeout_ms. A plugin adds its own beside them.
+Json bus_settings_properties();
+
+// Reads the "bus" setting (a string, as the schema says): a bus the SDK can open (virtual:,
+// socketcan:, socketcand:), and a virtual: bus when the cell runs in virtual time (hardware
+// cannot follow a clock that jumps). Throws ConfigError at "/bus".
 std::string read_bus_uri(const Json& config, const Clock& clock);
 
-// Reads an optional number setting with a default, checking lo < value <= hi (or lo <= value
-// when lo_inclusive). Throws ConfigError at "/key".
-double read_number(const Json& config, const std::string& key, double fallback, double lo, double hi,
-                   bool lo_inclusive = false);
-
-// Reads the timing settings both CANopen plugins take: sdo_timeout_ms (how long the master
-// waits for each SDO answer, 500 ms unless set; a slow gateway or an emulated machine needs
+// Reads the timing settings (their types and ranges checked by the schema): sdo_timeout_ms
+// (how long the master waits for each SDO answer; a slow gateway or an emulated machine needs
 // more), heartbeat_ms (the drives' producer time), heartbeat_timeout_ms (the master's consumer
 // time, longer than heartbeat_ms) and master_heartbeat_timeout_ms (the drives' consumer time of
-// the master's 100 ms heartbeat). Heartbeat defaults: 350 and 500 ms in virtual time; in real time 1500 and 2000 ms, and shorter ones
-// than the heartbeat period plus kRealTimeLatenessMs are refused with ConfigError naming the
-// setting and the least it may be.
+// the master's 100 ms heartbeat). Heartbeat defaults: 350 and 500 ms in virtual time; in real
+// time 1500 and 2000 ms, and shorter ones than the heartbeat period plus kRealTimeLatenessMs are
+// refused with ConfigError naming the setting and the least it may be.
 void read_bus_timing(const Json& config, canopen::Cia402Options& options, const Clock& clock);
 
 // Reads the optional "eds" setting (a path, relative to the cell file, to the drives' EDS): the
 // PDOs they have and the objects that map are then taken from it. Throws ConfigError at "/eds".
 void read_eds(const Json& config, DeviceContext& ctx, canopen::Cia402Options& options);
-
-// Rejects settings outside `known` with ConfigError naming the first one.
-void check_known(const Json& config, const std::vector<std::string>& known, const std::string& type);
 
 class AxisGroup {
  public:

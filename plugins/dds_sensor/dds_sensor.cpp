@@ -21,27 +21,6 @@ using cellvisor::Json;
 using cellvisor::Outcome;
 namespace dds = cellvisor::dds;
 
-const char* const kKnown[] = {"type",       "description", "on_fault", "topic",   "sensor",      "domain",
-                              "threshold",  "rising",      "falling",  "reading", "max_silence_s",
-                              "best_effort", "simulate"};
-
-std::string event_name(const Json& config, const char* key) {
-  if (!config.contains(key)) return {};
-  const Json& v = config[key];
-  if (!v.is_string() || v.get<std::string>().empty())
-    throw ConfigError(std::string("/") + key, std::string(key) + " names the event to emit (a non-empty string)");
-  return v.get<std::string>();
-}
-
-double number(const Json& config, const char* key, double fallback, double lo, double hi) {
-  if (!config.contains(key)) return fallback;
-  const Json& v = config[key];
-  if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < lo || v.get<double>() > hi)
-    throw ConfigError(std::string("/") + key, std::string(key) + " is a number from " + std::to_string(lo) + " to " +
-                                                  std::to_string(hi));
-  return v.get<double>();
-}
-
 Json reading_json(const dds::Reading& r) {
   return {{"sensor", r.sensor}, {"quantity", r.quantity}, {"value", r.value},
           {"unit", r.unit},     {"sequence", r.sequence}, {"stamp_ns", r.stamp_ns}};
@@ -49,67 +28,102 @@ Json reading_json(const dds::Reading& r) {
 
 class DdsSensor final : public cellvisor::Device {
  public:
+  static Json settings_schema() {
+    const Json event = {{"type", "string"}, {"minLength", 1}};
+    const auto named = [&](const char* what) {
+      Json e = event;
+      e["description"] = what;
+      return e;
+    };
+    return {
+        {"type", "object"},
+        {"required", {"topic"}},
+        {"properties",
+         {{"topic", {{"type", "string"}, {"description", "the DDS topic the readings come on"}}},
+          {"sensor",
+           {{"type", "string"},
+            {"minLength", 1},
+            {"maxLength", 255},
+            {"description", "the name readings carry (the device's name unless set)"}}},
+          {"domain",
+           {{"type", "integer"},
+            {"minimum", 0},
+            {"maximum", 232},
+            {"default", 0},
+            {"description", "DDS domain id"}}},
+          {"threshold",
+           {{"type", "number"},
+            {"default", 0.5},
+            {"description", "the level whose crossing emits rising and falling"}}},
+          {"rising", named("event emitted when a reading rises above the threshold")},
+          {"falling", named("event emitted when a reading falls to the threshold or below")},
+          {"reading", named("event emitted for every reading")},
+          {"max_silence_s",
+           {{"type", "number"},
+            {"minimum", 0},
+            {"maximum", 86400},
+            {"default", 0},
+            {"description", "fault after this long without a reading; 0: never"}}},
+          {"best_effort",
+           {{"type", "boolean"},
+            {"default", false},
+            {"description", "best-effort instead of reliable QoS"}}},
+          {"simulate",
+           {{"type", "object"},
+            {"description", "also publish these values in a loop on the topic, as a sensor would"},
+            {"required", {"values"}},
+            {"properties",
+             {{"period_ms",
+               {{"type", "number"}, {"minimum", 1}, {"maximum", 3600000}, {"default", 200}}},
+              {"values", {{"type", "array"}, {"minItems", 1}, {"items", {{"type", "number"}}}}}}},
+            {"additionalProperties", false}}}}}};
+  }
+
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
-    if (!config.is_object()) throw ConfigError("", "a dds_sensor is configured by an object");
-    for (auto& [k, v] : config.items())
-      if (std::find(std::begin(kKnown), std::end(kKnown), k) == std::end(kKnown))
-        throw ConfigError("/" + k, "dds_sensor has no setting \"" + k + "\"");
-    if (!config.contains("topic") || !config["topic"].is_string())
-      throw ConfigError("/topic", "missing topic (the DDS topic the readings come on)");
-    topic_ = config["topic"].get<std::string>();
+    topic_ = config.at("topic").get<std::string>();
     if (auto why = dds::check_topic_name(topic_); !why.empty()) throw ConfigError("/topic", why);
     if (ctx.clock().is_virtual())
-      throw ConfigError("/topic", "a dds_sensor reads a real DDS network, which only runs in real time");
-    sensor_ = ctx.name();
-    if (config.contains("sensor")) {
-      if (!config["sensor"].is_string() || config["sensor"].get<std::string>().empty() ||
-          config["sensor"].get<std::string>().size() > 255)
-        throw ConfigError("/sensor", "sensor is the name readings carry (1 to 255 characters)");
-      sensor_ = config["sensor"].get<std::string>();
-    }
-    const double domain = number(config, "domain", 0, 0, 232);
-    if (domain != std::floor(domain)) throw ConfigError("/domain", "a DDS domain id is an integer from 0 to 232");
-    domain_ = int(domain);
-    threshold_ = number(config, "threshold", 0.5, -1e300, 1e300);
-    rising_ = event_name(config, "rising");
-    falling_ = event_name(config, "falling");
-    reading_event_ = event_name(config, "reading");
-    silence_ = cellvisor::from_seconds(number(config, "max_silence_s", 0, 0, 86400));
-    if (config.contains("best_effort")) {
-      if (!config["best_effort"].is_boolean()) throw ConfigError("/best_effort", "expected true or false");
-      qos_.reliable = !config["best_effort"].get<bool>();
-    }
+      throw ConfigError("/topic",
+                        "a dds_sensor reads a real DDS network, which only runs in real time");
+    sensor_ = config.value("sensor", ctx.name());
+    domain_ = config.at("domain").get<int>();
+    threshold_ = config.at("threshold").get<double>();
+    rising_ = config.value("rising", std::string());
+    falling_ = config.value("falling", std::string());
+    reading_event_ = config.value("reading", std::string());
+    silence_ = cellvisor::from_seconds(config.at("max_silence_s").get<double>());
+    qos_.reliable = !config.at("best_effort").get<bool>();
     simulated_.clear();
     if (config.contains("simulate")) {
       const Json& s = config["simulate"];
-      if (!s.is_object()) throw ConfigError("/simulate", "simulate is {\"period_ms\": P, \"values\": [...]}");
-      for (auto& [k, v] : s.items())
-        if (k != "period_ms" && k != "values") throw ConfigError("/simulate/" + k, "simulate has no setting \"" + k + "\"");
-      if (!s.contains("values") || !s["values"].is_array() || s["values"].empty())
-        throw ConfigError("/simulate/values", "the values the simulated sensor publishes, in a loop (a non-empty array)");
-      for (std::size_t i = 0; i < s["values"].size(); ++i) {
-        if (!s["values"][i].is_number()) throw ConfigError("/simulate/values/" + std::to_string(i), "expected a number");
-        simulated_.push_back(s["values"][i].get<double>());
-      }
-      period_ = cellvisor::from_seconds(number(s, "period_ms", 200, 1, 3600000) / 1000.0);
+      for (const auto& v : s["values"]) simulated_.push_back(v.get<double>());
+      period_ = cellvisor::from_seconds(s.at("period_ms").get<double>() / 1000.0);
     }
+  }
+
+  static std::vector<cellvisor::InstructionSpec> instructions() {
+    const Json timeout = {
+        {"type", "number"}, {"minimum", 0}, {"description", "give up after this many seconds"}};
+    return {{"read", "the next reading",
+             Json{{"type", "object"},
+                  {"properties", {{"timeout_s", timeout}}},
+                  {"additionalProperties", false}}},
+            {"wait_until", "wait for a reading above (\"above\") or below (\"below\") a level",
+             Json{{"type", "object"},
+                  {"properties",
+                   {{"above", {{"type", "number"}}},
+                    {"below", {{"type", "number"}}},
+                    {"timeout_s", timeout}}},
+                  {"oneOf",
+                   Json::array({Json{{"required", {"above"}}}, Json{{"required", {"below"}}}})},
+                  {"additionalProperties", false}}}};
   }
 
   cellvisor::DeviceDescription describe() const override {
     cellvisor::DeviceDescription d;
     d.type = "dds_sensor";
-    const Json timeout = {{"type", "number"}, {"minimum", 0}, {"description", "give up after this many seconds"}};
-    d.instructions.push_back({"read", "the next reading",
-                              Json{{"type", "object"},
-                                   {"properties", {{"timeout_s", timeout}}},
-                                   {"additionalProperties", false}}});
-    d.instructions.push_back(
-        {"wait_until", "wait for a reading above (\"above\") or below (\"below\") a level",
-         Json{{"type", "object"},
-              {"properties", {{"above", {{"type", "number"}}}, {"below", {{"type", "number"}}}, {"timeout_s", timeout}}},
-              {"oneOf", Json::array({Json{{"required", {"above"}}}, Json{{"required", {"below"}}}})},
-              {"additionalProperties", false}}});
+    d.instructions = instructions();
     if (!rising_.empty()) d.events.push_back({rising_, "a reading rose above the threshold"});
     if (!falling_.empty()) d.events.push_back({falling_, "a reading fell to the threshold or below"});
     if (!reading_event_.empty()) d.events.push_back({reading_event_, "every reading"});

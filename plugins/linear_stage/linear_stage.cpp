@@ -21,7 +21,6 @@ namespace {
 using cellvisor::ConfigError;
 using cellvisor::Json;
 using cellvisor::Outcome;
-using cellvisor::axes::read_number;
 using cellvisor::canopen::Status;
 namespace cia402 = cellvisor::canopen::cia402;
 
@@ -39,29 +38,53 @@ struct Move : cellvisor::axes::Job {
 
 class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
  public:
+  static Json settings_schema() {
+    const auto number = [](Json exclusive_min, Json max, Json fallback, const char* what) {
+      return Json{{"type", "number"},
+                  {"exclusiveMinimum", exclusive_min},
+                  {"maximum", max},
+                  {"default", fallback},
+                  {"description", what}};
+    };
+    Json props = cellvisor::axes::bus_settings_properties();
+    props["stroke_mm"] = {{"type", "number"},
+                          {"exclusiveMinimum", 0},
+                          {"maximum", 1'000'000},
+                          {"description", "the travel in mm, from 0"}};
+    props["stations"] = {{"type", "object"},
+                         {"description", "named positions in mm, within the stroke"},
+                         {"additionalProperties", {{"type", "number"}}}};
+    props["counts_per_mm"] = number(0, 1'000'000, 100, "drive increments per mm");
+    props["velocity_mm_s"] = number(0, 100'000, 500, "profile velocity");
+    props["acceleration_mm_s2"] =
+        number(0, 1'000'000, 1000, "profile acceleration and deceleration");
+    props["following_error_mm"] = number(0, 1'000'000, 5, "the drive's following error window");
+    props["move_timeout_s"] = number(0, 3600, 60, "how long a move may take");
+    props["initial_mm"] = {
+        {"type", "number"},
+        {"minimum", 0},
+        {"default", 0},
+        {"description", "where a simulated drive stands at power-up, within the stroke"}};
+    props["simulation_tick_ms"]["default"] = 1;
+    return {{"type", "object"}, {"required", {"bus", "stroke_mm"}}, {"properties", props}};
+  }
+
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
-    cellvisor::axes::check_known(config,
-                                 {"type", "description", "on_fault", "bus", "node", "stroke_mm", "stations",
-                                  "velocity_mm_s", "acceleration_mm_s2", "counts_per_mm", "following_error_mm",
-                                  "move_timeout_s", "initial_mm", "simulate", "simulation_tick_ms", "heartbeat_ms", "heartbeat_timeout_ms",
-         "master_heartbeat_timeout_ms", "sdo_timeout_ms", "eds"},
-                                 "linear_stage");
     cellvisor::axes::BusSettings bus;
     bus.uri = cellvisor::axes::read_bus_uri(config, ctx.clock());
-    if (config.contains("simulate")) {
-      if (!config["simulate"].is_boolean()) throw ConfigError("/simulate", "expected true or false");
-      bus.simulate = config["simulate"].get<bool>();
-    }
-    const double node = read_number(config, "node", 1, 1, 127, true);
-    if (node != std::floor(node)) throw ConfigError("/node", "a node id is an integer from 1 to 127");
-    if (!config.contains("stroke_mm")) throw ConfigError("/stroke_mm", "missing stroke_mm (the travel in mm)");
-    stroke_mm_ = read_number(config, "stroke_mm", 0, 0, 1e6);
-    counts_per_mm_ = read_number(config, "counts_per_mm", 100, 0, 1e6);
-    velocity_mm_s_ = read_number(config, "velocity_mm_s", 500, 0, 1e5);
-    acceleration_mm_s2_ = read_number(config, "acceleration_mm_s2", 1000, 0, 1e6);
-    const double fe_mm = read_number(config, "following_error_mm", 5, 0, 1e6);
-    const double timeout_s = read_number(config, "move_timeout_s", 60, 0, 3600);
-    const double initial_mm = read_number(config, "initial_mm", 0, 0, stroke_mm_, true);
+    bus.simulate = config.at("simulate").get<bool>();
+    const int node = config.at("node").get<int>();
+    stroke_mm_ = config.at("stroke_mm").get<double>();
+    counts_per_mm_ = config.at("counts_per_mm").get<double>();
+    velocity_mm_s_ = config.at("velocity_mm_s").get<double>();
+    acceleration_mm_s2_ = config.at("acceleration_mm_s2").get<double>();
+    const double fe_mm = config.at("following_error_mm").get<double>();
+    const double timeout_s = config.at("move_timeout_s").get<double>();
+    const double initial_mm = config.at("initial_mm").get<double>();
+    if (initial_mm > stroke_mm_)
+      throw ConfigError("/initial_mm", "initial_mm " + mm_text(initial_mm) +
+                                           " is outside the stroke [0, " + mm_text(stroke_mm_) +
+                                           "]");
     const double max_counts = double(std::numeric_limits<std::int32_t>::max());
     if (stroke_mm_ * counts_per_mm_ > max_counts)
       throw ConfigError("/counts_per_mm", "stroke_mm x counts_per_mm exceeds the drive's 32-bit position range");
@@ -70,11 +93,8 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
 
     stations_.clear();
     if (config.contains("stations")) {
-      const Json& s = config["stations"];
-      if (!s.is_object()) throw ConfigError("/stations", "expected an object of station name: position in mm");
-      for (auto& [name, v] : s.items()) {
+      for (auto& [name, v] : config["stations"].items()) {
         const std::string ptr = "/stations/" + name;
-        if (!v.is_number()) throw ConfigError(ptr, "expected a position in mm");
         const double mm = v.get<double>();
         if (mm < 0 || mm > stroke_mm_)
           throw ConfigError(ptr, "station " + name + " at " + mm_text(mm) + " is outside the stroke [0, " +
@@ -96,25 +116,34 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
     bus.drive.move_timeout = cellvisor::from_seconds(timeout_s);
     cellvisor::axes::read_bus_timing(config, bus.drive, ctx.clock());
     cellvisor::axes::read_eds(config, ctx, bus.drive);
-    bus.simulation_tick = cellvisor::from_seconds(read_number(config, "simulation_tick_ms", 1, 0.1, 100, true) / 1000.0);
+    bus.simulation_tick =
+        cellvisor::from_seconds(config.at("simulation_tick_ms").get<double>() / 1000.0);
     set_group(ctx, std::make_unique<cellvisor::axes::AxisGroup>(ctx, bus, std::vector{axis}));
+  }
+
+  // What every stage accepts; a configured one names its stations in "to".
+  static std::vector<cellvisor::InstructionSpec> instructions() {
+    return {{"move",
+             "move to a named station (\"to\") or to a position in mm (\"position_mm\") in Profile "
+             "Position",
+             Json{{"type", "object"},
+                  {"properties",
+                   {{"to", {{"type", "string"}, {"description", "a station name"}}},
+                    {"position_mm", {{"type", "number"}}}}},
+                  {"oneOf",
+                   Json::array({Json{{"required", {"to"}}}, Json{{"required", {"position_mm"}}}})},
+                  {"additionalProperties", false}}}};
   }
 
   cellvisor::DeviceDescription describe() const override {
     cellvisor::DeviceDescription d;
     d.type = "linear_stage";
-    Json to = {{"type", "string"}, {"description", "a station name"}};
+    d.instructions = instructions();
     if (!stations_.empty()) {
       Json names = Json::array();
       for (const auto& [name, mm] : stations_) names.push_back(name);
-      to["enum"] = names;
+      d.instructions[0].args_schema["properties"]["to"]["enum"] = names;
     }
-    d.instructions.push_back(
-        {"move", "move to a named station (\"to\") or to a position in mm (\"position_mm\") in Profile Position",
-         Json{{"type", "object"},
-              {"properties", {{"to", to}, {"position_mm", {{"type", "number"}}}}},
-              {"oneOf", Json::array({Json{{"required", {"to"}}}, Json{{"required", {"position_mm"}}}})},
-              {"additionalProperties", false}}});
     return d;
   }
 

@@ -28,7 +28,6 @@ namespace {
 using cellvisor::ConfigError;
 using cellvisor::Json;
 using cellvisor::Outcome;
-using cellvisor::axes::read_number;
 using cellvisor::canopen::Status;
 namespace cia402 = cellvisor::canopen::cia402;
 namespace kin = cellvisor::kinematics;
@@ -107,31 +106,89 @@ struct Motion : cellvisor::axes::Job {
 
 class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
  public:
+  static Json settings_schema() {
+    const auto number = [](Json exclusive_min, Json max, Json fallback, const char* what) {
+      return Json{{"type", "number"},
+                  {"exclusiveMinimum", exclusive_min},
+                  {"maximum", max},
+                  {"default", fallback},
+                  {"description", what}};
+    };
+    const Json vec3 = {
+        {"type", "array"}, {"items", {{"type", "number"}}}, {"minItems", 3}, {"maxItems", 3}};
+    const auto pose = [&](const char* what) {
+      return Json{{"type", "object"},
+                  {"description", what},
+                  {"properties", {{"xyz", vec3}, {"rpy", vec3}}},
+                  {"additionalProperties", false}};
+    };
+    Json props = cellvisor::axes::bus_settings_properties();
+    props["node"]["description"] = "CANopen node id of the first joint; the next joints follow";
+    props["simulation_tick_ms"]["description"] =
+        "control period of a simulated drive (the SYNC period unless set)";
+    props["assembly"] = {{"type", "string"},
+                         {"description", "the robot's assembly JSON, relative to the cell file"}};
+    props["catalog"] = {{"type", "string"},
+                        {"description", "a module catalog, relative to the cell file"}};
+    props["base"] = pose("where the robot's base stands in the cell (m, rad)");
+    props["tool"] = pose("the tool's offset from the last module's flange (m, rad)");
+    props["sync_hz"] = number(0, 1000, 250, "SYNC rate of the CSP stream");
+    props["bitrate"] =
+        number(0, 8'000'000, 1'000'000,
+               "the bus's bit rate, for the load estimate and a virtual bus's timing");
+    props["virtual_bus_timing"] = {
+        {"type", "boolean"},
+        {"default", true},
+        {"description", "a virtual: bus models the wire at the bit rate"}};
+    props["velocity_scale"] = number(0, 1, 1, "fraction of the catalog's joint velocity limits");
+    props["acceleration_scale"] = number(0, 1, 1, "fraction of acceleration_rad_s2");
+    props["acceleration_rad_s2"] = number(0, 1000, 5, "joint acceleration limit");
+    props["counts_per_rad"] =
+        number(0, 10'000'000, 10000, "drive increments per rad of a revolute joint");
+    props["counts_per_mm"] =
+        number(0, 10'000'000, 1000, "drive increments per mm of a prismatic joint");
+    props["tolerance_rad"] = number(0, 1, 0.002, "how close a joint must come to its target");
+    props["following_error_rad"] = number(0, 10, 0.1, "the drives' following error window");
+    props["settle_timeout_s"] =
+        number(0, 600, 2, "how long the joints may take to settle after a trajectory");
+    props["approach_mm"] = {{"type", "number"},
+                            {"minimum", 0},
+                            {"maximum", 2000},
+                            {"default", 100},
+                            {"description", "height above a frame for pick and place"}};
+    props["gripper_s"] = {{"type", "number"},
+                          {"minimum", 0},
+                          {"maximum", 600},
+                          {"default", 0.5},
+                          {"description", "how long the gripper takes to close or open"}};
+    props["initial_q"] = {
+        {"type", "array"},
+        {"items", {{"type", "number"}}},
+        {"description", "joint positions of simulated drives at power-up, one per joint"}};
+    props["shift"] = {{"type", "object"},
+                      {"description", "the shift instruction's defaults"},
+                      {"properties",
+                       {{"at", {{"type", "string"}, {"description", "a frame of the cell"}}},
+                        {"direction", vec3}}},
+                      {"additionalProperties", false}};
+    return {{"type", "object"}, {"required", {"assembly", "bus"}}, {"properties", props}};
+  }
+
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
-    cellvisor::axes::check_known(
-        config,
-        {"type", "description", "on_fault", "assembly", "catalog", "bus", "node", "base", "tool", "simulate",
-         "sync_hz", "bitrate", "velocity_scale", "acceleration_scale", "acceleration_rad_s2", "counts_per_rad",
-         "counts_per_mm", "tolerance_rad", "following_error_rad", "settle_timeout_s", "approach_mm", "gripper_s",
-         "initial_q", "shift", "simulation_tick_ms", "heartbeat_ms", "heartbeat_timeout_ms",
-         "master_heartbeat_timeout_ms", "sdo_timeout_ms", "eds", "virtual_bus_timing"},
-        "modular_robot");
     load_model(config);
     cellvisor::axes::BusSettings bus;
     bus.uri = cellvisor::axes::read_bus_uri(config, ctx.clock());
-    if (config.contains("simulate")) {
-      if (!config["simulate"].is_boolean()) throw ConfigError("/simulate", "expected true or false");
-      bus.simulate = config["simulate"].get<bool>();
-    }
+    bus.simulate = config.at("simulate").get<bool>();
     const int dof = model_.dof();
-    const double first_node = read_number(config, "node", 1, 1, 127, true);
-    if (first_node != std::floor(first_node) || first_node + dof - 1 > 127)
-      throw ConfigError("/node", "the first node id is an integer from 1 to " + std::to_string(128 - dof) +
-                                     " (one node per joint, " + std::to_string(dof) + " joints)");
+    const int first_node = config.at("node").get<int>();
+    if (first_node + dof - 1 > 127)
+      throw ConfigError("/node", "the first node id is an integer from 1 to " +
+                                     std::to_string(128 - dof) + " (one node per joint, " +
+                                     std::to_string(dof) + " joints)");
 
-    sync_hz_ = read_number(config, "sync_hz", 250, 0, 1000);
-    const double bitrate = read_number(config, "bitrate", 1'000'000, 0, 8'000'000);
+    sync_hz_ = config.at("sync_hz").get<double>();
+    const double bitrate = config.at("bitrate").get<double>();
     const double load = csp_bits_per_second(std::size_t(dof), sync_hz_) / bitrate;
     if (load > kMaxBusLoad) {
       double fits = sync_hz_;
@@ -145,22 +202,18 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     // A virtual: bus models the wire at the bit rate (arbitration, latency) unless told not to:
     // the model times every frame, which costs a long simulation time and, in real time on a
     // busy machine, can fall behind a fast CSP stream.
-    bool timing = true;
-    if (config.contains("virtual_bus_timing")) {
-      if (!config["virtual_bus_timing"].is_boolean()) throw ConfigError("/virtual_bus_timing", "expected true or false");
-      timing = config["virtual_bus_timing"].get<bool>();
-    }
+    const bool timing = config.at("virtual_bus_timing").get<bool>();
     bus.bus_options.bitrate = timing ? std::uint32_t(bitrate) : 0;
-    const double velocity_scale = read_number(config, "velocity_scale", 1.0, 0, 1);
-    const double acceleration_scale = read_number(config, "acceleration_scale", 1.0, 0, 1);
-    const double acceleration = read_number(config, "acceleration_rad_s2", 5.0, 0, 1000);
-    counts_per_rad_ = read_number(config, "counts_per_rad", 10000, 0, 1e7);
-    counts_per_mm_ = read_number(config, "counts_per_mm", 1000, 0, 1e7);
-    tolerance_rad_ = read_number(config, "tolerance_rad", 0.002, 0, 1);
-    const double following_error = read_number(config, "following_error_rad", 0.1, 0, 10);
-    settle_timeout_ = cellvisor::from_seconds(read_number(config, "settle_timeout_s", 2.0, 0, 600));
-    approach_m_ = read_number(config, "approach_mm", 100, 0, 2000, true) / 1000.0;
-    gripper_ = cellvisor::from_seconds(read_number(config, "gripper_s", 0.5, 0, 600, true));
+    const double velocity_scale = config.at("velocity_scale").get<double>();
+    const double acceleration_scale = config.at("acceleration_scale").get<double>();
+    const double acceleration = config.at("acceleration_rad_s2").get<double>();
+    counts_per_rad_ = config.at("counts_per_rad").get<double>();
+    counts_per_mm_ = config.at("counts_per_mm").get<double>();
+    tolerance_rad_ = config.at("tolerance_rad").get<double>();
+    const double following_error = config.at("following_error_rad").get<double>();
+    settle_timeout_ = cellvisor::from_seconds(config.at("settle_timeout_s").get<double>());
+    approach_m_ = config.at("approach_mm").get<double>() / 1000.0;
+    gripper_ = cellvisor::from_seconds(config.at("gripper_s").get<double>());
 
     base_ = config.contains("base") ? pose_at(config["base"], "/base") : kin::Pose::identity();
     initial_q_ = kin::JointVector::Zero(dof);
@@ -180,7 +233,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
       const double cpu = counts_per_unit(i);
       cellvisor::axes::AxisSettings a;
       a.name = ctx.name() + "." + j.name;
-      a.node = cellvisor::canopen::NodeId(int(first_node) + i);
+      a.node = cellvisor::canopen::NodeId(first_node + i);
       a.min_position = std::int32_t(std::floor(j.lower * cpu));
       a.max_position = std::int32_t(std::ceil(j.upper * cpu));
       a.max_velocity = std::uint32_t(std::ceil(vmax * cpu));
@@ -197,7 +250,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     bus.sync_period = cellvisor::from_seconds(1.0 / sync_hz_);
     // A simulated drive's control period: by default its CSP cycle, the SYNC period.
     bus.simulation_tick = cellvisor::from_seconds(
-        read_number(config, "simulation_tick_ms", std::max(1.0, std::floor(1000.0 / sync_hz_)), 0.1, 100, true) / 1000.0);
+        config.value("simulation_tick_ms", std::max(1.0, std::floor(1000.0 / sync_hz_))) / 1000.0);
     bus.drive.sync_tpdo = true;
     cellvisor::axes::read_bus_timing(config, bus.drive, ctx.clock());
     cellvisor::axes::read_eds(config, ctx, bus.drive);
@@ -211,30 +264,38 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     ik_ = std::make_unique<kin::IkSolver>(model_, ik);
   }
 
-  cellvisor::DeviceDescription describe() const override {
-    cellvisor::DeviceDescription d;
-    d.type = "modular_robot";
+  // What every robot accepts; a configured one says how many joint positions "q" holds.
+  static std::vector<cellvisor::InstructionSpec> instructions() {
     const Json at = {{"type", "string"}, {"description", "a frame of the cell"}};
     const Json at_args = {{"type", "object"},
                           {"required", {"at"}},
                           {"properties", {{"at", at}}},
                           {"additionalProperties", false}};
-    d.instructions.push_back(
-        {"move_joints", "move to joint positions (rad, or m for prismatic joints) along a joint-space trajectory",
+    return {
+        {"move_joints",
+         "move to joint positions (rad, or m for prismatic joints) along a joint-space trajectory",
          Json{{"type", "object"},
               {"required", {"q"}},
-              {"properties",
-               {{"q", {{"type", "array"}, {"items", {{"type", "number"}}}, {"minItems", model_.dof()},
-                       {"maxItems", model_.dof()}}}}},
-              {"additionalProperties", false}}});
-    d.instructions.push_back({"move_to", "move the tool to a frame of the cell (IK from the current position)", at_args});
-    d.instructions.push_back({"pick", "approach above a frame, move to it, close the gripper, retreat", at_args});
-    d.instructions.push_back({"place", "approach above a frame, move to it, open the gripper, retreat", at_args});
-    d.instructions.push_back(
-        {"shift", "shift a row of parts by one pitch towards a frame: take the next part and drag it onto the frame",
+              {"properties", {{"q", {{"type", "array"}, {"items", {{"type", "number"}}}}}}},
+              {"additionalProperties", false}}},
+        {"move_to", "move the tool to a frame of the cell (IK from the current position)", at_args},
+        {"pick", "approach above a frame, move to it, close the gripper, retreat", at_args},
+        {"place", "approach above a frame, move to it, open the gripper, retreat", at_args},
+        {"shift",
+         "shift a row of parts by one pitch towards a frame: take the next part and drag it onto "
+         "the frame",
          Json{{"type", "object"},
               {"properties", {{"pitch_mm", {{"type", "number"}, {"minimum", 0}}}, {"at", at}}},
-              {"additionalProperties", false}}});
+              {"additionalProperties", false}}}};
+  }
+
+  cellvisor::DeviceDescription describe() const override {
+    cellvisor::DeviceDescription d;
+    d.type = "modular_robot";
+    d.instructions = instructions();
+    Json& q = d.instructions[0].args_schema["properties"]["q"];
+    q["minItems"] = model_.dof();
+    q["maxItems"] = model_.dof();
     return d;
   }
 
@@ -278,14 +339,11 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   };
 
   void load_model(const Json& config) {
-    if (!config.contains("assembly") || !config["assembly"].is_string())
-      throw ConfigError("/assembly", "missing assembly (a path to an assembly JSON, such as \"assemblies/serial7.json\")");
     const auto assembly = ctx_->resolve_path(config["assembly"].get<std::string>());
     try {
       if (config.contains("catalog")) {
-        if (!config["catalog"].is_string()) throw ConfigError("/catalog", "expected a path to a module catalog");
-        catalog_ = std::make_unique<kin::ModuleCatalog>(
-            kin::ModuleCatalog::load_file(ctx_->resolve_path(config["catalog"].get<std::string>())));
+        catalog_ = std::make_unique<kin::ModuleCatalog>(kin::ModuleCatalog::load_file(
+            ctx_->resolve_path(config["catalog"].get<std::string>())));
       }
     } catch (const kin::KinematicsError& e) {
       throw ConfigError("/catalog", e.what());
@@ -332,11 +390,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   }
 
   void read_shift(const Json& s) {
-    if (!s.is_object()) throw ConfigError("/shift", "expected {\"at\": frame, \"direction\": [x, y, z]}");
-    for (auto& [k, v] : s.items())
-      if (k != "at" && k != "direction") throw ConfigError("/shift/" + k, "unknown shift setting \"" + k + "\"");
     if (s.contains("at")) {
-      if (!s["at"].is_string()) throw ConfigError("/shift/at", "expected a frame name");
       shift_at_ = s["at"].get<std::string>();
       if (!ctx_->frame(shift_at_)) throw ConfigError("/shift/at", "the cell has no frame \"" + shift_at_ + "\"");
     }

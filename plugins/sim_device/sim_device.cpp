@@ -49,101 +49,123 @@ struct EventModel {
   std::uint64_t emitted = 0;
 };
 
-double number_at(const Json& j, const std::string& ptr) {
-  if (!j.is_number()) throw ConfigError(ptr, "expected a number");
-  return j.get<double>();
-}
-
-std::set<std::uint64_t> calls_at(const Json& j, const std::string& ptr) {
+std::set<std::uint64_t> calls_of(const Json& j) {
   std::set<std::uint64_t> out;
-  if (!j.is_array()) throw ConfigError(ptr, "expected an array of call numbers (1 = first call)");
-  for (std::size_t i = 0; i < j.size(); ++i) {
-    if (!j[i].is_number_unsigned() || j[i].get<std::uint64_t>() == 0)
-      throw ConfigError(ptr + "/" + std::to_string(i), "expected a call number >= 1");
-    out.insert(j[i].get<std::uint64_t>());
-  }
+  for (const auto& n : j) out.insert(n.get<std::uint64_t>());
   return out;
 }
 
 class SimDevice final : public cellvisor::Device {
  public:
+  static Json settings_schema() {
+    const Json seconds = {{"type", "number"}, {"minimum", 0}};
+    const Json calls = {{"type", "array"},
+                        {"items", {{"type", "integer"}, {"minimum", 1}}},
+                        {"description", "call numbers, 1 for the first call"}};
+    const Json instruction = {
+        {"type", "object"},
+        {"required", {"duration_s"}},
+        {"properties",
+         {{"description", {{"type", "string"}}},
+          {"args",
+           {{"type", "object"}, {"description", "JSON Schema of the instruction's arguments"}}},
+          {"duration_s",
+           {{"type", {"number", "object"}},
+            {"description", "seconds, or {\"min\", \"max\"} for a uniformly random duration"},
+            {"minimum", 0},
+            {"required", {"min", "max"}},
+            {"properties", {{"min", seconds}, {"max", seconds}}},
+            {"additionalProperties", false}}},
+          {"failure_rate",
+           {{"type", "number"},
+            {"minimum", 0},
+            {"maximum", 1},
+            {"default", 0},
+            {"description", "probability that a call fails"}}},
+          {"fail_on", calls},
+          {"fault_on", calls},
+          {"emit",
+           {{"type", "string"},
+            {"minLength", 1},
+            {"description", "event emitted on completion"}}}}},
+        {"additionalProperties", false}};
+    const Json event = {
+        {"type", "object"},
+        {"properties",
+         {{"description", {{"type", "string"}}},
+          {"period_s",
+           {{"type", "number"}, {"exclusiveMinimum", 0}, {"description", "emitted every period"}}},
+          {"count",
+           {{"type", "integer"},
+            {"minimum", 0},
+            {"default", 0},
+            {"description", "how many; 0: no end"}}}}},
+        {"additionalProperties", false}};
+    return {{"type", "object"},
+            {"required", {"instructions"}},
+            {"properties",
+             {{"seed",
+               {{"type", "integer"},
+                {"minimum", 0},
+                {"description",
+                 "seed of the random durations and failures (from the name unless set)"}}},
+              {"instructions",
+               {{"type", "object"},
+                {"minProperties", 1},
+                {"additionalProperties", instruction},
+                {"description", "the instructions the device accepts, by name"}}},
+              {"events",
+               {{"type", "object"},
+                {"additionalProperties", event},
+                {"description", "the events it emits, by name"}}},
+              {"log",
+               {{"type", "string"},
+                {"minLength", 1},
+                {"description",
+                 "the device's record of what it executed, relative to the cell file"}}}}}};
+  }
+
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
-    static const std::set<std::string> known = {"type",         "on_fault", "description", "seed",
-                                                "instructions", "events",   "log"};
-    for (auto& [k, v] : config.items())
-      if (!known.contains(k))
-        throw ConfigError("/" + k, "unknown sim_device setting \"" + k + "\"");
-    if (config.contains("seed")) {
-      if (!config["seed"].is_number_unsigned())
-        throw ConfigError("/seed", "expected a non-negative integer");
+    if (config.contains("seed"))
       rng_.seed(config["seed"].get<std::uint64_t>());
-    } else {
+    else
       rng_.seed(std::hash<std::string>{}(ctx.name()));
-    }
-    if (!config.contains("instructions") || !config["instructions"].is_object() ||
-        config["instructions"].empty())
-      throw ConfigError("/instructions", "a sim_device declares at least one instruction");
     for (auto& [name, m] : config["instructions"].items()) {
       const std::string ptr = "/instructions/" + name;
-      if (!m.is_object()) throw ConfigError(ptr, "expected an object");
       InstructionModel im;
       im.spec.name = name;
       im.spec.description = m.value("description", "simulated " + name);
-      if (m.contains("args")) {
-        if (!m["args"].is_object())
-          throw ConfigError(ptr + "/args", "expected a JSON Schema object");
-        im.spec.args_schema = m["args"];
-      }
-      if (!m.contains("duration_s")) throw ConfigError(ptr + "/duration_s", "missing duration_s");
+      if (m.contains("args")) im.spec.args_schema = m["args"];
       const Json& d = m["duration_s"];
       if (d.is_object()) {
-        if (!d.contains("min") || !d.contains("max"))
-          throw ConfigError(ptr + "/duration_s", "a random duration needs min and max");
-        im.min_s = number_at(d["min"], ptr + "/duration_s/min");
-        im.max_s = number_at(d["max"], ptr + "/duration_s/max");
+        im.min_s = d["min"].get<double>();
+        im.max_s = d["max"].get<double>();
       } else {
-        im.min_s = im.max_s = number_at(d, ptr + "/duration_s");
+        im.min_s = im.max_s = d.get<double>();
       }
-      if (im.min_s < 0 || im.max_s < im.min_s)
+      if (im.max_s < im.min_s)
         throw ConfigError(ptr + "/duration_s", "durations must satisfy 0 <= min <= max");
-      if (m.contains("failure_rate")) {
-        im.failure_rate = number_at(m["failure_rate"], ptr + "/failure_rate");
-        if (im.failure_rate < 0 || im.failure_rate > 1)
-          throw ConfigError(ptr + "/failure_rate", "a failure rate is between 0 and 1");
-      }
-      if (m.contains("fail_on")) im.fail_on = calls_at(m["fail_on"], ptr + "/fail_on");
-      if (m.contains("fault_on")) im.fault_on = calls_at(m["fault_on"], ptr + "/fault_on");
-      if (m.contains("emit")) im.emit = m["emit"].get<std::string>();
-      for (auto& [k, v] : m.items())
-        if (k != "description" && k != "args" && k != "duration_s" && k != "failure_rate" &&
-            k != "fail_on" && k != "fault_on" && k != "emit")
-          throw ConfigError(ptr + "/" + k, "unknown instruction setting \"" + k + "\"");
+      im.failure_rate = m.value("failure_rate", 0.0);
+      if (m.contains("fail_on")) im.fail_on = calls_of(m["fail_on"]);
+      if (m.contains("fault_on")) im.fault_on = calls_of(m["fault_on"]);
+      im.emit = m.value("emit", std::string());
       instructions_.emplace(name, std::move(im));
     }
     if (config.contains("events")) {
-      if (!config["events"].is_object()) throw ConfigError("/events", "expected an object");
       for (auto& [name, e] : config["events"].items()) {
         EventModel em;
         em.name = name;
         em.description = e.value("description", "");
-        if (e.contains("period_s")) {
-          em.period_s = number_at(e["period_s"], "/events/" + name + "/period_s");
-          if (em.period_s <= 0)
-            throw ConfigError("/events/" + name + "/period_s", "a period is positive");
-        }
-        em.count = e.value("count", 0u);
+        em.period_s = e.value("period_s", 0.0);
+        em.count = e.value("count", std::uint64_t{0});
         events_.push_back(std::move(em));
       }
     }
     for (const auto& [name, im] : instructions_)
       if (!im.emit.empty() && !declares(im.emit))
         events_.push_back({im.emit, "emitted when " + name + " completes", 0, 0, 0});
-    if (config.contains("log")) {
-      if (!config["log"].is_string() || config["log"].get<std::string>().empty())
-        throw ConfigError("/log", "expected the path of the device's log file");
-      open_log(ctx.resolve_path(config["log"].get<std::string>()));
-    }
+    if (config.contains("log")) open_log(ctx.resolve_path(config["log"].get<std::string>()));
   }
 
   ~SimDevice() override {

@@ -1,4 +1,5 @@
-add_library(cellvisor_cell src/json_schema.cpp src/diagnostic.cpp src/cell_loader.cpp)
+add_library(cellvisor_cell src/json_schema.cpp src/diagnostic.cpp src/cell_loader.cpp
+  src/device_settings.cpp)
 add_library(cellvisor::cell ALIAS cellvisor_cell)
 target_include_directories(cellvisor_cell PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(cellvisor_cell PUBLIC cellvisor::sdk cellvisor::petri)

@@ -147,7 +147,7 @@ TEST(DaemonFiles, AReloadReportsTheFilesAndTheDevicesProblemsInOneAnswer) {
     by_pointer[x["pointer"]] = x["message"];
   EXPECT_EQ(by_pointer.size(), 3u) << reply.dump();
   EXPECT_EQ(by_pointer["/devices/press/on_fault"], R"(must be "hold" or "abort" (not "pause"))");
-  EXPECT_EQ(by_pointer["/devices/robot/seed"], "expected a non-negative integer");
+  EXPECT_EQ(by_pointer["/devices/robot/seed"], "-1 is below the minimum 0");
   EXPECT_NE(by_pointer["/net/transitions/unload/do/device"].find(R"(did you mean "robot"?)"),
             std::string::npos);
   EXPECT_EQ(admin.call("cell.describe")["generation"], 1);

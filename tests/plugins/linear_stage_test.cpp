@@ -100,11 +100,16 @@ TEST(LinearStage, ConfigurationErrorsAreLocated) {
   EXPECT_EQ(first(stage_cell("socketcan:can0", false)),
             "/devices/stage/bus: bus \"socketcan:can0\" is real hardware, which only runs in real time; in virtual "
             "time use a virtual: bus with \"simulate\": true");
-  EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "velocity": 3)")),
-            "/devices/stage/velocity: unknown linear_stage setting \"velocity\"");
-  EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "node": 200)")), "/devices/stage/node: node 200 is outside [1, 127]");
+  // Types and ranges are the settings schema's, checked by the loader before configure().
+  EXPECT_TRUE(contains(first(stage_cell("virtual:x", true, R"(, "velocity": 3)")),
+                       "/devices/stage/velocity: unknown setting \"velocity\"; allowed here: "))
+      << first(stage_cell("virtual:x", true, R"(, "velocity": 3)"));
+  EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "node": 200)")),
+            "/devices/stage/node: 200 is above the maximum 127");
   EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "sdo_timeout_ms": 5)")),
-            "/devices/stage/sdo_timeout_ms: sdo_timeout_ms 5 is outside [10, 60000]");
+            "/devices/stage/sdo_timeout_ms: 5 is below the minimum 10");
+  EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "initial_mm": 1501)")),
+            "/devices/stage/initial_mm: initial_mm 1501 mm is outside the stroke [0, 1500 mm]");
   EXPECT_EQ(first(stage_cell("virtual:x", true, R"(, "sdo_timeout_ms": 2000)")), "none");
 }
 

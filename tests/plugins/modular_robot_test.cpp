@@ -269,7 +269,9 @@ TEST(ModularRobot, ConfigurationErrorsAreLocated) {
   EXPECT_TRUE(contains(first(R"(, "catalog": "modules/none.json")"), "/devices/robotA/catalog: ")) << first(R"(, "catalog": "modules/none.json")");
   EXPECT_EQ(first(R"(, "shift": {"at": "nowhere"})"), "/devices/robotA/shift/at: the cell has no frame \"nowhere\"");
   EXPECT_EQ(first(R"(, "initial_q": [0, 0])"), "/devices/robotA/initial_q: expected 7 joint positions");
-  EXPECT_EQ(first(R"(, "speed": 2)"), "/devices/robotA/speed: unknown modular_robot setting \"speed\"");
+  EXPECT_TRUE(contains(first(R"(, "speed": 2)"),
+                       "/devices/robotA/speed: unknown setting \"speed\"; allowed here: "))
+      << first(R"(, "speed": 2)");
 }
 
 TEST(ModularRobot, MovesInRealTimeToo) {

@@ -4,23 +4,42 @@
 
 #include <map>
 #include <memory>
+#include <vector>
 
 class Greeter final : public cellvisor::Device {
  public:
+  // First, what a greeter accepts in the cell file: the loader checks every device's settings
+  // against this before configure() and fills in the defaults.
+  static cellvisor::Json settings_schema() {
+    return {{"type", "object"},
+            {"properties",
+             {{"delay_s",
+               {{"type", "number"},
+                {"minimum", 0},
+                {"maximum", 3600},
+                {"default", 0.5},
+                {"description", "how long a greeting takes, in seconds"}}}}}};
+  }
+
+  // What every greeter accepts, before one is configured.
+  static std::vector<cellvisor::InstructionSpec> instructions() {
+    return {{"greet",
+             "Greets someone after delay_s seconds",
+             {{"type", "object"},
+              {"required", {"name"}},
+              {"properties", {{"name", {{"type", "string"}}}}},
+              {"additionalProperties", false}}}};
+  }
+
   void configure(const cellvisor::Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
-    delay_s_ = config.value("delay_s", 0.5);
-    if (delay_s_ < 0) throw cellvisor::ConfigError("/delay_s", "a delay cannot be negative");
+    delay_s_ = config.at("delay_s").get<double>();  // there, and a number from 0 to 3600
   }
 
   cellvisor::DeviceDescription describe() const override {
     cellvisor::DeviceDescription d;
     d.type = "greeter";
-    d.instructions.push_back({"greet", "Greets someone after delay_s seconds",
-                              {{"type", "object"},
-                               {"required", {"name"}},
-                               {"properties", {{"name", {{"type", "string"}}}}},
-                               {"additionalProperties", false}}});
+    d.instructions = instructions();
     d.events.push_back({"greeted", "Someone was greeted"});
     return d;
   }

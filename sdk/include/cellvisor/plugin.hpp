@@ -2,10 +2,28 @@
 // function, named by kPluginEntrySymbol, returning a descriptor of the device types it makes:
 //
 //   #include <cellvisor/plugin.hpp>
-//   class Gripper : public cellvisor::Device { ... };
+//   class Gripper : public cellvisor::Device {
+//    public:
+//     static cellvisor::Json settings_schema();  // the JSON Schema of its settings, first
+//     ...
+//   };
 //   CELLVISOR_PLUGIN("my_grippers", "1.0.0", CELLVISOR_DEVICE_TYPE("gripper", Gripper))
 //
 // The loader checks abi_version before it reads anything else of the descriptor.
+//
+// Settings. Every device type declares the JSON Schema (draft 7) of its settings: the members of
+// its object in the cell file besides the ones every device has (type, description, on_fault),
+// which belong to the loader. The loader validates each device's settings against it before
+// configure() and reports every mistake of every device at once (an unknown key with the closest
+// known one, a wrong type, a value out of range, a missing required setting, a value not in an
+// enum), and fills in each missing setting that has a "default", so configure() reads values
+// without checking them again. What a schema cannot say (a station outside the stroke, one
+// setting longer than another) configure() still refuses with ConfigError. A schema without
+// "additionalProperties" is closed: a key it does not name is a mistake.
+//
+// A type may also declare, before any device is configured, the instructions every device of it
+// accepts (static std::vector<InstructionSpec> instructions()); cellvisord --describe-plugins and
+// the API's plugins.describe show them. describe() still says what a configured device accepts.
 //
 // One Asio for the whole process. A device runs its timers and sockets on the supervisor's
 // io_context, so the Asio code compiled into the plugin and the Asio code of the host that runs
@@ -22,6 +40,7 @@
 #include <boost/asio/io_context.hpp>
 #include <cellvisor/device.hpp>
 #include <cellvisor/version.hpp>
+#include <concepts>
 #include <cstddef>
 #include <cstdint>
 
@@ -30,14 +49,36 @@ namespace cellvisor {
 // Bumped whenever Device, DeviceContext or the descriptor change incompatibly.
 // 2: the descriptor gained shares_host_asio.
 // 3: Device gained query_outcome().
-inline constexpr std::uint32_t kPluginAbiVersion = 3;
+// 4: DeviceType gained settings_schema and instructions; the loader validates settings.
+inline constexpr std::uint32_t kPluginAbiVersion = 4;
 inline constexpr const char* kPluginEntrySymbol = "cellvisor_plugin_descriptor";
 
 struct DeviceType {
   const char* type;
   Device* (*create)();
   void (*destroy)(Device*);
+  // The JSON Schema (draft 7) of a device's settings; an object schema.
+  Json (*settings_schema)();
+  // The instructions every device of the type accepts, as InstructionSpec objects
+  // ({"name", "description", "args_schema"}) in an array; null when only a configured device
+  // can tell (its instructions come from its settings).
+  Json (*instructions)();
 };
+
+namespace detail {
+template <class Class>
+Json type_instructions() {
+  if constexpr (requires { Class::instructions(); }) {
+    Json out = Json::array();
+    for (const InstructionSpec& i : Class::instructions())
+      out.push_back(
+          {{"name", i.name}, {"description", i.description}, {"args_schema", i.args_schema}});
+    return out;
+  } else {
+    return nullptr;
+  }
+}
+}  // namespace detail
 
 struct PluginDescriptor {
   std::uint32_t abi_version;  // first, always: kPluginAbiVersion of the SDK the plugin built with
@@ -55,10 +96,22 @@ using PluginEntry = const PluginDescriptor* (*)();
 
 }  // namespace cellvisor
 
-#define CELLVISOR_DEVICE_TYPE(type_name, Class)                                   \
-  ::cellvisor::DeviceType {                                                       \
-    type_name, []() -> ::cellvisor::Device* { return new Class(); },              \
-        [](::cellvisor::Device* d) { delete d; }                                  \
+// Class declares `static cellvisor::Json settings_schema()`, and may declare
+// `static std::vector<cellvisor::InstructionSpec> instructions()`.
+#define CELLVISOR_DEVICE_TYPE(type_name, Class)                                         \
+  ::cellvisor::DeviceType {                                                             \
+    type_name, []() -> ::cellvisor::Device* { return new Class(); },                    \
+        [](::cellvisor::Device* d) { delete d; },                                       \
+        []() -> ::cellvisor::Json {                                                     \
+          static_assert(                                                                \
+              requires {                                                                \
+                { Class::settings_schema() } -> std::convertible_to<::cellvisor::Json>; \
+              },                                                                        \
+              "a device class declares static cellvisor::Json settings_schema() "       \
+              "(docs/plugin-guide.md, \"Settings\")");                                  \
+          return Class::settings_schema();                                              \
+        },                                                                              \
+        &::cellvisor::detail::type_instructions<Class>                                  \
   }
 
 #define CELLVISOR_PLUGIN(plugin_name, plugin_version, ...)                                  \

@@ -180,6 +180,33 @@ std::string explain(const std::string& message, const std::vector<const json*>& 
         return "expected " + expected + (value ? ", not " + type_of(*value) : "");
     }
   }
+  // valijson prints bounds with six decimals; the schema's own number reads as written.
+  auto bound = [&](const char* prefix, const char* key, const char* words) -> std::string {
+    if (message.rfind(prefix, 0) != 0) return {};
+    const json* b = find(key);
+    if (!b || !b->is_number()) return {};
+    return (value ? value->dump() + " is " : std::string("is ")) + words + " " + b->dump();
+  };
+  for (const auto& m :
+       {bound("Expected number less than or equal to", "maximum", "above the maximum"),
+        bound("Expected number less than", "exclusiveMaximum", "not below"),
+        bound("Expected number greater than or equal to", "minimum", "below the minimum"),
+        bound("Expected number greater than", "exclusiveMinimum", "not above")})
+    if (!m.empty()) return m;
+  static const std::string missing = "Missing required property '";
+  if (message.rfind(missing, 0) == 0 && message.size() > missing.size() + 2) {
+    const std::string name = message.substr(missing.size(), message.size() - missing.size() - 2);
+    std::string m = "missing required member \"" + name + "\"";
+    for (const json* s : at)
+      if (auto props = s->find("properties"); props != s->end() && props->is_object())
+        if (auto p = props->find(name); p != props->end() && p->is_object() &&
+                                        p->contains("description") &&
+                                        (*p)["description"].is_string()) {
+          m += " (" + (*p)["description"].get<std::string>() + ")";
+          break;
+        }
+    return m;
+  }
   if (message.rfind("Failed to match regex specified by 'pattern' constraint", 0) == 0) {
     if (const json* p = find("pattern"); p && p->is_string())
       return (value ? value->dump() + " does not" : "does not") +

@@ -61,6 +61,13 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
     throw fail("plugin entry threw a non-standard exception");
   }
   if (!d) throw fail("plugin entry returned no descriptor");
+  if (d->abi_version < kPluginAbiVersion)
+    throw fail(
+        "ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
+        std::to_string(kPluginAbiVersion) +
+        ": since ABI 4 every device type declares the JSON Schema of its settings; rebuild the "
+        "plugin against this SDK with a static settings_schema() in each device class "
+        "(docs/plugin-guide.md, \"Settings\")");
   if (d->abi_version != kPluginAbiVersion)
     throw fail("ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
                std::to_string(kPluginAbiVersion) + " (rebuild the plugin against this SDK)");
@@ -82,7 +89,7 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
                     {}};
   for (std::size_t i = 0; i < d->type_count; ++i) {
     const DeviceType& t = d->types[i];
-    if (!t.type || !*t.type || !t.create || !t.destroy)
+    if (!t.type || !*t.type || !t.create || !t.destroy || !t.settings_schema)
       throw fail("device type entry " + std::to_string(i) + " is incomplete");
     if (auto it = types_.find(t.type); it != types_.end())
       throw fail(std::string("device type \"") + t.type + "\" is already provided by " +
@@ -91,9 +98,30 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
       throw fail(std::string("device type \"") + t.type + "\" is declared twice");
     info.types.emplace_back(t.type);
   }
+  // Asked once: the schemas are the plugin's word on what its devices accept.
+  std::vector<std::pair<Json, Json>> declared;
+  for (std::size_t i = 0; i < d->type_count; ++i) {
+    const DeviceType& t = d->types[i];
+    const std::string which = std::string("device type \"") + t.type + "\": ";
+    Json schema, instructions;
+    try {
+      schema = t.settings_schema();
+      instructions = t.instructions ? t.instructions() : Json();
+    } catch (const std::exception& e) {
+      throw fail(which + "declaring its settings threw: " + e.what());
+    } catch (...) {
+      throw fail(which + "declaring its settings threw a non-standard exception");
+    }
+    if (!schema.is_object() || (schema.contains("type") && schema["type"] != "object"))
+      throw fail(which + "its settings schema is not a JSON Schema of an object");
+    if (!instructions.is_null() && !instructions.is_array())
+      throw fail(which + "its instructions are not an array");
+    declared.emplace_back(std::move(schema), std::move(instructions));
+  }
   const std::size_t index = plugins_.size();
   for (std::size_t i = 0; i < d->type_count; ++i)
-    types_[d->types[i].type] = Entry{&d->types[i], index};
+    types_[d->types[i].type] =
+        Entry{&d->types[i], index, std::move(declared[i].first), std::move(declared[i].second)};
   plugins_.push_back(std::move(info));
   handles_.push_back(handle);
   return plugins_.back();
@@ -185,6 +213,34 @@ const LoadedPlugin& PluginRegistry::plugin_of(const std::string& type) const {
   auto it = types_.find(type);
   if (it == types_.end()) throw PluginError("no plugin provides device type \"" + type + "\"");
   return plugins_[it->second.plugin];
+}
+
+const Json& PluginRegistry::settings_schema(const std::string& type) const {
+  auto it = types_.find(type);
+  if (it == types_.end()) throw PluginError("no plugin provides device type \"" + type + "\"");
+  return it->second.settings_schema;
+}
+
+const Json& PluginRegistry::type_instructions(const std::string& type) const {
+  auto it = types_.find(type);
+  if (it == types_.end()) throw PluginError("no plugin provides device type \"" + type + "\"");
+  return it->second.instructions;
+}
+
+Json PluginRegistry::describe_types(const std::string& type) const {
+  if (!type.empty() && !types_.contains(type))
+    throw PluginError("no plugin provides device type \"" + type + "\"");
+  Json out = Json::array();
+  for (const auto& [name, entry] : types_) {
+    if (!type.empty() && name != type) continue;
+    const LoadedPlugin& p = plugins_[entry.plugin];
+    out.push_back({{"type", name},
+                   {"plugin", p.name},
+                   {"version", p.version},
+                   {"settings_schema", entry.settings_schema},
+                   {"instructions", entry.instructions}});
+  }
+  return out;
 }
 
 DevicePtr PluginRegistry::create(const std::string& type) const {

@@ -4,6 +4,7 @@
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
 #include <cellvisor/clocks.hpp>
+#include <cellvisor/server/device_settings.hpp>
 #include <cellvisor/server/device_thread.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <cellvisor/server/supervisor.hpp>
@@ -429,15 +430,25 @@ std::vector<Diagnostic> Supervisor::create_devices(
       devices.push_back(std::move(slot));
       continue;
     }
+    // Settings the type's schema refuses never reach configure(); every mistake is told.
+    CheckedSettings settings =
+        check_device_settings(file, spec, plugins_.settings_schema(spec.type));
+    if (!settings.diagnostics.empty()) {
+      for (auto& d : settings.diagnostics) input.device_errors.push_back(std::move(d));
+      slot->state = LifecycleState::fault;
+      devices.push_back(std::move(slot));
+      continue;
+    }
+    slot->spec.config = settings.config;
     try {
       slot->device = plugins_.create(spec.type);
       auto description = std::make_shared<DeviceDescription>();
-      auto r = run_call(
-          *slot, "configure()",
-          [dev = slot->device.get(), ctx = slot->context.get(), config = spec.config, description] {
-            dev->configure(config, *ctx);
-            *description = dev->describe();
-          });
+      auto r = run_call(*slot, "configure()",
+                        [dev = slot->device.get(), ctx = slot->context.get(),
+                         config = std::move(settings.config), description] {
+                          dev->configure(config, *ctx);
+                          *description = dev->describe();
+                        });
       if (!r.returned) throw std::runtime_error(slot->abandoned_why);
       if (r.error) std::rethrow_exception(r.error);
       slot->description = *description;

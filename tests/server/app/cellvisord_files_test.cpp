@@ -244,7 +244,7 @@ TEST_F(Files, ACellWithSixMistakesReportsAllSixInOneRun) {
         "/net/transitions/unload/do/device: no device \"robto\" (did you mean \"robot\"?); the "
         "cell's devices: "
         "\"robot\", \"press\"",
-        "/devices/robot/seed: expected a non-negative integer",
+        "/devices/robot/seed: -1 is below the minimum 0",
         "/net/transitions/form/do/instruction: device \"press\" (sim_device) has no instruction "
         "\"punch\"; it "
         "accepts: form"})

@@ -9,6 +9,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
 
 using namespace cellvisor;
 using namespace cellvisor::server;
@@ -70,6 +71,114 @@ TEST(PluginRegistry, RefusesAnAbiMismatch) {
   EXPECT_FALSE(r.has_type("future"));
 }
 
+// ABI 3 plugins declare no settings schema: refused, saying so (plugin.hpp, docs/plugin-guide.md).
+TEST(PluginRegistry, RefusesAPluginOfTheOlderAbiSayingItDeclaresNoSettingsSchema) {
+  PluginRegistry r;
+  auto e = error_of(r, plugin("old_abi"));
+  EXPECT_EQ(e, plugin("old_abi") + ": ABI version 3, this cellvisord needs " +
+                   std::to_string(kPluginAbiVersion) +
+                   ": since ABI 4 every device type declares the JSON Schema of its settings; "
+                   "rebuild the plugin "
+                   "against this SDK with a static settings_schema() in each device class "
+                   "(docs/plugin-guide.md, \"Settings\")");
+  EXPECT_FALSE(r.has_type("old"));
+}
+
+TEST(PluginRegistry, KeepsEachTypesSettingsSchemaAndInstructions) {
+  PluginRegistry r;
+  r.load(plugin("settings"));
+  r.load(plugin("good"));
+  EXPECT_EQ(r.settings_schema("settings")["required"], Json::array({"mode"}));
+  EXPECT_EQ(r.type_instructions("settings")[0]["name"], "echo");
+  EXPECT_TRUE(
+      r.type_instructions("echo").is_null());  // EchoDevice declares none before configure()
+  const Json all = r.describe_types();
+  std::vector<std::string> names;
+  for (const auto& t : all) names.push_back(t["type"]);
+  EXPECT_EQ(names, (std::vector<std::string>{"bad_schema", "echo", "other", "settings"}));
+  const Json one = r.describe_types("settings");
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_EQ(one[0]["plugin"], "test_settings");
+  EXPECT_EQ(one[0]["settings_schema"]["properties"]["speed"]["default"], 2.5);
+  EXPECT_THROW(r.describe_types("nope"), PluginError);
+}
+
+namespace {
+
+struct Prepared {
+  std::vector<Diagnostic> diagnostics;
+  Json status;  // of device "d" once configured
+};
+
+Prepared prepare_device(const std::string& device) {
+  PluginRegistry r;
+  r.load(plugin("settings"));
+  boost::asio::io_context io;
+  VirtualClock clock;
+  Cell cell = parse_cell(R"({"cell": "s", "devices": {"d": )" + device + R"(},
+     "net": {"places": {"a": {"tokens": 1}, "b": {}},
+             "transitions": {"t": {"in": {"a": 1}, "out": {"b": 1}}}, "final": [{"b": 1}]}})",
+                         "s.json");
+  Supervisor sup(io, clock, r, std::move(cell));
+  Prepared p{sup.prepare(), Json()};
+  if (p.diagnostics.empty()) p.status = sup.device_status_json("d")["status"];
+  return p;
+}
+
+}  // namespace
+
+TEST(DeviceSettings, TheLoaderFillsInDefaultsAtEveryDepthBeforeConfigure) {
+  auto p = prepare_device(
+      R"({"type": "settings", "mode": "fast", "limits": {"high": 5}, "description": "x"})");
+  ASSERT_TRUE(p.diagnostics.empty()) << p.diagnostics[0].to_string();
+  EXPECT_EQ(p.status["speed"], 2.5);
+  EXPECT_EQ(p.status["limits"], (Json{{"low", -1}, {"high", 5}}));
+  EXPECT_EQ(p.status["mode"], "fast");
+  EXPECT_FALSE(p.status.contains("label"));  // no default: left out
+  EXPECT_EQ(p.status["description"], "x");   // the common keys reach the plugin as they are
+}
+
+TEST(DeviceSettings, EveryMistakeOfADeviceIsToldAtOnceWithItsPointer) {
+  auto p = prepare_device(
+      R"({"type": "settings", "mode": "fsat", "speed": 11, "labl": "a", "limits": {"low": 0.5}})");
+  std::map<std::string, std::string> by_pointer;
+  for (const auto& d : p.diagnostics) {
+    EXPECT_EQ(d.file, "s.json");
+    by_pointer[d.pointer] = d.message;
+  }
+  EXPECT_EQ(by_pointer.size(), 4u);
+  EXPECT_EQ(by_pointer["/devices/d/mode"],
+            R"(must be "fast" or "careful" (not "fsat") (did you mean "fast"?))");
+  EXPECT_EQ(by_pointer["/devices/d/speed"], "11 is above the maximum 10");
+  EXPECT_EQ(by_pointer["/devices/d/labl"].rfind(
+                R"(unknown setting "labl" (did you mean "label"?); allowed here: )", 0),
+            0u)
+      << by_pointer["/devices/d/labl"];
+  EXPECT_EQ(by_pointer["/devices/d/limits/low"],
+            "expected an integer, not a number with a fraction");
+  auto missing = prepare_device(R"({"type": "settings"})");
+  ASSERT_EQ(missing.diagnostics.size(), 1u);
+  EXPECT_EQ(missing.diagnostics[0].to_string(),
+            R"(s.json: /devices/d: missing required setting "mode" (how it works))");
+}
+
+TEST(DeviceSettings, ABadSchemaIsTheTypesFaultAndSaidSo) {
+  PluginRegistry r;
+  r.load(plugin("settings"));
+  boost::asio::io_context io;
+  VirtualClock clock;
+  Supervisor sup(io, clock, r,
+                 parse_cell(R"({"cell": "s", "devices": {"d": {"type": "bad_schema"}},
+     "net": {"places": {"a": {"tokens": 1}, "b": {}},
+             "transitions": {"t": {"in": {"a": 1}, "out": {"b": 1}}}, "final": [{"b": 1}]}})",
+                            "s.json"));
+  const auto ds = sup.prepare();
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].pointer, "/devices/d/type");
+  EXPECT_EQ(ds[0].message.rfind("device type bad_schema declares a bad settings schema: ", 0), 0u)
+      << ds[0].message;
+}
+
 TEST(PluginRegistry, RefusesAPluginWithAPrivateCopyOfAsiosThreadState) {
   PluginRegistry r;
   auto e = error_of(r, plugin("hidden_asio"));
@@ -107,8 +216,10 @@ TEST(PluginRegistry, LoadDirectoriesReportsEveryRefusalAndKeepsTheGoodOnes) {
   auto errors = r.load_directories({TEST_PLUGIN_DIR, "/does/not/exist"});
   EXPECT_TRUE(r.has_type("echo"));
   EXPECT_TRUE(r.has_type("throwing"));
-  // duplicate (after good, in name order), hidden_asio, no_entry and wrong_abi are refused.
-  EXPECT_EQ(errors.size(), 4u);
+  EXPECT_TRUE(r.has_type("settings"));
+  // duplicate (after good, in name order), hidden_asio, no_entry, old_abi and wrong_abi are
+  // refused.
+  EXPECT_EQ(errors.size(), 5u);
 }
 
 TEST(PluginRegistry, AThrowingFactoryIsAnErrorNotACrash) {

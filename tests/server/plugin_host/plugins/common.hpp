@@ -4,7 +4,13 @@
 
 class EchoDevice : public cellvisor::Device {
  public:
-  void configure(const cellvisor::Json& config, cellvisor::DeviceContext&) override { config_ = config; }
+  // Takes any setting: the loader's tests give it what they need.
+  static cellvisor::Json settings_schema() {
+    return {{"type", "object"}, {"additionalProperties", true}};
+  }
+  void configure(const cellvisor::Json& config, cellvisor::DeviceContext&) override {
+    config_ = config;
+  }
   cellvisor::DeviceDescription describe() const override {
     return {"echo", {{"echo", "returns its arguments", {{"type", "object"}}}}, {}};
   }

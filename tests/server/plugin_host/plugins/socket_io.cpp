@@ -17,13 +17,16 @@ namespace {
 
 class TcpReader : public cellvisor::Device {
  public:
+  static Json settings_schema() {
+    return {{"type", "object"},
+            {"required", {"port"}},
+            {"properties", {{"port", {{"type", "integer"}, {"minimum", 1}, {"maximum", 65535}}}}}};
+  }
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
     if (ctx.clock().is_virtual())
       throw cellvisor::ConfigError("", "tcp_reader reads a real socket and runs in real time only");
-    if (!config.contains("port") || !config["port"].is_number_unsigned())
-      throw cellvisor::ConfigError("/port", "port: a TCP port number is required");
-    port_ = config["port"].get<unsigned short>();
+    port_ = config.at("port").get<unsigned short>();
   }
 
   void activate() override {

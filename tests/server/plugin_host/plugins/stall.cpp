@@ -30,13 +30,19 @@ class StallDevice final : public cellvisor::Device {
   ~StallDevice() override {
     if (log_) std::fclose(log_);
   }
+  static Json settings_schema() {
+    return {{"type", "object"},
+            {"properties",
+             {{"stall", {{"enum", {"none", "execute", "status"}}, {"default", "none"}}},
+              {"stall_on", {{"type", "integer"}, {"minimum", 1}, {"default", 1}}},
+              {"duration_s", {{"type", "number"}, {"minimum", 0}, {"default", 0.05}}},
+              {"log", {{"type", "string"}}}}}};
+  }
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
-    stall_ = config.value("stall", "none");
-    if (stall_ != "none" && stall_ != "execute" && stall_ != "status")
-      throw cellvisor::ConfigError("/stall", "expected \"none\", \"execute\" or \"status\"");
-    stall_on_ = config.value("stall_on", 1);
-    duration_s_ = config.value("duration_s", 0.05);
+    stall_ = config.at("stall").get<std::string>();
+    stall_on_ = config.at("stall_on").get<int>();
+    duration_s_ = config.at("duration_s").get<double>();
     if (config.contains("log"))
       log_ = std::fopen(ctx.resolve_path(config["log"].get<std::string>()).c_str(), "a");
     note("configure");

@@ -36,7 +36,9 @@ class PluginRegistry {
   ~PluginRegistry();
 
   // Loads one plugin file; throws PluginError for a missing file, a library that does not
-  // load, a missing entry symbol, an ABI mismatch or a device type another plugin has.
+  // load, a missing entry symbol, an ABI mismatch (an older plugin is refused with why: it
+  // declares no settings schema), a device type another plugin has, or a settings schema that
+  // is not one of an object.
   const LoadedPlugin& load(const std::filesystem::path& file);
   // Loads every cellvisor_*.so in each directory. Returns the errors of refused files instead
   // of throwing, so one bad plugin does not hide others; a folder or a file writable by every
@@ -50,6 +52,17 @@ class PluginRegistry {
   // Which plugin provides a type; throws PluginError if none does.
   const LoadedPlugin& plugin_of(const std::string& type) const;
 
+  // The JSON Schema of a type's settings, as its plugin declared it (plugin.hpp, "Settings").
+  const Json& settings_schema(const std::string& type) const;
+  // The instructions a type declares before any device is configured, an array of
+  // {"name", "description", "args_schema"}; null when only a configured device can tell.
+  const Json& type_instructions(const std::string& type) const;
+
+  // Every device type, sorted by name, as plugins.describe and --describe-plugins show it:
+  // [{"type", "plugin", "version", "settings_schema", "instructions"}] (instructions null when
+  // only a configured device can tell). Only `type` when it is given; an unknown one throws.
+  Json describe_types(const std::string& type = "") const;
+
   // Creates a device; a factory that throws becomes a PluginError naming the type.
   DevicePtr create(const std::string& type) const;
 
@@ -61,6 +74,8 @@ class PluginRegistry {
   struct Entry {
     const DeviceType* type;
     std::size_t plugin;
+    Json settings_schema;
+    Json instructions;
   };
   std::vector<LoadedPlugin> plugins_;
   std::vector<void*> handles_;
