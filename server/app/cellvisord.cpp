@@ -18,6 +18,7 @@
 #include <iostream>
 
 #include "check.hpp"
+#include "describe.hpp"
 #include "progress.hpp"
 #include "reload.hpp"
 #include "tokens_file.hpp"
@@ -83,8 +84,12 @@ int main(int argc, char** argv) {
   bool json_report = false, allow_unsound = false;
   std::string export_pnml;
   CheckLimits limits;
-  app.add_option("cell", cell_path, "The cell file (JSON), or with --check a bare PNML net (.pnml)")
-      ->required();
+  bool describe_plugins = false;
+  app.add_option("cell", cell_path,
+                 "The cell file (JSON), or with --check a bare PNML net (.pnml)");
+  app.add_flag("--describe-plugins", describe_plugins,
+               "Print each loaded device type's settings schema and instructions (with --json as "
+               "JSON) and exit; no cell file needed");
   app.add_flag("--check", check,
                "Validate the cell (schema, plugins, devices, bindings), analyse its net, print the "
                "report and exit");
@@ -200,6 +205,11 @@ int main(int argc, char** argv) {
     return app.exit(e) == 0 ? kOk : kBadUsage;
   }
 
+  if (cell_path.empty() && !describe_plugins) {
+    std::cerr << "cellvisord: a cell file is required\nRun with --help for more information.\n";
+    return kBadUsage;
+  }
+
   auto logger = spdlog::stderr_color_mt("cellvisord");
   spdlog::set_default_logger(logger);
   spdlog::set_pattern("[%H:%M:%S.%e] [%^%l%$] %v");
@@ -262,6 +272,11 @@ int main(int argc, char** argv) {
   auto dirs = PluginRegistry::default_directories();
   for (const auto& p : plugin_paths) dirs.emplace_back(p);
   for (const auto& err : plugins.load_directories(dirs)) spdlog::warn("plugin refused: {}", err);
+  if (describe_plugins) {
+    const Json types = plugins.describe_types();
+    std::cout << (json_report ? types.dump(2) + "\n" : describe_types_text(types));
+    return kOk;
+  }
 
   std::optional<Cell> cell;
   {

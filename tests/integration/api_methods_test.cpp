@@ -48,9 +48,10 @@ TEST_F(ApiMethods, ServerInfoAndLoginNeedNoToken) {
   EXPECT_EQ(info["role"], "none");
   EXPECT_EQ(info["authenticated"], false);
   EXPECT_EQ(info["limits"]["max_line_bytes"], 1 << 20);
-  for (const char* m : {"cell.describe", "cell.state", "cell.command", "cell.estop", "net.marking", "net.fire",
-                        "device.list", "device.status", "device.execute", "events.subscribe", "events.unsubscribe",
-                        "journal.query", "plugins.list", "session.login", "server.info"})
+  for (const char* m :
+       {"cell.describe", "cell.state", "cell.command", "cell.estop", "net.marking", "net.fire",
+        "device.list", "device.status", "device.execute", "events.subscribe", "events.unsubscribe",
+        "journal.query", "plugins.list", "plugins.describe", "session.login", "server.info"})
     EXPECT_NE(std::find(info["methods"].begin(), info["methods"].end(), m), info["methods"].end()) << m;
 
   json bad = c.request("session.login", {{"token", "not-a-token"}});
@@ -60,6 +61,31 @@ TEST_F(ApiMethods, ServerInfoAndLoginNeedNoToken) {
   // The token never appears in the daemon's output.
   EXPECT_EQ(daemon_->stderr_text().find(kOperatorToken), std::string::npos);
   EXPECT_EQ(daemon_->stderr_text().find("not-a-token"), std::string::npos);
+}
+
+// What each device type accepts is public: plugins.describe answers before any login.
+TEST_F(ApiMethods, PluginsDescribeNeedsNoTokenAndGivesEachTypesSettingsSchema) {
+  auto c = daemon_->client();
+  json all = c.call("plugins.describe");
+  ASSERT_TRUE(all.is_array());
+  json sim;
+  for (const auto& t : all)
+    if (t["type"] == "sim_device") sim = t;
+  ASSERT_TRUE(sim.is_object()) << all.dump();
+  EXPECT_EQ(sim["plugin"], "sim_device");
+  EXPECT_EQ(sim["settings_schema"]["required"], json::array({"instructions"}));
+  EXPECT_EQ(sim["settings_schema"]["properties"]["seed"]["type"], "integer");
+  EXPECT_TRUE(sim["instructions"].is_null());  // a sim_device's instructions are its settings
+  EXPECT_FALSE(sim.contains("file"));          // plugin files are plugins.list's, for admins
+  json one = c.call("plugins.describe", {{"type", "sim_device"}});
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_EQ(one[0], sim);
+  json bad = c.request("plugins.describe", {{"type", "sim_devise"}});
+  EXPECT_EQ(error_code(bad), code::kInvalidParams);
+  EXPECT_EQ(bad["error"]["message"],
+            "plugins.describe: no plugin provides device type \"sim_devise\" (did you mean "
+            "\"sim_device\"?)");
+  EXPECT_EQ(bad["error"]["data"]["pointer"], "/params/type");
 }
 
 TEST_F(ApiMethods, EverythingElseNeedsAToken) {

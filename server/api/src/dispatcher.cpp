@@ -4,6 +4,7 @@
 
 #include <cellvisor/files.hpp>
 #include <cellvisor/server/api/errors.hpp>
+#include <cellvisor/server/diagnostic.hpp>
 #include <cellvisor/server/journal.hpp>
 #include <limits>
 
@@ -576,6 +577,21 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins,
           return;
         }
         reply(Result::success(sup_.state_json()));
+      });
+
+  // What each device type accepts is public knowledge (no token): a cell editor needs it.
+  add("plugins.describe", Role::None, strict_object({{"type", {{"type", "string"}}}}),
+      [this](Session&, const Json& p, Reply reply) {
+        const std::string type = p.value("type", "");
+        if (!type.empty() && !plugins_.has_type(type)) {
+          auto known = plugins_.types();
+          reply(Result::failure(code::kInvalidParams,
+                                "plugins.describe: no plugin provides device type \"" + type +
+                                    "\"" + did_you_mean(type, known),
+                                {{"pointer", "/params/type"}}));
+          return;
+        }
+        reply(Result::success(plugins_.describe_types(type)));
       });
 
   add("plugins.list", Role::Admin, strict_object(), [this](Session&, const Json&, Reply reply) {

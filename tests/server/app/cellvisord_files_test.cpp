@@ -273,3 +273,28 @@ TEST_F(Files, ADevicesAssemblyThatIsAFifoOrAnUnrelatedFileIsRefusedWithWords) {
     EXPECT_EQ(r.err.find("last read"), std::string::npos) << r.err;
   }
 }
+
+// What each loaded type accepts, without a cell file: in words, and as JSON with --json.
+TEST_F(Files, DescribePluginsPrintsEachTypesSettingsAndInstructionsWithoutACell) {
+  auto r = run(kBin + " --describe-plugins", scratch("describe"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("sim_device (plugin sim_device "), std::string::npos) << r.out;
+  EXPECT_NE(
+      r.out.find(
+          "    instructions  object, required: the instructions the device accepts, by name\n"),
+      std::string::npos)
+      << r.out;
+  EXPECT_NE(r.out.find("    declared by each device's settings\n"), std::string::npos) << r.out;
+  auto j = run(kBin + " --describe-plugins --json", scratch("describe_json"));
+  ASSERT_EQ(j.exit_code, 0) << j.err;
+  const auto types = nlohmann::json::parse(j.out);
+  bool sim = false;
+  for (const auto& t : types)
+    if (t["type"] == "sim_device") {
+      sim = true;
+      EXPECT_EQ(t["settings_schema"]["properties"]["seed"]["minimum"], 0);
+    }
+  EXPECT_TRUE(sim) << j.out;
+  // Without --describe-plugins the cell file is still required.
+  EXPECT_EQ(run(kBin, scratch("no_cell")).exit_code, 64);
+}
