@@ -55,3 +55,11 @@ if(TARGET canopen_hub_cell_test)
   # CSP stream's period on two cores.
   set_tests_properties(canopen_hub_cell_test PROPERTIES RUN_SERIAL TRUE LABELS nosan)
 endif()
+
+if(TARGET modular_robot AND TARGET dds_sensor)
+  # Every bundled plugin's settings schema as the loader applies it, and docs/plugins.md's tables.
+  cellvisor_gtest(plugin_settings_test SOURCES plugin_settings_test.cpp
+    LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen)
+  add_dependencies(plugin_settings_test linear_stage modular_robot sim_device dds_sensor)
+  target_include_directories(plugin_settings_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+endif()
