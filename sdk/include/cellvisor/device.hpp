@@ -16,8 +16,10 @@
 //   unconfigured --configure()--> inactive --activate()--> active --deactivate()--> inactive
 //   any --(exception, ctx.fault(), emergency_stop())--> fault --(reset by operator)--> inactive
 //
-// configure() validates the configuration and prepares the device; it must not move anything
-// or require hardware to be present (the supervisor calls it for `cellvisord --check`).
+// configure() gets the configuration already valid against the type's settings schema, with its
+// defaults filled in (plugin.hpp, "Settings"), checks what a schema cannot say and prepares the
+// device; it must not move anything or require hardware to be present (the supervisor calls it
+// for `cellvisord --check`).
 // activate() connects to the hardware and makes the device ready to accept instructions.
 #pragma once
 

@@ -1,11 +1,12 @@
 // The cell loader: one test per class of error, each checking the located message, plus what a
 // valid cell compiles to.
-#include <cellvisor/server/cell.hpp>
-#include <cellvisor/petri/pnml.hpp>
-#include <cellvisor/server/json_schema.hpp>
 #include <gtest/gtest.h>
 
+#include <cellvisor/petri/pnml.hpp>
+#include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/json_schema.hpp>
 #include <fstream>
+#include <map>
 
 using namespace cellvisor;
 using namespace cellvisor::server;
@@ -246,6 +247,24 @@ TEST(JsonSchema, ReportsLeafViolationsWithPointers) {
   }
   EXPECT_TRUE(at && speed);
   EXPECT_THROW(JsonSchema(Json::parse(R"({"type": 12})")), std::invalid_argument);
+}
+
+TEST(JsonSchema, SaysBoundsAndMissingMembersInWords) {
+  JsonSchema schema(Json::parse(R"({"type": "object", "required": ["at", "n"],
+      "properties": {"at": {"type": "string", "description": "a frame"},
+                     "speed": {"type": "number", "minimum": 0, "maximum": 1.5},
+                     "n": {"type": "integer", "exclusiveMinimum": 0, "exclusiveMaximum": 10}}})"));
+  std::map<std::string, std::string> by_pointer;
+  for (const auto& v : schema.validate(Json::parse(R"({"speed": 2, "n": 10})")))
+    by_pointer[v.pointer] = v.message;
+  EXPECT_EQ(by_pointer["/speed"], "2 is above the maximum 1.5");
+  EXPECT_EQ(by_pointer["/n"], "10 is not below 10");
+  EXPECT_EQ(by_pointer[""], R"(missing required member "at" (a frame))");
+  by_pointer.clear();
+  for (const auto& v : schema.validate(Json::parse(R"({"at": "x", "speed": -1, "n": 0})")))
+    by_pointer[v.pointer] = v.message;
+  EXPECT_EQ(by_pointer["/speed"], "-1 is below the minimum 0");
+  EXPECT_EQ(by_pointer["/n"], "0 is not above 0");
 }
 
 TEST(CellLoader, PatchesSetValuesAtPointersBeforeValidation) {
