@@ -13,6 +13,14 @@ using canopen::Status;
 using canopen::Step;
 namespace cia402 = canopen::cia402;
 
+Json number_setting(Json exclusive_min, Json max, Json fallback, const char* what) {
+  return Json{{"type", "number"},
+              {"exclusiveMinimum", std::move(exclusive_min)},
+              {"maximum", std::move(max)},
+              {"default", std::move(fallback)},
+              {"description", what}};
+}
+
 Json bus_settings_properties() {
   const auto ms = [](int lo, int hi, const char* what) {
     return Json{{"type", "integer"}, {"minimum", lo}, {"maximum", hi}, {"description", what}};

@@ -56,6 +56,10 @@ struct BusSettings {
 // heartbeat_timeout_ms and master_heartbeat_timeout_ms. A plugin adds its own beside them.
 Json bus_settings_properties();
 
+// The schema of a number setting above `exclusive_min` and at most `max`, with its default and
+// what it means.
+Json number_setting(Json exclusive_min, Json max, Json fallback, const char* what);
+
 // Reads the "bus" setting (a string, as the schema says): a bus the SDK can open (virtual:,
 // socketcan:, socketcand:), and a virtual: bus when the cell runs in virtual time (hardware
 // cannot follow a clock that jumps). Throws ConfigError at "/bus".

@@ -39,13 +39,7 @@ struct Move : cellvisor::axes::Job {
 class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
  public:
   static Json settings_schema() {
-    const auto number = [](Json exclusive_min, Json max, Json fallback, const char* what) {
-      return Json{{"type", "number"},
-                  {"exclusiveMinimum", exclusive_min},
-                  {"maximum", max},
-                  {"default", fallback},
-                  {"description", what}};
-    };
+    using cellvisor::axes::number_setting;
     Json props = cellvisor::axes::bus_settings_properties();
     props["stroke_mm"] = {{"type", "number"},
                           {"exclusiveMinimum", 0},
@@ -54,12 +48,12 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
     props["stations"] = {{"type", "object"},
                          {"description", "named positions in mm, within the stroke"},
                          {"additionalProperties", {{"type", "number"}}}};
-    props["counts_per_mm"] = number(0, 1'000'000, 100, "drive increments per mm");
-    props["velocity_mm_s"] = number(0, 100'000, 500, "profile velocity");
+    props["counts_per_mm"] = number_setting(0, 1'000'000, 100, "drive increments per mm");
+    props["velocity_mm_s"] = number_setting(0, 100'000, 500, "profile velocity");
     props["acceleration_mm_s2"] =
-        number(0, 1'000'000, 1000, "profile acceleration and deceleration");
-    props["following_error_mm"] = number(0, 1'000'000, 5, "the drive's following error window");
-    props["move_timeout_s"] = number(0, 3600, 60, "how long a move may take");
+        number_setting(0, 1'000'000, 1000, "profile acceleration and deceleration");
+    props["following_error_mm"] = number_setting(0, 1'000'000, 5, "the drive's following error window");
+    props["move_timeout_s"] = number_setting(0, 3600, 60, "how long a move may take");
     props["initial_mm"] = {
         {"type", "number"},
         {"minimum", 0},

@@ -107,13 +107,7 @@ struct Motion : cellvisor::axes::Job {
 class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
  public:
   static Json settings_schema() {
-    const auto number = [](Json exclusive_min, Json max, Json fallback, const char* what) {
-      return Json{{"type", "number"},
-                  {"exclusiveMinimum", exclusive_min},
-                  {"maximum", max},
-                  {"default", fallback},
-                  {"description", what}};
-    };
+    using cellvisor::axes::number_setting;
     const Json vec3 = {
         {"type", "array"}, {"items", {{"type", "number"}}}, {"minItems", 3}, {"maxItems", 3}};
     const auto pose = [&](const char* what) {
@@ -132,25 +126,25 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                         {"description", "a module catalog, relative to the cell file"}};
     props["base"] = pose("where the robot's base stands in the cell (m, rad)");
     props["tool"] = pose("the tool's offset from the last module's flange (m, rad)");
-    props["sync_hz"] = number(0, 1000, 250, "SYNC rate of the CSP stream");
+    props["sync_hz"] = number_setting(0, 1000, 250, "SYNC rate of the CSP stream");
     props["bitrate"] =
-        number(0, 8'000'000, 1'000'000,
+        number_setting(0, 8'000'000, 1'000'000,
                "the bus's bit rate, for the load estimate and a virtual bus's timing");
     props["virtual_bus_timing"] = {
         {"type", "boolean"},
         {"default", true},
         {"description", "a virtual: bus models the wire at the bit rate"}};
-    props["velocity_scale"] = number(0, 1, 1, "fraction of the catalog's joint velocity limits");
-    props["acceleration_scale"] = number(0, 1, 1, "fraction of acceleration_rad_s2");
-    props["acceleration_rad_s2"] = number(0, 1000, 5, "joint acceleration limit");
+    props["velocity_scale"] = number_setting(0, 1, 1, "fraction of the catalog's joint velocity limits");
+    props["acceleration_scale"] = number_setting(0, 1, 1, "fraction of acceleration_rad_s2");
+    props["acceleration_rad_s2"] = number_setting(0, 1000, 5, "joint acceleration limit");
     props["counts_per_rad"] =
-        number(0, 10'000'000, 10000, "drive increments per rad of a revolute joint");
+        number_setting(0, 10'000'000, 10000, "drive increments per rad of a revolute joint");
     props["counts_per_mm"] =
-        number(0, 10'000'000, 1000, "drive increments per mm of a prismatic joint");
-    props["tolerance_rad"] = number(0, 1, 0.002, "how close a joint must come to its target");
-    props["following_error_rad"] = number(0, 10, 0.1, "the drives' following error window");
+        number_setting(0, 10'000'000, 1000, "drive increments per mm of a prismatic joint");
+    props["tolerance_rad"] = number_setting(0, 1, 0.002, "how close a joint must come to its target");
+    props["following_error_rad"] = number_setting(0, 10, 0.1, "the drives' following error window");
     props["settle_timeout_s"] =
-        number(0, 600, 2, "how long the joints may take to settle after a trajectory");
+        number_setting(0, 600, 2, "how long the joints may take to settle after a trajectory");
     props["approach_mm"] = {{"type", "number"},
                             {"minimum", 0},
                             {"maximum", 2000},

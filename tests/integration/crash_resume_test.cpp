@@ -470,7 +470,9 @@ TEST(CrashResume, TheJournalAsACrashLeavesItAtAnyMomentOpensAndResumes) {
     ASSERT_GT(j.events.size(), cut.events.size());
     for (std::size_t i = 0; i < j.events.size(); ++i) {
       ASSERT_EQ(j.events[i].seq, static_cast<std::int64_t>(i + 1)) << j.events[i].kind;
-      if (i < cut.events.size()) EXPECT_EQ(j.events[i].data, cut.events[i].data);
+      if (i < cut.events.size()) {
+        EXPECT_EQ(j.events[i].data, cut.events[i].data);
+      }
     }
     EXPECT_TRUE(std::any_of(j.events.begin() + std::ptrdiff_t(cut.events.size()), j.events.end(),
                             [](const StoredEvent& e) { return e.kind == "run.resumed"; }));

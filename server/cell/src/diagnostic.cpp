@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <cellvisor/petri/json_pointer.hpp>
 #include <cellvisor/server/diagnostic.hpp>
 #include <numeric>
 
@@ -24,16 +25,7 @@ CellError::CellError(std::vector<Diagnostic> diagnostics)
     : std::runtime_error(join(diagnostics)), diagnostics_(std::move(diagnostics)) {}
 
 std::string pointer_token(const std::string& key) {
-  std::string out;
-  for (char c : key) {
-    if (c == '~')
-      out += "~0";
-    else if (c == '/')
-      out += "~1";
-    else
-      out += c;
-  }
-  return out;
+  return petri::json_pointer_token(key);
 }
 
 namespace {

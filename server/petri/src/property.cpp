@@ -1,6 +1,7 @@
 // User-stated properties: the JSON form of formulas, and CTL model checking on the explicit
 // reachability graph (labelling, bottom-up; EU and AU backwards from their goal states).
 #include <algorithm>
+#include <cellvisor/petri/json_pointer.hpp>
 #include <cellvisor/petri/property.hpp>
 #include <deque>
 #include <memory>
@@ -273,19 +274,6 @@ namespace {
 
 using nlohmann::json;
 
-std::string escape_token(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    if (c == '~')
-      out += "~0";
-    else if (c == '/')
-      out += "~1";
-    else
-      out += c;
-  }
-  return out;
-}
-
 PlaceId place_named(const Net& net, const json& j, const std::string& ptr) {
   if (!j.is_string()) throw PropertyError(ptr, "expected a place name");
   const auto p = net.find_place(j.get<std::string>());
@@ -372,7 +360,7 @@ Formula parse_formula(const Net& net, const json& j, const std::string& ptr) {
     throw PropertyError(ptr, "expected true, false or an object with one operator");
   const std::string key = j.begin().key();
   const json& v = j.begin().value();
-  const std::string vp = ptr + "/" + escape_token(key);
+  const std::string vp = ptr + "/" + json_pointer_token(key);
   for (const Named& n : kUnary) {
     if (key == n.key) return Formula::unary(n.op, parse_formula(net, v, vp));
   }

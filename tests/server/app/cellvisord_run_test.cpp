@@ -97,6 +97,62 @@ TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
   EXPECT_GT(sum["makespan_s"].get<double>(), 3 * 80.0);  // milling alone is ~80 s a workpiece
 }
 
+// A soak run: 1,000 workpieces in virtual time, Robot B's milling and the stage's moves failing
+// at random (seeded), every failure routed by its code back into the net to be done again (a
+// recovery sub-net of one retry transition each), and the cell's stated invariants (the stage
+// zone, the stage still while worked) watched after every firing. The cell never holds, and
+// every workpiece goes through every step of its path exactly once to the end.
+TEST(Cellvisord, ASoakOfAThousandWorkpiecesWithRoutedFailuresNeverBreaksAnInvariant) {
+  const std::string log = scratch("soak.jsonl"), summary = scratch("soak.json");
+  std::remove(log.c_str());
+  const std::string sets =
+      " --set '/devices/robotB/seed=11' --set '/devices/stage/seed=12'"
+      " --set '/devices/robotB/instructions/mill/failure_rate=0.05'"
+      " --set '/devices/stage/instructions/move/failure_rate=0.03'"
+      " --set '/net/places/B.retry={\"kind\": \"workpiece\"}'"
+      " --set '/net/places/S.retry_B={\"kind\": \"workpiece\"}'"
+      " --set '/net/places/S.retry_A={\"kind\": \"workpiece\"}'"
+      " --set '/net/transitions/B_mill/on_failure={\"simulated_failure\": {\"B.retry\": 1}}'"
+      " --set '/net/transitions/B_finish/on_failure={\"simulated_failure\": {\"robotB.roughed\": 1}}'"
+      " --set '/net/transitions/B_again={\"in\": {\"B.retry\": 1}, \"out\": {\"stage.raw_B\": 1, \"robotB.idle\": 1}}'"
+      " --set '/net/transitions/S_to_B/on_failure={\"simulated_failure\": {\"S.retry_B\": 1, \"stage.idle\": 1}}'"
+      " --set '/net/transitions/S_again_B={\"in\": {\"S.retry_B\": 1}, \"out\": {\"stage.loaded_A\": 1}}'"
+      " --set '/net/transitions/S_to_A/on_failure={\"simulated_failure\": {\"S.retry_A\": 1, \"stage.idle\": 1}}'"
+      " --set '/net/transitions/S_again_A={\"in\": {\"S.retry_A\": 1}, \"out\": {\"stage.milled_B\": 1}}'";
+  auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --param workpieces=1000" +
+                   sets + " --event-log " + log + " --summary-json " + summary,
+               scratch("soak"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json sum = json::parse(cellvisor::test::read_file(summary));
+  EXPECT_EQ(sum["state"], "Complete");
+  EXPECT_EQ(sum["workpieces_done"], 1000);
+
+  const auto events = cellvisor::test::read_json_lines(log);
+  std::map<std::pair<int, std::string>, int> completed;
+  std::map<std::string, int> failed;
+  for (const auto& e : events) {
+    ASSERT_NE(e["kind"], "property.violated") << e.dump();
+    if (e["kind"] == "state") {
+      ASSERT_NE(e["state"], "Held") << e.dump();
+    }
+    if (e["kind"] == "step.complete" && e.contains("workpiece"))
+      ++completed[{e["workpiece"].get<int>(), e["transition"].get<std::string>()}];
+    if (e["kind"] == "step.fail") {
+      EXPECT_EQ(e["routed"], "fail") << e.dump();
+      EXPECT_EQ(e["route"], "simulated_failure") << e.dump();
+      ++failed[e["transition"].get<std::string>()];
+    }
+  }
+  // Failures happened on each routed step, in about the proportions asked for.
+  for (const char* t : {"B_mill", "B_finish", "S_to_B", "S_to_A"}) EXPECT_GT(failed[t], 5) << t;
+  std::cout << "failures routed: B_mill " << failed["B_mill"] << ", B_finish " << failed["B_finish"]
+            << ", S_to_B " << failed["S_to_B"] << ", S_to_A " << failed["S_to_A"] << "\n";
+  for (int wp = 1; wp <= 1000; ++wp)
+    for (const char* t : {"A_pick_raw", "A_place_stage", "S_to_B", "B_mill", "B_finish", "S_to_A",
+                          "A_pick_done", "A_place_fixture"})
+      ASSERT_EQ((completed[{wp, t}]), 1) << "workpiece " << wp << " " << t;
+}
+
 TEST(Cellvisord, AnInjectedFailureEndsHeldNamingTheStep) {
   auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --progress" +
                    " --set '/devices/robotB/instructions/mill/fail_on=[2]'",

@@ -30,8 +30,8 @@ Net loop_or_end() {
   Net net;
   const PlaceId p0 = net.add_place({"p0", 1, {}, false});
   const PlaceId done = net.add_place({"done", 0, {}, false});
-  Transition loop{"t_loop", {{p0, 1}}, {{p0, 1}}, {}, {}, 0, false};
-  Transition end{"t_end", {{p0, 1}}, {{done, 1}}, {}, {}, 0, false};
+  Transition loop{"t_loop", {{p0, 1}}, {{p0, 1}}, {}, {}, 0, false, {}};
+  Transition end{"t_end", {{p0, 1}}, {{done, 1}}, {}, {}, 0, false, {}};
   net.add_transition(loop);
   net.add_transition(end);
   return net;
@@ -144,7 +144,7 @@ TEST(Property, InevitablyAssumesNoFairness) {
   const PlaceId a = line.add_place({"a", 1, {}, false});
   const PlaceId b = line.add_place({"b", 0, {}, false});
   line.add_place({"c", 0, {}, false});
-  line.add_transition({"ab", {{a, 1}}, {{b, 1}}, {}, {}, 0, false});
+  line.add_transition({"ab", {{a, 1}}, {{b, 1}}, {}, {}, 0, false, {}});
   EXPECT_EQ(verdict(line, {{"AF", {{"==", {"b", 1}}}}}), Verdict::holds);
   const PropertyAnswer never = check(line, {{"AF", {{"==", {"c", 1}}}}});
   EXPECT_EQ(never.answer.verdict, Verdict::violated);
@@ -203,8 +203,8 @@ TEST(Property, RunningSeesTheTasksInFlight) {
   const PlaceId idle = net.add_place({"robot.idle", 1, {}, true});
   const PlaceId raw = net.add_place({"raw", 2, {}, false});
   const PlaceId held = net.add_place({"robot.holding", 0, {}, false});
-  Transition pick{"pick", {{idle, 1}, {raw, 1}}, {{held, 1}}, {}, {}, 0, true};
-  Transition drop{"drop", {{held, 1}}, {{idle, 1}}, {}, {}, 0, false};
+  Transition pick{"pick", {{idle, 1}, {raw, 1}}, {{held, 1}}, {}, {}, 0, true, {}};
+  Transition drop{"drop", {{held, 1}}, {{idle, 1}}, {}, {}, 0, false, {}};
   net.add_transition(pick);
   net.add_transition(drop);
   // While pick runs the robot is neither idle nor holding: only the two-phase model shows it.
@@ -236,7 +236,7 @@ TEST(Property, AStateLimitLeavesOnlyWhatThePartialGraphSettles) {
   // An unbounded net: t_make adds a token to p for ever.
   Net net;
   const PlaceId p = net.add_place({"p", 0, {}, false});
-  net.add_transition({"t_make", {}, {{p, 1}}, {}, {}, 0, false});
+  net.add_transition({"t_make", {}, {{p, 1}}, {}, {}, 0, false, {}});
   AnalysisOptions o;
   o.max_states = 20;
   const PropertyAnswer bad = check(net, {{"invariant", {{"<=", {"p", 5}}}}}, o);
@@ -263,7 +263,7 @@ TEST(Property, DeviceEventsAreInputsAndTheirPlacesAreNotDecided) {
   const PlaceId ev = net.add_place({"events.eye.seen", 0, {}, false});
   const PlaceId seen = net.add_place({"seen", 0, {}, false});
   const TransitionId see =
-      net.add_transition({"see", {{waiting, 1}, {ev, 1}}, {{seen, 1}}, {}, {}, 0, false});
+      net.add_transition({"see", {{waiting, 1}, {ev, 1}}, {{seen, 1}}, {}, {}, 0, false, {}});
   AnalysisOptions o;
   o.inputs.push_back({"event \"seen\" of device \"eye\"", {see}, ev});
   const auto ok = check(net, {{"possibly", {{"==", {"seen", 2}}}}}, o);
