@@ -64,4 +64,9 @@ if(TARGET modular_robot AND TARGET linear_stage)
                          ${PROJECT_SOURCE_DIR}/cells/modules/catalog.json:/test/cell/modules/catalog.json
                     DEPENDS modular_robot linear_stage
                     ARGS --gtest_brief=1 --gtest_color=no)
+  # Not in the sanitizer build, as canopen_hub_cell_test: in the emulated guest the instrumented
+  # daemon and three instrumented drive processes fall far behind the 50 Hz CSP stream, and
+  # once a drive's SDO answer never came (5 s SDO timeout; whether a starved socket dropped
+  # the frame is not yet known, docs/canopen.md). The plain build runs it.
+  set_tests_properties(vm_cellvisord_socketcan PROPERTIES LABELS "vm;nosan")
 endif()
