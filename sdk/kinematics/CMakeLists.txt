@@ -15,7 +15,7 @@ cellvisor_add_library(kinematics
   src/calibration.cpp
   src/parallel.cpp
   src/parallel_solvers.cpp
-  src/json_util.cpp)
+  src/located_json.cpp)
 target_link_libraries(cellvisor_kinematics PUBLIC cellvisor::sdk Eigen3::Eigen)
 
 

@@ -13,7 +13,7 @@ cellvisor_add_library(petri
   src/property.cpp
   src/mcc.cpp)
 target_compile_features(cellvisor_petri PUBLIC cxx_std_20)
-target_link_libraries(cellvisor_petri PUBLIC nlohmann_json::nlohmann_json PRIVATE pugixml::pugixml)
+target_link_libraries(cellvisor_petri PUBLIC nlohmann_json::nlohmann_json PRIVATE cellvisor::sdk pugixml::pugixml)
 
 # Coverage instrumentation for the libFuzzer target in tests/fuzz/petri (clang only; the
 # CELLVISOR_FUZZ option is declared in sdk/can).

@@ -6,13 +6,13 @@
 #include <set>
 
 #include "cellvisor/kinematics/error.hpp"
-#include "json_util.hpp"
+#include "cellvisor/kinematics/located_json.hpp"
 
 namespace cellvisor::design {
 
 using kin::KinematicsError;
 using nlohmann::json;
-namespace d = kin::detail;
+namespace d = kin::located;
 
 namespace {
 

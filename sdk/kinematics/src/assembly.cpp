@@ -4,11 +4,11 @@
 #include <numeric>
 #include <set>
 
-#include "json_util.hpp"
+#include "cellvisor/kinematics/located_json.hpp"
 
 namespace cellvisor::kinematics {
 
-using namespace detail;
+using namespace located;
 
 namespace {
 

@@ -2,11 +2,11 @@
 
 #include <set>
 
-#include "json_util.hpp"
+#include "cellvisor/kinematics/located_json.hpp"
 
 namespace cellvisor::kinematics {
 
-using namespace detail;
+using namespace located;
 
 const PortSpec* ModuleSpec::find_port(const std::string& port) const {
   for (const auto& p : ports)

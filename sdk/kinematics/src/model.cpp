@@ -4,11 +4,11 @@
 #include <fstream>
 #include <set>
 
-#include "json_util.hpp"
+#include "cellvisor/kinematics/located_json.hpp"
 
 namespace cellvisor::kinematics {
 
-using namespace detail;
+using namespace located;
 
 RobotModel::RobotModel(std::string name, std::vector<Joint> joints, Pose tool, Vector3 gravity,
                        int tool_parent)
@@ -306,10 +306,10 @@ json RobotModel::to_json() const {
     o["type"] = j.type == JointType::revolute ? "revolute" : "prismatic";
     if (j.parent != i - 1) o["parent"] = j.parent < 0 ? json(nullptr) : json(joint(j.parent).name);
     o["origin"] = pose_json(j.origin);
-    o["axis"] = detail::to_json(j.axis);
+    o["axis"] = located::to_json(j.axis);
     o["limits"] = json::array({j.lower, j.upper});
     o["mass"] = j.link.mass;
-    o["com"] = detail::to_json(j.link.com);
+    o["com"] = located::to_json(j.link.com);
     o["inertia"] = inertia_json(j.link.about_com);
     joints.push_back(std::move(o));
   }
@@ -319,7 +319,7 @@ json RobotModel::to_json() const {
   json units = json::object();
   for (const auto& r : kUnits) units[r.quantity] = r.unit;
   return json{{"format", kModelFormat}, {"units", units},
-              {"name", name_},          {"gravity", detail::to_json(gravity_)},
+              {"name", name_},          {"gravity", located::to_json(gravity_)},
               {"joints", joints},       {"tool", tool}};
 }
 

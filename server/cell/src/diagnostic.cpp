@@ -1,5 +1,5 @@
 #include <algorithm>
-#include <cellvisor/petri/json_pointer.hpp>
+#include <cellvisor/json_pointer.hpp>
 #include <cellvisor/server/diagnostic.hpp>
 #include <numeric>
 
@@ -25,7 +25,7 @@ CellError::CellError(std::vector<Diagnostic> diagnostics)
     : std::runtime_error(join(diagnostics)), diagnostics_(std::move(diagnostics)) {}
 
 std::string pointer_token(const std::string& key) {
-  return petri::json_pointer_token(key);
+  return cellvisor::json_pointer_token(key);
 }
 
 namespace {

@@ -54,7 +54,7 @@ namespace {
 using nlohmann::json;
 
 // Every subschema that applies at `tokens[i..]` below `s`, following local $refs, allOf, anyOf,
-// oneOf, properties, patternProperties, additionalProperties and items.
+// oneOf, then, else, properties, patternProperties, additionalProperties and items.
 void subschemas(const json& root, const json& s, const std::vector<std::string>& tokens,
                 std::size_t i, std::vector<const json*>& out, int depth = 0) {
   if (!s.is_object() || depth > 32) return;
@@ -70,6 +70,8 @@ void subschemas(const json& root, const json& s, const std::vector<std::string>&
   for (const char* k : {"allOf", "anyOf", "oneOf"})
     if (auto it = s.find(k); it != s.end() && it->is_array())
       for (const auto& sub : *it) subschemas(root, sub, tokens, i, out, depth + 1);
+  for (const char* k : {"then", "else"})
+    if (auto it = s.find(k); it != s.end()) subschemas(root, *it, tokens, i, out, depth + 1);
   if (i == tokens.size()) {
     out.push_back(&s);
     return;

@@ -1,33 +1,30 @@
-#include "json_util.hpp"
-
-#include <cellvisor/files.hpp>
-#include <cmath>
+#include "cellvisor/kinematics/located_json.hpp"
 
 #include <Eigen/Eigenvalues>
+#include <cellvisor/files.hpp>
+#include <cellvisor/json_pointer.hpp>
+#include <cmath>
 
-namespace cellvisor::kinematics::detail {
+namespace cellvisor::kinematics::located {
 
 std::string at(const std::string& source, const std::string& pointer) {
   return source + "#" + (pointer.empty() ? std::string("/") : pointer);
 }
 
 std::string child(const std::string& pointer, const std::string& key) {
-  std::string escaped;
-  for (char c : key) {
-    if (c == '~') escaped += "~0";
-    else if (c == '/') escaped += "~1";
-    else escaped += c;
-  }
-  return pointer + "/" + escaped;
+  return pointer + "/" + json_pointer_token(key);
 }
 
-std::string child(const std::string& pointer, std::size_t index) { return pointer + "/" + std::to_string(index); }
+std::string child(const std::string& pointer, std::size_t index) {
+  return pointer + "/" + std::to_string(index);
+}
 
 void require_object(const json& j, const std::string& source, const std::string& pointer) {
   if (!j.is_object()) throw KinematicsError(at(source, pointer), "expected an object");
 }
 
-const json& member(const json& obj, const std::string& key, const std::string& source, const std::string& pointer) {
+const json& member(const json& obj, const std::string& key, const std::string& source,
+                   const std::string& pointer) {
   require_object(obj, source, pointer);
   auto it = obj.find(key);
   if (it == obj.end()) throw KinematicsError(at(source, pointer), "missing \"" + key + "\"");
@@ -53,7 +50,8 @@ std::string string(const json& j, const std::string& source, const std::string& 
 }
 
 Vector3 vec3(const json& j, const std::string& source, const std::string& pointer) {
-  if (!j.is_array() || j.size() != 3) throw KinematicsError(at(source, pointer), "expected an array of 3 numbers");
+  if (!j.is_array() || j.size() != 3)
+    throw KinematicsError(at(source, pointer), "expected an array of 3 numbers");
   return {number(j[0], source, child(pointer, 0)), number(j[1], source, child(pointer, 1)),
           number(j[2], source, child(pointer, 2))};
 }
@@ -62,7 +60,9 @@ Vector3 unit_vec3(const json& j, const std::string& source, const std::string& p
   Vector3 v = vec3(j, source, pointer);
   double n = v.norm();
   if (n < 1e-9) throw KinematicsError(at(source, pointer), "axis has zero length");
-  if (std::abs(n - 1.0) > 1e-6) throw KinematicsError(at(source, pointer), "axis is not a unit vector (norm " + std::to_string(n) + ")");
+  if (std::abs(n - 1.0) > 1e-6)
+    throw KinematicsError(at(source, pointer),
+                          "axis is not a unit vector (norm " + std::to_string(n) + ")");
   return v / n;
 }
 
@@ -86,23 +86,33 @@ Matrix3 inertia6(const json& j, const std::string& source, const std::string& po
   if (es.eigenvalues().minCoeff() < -1e-12 * scale)
     throw KinematicsError(at(source, pointer), "inertia tensor is not positive semi-definite");
   Vector3 d = es.eigenvalues();
-  if (d(0) + d(1) < d(2) - 1e-9 * scale || d(0) + d(2) < d(1) - 1e-9 * scale || d(1) + d(2) < d(0) - 1e-9 * scale)
+  if (d(0) + d(1) < d(2) - 1e-9 * scale || d(0) + d(2) < d(1) - 1e-9 * scale ||
+      d(1) + d(2) < d(0) - 1e-9 * scale)
     throw KinematicsError(at(source, pointer), "inertia tensor violates the triangle inequality");
   return I;
 }
 
-std::pair<double, double> limits(const json& j, const std::string& source, const std::string& pointer) {
-  if (!j.is_array() || j.size() != 2) throw KinematicsError(at(source, pointer), "expected [lower, upper]");
+std::pair<double, double> limits(const json& j, const std::string& source,
+                                 const std::string& pointer) {
+  if (!j.is_array() || j.size() != 2)
+    throw KinematicsError(at(source, pointer), "expected [lower, upper]");
   double lo = number(j[0], source, child(pointer, 0)), hi = number(j[1], source, child(pointer, 1));
-  if (!(lo < hi)) throw KinematicsError(at(source, pointer), "lower limit must be below the upper limit");
+  if (!(lo < hi))
+    throw KinematicsError(at(source, pointer), "lower limit must be below the upper limit");
   return {lo, hi};
 }
 
-json to_json(const Vector3& v) { return json::array({v.x(), v.y(), v.z()}); }
+json to_json(const Vector3& v) {
+  return json::array({v.x(), v.y(), v.z()});
+}
 
-json pose_json(const Pose& p) { return json{{"xyz", to_json(p.p)}, {"rpy", to_json(p.rpy())}}; }
+json pose_json(const Pose& p) {
+  return json{{"xyz", to_json(p.p)}, {"rpy", to_json(p.rpy())}};
+}
 
-json inertia_json(const Matrix3& I) { return json::array({I(0, 0), I(1, 1), I(2, 2), I(0, 1), I(0, 2), I(1, 2)}); }
+json inertia_json(const Matrix3& I) {
+  return json::array({I(0, 0), I(1, 1), I(2, 2), I(0, 1), I(0, 2), I(1, 2)});
+}
 
 json read_file(const std::string& path) {
   std::string text;
@@ -120,4 +130,4 @@ json read_file(const std::string& path) {
   }
 }
 
-}  // namespace cellvisor::kinematics::detail
+}  // namespace cellvisor::kinematics::located

@@ -1,10 +1,11 @@
 // A JSON Pointer's reference token (RFC 6901): a member name with "~" written "~0" and "/"
-// written "~1", so "/net/places/<token>" locates the member whatever its name holds.
+// written "~1", so "/net/places/<token>" locates the member whatever its name holds. Used by
+// every located error, in the server and in the SDK's file readers.
 #pragma once
 
 #include <string>
 
-namespace cellvisor::petri {
+namespace cellvisor {
 
 inline std::string json_pointer_token(const std::string& name) {
   std::string out;
@@ -20,4 +21,4 @@ inline std::string json_pointer_token(const std::string& name) {
   return out;
 }
 
-}  // namespace cellvisor::petri
+}  // namespace cellvisor
