@@ -10,12 +10,12 @@
 #pragma once
 
 #include <cellvisor/device.hpp>
-
-#include "cia402_axes.hpp"
-
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
+
+#include "cia402_axes.hpp"
 
 namespace cellvisor::axes {
 
@@ -35,6 +35,7 @@ class AxisDevice : public Device {
     active_ = true;
     faulted_ = false;
     ready_ = false;
+    reread_ = true;
     const auto activation = ++activation_;
     group_->bring_up(mode(), [this, activation](const canopen::Status& s) {
       if (activation != activation_) return;
@@ -92,7 +93,65 @@ class AxisDevice : public Device {
     stopped_ = false;
     faulted_ = false;
     fault_.clear();
+    reread_ = true;
     return true;
+  }
+
+  // After a restart, before activation: the drives are read where they stand (AxisGroup::
+  // read_standing, which moves nothing) and compared with the instruction's goal. Every axis
+  // within its window of the goal: done. In Profile Position, every drive standing at a target
+  // that is not this instruction's: its target never reached the drive, so it never started.
+  // Anything else, or a bus or drive that does not answer: unknown, with the reason logged.
+  void query_outcome(const Instruction& instruction, OutcomeAnswer answer) override {
+    const std::string step =
+        "step " + std::to_string(instruction.id) + " (" + instruction.name + ")";
+    auto unknown = [this, step, answer](const std::string& why) {
+      ctx_->logger().warn(step + ": outcome unknown, the operator decides: " + why);
+      QueriedOutcome q;
+      q.message = why;
+      answer(std::move(q));
+    };
+    if (!group_) return unknown("the device is not configured");
+    if (group_->simulated_drives())
+      return unknown("its drives are simulated in this process and started again with it");
+    const Goal goal = goal_of(instruction);
+    if (!goal.why.empty()) return unknown(goal.why);
+    const auto limit =
+        std::chrono::milliseconds(group_->master_heartbeat_timeout_ms()) + std::chrono::seconds(2);
+    group_->read_standing(
+        [this, step, instruction, goal, answer, unknown](const canopen::Status& s,
+                                                         std::vector<AxisReading> axes) {
+          if (!s) return unknown("the drives cannot be read: " + s.message);
+          bool at_goal = true, before = mode() == canopen::cia402::Mode::profile_position;
+          std::string where;
+          for (std::size_t i = 0; i < axes.size(); ++i) {
+            const auto& a = axes[i];
+            const std::int64_t window =
+                goal.window[i] ? goal.window[i] : a.window.value_or(kDefaultWindow);
+            const auto off = [](std::int64_t x, std::int64_t y) { return x > y ? x - y : y - x; };
+            if (off(a.position, goal.counts[i]) > window) at_goal = false;
+            if (a.target == goal.counts[i] || off(a.position, a.target) > window) before = false;
+            where += (where.empty() ? "" : "; ") + group_->axis(i).name + " at " +
+                     std::to_string(a.position) + ", goal " + std::to_string(goal.counts[i]) +
+                     ", drive's target " + std::to_string(a.target);
+          }
+          QueriedOutcome q;
+          if (at_goal) {
+            q.kind = QueriedOutcome::Kind::done;
+            q.result = result_at(instruction, axes);
+            q.result["resumed_from"] = "the drives' measured positions";
+            ctx_->logger().info(step + ": done, every axis stands at its goal (" + where + ")");
+          } else if (before) {
+            q.kind = QueriedOutcome::Kind::not_started;
+            q.message = "its target never reached the drive, which stands at its previous one (" +
+                        where + ")";
+            ctx_->logger().info(step + ": not started: " + q.message);
+          } else {
+            return unknown("the axes stand neither at the goal nor where it began (" + where + ")");
+          }
+          answer(std::move(q));
+        },
+        limit);
   }
 
  protected:
@@ -103,6 +162,21 @@ class AxisDevice : public Device {
   // the instruction ends or is stopped.
   virtual void begin(std::uint64_t gen) = 0;
   virtual canopen::cia402::Mode mode() const = 0;
+
+  // Where an instruction leaves every axis, in increments, and the window (increments; 0: the
+  // drive's position window 0x6067) within which an axis counts as there; or why where the axes
+  // stand cannot tell whether it was carried out (`why` set).
+  struct Goal {
+    std::vector<std::int32_t> counts;
+    std::vector<std::uint32_t> window;
+    std::string why;
+  };
+  virtual Goal goal_of(const Instruction& instruction) const = 0;
+  // The result a completion of `instruction` would have carried, from where the axes stand.
+  virtual Json result_at(const Instruction& instruction,
+                         const std::vector<AxisReading>& axes) const = 0;
+  // A drive without a position window (0x6067) and a plugin without a tolerance of its own.
+  static constexpr std::int64_t kDefaultWindow = 10;
 
   // Called from configure() with the device's axes.
   void set_group(DeviceContext& ctx, std::unique_ptr<AxisGroup> group) {
@@ -169,11 +243,24 @@ class AxisDevice : public Device {
     if (!running_ || running_->started || !ready_ || stopping_ || faulted_ || stopped_) return;
     running_->started = true;
     const auto gen = ++generation_;
-    if (axes_enabled()) return begin(gen);
+    if (axes_enabled()) return begin_fresh(gen);
     // After a quick stop the drives are switched off: enable them again, from where they stand.
     group_->enable(mode(), [this, gen](const canopen::Status& s) {
       if (!current(gen)) return;
       if (!s) return finish(s.code, s.message);
+      begin_fresh(gen);
+    });
+  }
+
+  // The first motion after a bring-up (a resume among them) or a reset reads where the axes
+  // stand from the drives (0x6064 by SDO) and makes that the CSP set-point before anything is
+  // planned: no trajectory starts from, and no set-point goes towards, a stale position.
+  void begin_fresh(std::uint64_t gen) {
+    if (!reread_) return begin(gen);
+    group_->refresh_positions([this, gen](const canopen::Status& s) {
+      if (!current(gen)) return;
+      if (!s) return finish(s.code, s.message);
+      reread_ = false;
       begin(gen);
     });
   }
@@ -192,6 +279,7 @@ class AxisDevice : public Device {
   std::uint64_t generation_ = 0;
   std::uint64_t activation_ = 0;  // a bring-up overtaken by deactivate() or a new activate() is dropped
   bool active_ = false, ready_ = false, stopping_ = false, stopped_ = false, faulted_ = false;
+  bool reread_ = true;  // positions to be read from the drives before the next motion
   std::string fault_;
 };
 

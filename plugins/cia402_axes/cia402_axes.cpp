@@ -180,8 +180,113 @@ void AxisGroup::open_bus() {
       sims_.push_back(std::make_unique<canopen::SimulatedDrive>(*sim_buses_.back(), ctx_.clock(), ctx_.executor(), so));
     }
   }
+}
+
+void AxisGroup::start_cyclic() {
+  if (cyclic_) return;
+  cyclic_ = true;
   master_->produce_heartbeat(settings_.master_heartbeat);
   if (settings_.sync_period > Duration::zero()) master_->start_sync(settings_.sync_period);
+}
+
+void AxisGroup::read_standing(std::function<void(const Status&, std::vector<AxisReading>)> done,
+                              Duration standstill_limit, Duration standstill_poll) {
+  try {
+    open_bus();
+  } catch (const std::exception& e) {
+    return done(Status::failure("bus", e.what()), {});
+  }
+  auto out = std::make_shared<std::vector<AxisReading>>(axes_.size());
+  standstill_timers_.clear();
+  for (std::size_t i = 0; i < axes_.size(); ++i)
+    standstill_timers_.push_back(std::make_unique<Timer>(ctx_.clock(), ctx_.executor()));
+  const TimePoint until = ctx_.clock().now() + standstill_limit;
+  std::vector<Step> all;
+  for (std::size_t i = 0; i < axes_.size(); ++i)
+    all.push_back([this, i, out, until, standstill_poll](DoneHandler d) {
+      read_axis(i, out, until, standstill_poll, std::move(d));
+    });
+  master_->when_bus_open(
+      [all = std::move(all), out, done = std::move(done)](const Status& s) mutable {
+        if (!s) return done(s, {});
+        canopen::run_parallel(std::move(all), [out, done](const Status& st) {
+          done(st, st ? *out : std::vector<AxisReading>{});
+        });
+      },
+      settings_.boot_timeout);
+}
+
+void AxisGroup::read_axis(std::size_t i, std::shared_ptr<std::vector<AxisReading>> out,
+                          TimePoint until, Duration poll, DoneHandler done) {
+  const auto node = axes_[i].node;
+  const std::string drive = "drive " + axes_[i].name + " (node " + std::to_string(node) + ")";
+  auto named = [drive, done](const Status& st) {
+    if (st || st.message.rfind("drive ", 0) == 0) return done(st);
+    done(Status::failure(st.code, drive + ": " + st.message, st.abort_code));
+  };
+  auto read = [this, node, out, i](std::uint16_t index, void (*put)(AxisReading&, std::uint64_t)) {
+    return Step([this, node, out, i, index, put](DoneHandler d) {
+      master_->sdo_read(node, index, 0, [out, i, put, d](const Status& st, std::uint64_t v) {
+        if (st) put((*out)[i], v);
+        d(st);
+      });
+    });
+  };
+  std::vector<Step> steps;
+  steps.push_back(read(cia402::obj::position_actual, [](AxisReading& r, std::uint64_t v) {
+    r.position = std::int32_t(std::uint32_t(v));
+  }));
+  steps.push_back([this, i, out, until, poll, drive](DoneHandler d) {
+    wait_standstill(i, out, until, poll, drive, std::move(d));
+  });
+  steps.push_back(read(cia402::obj::statusword,
+                       [](AxisReading& r, std::uint64_t v) { r.statusword = std::uint16_t(v); }));
+  steps.push_back(read(cia402::obj::target_position, [](AxisReading& r, std::uint64_t v) {
+    r.target = std::int32_t(std::uint32_t(v));
+  }));
+  // The position window is optional in CiA 402: without it the plugin's own tolerance holds.
+  steps.push_back([this, node, out, i](DoneHandler d) {
+    master_->sdo_read(node, cia402::obj::position_window, 0,
+                      [out, i, d](const Status& st, std::uint64_t v) {
+                        if (st) (*out)[i].window = std::uint32_t(v);
+                        d(Status::success());
+                      });
+  });
+  canopen::run_steps(std::move(steps), std::move(named));
+}
+
+void AxisGroup::wait_standstill(std::size_t i, std::shared_ptr<std::vector<AxisReading>> out,
+                                TimePoint until, Duration poll, std::string drive,
+                                DoneHandler done) {
+  const std::int32_t last = (*out)[i].position;
+  standstill_timers_[i]->start_after(poll, [this, i, out, until, poll, drive, last, done] {
+    master_->sdo_read(
+        axes_[i].node, cia402::obj::position_actual, 0,
+        [this, i, out, until, poll, drive, last, done](const Status& st, std::uint64_t v) {
+          if (!st) return done(st);
+          auto& r = (*out)[i];
+          r.position = std::int32_t(std::uint32_t(v));
+          if (r.position == last) return done(st);
+          if (ctx_.clock().now() >= until)
+            return done(Status::failure("moving", drive + " was still moving (position " +
+                                                      std::to_string(r.position) + ")"));
+          wait_standstill(i, out, until, poll, drive, done);
+        });
+  });
+}
+
+void AxisGroup::refresh_positions(DoneHandler done) {
+  if (!master_)
+    return done(Status::failure("refused", "the bus " + settings_.uri + " is not open"));
+  std::vector<Step> all;
+  for (std::size_t i = 0; i < drives_.size(); ++i)
+    all.push_back([this, i](DoneHandler d) {
+      drives_[i]->read_position([this, i, d](const Status& s, std::int32_t p) {
+        if (s && drives_[i]->csp_active()) drives_[i]->set_target(p);
+        d(s);
+      });
+    });
+  canopen::run_parallel(std::move(all), std::move(done));
 }
 
 Step AxisGroup::boot_step(std::size_t i) {
@@ -249,6 +354,7 @@ void AxisGroup::bring_up(cia402::Mode mode, DoneHandler done) {
   master_->when_bus_open(
       [this, mode, done = std::move(done)](const Status& s) mutable {
         if (!s) return done(s);
+        start_cyclic();
         bring_up_axes(mode, std::move(done));
       },
       settings_.boot_timeout);

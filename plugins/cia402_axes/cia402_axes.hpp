@@ -9,9 +9,9 @@
 #include <cellvisor/canopen/sequence.hpp>
 #include <cellvisor/canopen/simulated_drive.hpp>
 #include <cellvisor/device.hpp>
-
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -78,6 +78,14 @@ void read_bus_timing(const Json& config, canopen::Cia402Options& options, const 
 // PDOs they have and the objects that map are then taken from it. Throws ConfigError at "/eds".
 void read_eds(const Json& config, DeviceContext& ctx, canopen::Cia402Options& options);
 
+// One axis as read from its drive by SDO once it stood still (AxisGroup::read_standing).
+struct AxisReading {
+  std::int32_t position = 0;     // position actual value 0x6064
+  std::int32_t target = 0;       // target position 0x607A (PP: the last target; CSP: set-point)
+  std::uint16_t statusword = 0;  // 0x6041
+  std::optional<std::uint32_t> window;  // position window 0x6067, if the drive has one
+};
+
 class AxisGroup {
  public:
   AxisGroup(DeviceContext& ctx, BusSettings bus, std::vector<AxisSettings> axes);
@@ -90,6 +98,18 @@ class AxisGroup {
   // powers on, a booted node is reset), Cia402Drive::configure, the motion parameters by SDO,
   // fault reset, enable and the mode (CSP starts streaming the actual position).
   void bring_up(canopen::cia402::Mode mode, canopen::DoneHandler done);
+  // After a restart, before bring_up(): opens the bus and reads every axis by SDO once it
+  // stands (two readings of 0x6064 `standstill_poll` apart agree, for at most `standstill_limit`):
+  // statusword, position, target and position window. Sends no NMT command, no controlword, no
+  // PDO, no SYNC and no heartbeat of the master's: nothing moves because of it (a drive still
+  // moving when asked finishes or stops by itself, its master's heartbeat having stopped).
+  void read_standing(std::function<void(const canopen::Status&, std::vector<AxisReading>)> done,
+                     Duration standstill_limit,
+                     Duration standstill_poll = std::chrono::milliseconds(100));
+  // Reads every axis's position actual value by SDO (Cia402Drive::read_position) and, in CSP,
+  // makes it the set-point: for the first motion after a bring-up or a reset, so that nothing
+  // is planned from, or streamed towards, a stale position.
+  void refresh_positions(canopen::DoneHandler done);
   // Enables every axis again (after a quick stop) and sets the mode.
   void enable(canopen::cia402::Mode mode, canopen::DoneHandler done);
   // Stops streaming and quick-stops every axis; done when all are stopped (or failed to).
@@ -105,6 +125,10 @@ class AxisGroup {
   std::size_t size() const { return axes_.size(); }
   const AxisSettings& axis(std::size_t i) const { return axes_[i]; }
   bool open() const { return master_ != nullptr; }
+  bool simulated_drives() const { return settings_.simulate; }
+  std::uint16_t master_heartbeat_timeout_ms() const {
+    return settings_.drive.master_heartbeat_timeout_ms;
+  }
   canopen::Master& master() { return *master_; }
   canopen::Cia402Drive& drive(std::size_t i) { return *drives_[i]; }
   const canopen::Cia402Drive& drive(std::size_t i) const { return *drives_[i]; }
@@ -114,6 +138,13 @@ class AxisGroup {
 
  private:
   void open_bus();
+  // The master's heartbeat and SYNC, once the drives are to be run (bring-up).
+  void start_cyclic();
+  void read_axis(std::size_t i, std::shared_ptr<std::vector<AxisReading>> out, TimePoint until,
+                 Duration poll, canopen::DoneHandler done);
+  void wait_standstill(std::size_t i, std::shared_ptr<std::vector<AxisReading>> out,
+                       TimePoint until, Duration poll, std::string drive,
+                       canopen::DoneHandler done);
   void bring_up_axes(canopen::cia402::Mode mode, canopen::DoneHandler done);
   // Stops streaming, then runs `stop` on every drive at once.
   void stop_all(void (canopen::Cia402Drive::*stop)(canopen::DoneHandler), canopen::DoneHandler done);
@@ -132,6 +163,8 @@ class AxisGroup {
   std::function<void(const canopen::Status&)> fault_handler_;
   std::function<void()> sync_handler_;
   bool reporting_ = false;
+  bool cyclic_ = false;
+  std::vector<std::unique_ptr<Timer>> standstill_timers_;
 };
 
 }  // namespace cellvisor::axes

@@ -168,6 +168,33 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
     return target_of(instruction.args, move);
   }
 
+  // A move leaves the stage at its target, within the drive's position window.
+  Goal goal_of(const cellvisor::Instruction& instruction) const override {
+    Goal g;
+    Move m;
+    if (instruction.name != "move") {
+      g.why = "linear_stage has no instruction " + instruction.name;
+      return g;
+    }
+    if (auto refusal = target_of(instruction.args, m)) {
+      g.why = refusal->message;
+      return g;
+    }
+    g.counts = {counts(m.target_mm)};
+    g.window = {0};
+    return g;
+  }
+
+  Json result_at(const cellvisor::Instruction& instruction,
+                 const std::vector<cellvisor::axes::AxisReading>& axes) const override {
+    Move m;
+    target_of(instruction.args, m);
+    Json result = {{"position_mm", axes.at(0).position / counts_per_mm_},
+                   {"target_mm", m.target_mm}};
+    if (!m.station.empty()) result["station"] = m.station;
+    return result;
+  }
+
   // A station that exists, a position within the stroke.
   std::optional<std::string> check(const cellvisor::Instruction& instruction) override {
     Move unused;

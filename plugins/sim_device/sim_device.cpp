@@ -3,7 +3,7 @@
 //
 //   "press": { "type": "sim_device", "seed": 7,
 //              "instructions": {
-//                "close": { "duration_s": 2.5 },
+//                "close": { "duration_s": 2.5, "fault_rate": 0.01, "fault_code": "bus" },
 //                "form":  { "duration_s": {"min": 8, "max": 12}, "failure_rate": 0.02,
 //                           "args": { "type": "object", "properties": {"force_kN": {"type":
 //                           "number"}} } } },
@@ -35,9 +35,11 @@ struct InstructionModel {
   cellvisor::InstructionSpec spec;
   double min_s = 0, max_s = 0;
   double failure_rate = 0;
-  std::set<std::uint64_t> fail_on;   // 1-based call numbers that fail
-  std::set<std::uint64_t> fault_on;  // 1-based call numbers that raise a device fault
-  std::string emit;                  // event emitted when the instruction completes
+  std::set<std::uint64_t> fail_on;             // 1-based call numbers that fail
+  std::set<std::uint64_t> fault_on;            // 1-based call numbers that raise a device fault
+  double fault_rate = 0;                       // probability that a call raises a device fault
+  std::string fault_code = "simulated_fault";  // the code of the fault raised
+  std::string emit;                            // event emitted when the instruction completes
   std::uint64_t calls = 0;
 };
 
@@ -84,6 +86,19 @@ class SimDevice final : public cellvisor::Device {
             {"description", "probability that a call fails"}}},
           {"fail_on", calls},
           {"fault_on", calls},
+          {"fault_rate",
+           {{"type", "number"},
+            {"minimum", 0},
+            {"maximum", 1},
+            {"default", 0},
+            {"description", "probability that a call raises a device fault"}}},
+          {"fault_code",
+           {{"type", "string"},
+            {"pattern", "^[a-z][a-z0-9_]*$"},
+            {"default", "simulated_fault"},
+            {"description",
+             "the code of the device fault a call raises (fault_on, fault_rate), e.g. "
+             "following_error"}}},
           {"emit",
            {{"type", "string"},
             {"minLength", 1},
@@ -149,6 +164,8 @@ class SimDevice final : public cellvisor::Device {
       im.failure_rate = m.value("failure_rate", 0.0);
       if (m.contains("fail_on")) im.fail_on = calls_of(m["fail_on"]);
       if (m.contains("fault_on")) im.fault_on = calls_of(m["fault_on"]);
+      im.fault_rate = m.value("fault_rate", 0.0);
+      im.fault_code = m.value("fault_code", std::string("simulated_fault"));
       im.emit = m.value("emit", std::string());
       instructions_.emplace(name, std::move(im));
     }
@@ -172,7 +189,13 @@ class SimDevice final : public cellvisor::Device {
     if (log_fd_ >= 0) ::close(log_fd_);
   }
 
-  cellvisor::QueriedOutcome query_outcome(cellvisor::InstructionId id) const override {
+  void query_outcome(const cellvisor::Instruction& instruction,
+                     cellvisor::OutcomeAnswer answer) override {
+    answer(outcome_of(instruction.id));
+  }
+
+  // From the log alone: the record is read at configure().
+  cellvisor::QueriedOutcome outcome_of(cellvisor::InstructionId id) const {
     using Kind = cellvisor::QueriedOutcome::Kind;
     cellvisor::QueriedOutcome q;
     if (log_fd_ < 0) return q;  // no record kept: unknown
@@ -239,7 +262,10 @@ class SimDevice final : public cellvisor::Device {
     bool fail = im.fail_on.contains(call);
     if (im.failure_rate > 0 && std::uniform_real_distribution<double>(0, 1)(rng_) < im.failure_rate)
       fail = true;
-    const bool fault = im.fault_on.contains(call);
+    bool fault = im.fault_on.contains(call);
+    // Drawn only when set, so the draws of cells without fault_rate stay as they were.
+    if (im.fault_rate > 0 && std::uniform_real_distribution<double>(0, 1)(rng_) < im.fault_rate)
+      fault = true;
 
     log_line({{"id", instruction.id},
               {"event", "start"},
@@ -256,7 +282,7 @@ class SimDevice final : public cellvisor::Device {
       if (node.empty()) return;
       auto& r = node.mapped();
       if (fault) {
-        ctx_->fault("simulated_fault", im.spec.name + " call " + std::to_string(call) + " faulted");
+        ctx_->fault(im.fault_code, im.spec.name + " call " + std::to_string(call) + " faulted");
         end(id, cellvisor::Outcome::failure("device_fault", "simulated device fault"), r.done);
       } else if (fail) {
         end(id,

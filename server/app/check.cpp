@@ -46,7 +46,9 @@ std::vector<petri::Input> event_inputs(const Cell& cell) {
 
 petri::AnalysisReport analyse_cell(const Cell& cell, const CheckLimits& limits,
                                    const std::atomic<bool>* cancel) {
-  return analyse_net(cell.net, cell.finals, limits, cancel, event_inputs(cell), cell.properties);
+  // Routed device faults are explored as more ways a step can end (analysed_net).
+  return analyse_net(analysed_net(cell), cell.finals, limits, cancel, event_inputs(cell),
+                     cell.properties);
 }
 
 static std::string with_counterexample(const std::string& what, const petri::Answer& a) {

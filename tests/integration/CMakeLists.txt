@@ -46,6 +46,6 @@ add_dependencies(api_new_run_test ${API_IT_DEPS} cellctl)
 
 # cellvisord killed with SIGKILL mid-run and restarted on its journal: the run resumes.
 cellvisor_gtest(crash_resume_test SOURCES crash_resume_test.cpp
-  LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 180 LABELS integration journal)
+  LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 360 LABELS integration journal)
 target_include_directories(crash_resume_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 add_dependencies(crash_resume_test ${API_IT_DEPS})

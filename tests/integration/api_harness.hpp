@@ -252,6 +252,20 @@ class RawConnection {
   bool closed_ = false;
 };
 
+// Polls cell.state every 100 ms until the cell is in `want` or `limit` has passed; the last
+// answer either way.
+inline json poll_state(cellvisor::server::api::ApiClient& api, const std::string& want,
+                       std::chrono::seconds limit) {
+  const auto until = std::chrono::steady_clock::now() + limit;
+  json s;
+  do {
+    s = api.call("cell.state");
+    if (s["state"] == want) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  } while (std::chrono::steady_clock::now() < until);
+  return s;
+}
+
 inline json rpc(int id, const std::string& method, json params = nullptr) {
   json r = {{"jsonrpc", "2.0"}, {"id", id}, {"method", method}};
   if (!params.is_null()) r["params"] = std::move(params);

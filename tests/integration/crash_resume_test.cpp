@@ -176,11 +176,19 @@ void expect_every_step_once(const Stored& j, int& completions) {
 
 TEST(CrashResume, KilledAtSeededMomentsTheRunResumesAndEveryStepRunsExactlyOnce) {
   Scratch scratch;
-  const auto args = daemon_args(scratch.dir);
+  // A snapshot every 3 events: kills land next to snapshot writes as well as between them, and
+  // resumes replay short tails as well as none.
+  const auto args = daemon_args(scratch.dir, true, {"--snapshot-every", "3"});
   const unsigned seed = 20261217;
   std::mt19937 rng(seed);
-  std::uniform_int_distribution<int> delay_ms(40, 450);
-  constexpr int kKills = 10;
+  std::uniform_int_distribution<int> run_ms(0, 160), after_ms(0, 3);
+  constexpr int kKills = 30;
+  // The moments a kill is aimed at, in turn: as a step is dispatched (its step.start seen),
+  // between a step's end and the next firing (its step.complete seen), as the state that
+  // opens production is recorded with its snapshot (Execute seen, the first dispatches right
+  // behind it), and with an API command in flight.
+  const char* const moments[] = {"dispatch", "after a step", "snapshot", "API command"};
+  std::map<std::string, int> killed_at;
   int kills = 0, resumed = 0;
   bool complete = false;
 
@@ -189,7 +197,7 @@ TEST(CrashResume, KilledAtSeededMomentsTheRunResumesAndEveryStepRunsExactlyOnce)
     Daemon d(args, true, true, light_machining());
     auto op = d.client(kOperatorToken);
     const std::string s = wait_state(op, {"Idle", "Held", "Stopped", "Complete", "Aborted"},
-                                     std::chrono::seconds(20));
+                                     std::chrono::seconds(60));
     if (round > 0) {
       EXPECT_NE(d.stderr_text().find("resuming run 1 of light-machining: "), std::string::npos)
           << d.stderr_text();
@@ -201,32 +209,59 @@ TEST(CrashResume, KilledAtSeededMomentsTheRunResumesAndEveryStepRunsExactlyOnce)
     // The operator's part: a fresh cell is started, a resumed one comes back Held and is unheld.
     ASSERT_TRUE(s == "Idle" || s == "Held") << "round " << round << ": " << st.dump() << "\n"
                                             << d.stderr_text();
+    auto watch = d.client(kOperatorToken);
+    watch.call("events.subscribe", {{"kinds", {"step", "state"}}});
     op.call("cell.command", {{"command", s == "Idle" ? "start" : "unhold"}});
     if (kills < kKills) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms(rng)));
-      // Now and then with an API command in flight as the process dies.
+      const std::string moment = moments[kills % 4];
+      if (moment != "snapshot") std::this_thread::sleep_for(std::chrono::milliseconds(run_ms(rng)));
+      // Waits for the next event of `kind` (state: `state`), or for the run to be complete.
+      auto next = [&](const std::string& kind, const std::string& state = {}) {
+        const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+        while (std::chrono::steady_clock::now() < until) {
+          auto n = watch.next_notification(std::chrono::milliseconds(500));
+          if (!n) continue;
+          const json& e = (*n)["params"];
+          if (e["kind"] == "state" && e["state"] == "Complete") return false;
+          if (e["kind"] == kind && (state.empty() || e["state"] == state)) return true;
+        }
+        return false;
+      };
+      bool aimed = true;
       std::optional<RawConnection> raw;
-      if (kills % 3 == 1) {
+      if (moment == "dispatch")
+        aimed = next("step.start");
+      else if (moment == "after a step")
+        aimed = next("step.complete");
+      else if (moment == "snapshot")
+        aimed = next("state", "Execute");
+      else {
         raw.emplace(d.port());
         raw->send(rpc(1, "session.login", {{"token", kOperatorToken}}).dump() + "\n" +
                   rpc(2, "cell.command", {{"command", "hold"}}).dump() + "\n");
       }
+      std::this_thread::sleep_for(std::chrono::milliseconds(after_ms(rng)));
       // Killed only while the run is unfinished: a complete run is not resumed but followed
       // by a new one (what the second test shows).
-      if (op.call("cell.state")["state"] != "Complete") {
+      if (aimed && op.call("cell.state")["state"] != "Complete") {
         ::kill(d.pid(), SIGKILL);
-        ASSERT_TRUE(d.wait_exit(std::chrono::seconds(10)));
+        ASSERT_TRUE(d.wait_exit(std::chrono::seconds(30)));
         ++kills;
+        ++killed_at[moment];
         continue;
       }
       kills = kKills;  // the run outpaced the kills
     }
     complete =
-        wait_state(op, {"Complete", "Held", "Aborted"}, std::chrono::seconds(40)) == "Complete";
+        wait_state(op, {"Complete", "Held", "Aborted"}, std::chrono::seconds(120)) == "Complete";
     ASSERT_TRUE(complete) << op.call("cell.state").dump() << "\n" << d.stderr_text();
     EXPECT_EQ(op.call("net.marking")["places"]["fixture.done"], kWorkpieces);
   }
-  EXPECT_GE(resumed, kKills / 2) << "the run completed before enough kills (seed " << seed << ")";
+  std::cout << "killed at:";
+  for (const auto& [moment, n] : killed_at) std::cout << " " << moment << " " << n << ";";
+  std::cout << "\n";
+  EXPECT_EQ(resumed, kKills) << "the run completed before every kill (seed " << seed << ")";
+  for (const char* m : moments) EXPECT_GE(killed_at[m], 5) << m;
   std::cout << "killed and resumed " << resumed << " times (seed " << seed << ")\n";
 
   // The journal: one run, every event numbered without a gap, the file intact.
@@ -479,4 +514,134 @@ TEST(CrashResume, TheJournalAsACrashLeavesItAtAnyMomentOpensAndResumes) {
     int completions = 0;
     expect_every_step_once(j, completions);
   }
+}
+
+// A device fault routed into the net, in the real daemon in real time: Robot B's second milling
+// call raises following_error, routed into robotB.fault; cellvisord is killed as soon as the
+// fault is seen, started again, and the resumed run has the fault's token, resets and re-homes
+// Robot B before it mills again, and completes with every step of every workpiece's path done
+// exactly once (counted from Robot B's own log as well as from the journal). The new process's
+// Robot B counts its calls afresh, so it may fault once more; that is routed the same way.
+TEST(CrashResume, ARoutedDeviceFaultIsResumedAsItHappened) {
+  Scratch scratch;
+  const std::string reset = R"("do": {"device": "robotB", "instruction": "reset_fault"})";
+  auto args = daemon_args(
+      scratch.dir, true,
+      {"--set",
+       "/devices/robotB/instructions/mill/fault_on=[2]",
+       "--set",
+       R"(/devices/robotB/instructions/mill/fault_code="following_error")",
+       "--set",
+       R"(/devices/robotB/instructions/home={"duration_s": 0.05})",
+       "--set",
+       R"(/devices/robotB/on_fault={"following_error": {"robotB.fault": 1}})",
+       "--set",
+       R"(/net/places/B.retry={"kind": "workpiece"})",
+       "--set",
+       "/net/places/robotB.fault={}",
+       "--set",
+       "/net/places/robotB.rehome={}",
+       "--set",
+       R"(/net/places/robotB.rehome_busy={"kind": "workpiece"})",
+       "--set",
+       R"(/zones/stage/places/3="robotB.rehome_busy")",
+       "--set",
+       R"(/net/transitions/B_mill/on_failure={"following_error": {"B.retry": 1}})",
+       "--set",
+       R"(/net/transitions/B_finish/on_failure={"following_error": {"robotB.roughed": 1}})",
+       "--set",
+       R"(/net/transitions/B_again={"in": {"B.retry": 1}, "out": {"stage.raw_B": 1, "robotB.idle": 1}})",
+       "--set",
+       R"(/net/transitions/B_reset={"in": {"robotB.fault": 1, "robotB.idle": 1}, "out": {"robotB.rehome": 1}, )" +
+           reset + "}",
+       "--set",
+       R"(/net/transitions/B_reset_again={"in": {"robotB.fault": 1, "robotB.rehome": 1}, "out": {"robotB.rehome": 1}, )" +
+           reset + "}",
+       "--set",
+       R"(/net/transitions/B_home={"in": {"robotB.rehome": 1}, "out": {"robotB.idle": 1}, "do": {"device": "robotB", "instruction": "home"}})",
+       "--set",
+       R"(/net/transitions/B_reset_busy={"in": {"robotB.fault": 1, "robotB.roughed": 1}, "out": {"robotB.rehome_busy": 1}, )" +
+           reset + "}",
+       "--set",
+       R"(/net/transitions/B_reset_busy_again={"in": {"robotB.fault": 1, "robotB.rehome_busy": 1}, "out": {"robotB.rehome_busy": 1}, )" +
+           reset + "}",
+       "--set",
+       R"(/net/transitions/B_home_busy={"in": {"robotB.rehome_busy": 1}, "out": {"robotB.roughed": 1}, "do": {"device": "robotB", "instruction": "home"}})"});
+  {
+    Daemon d(args, true, true, light_machining());
+    auto op = d.client(kOperatorToken);
+    ASSERT_EQ(wait_state(op, {"Idle"}, std::chrono::seconds(60)), "Idle") << d.stderr_text();
+    auto watch = d.client(kOperatorToken);
+    watch.call("events.subscribe", {{"kinds", {"device.fault"}}});
+    op.call("cell.command", {{"command", "start"}});
+    auto n = watch.next_notification(std::chrono::seconds(60));
+    ASSERT_TRUE(n) << d.stderr_text();
+    EXPECT_EQ((*n)["params"]["routed"], "following_error") << n->dump();
+    ::kill(d.pid(), SIGKILL);
+    ASSERT_TRUE(d.wait_exit(std::chrono::seconds(30)));
+  }
+  {
+    Daemon d(args, true, true, light_machining());
+    auto op = d.client(kOperatorToken);
+    ASSERT_EQ(wait_state(op, {"Held"}, std::chrono::seconds(60)), "Held") << d.stderr_text();
+    EXPECT_NE(d.stderr_text().find("resuming run 1 of light-machining: "), std::string::npos)
+        << d.stderr_text();
+    // Killed as the fault was seen, the recovery may have begun already; a fault token still
+    // waiting means Robot B is still recovering.
+    if (op.call("net.marking")["places"]["robotB.fault"] == 1) {
+      EXPECT_TRUE(op.call("device.status", {{"device", "robotB"}}).value("recovering", false));
+    }
+    op.call("cell.command", {{"command", "unhold"}});
+    ASSERT_EQ(wait_state(op, {"Complete", "Held", "Aborted"}, std::chrono::seconds(120)),
+              "Complete")
+        << op.call("cell.state").dump() << "\n"
+        << d.stderr_text();
+    EXPECT_EQ(op.call("net.marking")["places"]["fixture.done"], kWorkpieces);
+  }
+  const Stored j = read_journal(scratch.dir / "journal.db");
+  EXPECT_EQ(j.integrity, "ok");
+  for (std::size_t i = 0; i < j.events.size(); ++i)
+    ASSERT_EQ(j.events[i].seq, static_cast<std::int64_t>(i + 1));
+  const std::set<std::string> path = {"A_pick_raw",  "A_place_stage",  "S_to_B",
+                                      "B_mill",      "B_finish",       "S_to_A",
+                                      "A_pick_done", "A_place_fixture"};
+  std::map<std::pair<std::string, int>, int> completed;
+  int faults = 0, resets = 0, homes = 0, reset_starts_before_mill = 0;
+  bool recovering = false;
+  for (const auto& e : j.events) {
+    if (e.kind == "device.fault") {
+      ++faults;
+      EXPECT_EQ(e.data["routed"], "following_error") << e.data.dump();
+      recovering = true;
+    }
+    if (e.kind == "step.start" && e.data.value("device", "") == "robotB" && recovering) {
+      // After a fault (and after the restart) Robot B's first step is its reset.
+      EXPECT_EQ(e.data.value("transition", "").rfind("B_reset", 0), 0u) << e.data.dump();
+      ++reset_starts_before_mill;
+      recovering = false;
+    }
+    if (e.kind != "step.complete") continue;
+    const std::string t = e.data.value("transition", "");
+    if (path.contains(t)) ++completed[{t, e.data.value("workpiece", 0)}];
+    if (t.rfind("B_reset", 0) == 0) ++resets;
+    if (t.rfind("B_home", 0) == 0) ++homes;
+  }
+  EXPECT_GE(faults, 1);
+  EXPECT_EQ(resets, faults);
+  EXPECT_EQ(homes, faults);
+  EXPECT_EQ(reset_starts_before_mill, faults);
+  for (const auto& t : path)
+    for (int wp = 1; wp <= kWorkpieces; ++wp)
+      EXPECT_EQ((completed[{t, wp}]), 1) << t << " workpiece " << wp;
+  // Robot B's own log: every milling pass of every workpiece done once, one home per fault.
+  std::vector<std::string> problems;
+  const auto got = device_done(scratch.dir / "robotB.log", problems);
+  EXPECT_TRUE(problems.empty()) << ::testing::PrintToString(problems);
+  int mills = 0, logged_homes = 0;
+  for (const auto& [k, n] : got) {
+    if (k.rfind("mill ", 0) == 0) mills += n;
+    if (k.rfind("home ", 0) == 0) logged_homes += n;
+  }
+  EXPECT_EQ(mills, 2 * kWorkpieces);
+  EXPECT_EQ(logged_homes, faults);
 }

@@ -49,6 +49,19 @@ if(TARGET modular_robot AND TARGET cellvisor-canhub AND TARGET cellvisor-drive-s
   add_dependencies(canopen_hub_cell_test cellvisord cellctl modular_robot linear_stage sim_device cellvisor-canhub
                    cellvisor-drive-sim)
 endif()
+if(TARGET linear_stage AND TARGET cellvisor-canhub AND TARGET cellvisor-drive-sim)
+  # cellvisord killed mid-move and restarted, against a drive process on a socketcand hub.
+  cellvisor_gtest(canopen_hub_resume_test SOURCES canopen_hub_resume_test.cpp
+    LIBS nlohmann_json::nlohmann_json cellvisor::api TIMEOUT 300)
+  target_include_directories(canopen_hub_resume_test PRIVATE ${PROJECT_SOURCE_DIR}/tests
+                             ${PROJECT_SOURCE_DIR}/tests/sdk/canopen ${PROJECT_SOURCE_DIR}/tests/integration)
+  target_compile_definitions(canopen_hub_resume_test PRIVATE CELLVISOR_CANHUB="$<TARGET_FILE:cellvisor-canhub>"
+                             CELLVISOR_DRIVE_SIM="$<TARGET_FILE:cellvisor-drive-sim>")
+  add_dependencies(canopen_hub_resume_test cellvisord linear_stage cellvisor-canhub cellvisor-drive-sim)
+  # Real time against heartbeat timeouts, as canopen_hub_cell_test: alone. One drive and a 4 s
+  # consumer time for a 1.5 s move leave room for a sanitizer build.
+  set_tests_properties(canopen_hub_resume_test PROPERTIES RUN_SERIAL TRUE)
+endif()
 if(TARGET canopen_hub_cell_test)
   # Real time against heartbeat timeouts: alone, not beside the rest of the suite, and not in
   # the sanitizer build, whose instrumented daemon and eight drive processes cannot keep the
@@ -62,4 +75,27 @@ if(TARGET modular_robot AND TARGET dds_sensor)
     LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen)
   add_dependencies(plugin_settings_test linear_stage modular_robot sim_device dds_sensor)
   target_include_directories(plugin_settings_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+endif()
+
+if(TARGET modular_robot)
+  # The CANopen plugins after a restart in process: outcomes from the drives' positions, and
+  # the first motion after a resume starting from them.
+  cellvisor_gtest(axes_resume_test SOURCES axes_resume_test.cpp
+    LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen)
+  add_dependencies(axes_resume_test linear_stage modular_robot sim_device)
+  target_include_directories(axes_resume_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  # modular_robot on a closed-chain assembly (Robot B), in process, in virtual time.
+  cellvisor_gtest(parallel_robot_test SOURCES parallel_robot_test.cpp
+    LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen cellvisor::kinematics TIMEOUT 600)
+  add_dependencies(parallel_robot_test modular_robot)
+  target_include_directories(parallel_robot_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+endif()
+
+if(TARGET modular_robot)
+  # The demo's default cell (both robots modular_robot, the stage a linear_stage), cellvisord
+  # as a separate process.
+  cellvisor_gtest(light_machining_real_test SOURCES light_machining_real_test.cpp
+    LIBS nlohmann_json::nlohmann_json TIMEOUT 900)
+  target_include_directories(light_machining_real_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  add_dependencies(light_machining_real_test cellvisord modular_robot linear_stage)
 endif()

@@ -17,10 +17,13 @@
 #include "api_harness.hpp"
 #include "process.hpp"
 #include "support/run.hpp"
+#include "support/steps.hpp"
 
 using cellvisor::test::run;
 using nlohmann::json;
 using namespace std::chrono_literals;
+
+using cellvisor::test::frames_with_id;
 
 namespace {
 
@@ -30,23 +33,6 @@ constexpr double kCountsPerRad = 10000;  // the modular_robot's default
 
 std::string scratch(const std::string& name) {
   return ::testing::TempDir() + "/hub_cell_" + name;
-}
-
-struct Span {
-  double start = -1, end = -1;
-};
-
-// The frames of a candump log with the given identifier.
-std::vector<std::string> frames_with_id(const std::string& log, unsigned id) {
-  char prefix[8];
-  std::snprintf(prefix, sizeof prefix, " %03X#", id);
-  std::vector<std::string> out;
-  std::istringstream in(cellvisor::test::read_file(log));
-  for (std::string line; std::getline(in, line);) {
-    const auto at = line.find(prefix);
-    if (at != std::string::npos) out.push_back(line.substr(at + 5));
-  }
-  return out;
 }
 
 // A frame of a candump log: when (seconds since the epoch) and its data in hex.
@@ -173,24 +159,11 @@ TEST(CanopenHubCell, LightMachiningModularRunsToCompleteWithDrivesInTheirOwnProc
   const std::vector<std::string> order = {"A_pick_raw",  "A_place_stage",  "S_to_B",
                                           "B_mill",      "B_finish",       "S_to_A",
                                           "A_pick_done", "A_place_fixture"};
-  std::map<int, std::map<std::string, Span>> spans;
-  for (const auto& e : cellvisor::test::read_json_lines(events)) {
-    EXPECT_NE(e["kind"], "device.fault") << e.dump();
-    if (!e.contains("workpiece") || !e.contains("transition")) continue;
-    auto& s = spans[e["workpiece"].get<int>()][e["transition"].get<std::string>()];
-    if (e["kind"] == "step.start") s.start = e["time"].get<double>();
-    if (e["kind"] == "step.complete") s.end = e["time"].get<double>();
-  }
+  const auto run_events = cellvisor::test::read_json_lines(events);
+  for (const auto& e : run_events) EXPECT_NE(e["kind"], "device.fault") << e.dump();
+  const auto spans = cellvisor::test::spans_of(run_events);
   ASSERT_EQ(spans.size(), 2u);
-  for (const auto& [wp, s] : spans)
-    for (std::size_t i = 0; i < order.size(); ++i) {
-      ASSERT_TRUE(s.contains(order[i])) << "workpiece " << wp << " missing " << order[i];
-      EXPECT_GE(s.at(order[i]).end, s.at(order[i]).start) << order[i];
-      if (i > 0) {
-        EXPECT_GE(s.at(order[i]).start, s.at(order[i - 1]).end)
-            << "workpiece " << wp << ": " << order[i];
-      }
-    }
+  ASSERT_NO_FATAL_FAILURE(cellvisor::test::expect_in_order(spans, order));
 
   // The drives' own logs: every joint received a stream of CSP set-points (RPDO1) and went
   // through the power states to operation enabled (its statusword TPDO); the stage received its
@@ -235,22 +208,7 @@ TEST(CanopenHubCell, ADriveKilledMidMoveHoldsTheCellNamingTheJoint) {
   EXPECT_TRUE(fault_named);
 }
 
-namespace {
-
-// Polls cell.state until the cell is in `want`; the last answer either way.
-json wait_state(cellvisor::server::api::ApiClient& api, const std::string& want,
-                std::chrono::seconds limit) {
-  const auto until = std::chrono::steady_clock::now() + limit;
-  json s;
-  do {
-    s = api.call("cell.state");
-    if (s["state"] == want) break;
-    std::this_thread::sleep_for(100ms);
-  } while (std::chrono::steady_clock::now() < until);
-  return s;
-}
-
-}  // namespace
+using apitest::poll_state;
 
 // The fault above, then the recovery an operator makes: the dead drive's process is started
 // again, and the operator stops and resets the cell with cellctl (the reset activates Robot A
@@ -272,7 +230,7 @@ TEST(CanopenHubCell, ARestartedDriveAndTheOperatorsResetFinishTheCellWithNoStepD
   std::this_thread::sleep_for(300ms);
   const double killed_at = wall_now();
   hc.drives[2]->kill(SIGKILL);
-  const json held = wait_state(api, "Held", 60s);
+  const json held = poll_state(api, "Held", 60s);
   ASSERT_EQ(held["state"], "Held") << held.dump() << "\n" << daemon.stderr_text();
   EXPECT_NE(held.value("reason", "").find("(node 3): heartbeat lost"), std::string::npos)
       << held.dump();
@@ -291,11 +249,11 @@ TEST(CanopenHubCell, ARestartedDriveAndTheOperatorsResetFinishTheCellWithNoStepD
     EXPECT_EQ(r.exit_code, 0) << "cellctl " << command << ": " << r.out << r.err;
   };
   cellctl("stop");
-  ASSERT_EQ(wait_state(api, "Stopped", 30s)["state"], "Stopped") << daemon.stderr_text();
+  ASSERT_EQ(poll_state(api, "Stopped", 30s)["state"], "Stopped") << daemon.stderr_text();
   cellctl("reset");
-  ASSERT_EQ(wait_state(api, "Idle", 30s)["state"], "Idle") << daemon.stderr_text();
+  ASSERT_EQ(poll_state(api, "Idle", 30s)["state"], "Idle") << daemon.stderr_text();
   cellctl("start");
-  const json end = wait_state(api, "Complete", 120s);
+  const json end = poll_state(api, "Complete", 120s);
   ASSERT_EQ(end["state"], "Complete") << end.dump() << "\n" << daemon.stderr_text();
   EXPECT_EQ(end.value("steps_to_retry", 0), 0);
 
@@ -340,14 +298,15 @@ TEST(CanopenHubCell, ARestartedDriveAndTheOperatorsResetFinishTheCellWithNoStepD
     }
     EXPECT_TRUE(active && disabled) << "joint " << j;
     // Robot A's steps, from the drive's side: the master reads the position actual value (SDO
-    // upload of 0x6064) once per bring-up, before NMT start, and once per completed instruction.
+    // upload of 0x6064) twice per bring-up (before NMT start, and before the first motion after
+    // it), and once per completed instruction.
     const auto sdo = frames_with_id(log, 0x600 + unsigned(j));
     const auto nmt = frames_with_id(log, 0x000);
     char start[8];
     std::snprintf(start, sizeof start, "01%02X", unsigned(j));
     const auto bring_ups = count_of(nmt, start);
     EXPECT_EQ(bring_ups, 2u) << "joint " << j;
-    EXPECT_EQ(count_of(sdo, "4064600000000000") - bring_ups, std::size_t(robot_steps))
+    EXPECT_EQ(count_of(sdo, "4064600000000000") - 2 * bring_ups, std::size_t(robot_steps))
         << "joint " << j;
   }
   EXPECT_EQ(robot_steps, 4);
@@ -382,7 +341,7 @@ TEST(CanopenHubCell,
   ASSERT_TRUE(robot_moving(events)) << "Robot A never started\n" << daemon.stderr_text();
   std::this_thread::sleep_for(300ms);
   hc.hub.kill(SIGKILL);
-  const json held = wait_state(api, "Held", 60s);
+  const json held = poll_state(api, "Held", 60s);
   ASSERT_EQ(held["state"], "Held") << held.dump() << "\n" << daemon.stderr_text();
 
   // Each device's first fault names its own bus.
@@ -427,11 +386,11 @@ TEST(CanopenHubCell,
   for (auto& d : hc.drives) EXPECT_TRUE(d->read_line(10s)) << "a drive did not boot again";
   auto op = daemon.client(apitest::kOperatorToken);
   op.call("cell.command", {{"command", "stop"}});
-  ASSERT_EQ(wait_state(op, "Stopped", 30s)["state"], "Stopped") << daemon.stderr_text();
+  ASSERT_EQ(poll_state(op, "Stopped", 30s)["state"], "Stopped") << daemon.stderr_text();
   op.call("cell.command", {{"command", "reset"}});
-  ASSERT_EQ(wait_state(op, "Idle", 30s)["state"], "Idle") << daemon.stderr_text();
+  ASSERT_EQ(poll_state(op, "Idle", 30s)["state"], "Idle") << daemon.stderr_text();
   op.call("cell.command", {{"command", "start"}});
-  const json end = wait_state(op, "Complete", 120s);
+  const json end = poll_state(op, "Complete", 120s);
   ASSERT_EQ(end["state"], "Complete") << end.dump() << "\n" << daemon.stderr_text();
   std::map<std::string, int> completed;
   for (const auto& e : cellvisor::test::read_json_lines(events))

@@ -4,6 +4,7 @@
 
 #include <sys/wait.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -32,6 +33,19 @@ inline std::vector<nlohmann::json> read_json_lines(const std::string& path) {
   std::istringstream in(read_file(path));
   for (std::string line; std::getline(in, line);)
     if (!line.empty()) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
+
+// The data (hex) of the frames with identifier `id` in a candump log ("(t) can0 601#40...").
+inline std::vector<std::string> frames_with_id(const std::string& log, unsigned id) {
+  char prefix[8];
+  std::snprintf(prefix, sizeof prefix, " %03X#", id);
+  std::vector<std::string> out;
+  std::istringstream in(read_file(log));
+  for (std::string line; std::getline(in, line);) {
+    const auto at = line.find(prefix);
+    if (at != std::string::npos) out.push_back(line.substr(at + 5));
+  }
   return out;
 }
 

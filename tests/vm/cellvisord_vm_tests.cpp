@@ -28,6 +28,8 @@
 using nlohmann::json;
 using namespace std::chrono_literals;
 
+using cellvisor::test::frames_with_id;
+
 namespace {
 
 bool have_socketcan() {
@@ -39,19 +41,6 @@ bool have_socketcan() {
 
 std::string beside_me(const std::string& name) {
   return (std::filesystem::read_symlink("/proc/self/exe").parent_path() / name).string();
-}
-
-// The data (hex) of the frames with identifier `id` in a candump log.
-std::vector<std::string> frames_with_id(const std::string& log, unsigned id) {
-  char prefix[8];
-  std::snprintf(prefix, sizeof prefix, " %03X#", id);
-  std::vector<std::string> out;
-  std::istringstream in(cellvisor::test::read_file(log));
-  for (std::string line; std::getline(in, line);) {
-    const auto at = line.find(prefix);
-    if (at != std::string::npos) out.push_back(line.substr(at + 5));
-  }
-  return out;
 }
 
 bool has(const std::vector<std::string>& v, const std::string& x) {

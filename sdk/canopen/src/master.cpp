@@ -42,6 +42,7 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
   struct SdoRequest {
     SdoClientTransfer transfer;
     ReadHandler done;
+    unsigned attempt = 1;
   };
   struct SdoChannel {
     explicit SdoChannel(Clock& c, boost::asio::any_io_executor e) : timer(c, e) {}
@@ -49,6 +50,11 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
     bool active = false;
     Timer timer;
     std::optional<Duration> timeout;
+    // An upload sent again after a timeout: the first answer may only have been late, and then
+    // its twin arrives after the transfer ended. Answers of that object's upload are dropped
+    // while `stale` says some may still come, unless the transfer under way takes them.
+    std::optional<std::pair<std::uint16_t, std::uint8_t>> stale_object;
+    unsigned stale = 0;
   };
   struct Heartbeat {
     explicit Heartbeat(Clock& c, boost::asio::any_io_executor e) : timer(c, e) {}
@@ -229,10 +235,25 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
       auto& c = channel(node);
       if (!c.active) return;
       auto& req = c.queue.front();
-      // Abort rather than repeat: a repeated download could act twice on the drive.
       bus.send(sdo_frame(cob::sdo_rx(node), req.transfer.timeout_abort()));
-      finish(node, Status::failure("timeout", describe(node, req.transfer) + " timed out after " +
-                                                  ms_text(timeout) + " (no response)",
+      // An upload only reads, so it is asked again: a lost answer (a frame dropped by a busy
+      // socket or gateway) costs one timeout instead of failing the caller. A download is never
+      // repeated: its answer may be what was lost, after the drive acted on it.
+      if (req.transfer.kind() == SdoClientTransfer::Kind::upload &&
+          req.attempt <= opt.sdo_upload_retries) {
+        ++req.attempt;
+        c.stale_object.emplace(req.transfer.index(), req.transfer.sub());
+        ++c.stale;
+        req.transfer = SdoClientTransfer::upload(req.transfer.index(), req.transfer.sub());
+        bus.send(sdo_frame(cob::sdo_rx(node), req.transfer.start()));
+        arm_sdo(node);
+        return;
+      }
+      const std::string tries =
+          req.attempt > 1 ? ", " + std::to_string(req.attempt) + " attempts" : "";
+      finish(node, Status::failure("timeout",
+                                   describe(node, req.transfer) + " timed out after " +
+                                       ms_text(timeout) + " (no response" + tries + ")",
                                    abort_code::timeout));
     });
   }
@@ -252,6 +273,16 @@ struct Master::Impl : std::enable_shared_from_this<Master::Impl> {
     auto* chp = sdo[node].get();
     if (!chp || !chp->active) return;  // a late answer to a transfer that already timed out
     auto& req = chp->queue.front();
+    if (chp->stale && f.len >= 4 && (f.data[0] >> 5) == 2) {
+      const std::pair<std::uint16_t, std::uint8_t> named{std::uint16_t(f.data[1] | f.data[2] << 8),
+                                                         f.data[3]};
+      const bool wanted = req.transfer.kind() == SdoClientTransfer::Kind::upload &&
+                          std::pair{req.transfer.index(), req.transfer.sub()} == named;
+      if (named == chp->stale_object && !wanted) {
+        --chp->stale;  // the twin of an upload answered already
+        return;
+      }
+    }
     auto a = req.transfer.on_response(std::span<const std::uint8_t>(f.data.data(), f.len));
     switch (a.step) {
       case SdoClientTransfer::Step::send:

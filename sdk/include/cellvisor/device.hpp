@@ -126,6 +126,10 @@ struct QueriedOutcome {
   std::string message;
 };
 
+// Called exactly once per query_outcome(), on the device's executor, later or before
+// query_outcome returns.
+using OutcomeAnswer = std::function<void(QueriedOutcome)>;
+
 enum class LogLevel { trace, debug, info, warn, error };
 
 class Logger {
@@ -205,11 +209,17 @@ class Device {
 
   virtual Json status() const { return Json::object(); }
 
-  // After a restart of cellvisord, before the device is activated: what became of instruction
-  // `id`, sent to this device (or to the device of the same name in the same cell) by the run
-  // being resumed. A device that keeps its own record (a log, a drive's position) answers from
-  // it; the default is unknown, which leaves the step to the operator.
-  virtual QueriedOutcome query_outcome(InstructionId) const { return {}; }
+  // After a restart of cellvisord, after configure() and before the device is activated: what
+  // became of `instruction` (its id, name and args as the run being resumed sent it to this
+  // device, or to the device of the same name in the same cell). A device that keeps its own
+  // record (a log) answers from it at once; one that must ask its hardware (a drive's measured
+  // position) may do I/O on its executor first, without moving anything, and answers when it
+  // knows (the supervisor waits a bounded time, then takes unknown). The default is unknown,
+  // which leaves the step to the operator.
+  virtual void query_outcome(const Instruction& instruction, OutcomeAnswer answer) {
+    (void)instruction;
+    answer({});
+  }
 };
 
 }  // namespace cellvisor

@@ -50,7 +50,9 @@ namespace cellvisor {
 // 2: the descriptor gained shares_host_asio.
 // 3: Device gained query_outcome().
 // 4: DeviceType gained settings_schema and instructions; the loader validates settings.
-inline constexpr std::uint32_t kPluginAbiVersion = 4;
+// 5: query_outcome() takes the instruction (id, name, args) and answers through a callback, so
+//    a device can ask its hardware (a drive's position) before it answers.
+inline constexpr std::uint32_t kPluginAbiVersion = 5;
 inline constexpr const char* kPluginEntrySymbol = "cellvisor_plugin_descriptor";
 
 struct DeviceType {

@@ -187,6 +187,113 @@ std::string_view to_string(EventRule r) {
   return "buffer";
 }
 
+std::string_view to_string(FaultRule r) {
+  return r == FaultRule::abort ? "abort" : "hold";
+}
+
+bool is_safety_fault(std::string_view code) {
+  return code == "emergency" || code == "emergency_stop";
+}
+
+FaultOutcome DeviceSpec::fault_outcome(std::string_view code) const {
+  const FaultRoute* star = nullptr;
+  for (const FaultRoute& r : fault_routes) {
+    if (r.code == code) return {r.out.empty() ? nullptr : &r, r.rule};
+    if (r.code == "*") star = &r;
+  }
+  if (fault_routes.empty()) return {nullptr, on_fault};
+  if (is_safety_fault(code)) return {nullptr, FaultRule::abort};
+  if (star && !star->out.empty() && code != "watchdog") return {star, FaultRule::hold};
+  return {nullptr, on_fault};
+}
+
+petri::Net analysed_net(const Cell& cell) {
+  const petri::TransitionId own = cell.net.transition_count();
+  bool routes = false;
+  for (const DeviceSpec& d : cell.devices)
+    for (const FaultRoute& r : d.fault_routes) routes = routes || !r.out.empty();
+  if (!routes) return cell.net;
+  auto plus = [](std::vector<petri::Arc> arcs, const std::vector<petri::Arc>& more) {
+    for (const petri::Arc& a : more) {
+      auto it = std::find_if(arcs.begin(), arcs.end(),
+                             [&](const petri::Arc& b) { return b.place == a.place; });
+      if (it == arcs.end())
+        arcs.push_back(a);
+      else
+        it->weight += a.weight;
+    }
+    return arcs;
+  };
+  // Inhibitor arcs together: the lower threshold of a place wins.
+  auto inhibited = [](std::vector<petri::Arc> arcs, const std::vector<petri::Arc>& more) {
+    for (const petri::Arc& a : more) {
+      auto it = std::find_if(arcs.begin(), arcs.end(),
+                             [&](const petri::Arc& b) { return b.place == a.place; });
+      if (it == arcs.end())
+        arcs.push_back(a);
+      else
+        it->weight = std::min(it->weight, a.weight);
+    }
+    return arcs;
+  };
+  // A device counts as recovering while a token of one of its routes waits in the route's
+  // places: it does not fault again then, and only its reset_fault starts on it.
+  auto recovering = [&](const DeviceSpec& d) {
+    std::vector<petri::Arc> inhibit;
+    for (const FaultRoute& r : d.fault_routes)
+      for (const petri::Arc& a : r.out)
+        if (std::none_of(inhibit.begin(), inhibit.end(),
+                         [&](const petri::Arc& b) { return b.place == a.place; }))
+          inhibit.push_back({a.place, 1});
+    return inhibit;
+  };
+  std::vector<petri::Transition> own_transitions;
+  for (petri::TransitionId t = 0; t < own; ++t) {
+    petri::Transition tr = cell.net.transition(t);
+    const auto& step = cell.transitions[t].step;
+    if (step && step->instruction != reset_fault_instruction)
+      if (const DeviceSpec* d = cell.find_device(step->device))
+        tr.inhibit = inhibited(tr.inhibit, recovering(*d));
+    own_transitions.push_back(std::move(tr));
+  }
+  petri::Net net;
+  for (petri::PlaceId p = 0; p < cell.net.place_count(); ++p) net.add_place(cell.net.place(p));
+  for (auto& tr : own_transitions) net.add_transition(tr);
+  for (petri::TransitionId t = 0; t < own; ++t) {
+    const auto& step = cell.transitions[t].step;
+    if (!step) continue;
+    const DeviceSpec* d = cell.find_device(step->device);
+    if (!d) continue;
+    const petri::Transition& tr = own_transitions[t];
+    auto add = [&](const std::string& name, const std::vector<petri::Arc>& out) {
+      petri::Transition x;
+      x.name = name;
+      x.in = tr.in;
+      x.inhibit = tr.inhibit;
+      x.out = out;
+      x.priority = tr.priority;
+      net.add_transition(std::move(x));
+    };
+    for (const FaultRoute& r : d->fault_routes) {
+      if (r.out.empty()) continue;
+      const std::string of = " of " + d->name + ": ";
+      add(tr.name + " (done, then fault" + of + r.code + ")", plus(tr.out, r.out));
+      if (r.code != "*") {
+        if (!tr.failure_out(r.code).empty())
+          add(tr.name + " (fault" + of + r.code + ")", plus(tr.failure_out(r.code), r.out));
+        continue;
+      }
+      // "*": every code the device names no rule for, as the task routes it.
+      for (const petri::FailureRoute& fr : tr.fail_routes) {
+        const FaultOutcome o = d->fault_outcome(fr.code);
+        if (o.route == &r) add(tr.name + " (fault" + of + fr.code + ")", plus(fr.out, r.out));
+      }
+      if (!tr.fail_out.empty()) add(tr.name + " (fault" + of + "*)", plus(tr.fail_out, r.out));
+    }
+  }
+  return net;
+}
+
 bool Cell::is_final(const petri::Marking& m) const {
   for (const auto& f : finals)
     if (f.matches(m)) return true;
@@ -502,6 +609,8 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
 
   // Every device name counts for references, even a device left out for its own problems.
   std::vector<std::string> device_names;
+  // Devices whose on_fault is an object (by index into cell.devices): read once the places are.
+  std::vector<std::pair<std::size_t, OJson>> fault_objects;
   if (doc.contains("devices") && doc["devices"].is_object()) {
     for (auto& [name, d] : doc["devices"].items()) {
       device_names.push_back(name);
@@ -516,6 +625,8 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
       spec.type = d["type"].get<std::string>();
       spec.on_fault =
           string_at(d, "on_fault", "hold") == "abort" ? FaultRule::abort : FaultRule::hold;
+      if (d.contains("on_fault") && d["on_fault"].is_object())
+        fault_objects.emplace_back(cell.devices.size(), d["on_fault"]);
       spec.config = nlohmann::json::parse(d.dump());
       cell.devices.push_back(std::move(spec));
     }
@@ -611,6 +722,69 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
   auto no_place_message = [&](const std::string& place) {
     return "no place \"" + place + "\"" + did_you_mean(place, place_names);
   };
+
+  // A device's on_fault object: fault code (or "*") -> "hold" | "abort" | the tokens it puts
+  // into places. Safety faults hold or abort, and an abandoned device (watchdog) never comes
+  // back by itself, so neither can be routed.
+  for (auto& [index, object] : fault_objects) {
+    DeviceSpec& spec = cell.devices[index];
+    const std::string base = "/devices/" + pointer_token(spec.name) + "/on_fault";
+    for (auto& [code, v] : object.items()) {
+      const std::string at = base + "/" + pointer_token(code);
+      if (code != "*" && !valid_failure_code(code)) {
+        out.add(at, "\"" + code +
+                        "\" is not a fault code: lower-case letters, digits and _, like "
+                        "\"heartbeat_lost\" or \"following_error\", or \"*\" for every other code");
+        continue;
+      }
+      FaultRoute r{code, FaultRule::hold, {}};
+      if (v.is_string() && !broken(at)) {
+        r.rule = v.get<std::string>() == "abort" ? FaultRule::abort : FaultRule::hold;
+        if (code == "*") spec.on_fault = r.rule;
+        spec.fault_routes.push_back(std::move(r));
+        continue;
+      }
+      if (!v.is_object() || broken(at)) continue;
+      if (is_safety_fault(code)) {
+        out.add(at, "\"" + code +
+                        "\" is a safety fault (an emergency stop): it must stop the cell, so it "
+                        "cannot be routed into the net; use \"abort\" or \"hold\"");
+        continue;
+      }
+      if (code == "watchdog") {
+        out.add(at,
+                "a device faulted by the watchdog is abandoned and comes back only with a reload "
+                "or a restart, so \"watchdog\" cannot be routed into the net; use \"hold\" or "
+                "\"abort\"");
+        continue;
+      }
+      bool ok = true;
+      for (auto& [place, w] : v.items()) {
+        const std::string pat = at + "/" + pointer_token(place);
+        check_count(w, pat, out);
+        auto weight = tokens_of(w);
+        auto id = cell.net.find_place(place);
+        if (!id) {
+          if (!is_place(place)) out.add(pat, no_place_message(place));
+          ok = false;
+          continue;
+        }
+        if (cell.places[*id].kind == PlaceKind::workpiece) {
+          out.add(pat, "\"" + place +
+                           "\" is a workpiece place, and a device fault brings no workpiece; "
+                           "route the fault into a buffer place");
+          ok = false;
+          continue;
+        }
+        if (!weight || broken(pat)) {
+          ok = false;
+          continue;
+        }
+        r.out.push_back({*id, *weight});
+      }
+      if (ok && !r.out.empty()) spec.fault_routes.push_back(std::move(r));
+    }
+  }
 
   if (net.contains("transitions") && net["transitions"].is_object()) {
     for (auto& item : net["transitions"].items()) {
@@ -817,6 +991,13 @@ std::vector<Diagnostic> check_bindings(const Cell& cell, const DeviceCheckInput&
   const std::string file = cell.file.string();
   for (petri::TransitionId t = 0; t < cell.transitions.size(); ++t) {
     const auto& info = cell.transitions[t];
+    if (info.step && info.step->instruction == reset_fault_instruction) {
+      // The supervisor's own instruction, for every device.
+      if (!info.step->args.empty())
+        out.push_back({file, transition_pointer(cell, t, "do/args"),
+                       "reset_fault is the supervisor's own instruction and takes no arguments"});
+      continue;
+    }
     if (info.step) {
       auto it = devices.described.find(info.step->device);
       if (it == devices.described.end()) continue;

@@ -61,13 +61,18 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
     throw fail("plugin entry threw a non-standard exception");
   }
   if (!d) throw fail("plugin entry returned no descriptor");
-  if (d->abi_version < kPluginAbiVersion)
+  if (d->abi_version < 4)
     throw fail(
         "ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
         std::to_string(kPluginAbiVersion) +
         ": since ABI 4 every device type declares the JSON Schema of its settings; rebuild the "
         "plugin against this SDK with a static settings_schema() in each device class "
         "(docs/plugin-guide.md, \"Settings\")");
+  if (d->abi_version == 4 && kPluginAbiVersion == 5)
+    throw fail(
+        "ABI version 4, this cellvisord needs 5: since ABI 5 Device::query_outcome() "
+        "takes the instruction and answers through a callback; rebuild the plugin against "
+        "this SDK (docs/plugin-guide.md, \"After a restart\")");
   if (d->abi_version != kPluginAbiVersion)
     throw fail("ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
                std::to_string(kPluginAbiVersion) + " (rebuild the plugin against this SDK)");

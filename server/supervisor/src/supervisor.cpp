@@ -11,7 +11,9 @@
 #include <condition_variable>
 #include <cstdlib>
 #include <cstring>
+#include <limits>
 #include <mutex>
+#include <set>
 
 namespace cellvisor::server {
 
@@ -67,6 +69,10 @@ struct Supervisor::DeviceSlot {
   LifecycleState state = LifecycleState::unconfigured;
   DeviceDescription description;
   std::string fault;
+  // Faulted by a fault routed into the net: the recovery sub-net brings it back (reset_fault);
+  // until then no other task starts on it, not even after Clear or a restart.
+  bool recovering = false;
+  std::string recovering_code;  // the code of the fault it recovers from
   std::uint64_t steps = 0;
   Duration busy{};
   int running = 0;
@@ -849,18 +855,26 @@ void Supervisor::pump() {
     return;
   }
   if (mode_ == Mode::Production) {
-    // Steps interrupted earlier go first, in the order they were interrupted.
+    // Steps interrupted earlier go first, in the order they were interrupted; those on a
+    // device that recovers from a routed fault wait for it, in their order.
+    std::deque<Retry> waiting;
     while (!retries_.empty() && state_ == State::Execute && recording_error_.empty()) {
       auto r = std::move(retries_.front());
       retries_.pop_front();
+      if (!startable(r.transition)) {
+        waiting.push_back(std::move(r));
+        continue;
+      }
       dispatch(r.transition, std::move(r.workpieces), true);
     }
+    for (auto it = waiting.rbegin(); it != waiting.rend(); ++it)
+      retries_.push_front(std::move(*it));
     // A net of plain transitions can cycle forever; bound one pass so the loop stays responsive.
     for (int budget = 100000; budget > 0 && state_ == State::Execute && recording_error_.empty();
          --budget) {
       std::optional<petri::TransitionId> pick;
       for (auto t : net_->enabled())
-        if (fires_itself(t)) {
+        if (fires_itself(t) && startable(t)) {
           pick = t;
           break;
         }
@@ -904,8 +918,15 @@ bool Supervisor::stuck() const {
       cell_.is_final(net_->marking()))
     return false;
   for (auto t : net_->enabled())
-    if (fires_itself(t)) return false;  // the pump fires it
+    if (fires_itself(t) && startable(t)) return false;  // the pump fires it
   return true;
+}
+
+bool Supervisor::startable(petri::TransitionId t) const {
+  const auto& step = cell_.transitions[t].step;
+  if (!step || step->instruction == reset_fault_instruction) return true;
+  const DeviceSlot* slot = find_slot(step->device);
+  return !slot || !slot->recovering;
 }
 
 bool Supervisor::fires_itself(petri::TransitionId t) const {
@@ -1074,6 +1095,7 @@ void Supervisor::reset_net() {
   for (auto& d : devices_) {
     d->steps = 0;
     d->busy = {};
+    d->recovering = false;
   }
 }
 
@@ -1103,6 +1125,30 @@ void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces, bo
   publish("step.start", std::move(start));
 
   if (slot->running++ == 0) slot->busy_since = s.started;
+  if (b.instruction == reset_fault_instruction && slot->device && !slot->abandoned) {
+    // The supervisor's own instruction: the device's reset_fault(), then activate() again. What
+    // those calls throw faults the device and may end this step already: only its id is used.
+    const InstructionId id = s.id;
+    bool cleared = false;
+    if (slot->state == LifecycleState::fault) {
+      cleared = activate(*slot);
+    } else {
+      auto ok = std::make_shared<bool>(false);
+      cleared = guarded(*slot, "reset_fault()",
+                        [dev = slot->device.get(), ok] { *ok = dev->reset_fault(); }) &&
+                *ok && activate(*slot);
+    }
+    if (cleared) {
+      slot->recovering = false;
+      slot->fault.clear();
+      on_step_done(id, Outcome::success({{"state", to_string(slot->state)}}));
+    } else {
+      on_step_done(id, Outcome::failure("fault_not_cleared",
+                                        "device \"" + b.device + "\" still reports a fault" +
+                                            (slot->fault.empty() ? "" : ": " + slot->fault)));
+    }
+    return;
+  }
   if (!slot->device || slot->state != LifecycleState::active) {
     on_step_done(s.id, Outcome::failure("device_unavailable", "device \"" + b.device + "\" is " +
                                                                   to_string(slot->state)));
@@ -1277,12 +1323,83 @@ void Supervisor::on_device_event(DeviceSlot& slot, const std::string& name, Json
 
 void Supervisor::on_device_fault(DeviceSlot& slot, const std::string& code,
                                  const std::string& message) {
+  const bool recovering = slot.recovering;
   slot.fault = code + ": " + message;
   spdlog::error("[{}] fault {}", slot.spec.name, slot.fault);
-  publish("device.fault", {{"device", slot.spec.name}, {"code", code}, {"message", message}});
+  Json ev = {{"device", slot.spec.name}, {"code", code}, {"message", message}};
+  const FaultOutcome o = slot.spec.fault_outcome(code);
+  if (o.route && recovering) {
+    // Its recovery sub-net already runs: the fault adds no tokens and the cell keeps running.
+    ev["routed"] = "recovering";
+    publish("device.fault", std::move(ev));
+    return;
+  }
+  // A fault is routed into the net only while the cell produces, and only if every step running
+  // on the device can be routed by the fault's code too (its task's on_failure or fail arcs).
+  std::string not_routed;
+  std::vector<InstructionId> running;
+  for (const auto& [id, step] : steps_)
+    if (step->device == &slot) running.push_back(id);
+  if (o.route) {
+    if (state_ != State::Execute || mode_ != Mode::Production)
+      not_routed = std::string("the cell is ") + packml::to_string(state_) +
+                   (mode_ == Mode::Manual ? " in Manual mode" : "");
+    else if (!recording_error_.empty())
+      not_routed = "the cell does not run unrecorded";
+    else if (slot.abandoned)
+      not_routed = "the device was abandoned";
+    for (auto id : running) {
+      if (!not_routed.empty()) break;
+      const Step& st = *steps_.at(id);
+      if (st.manual) {
+        not_routed = "a manual instruction runs on the device";
+      } else if (cell_.net.transition(st.transition).failure_out(code).empty()) {
+        not_routed = "step " + cell_.net.transition(st.transition).name +
+                     " runs on the device and has no route for failure code \"" + code +
+                     "\" (on_failure or fail)";
+      }
+    }
+    for (const auto& a : o.route->out)
+      if (not_routed.empty() && net_->tokens(a.place) > 0xffffffffu - a.weight)
+        not_routed = "place \"" + cell_.net.place(a.place).name + "\" is full";
+  }
+  if (o.route && not_routed.empty()) {
+    // Into the net before the event, so the snapshot recorded with it holds the tokens.
+    Json tokens = Json::object();
+    for (const auto& a : o.route->out) {
+      net_->deposit(a.place, a.weight);
+      tokens[cell_.net.place(a.place).name] = a.weight;
+    }
+    slot.recovering = true;
+    slot.recovering_code = code;
+    ev["routed"] = o.route->code;
+    ev["tokens"] = std::move(tokens);
+    spdlog::info("[{}] fault {} routed into the net ({})", slot.spec.name, code,
+                 ev["tokens"].dump());
+    publish("device.fault", std::move(ev));
+    set_device_state(slot, LifecycleState::fault, slot.fault);
+    // Its running steps fail with the fault's code and go by their tasks' routes.
+    for (auto id : running) {
+      auto it = steps_.find(id);
+      if (it == steps_.end()) continue;
+      if (slot.device && !slot.abandoned)
+        post_call(slot, "cancel()", [d = slot.device.get(), id] { d->cancel(id); });
+      on_step_done(id, Outcome::failure(code, "device " + slot.spec.name + " fault: " + message));
+    }
+    watch_invariants("fault " + code + " of device " + slot.spec.name);
+    schedule_pump();
+    return;
+  }
+  ev["rule"] = std::string(to_string(o.rule));
+  if (!not_routed.empty()) {
+    ev["not_routed"] = not_routed;
+    spdlog::warn("[{}] fault {} not routed into the net: {}", slot.spec.name, code, not_routed);
+  }
+  publish("device.fault", std::move(ev));
   set_device_state(slot, LifecycleState::fault, slot.fault);
-  const std::string why = "device " + slot.spec.name + " fault: " + slot.fault;
-  if (slot.spec.on_fault == FaultRule::abort) {
+  const std::string why = "device " + slot.spec.name + " fault: " + slot.fault +
+                          (not_routed.empty() ? "" : " (not routed: " + not_routed + ")");
+  if (o.rule == FaultRule::abort) {
     if (packml::on_command(state_, Command::Abort)) enter(State::Aborting, why);
   } else if (packml::on_command(state_, Command::Hold)) {
     enter(State::Holding, why);
@@ -1538,6 +1655,7 @@ Json Supervisor::devices_json() const {
               {"instructions", instr},
               {"events", events}};
     if (!d->fault.empty()) j["fault"] = d->fault;
+    if (d->recovering) j["recovering"] = true;  // until its reset_fault step
     out.push_back(std::move(j));
   }
   return out;
@@ -1558,6 +1676,7 @@ Json Supervisor::status_json(const DeviceSlot& d, Json status) const {
   Json j = {{"name", d.spec.name}, {"type", d.spec.type},  {"state", to_string(d.state)},
             {"steps", d.steps},    {"running", d.running}, {"status", std::move(status)}};
   if (!d.fault.empty()) j["fault"] = d.fault;
+  if (d.recovering) j["recovering"] = true;  // until its reset_fault step
   if (d.abandoned) j["abandoned"] = d.abandoned_why;
   return j;
 }
@@ -1636,6 +1755,7 @@ Json Supervisor::interrupted_json(const Interrupted& s) const {
   Json j = {{"device", s.device}, {"instruction", s.instruction}, {"id", s.id}};
   if (s.transition) j["transition"] = cell_.net.transition(*s.transition).name;
   if (!s.workpieces.empty()) j["workpiece"] = std::abs(s.workpieces.front());
+  if (!s.why.empty()) j["device_says"] = s.why;
   return j;
 }
 
@@ -1686,8 +1806,10 @@ Json Supervisor::snapshot_json() const {
     retries.push_back(
         {{"transition", net.transition(r.transition).name}, {"workpieces", r.workpieces}});
   Json devices = Json::object();
-  for (const auto& d : devices_)
+  for (const auto& d : devices_) {
     devices[d->spec.name] = {{"steps", d->steps}, {"busy_ns", d->busy.count()}};
+    if (d->recovering) devices[d->spec.name]["recovering"] = d->recovering_code;
+  }
   Json times = Json::array();
   for (const auto& [wp, span] : workpiece_times_)
     times.push_back({wp, ns_of(span.first), ns_of(span.second)});
@@ -1766,6 +1888,8 @@ void Supervisor::restore(const Json& s) {
     if (auto it = st.at("devices").find(d->spec.name); it != st.at("devices").end()) {
       d->steps = it->at("steps").get<std::uint64_t>();
       d->busy = Duration(it->at("busy_ns").get<std::int64_t>());
+      d->recovering = it->contains("recovering");
+      d->recovering_code = it->value("recovering", std::string());
     }
   workpiece_times_.clear();
   for (const auto& w : st.at("workpiece_times"))
@@ -1842,6 +1966,8 @@ void Supervisor::replay(const Event& e) {
         ++steps_completed_;
         net_->complete(*st->transition);
         put_workpieces(tr, tr.out, st->workpieces);
+        if (st->instruction == reset_fault_instruction)
+          if (DeviceSlot* slot = find_slot(st->device)) slot->recovering = false;
       } else {
         ++steps_failed_;
         if (d.value("routed", "") == "fail") {
@@ -1859,6 +1985,22 @@ void Supervisor::replay(const Event& e) {
     }
     const InstructionId id = st->id;
     interrupted_.erase(id);
+  } else if (e.kind == "device.fault" && d.contains("tokens") && d["tokens"].is_object()) {
+    // A fault routed into the net: its tokens, as they were put then, and the device recovering.
+    if (DeviceSlot* slot = find_slot(d.value("device", ""))) {
+      slot->recovering = true;
+      slot->recovering_code = d.value("code", "");
+    }
+    for (auto& [place, n] : d["tokens"].items()) {
+      auto p = cell_.net.find_place(place);
+      if (!p)
+        throw ResumeError("a routed fault names a place \"" + place + "\" this cell does not have");
+      if (!n.is_number_unsigned() ||
+          n.get<std::uint64_t>() > std::numeric_limits<petri::Tokens>::max())
+        throw ResumeError("a routed fault puts " + n.dump() + " tokens into \"" + place +
+                          "\", which is not a token count");
+      net_->deposit(*p, n.get<petri::Tokens>());
+    }
   } else if (e.kind == "device.event" && d.value("outcome", "") == "dropped") {
     dropped_events_[{d.value("device", ""), d.value("event", "")}] =
         d.value("dropped", std::uint64_t{0});
@@ -1874,6 +2016,84 @@ void Supervisor::replay(const Event& e) {
     net_->fire(*t);
     put_workpieces(tr, tr.out, wp);
   }
+}
+
+std::map<InstructionId, QueriedOutcome> Supervisor::ask_outcomes(
+    const std::map<InstructionId, Interrupted>& steps) {
+  struct Answers {
+    std::mutex mutex;
+    std::condition_variable cv;
+    std::map<InstructionId, QueriedOutcome> got;
+  };
+  auto answers = std::make_shared<Answers>();
+  std::set<InstructionId> waiting;
+  for (const auto& [id, st] : steps) {
+    if (!st.transition) continue;  // a manual instruction is let go whatever became of it
+    DeviceSlot* slot = find_slot(st.device);
+    if (!slot || !slot->device || slot->abandoned) continue;
+    // The journal records a step's device, instruction and transition; its args are the
+    // transition's, from the same cell file (the run's hash says so).
+    Instruction instruction{id, st.instruction, cell_.transitions[*st.transition].step->args};
+    OutcomeAnswer answer = [answers, id = id](QueriedOutcome q) {
+      std::lock_guard lock(answers->mutex);
+      answers->got.try_emplace(id, std::move(q));
+      answers->cv.notify_all();
+    };
+    auto r = run_call(*slot, "query_outcome()", [dev = slot->device.get(), instruction, answer] {
+      dev->query_outcome(instruction, answer);
+    });
+    if (!r.returned) continue;
+    if (r.error) {
+      try {
+        std::rethrow_exception(r.error);
+      } catch (const std::exception& e) {
+        spdlog::warn("[{}] query_outcome() of step {} threw: {}; its outcome is unknown", st.device,
+                     id, e.what());
+      } catch (...) {
+        spdlog::warn("[{}] query_outcome() of step {} threw; its outcome is unknown", st.device,
+                     id);
+      }
+      continue;
+    }
+    waiting.insert(id);
+  }
+  auto all_in = [&] {
+    std::lock_guard lock(answers->mutex);
+    for (auto id : waiting)
+      if (!answers->got.contains(id)) return false;
+    return true;
+  };
+  // A device that asks its hardware answers once its I/O is done: on its own thread in real
+  // time, on this one (the supervisor's io_context, not running yet) otherwise.
+  if (threads_) {
+    const auto until = std::chrono::steady_clock::now() + options_.outcome_timeout;
+    std::unique_lock lock(answers->mutex);
+    answers->cv.wait_until(lock, until, [&] {
+      for (auto id : waiting)
+        if (!answers->got.contains(id)) return false;
+      return true;
+    });
+  } else {
+    const TimePoint until = clock_.now() + options_.outcome_timeout;
+    while (!all_in() && clock_.now() < until) {
+      if (io_.stopped()) io_.restart();
+      if (virtual_clock_) {
+        if (io_.poll() == 0 && !virtual_clock_->advance()) break;  // nothing left to happen
+      } else {
+        io_.run_one_for(std::chrono::milliseconds(10));
+      }
+    }
+  }
+  std::lock_guard lock(answers->mutex);
+  for (auto id : waiting)
+    if (!answers->got.contains(id)) {
+      const auto& st = steps.at(id);
+      spdlog::warn(
+          "[{}] no answer from query_outcome() of step {} ({}) within {}; its outcome is "
+          "unknown",
+          st.device, id, st.instruction, seconds_text(options_.outcome_timeout));
+    }
+  return std::move(answers->got);
 }
 
 ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>& tail,
@@ -1926,24 +2146,31 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
                {"from_seq", tail.empty() ? last_seq : tail.front().seq}};
   publish("run.resumed", std::move(data));
 
+  // What each device knows of its interrupted steps, asked before the devices are activated
+  // (a bring-up may reset what a device could tell, a drive's target register for one), and
+  // applied as a completion would have been.
+  auto steps = std::move(interrupted_);
+  interrupted_.clear();
+  auto answers = ask_outcomes(steps);
+
   std::string inactive;
   for (auto& d : devices_)
     if (!activate(*d) && inactive.empty())
       inactive = "device \"" + d->spec.name + "\" is not active" +
                  (d->fault.empty() ? "" : ": " + d->fault);
 
-  // What each device knows of its interrupted steps is applied as a completion would have been.
-  auto steps = std::move(interrupted_);
-  interrupted_.clear();
   for (auto& [id, st] : steps) {
     DeviceSlot* slot = find_slot(st.device);
     QueriedOutcome q;
-    if (slot && slot->device && !slot->abandoned) {
-      auto answer = std::make_shared<QueriedOutcome>();
-      auto r = run_call(*slot, "query_outcome()", [dev = slot->device.get(), id = id, answer] {
-        *answer = dev->query_outcome(id);
-      });
-      if (r.returned && !r.error) q = *answer;
+    if (slot && slot->recovering && st.transition && st.instruction != reset_fault_instruction) {
+      // Nothing but reset_fault starts on a recovering device: this step ran when the routed
+      // fault came, and failed by its code right after, whatever the device says of it now.
+      q.kind = QueriedOutcome::Kind::failed;
+      q.code = slot->recovering_code;
+      q.message = "device " + st.device + " fault: " + q.code +
+                  " (the journal ends before this step's failure)";
+    } else if (auto it = answers.find(id); it != answers.end()) {
+      q = std::move(it->second);
     }
     Json ev = interrupted_json(st);
     ev["resumed"] = true;
@@ -1957,6 +2184,7 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
     const auto& tr = cell_.net.transition(*st.transition);
     using Kind = QueriedOutcome::Kind;
     if (q.kind == Kind::unknown) {
+      st.why = q.message;  // what the device could tell, for the operator
       interrupted_.emplace(id, std::move(st));
       continue;
     }

@@ -102,7 +102,9 @@ TEST(CanopenThroughHub, MasterDrivesASimulatorProcess) {
   EXPECT_NE(out.find("node 3: operation enabled"), std::string::npos) << out;
   std::tie(out, rc) = cell.run_tool(std::string(CELLVISOR_CO) + " --bus " + uri + " --timeout 200 sdo read 9 1000 0 2>&1");
   EXPECT_EQ(rc, 1);
-  EXPECT_EQ(out, "cellvisor-co: node 9: SDO upload 0x1000:00 timed out after 200 ms (no response) [timeout]\n");
+  EXPECT_EQ(out,
+            "cellvisor-co: node 9: SDO upload 0x1000:00 timed out after 200 ms (no response, 3 "
+            "attempts) [timeout]\n");
 
   // The simulator dies: its heartbeat loss is reported within the consumer timeout.
   std::optional<std::chrono::steady_clock::time_point> lost;

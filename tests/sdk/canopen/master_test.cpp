@@ -102,7 +102,7 @@ TEST(CanopenMaster, SdoAbortsInWords) {
 }
 
 TEST(CanopenMaster, SdoTimeoutsPerNodeAndOneTransferAtATime) {
-  VirtualCell cell;
+  VirtualCell cell({.sdo_upload_retries = 0});
   std::vector<std::string> lines;
   cell.master_bus->on_receive([](const can::Frame&) {});
   cell.master->set_sdo_timeout(9, 200ms);
@@ -123,6 +123,127 @@ TEST(CanopenMaster, SdoTimeoutsPerNodeAndOneTransferAtATime) {
   EXPECT_EQ(results[0].first.code, "timeout");
   EXPECT_EQ(results[0].first.message, "node 9: SDO upload 0x1000:00 timed out after 200 ms (no response)");
   EXPECT_EQ(results[2].first.abort_code, 0x05040000u);
+}
+
+// A bus end that loses the first `drop` frames its owner sends which `match` picks, as a busy
+// socket's receive queue or a gateway under load once did with a drive's SDO answer.
+class LossyBus final : public can::Bus {
+ public:
+  LossyBus(std::unique_ptr<can::Bus> inner, std::function<bool(const can::Frame&)> match, int drop)
+      : inner_(std::move(inner)), match_(std::move(match)), drop_(drop) {}
+  const std::string& uri() const override { return inner_->uri(); }
+  void send(const can::Frame& f) override {
+    if (drop_ > 0 && match_(f)) {
+      --drop_;
+      ++dropped;
+      return;
+    }
+    inner_->send(f);
+  }
+  void on_receive(ReceiveHandler h) override { inner_->on_receive(std::move(h)); }
+  void on_state(StateHandler h) override { inner_->on_state(std::move(h)); }
+  can::BusState state() const override { return inner_->state(); }
+  can::BusStatistics statistics() const override { return inner_->statistics(); }
+  void close() override { inner_->close(); }
+  int dropped = 0;
+
+ private:
+  std::unique_ptr<can::Bus> inner_;
+  std::function<bool(const can::Frame&)> match_;
+  int drop_;
+};
+
+// The drive answers every upload, but its first answer (or first two) never reach the master.
+TEST(CanopenMaster, AnUploadWhoseAnswerIsLostIsAskedAgain) {
+  for (int lost : {1, 2, 3}) {
+    SCOPED_TRACE("answers lost: " + std::to_string(lost));
+    VirtualCell cell;
+    auto spy = can::open_bus(cell.uri, cell.io.get_executor(), cell.clock);
+    std::vector<std::string> seen;
+    spy->on_receive([&](const can::Frame& f) { seen.push_back(can::to_string(f)); });
+    auto lossy = std::make_unique<LossyBus>(
+        can::open_bus(cell.uri, cell.io.get_executor(), cell.clock),
+        [](const can::Frame& f) { return f.id == 0x585; }, lost);
+    auto& wire = *lossy;
+    SimulatedDrive drive(wire, cell.clock, cell.io.get_executor(), {.node = 5, .serial = 77});
+    drive.power_on();
+    cell.run_for(10ms);
+    cell.master->set_sdo_timeout(5, 100ms);
+    seen.clear();
+    const auto start = cell.clock.now();
+    std::optional<Status> result;
+    std::uint64_t serial = 0;
+    cell.master->sdo_read(5, 0x1018, 4, [&](const Status& s, std::uint64_t v) {
+      result = s;
+      serial = v;
+    });
+    ASSERT_TRUE(cell.run_until([&] { return result.has_value(); }));
+    const Duration took = cell.clock.now() - start;
+    cell.run_for(10ms);  // the spy's copy of the last frame
+    // Each lost answer costs one timeout: the request is aborted (05040000) and sent again.
+    std::vector<std::string> requests;
+    for (const auto& f : seen)
+      if (f.rfind("605#", 0) == 0) requests.push_back(f);
+    if (lost <= 2) {
+      ASSERT_TRUE(*result) << result->message;
+      EXPECT_EQ(serial, 77u);
+      EXPECT_GE(took, Duration(lost * 100ms));
+      EXPECT_LT(took, Duration(lost * 100ms + 50ms));
+      ASSERT_EQ(requests.size(), std::size_t(2 * lost + 1));
+      for (int i = 0; i < lost; ++i) {
+        EXPECT_EQ(requests[std::size_t(2 * i)], "605#4018100400000000");
+        EXPECT_EQ(requests[std::size_t(2 * i + 1)], "605#8018100400000405");
+      }
+      EXPECT_EQ(requests.back(), "605#4018100400000000");
+    } else {
+      // Two repeats are the most: the third loss fails the read, in words.
+      EXPECT_EQ(result->code, "timeout");
+      EXPECT_EQ(result->message,
+                "node 5: SDO upload 0x1018:04 timed out after 100 ms (no response, 3 attempts)");
+      EXPECT_EQ(took, Duration(300ms));
+      EXPECT_EQ(requests.size(), 6u);
+    }
+    EXPECT_EQ(wire.dropped, lost);
+    // The channel is free again: the next read is answered at once.
+    result.reset();
+    cell.master->sdo_read(5, 0x1000, 0, [&](const Status& s, std::uint64_t) { result = s; });
+    ASSERT_TRUE(cell.run_until([&] { return result.has_value(); }));
+    EXPECT_TRUE(*result) << result->message;
+  }
+}
+
+// An answer that was only late, not lost, comes twice (to the request and to its repeat): the
+// second one is not taken for the answer of the next transfer.
+TEST(CanopenMaster, ALateAnswerToARepeatedUploadIsNotTakenForTheNextOne) {
+  VirtualCell cell;
+  cell.master->set_sdo_timeout(6, 100ms);
+  auto node = can::open_bus(cell.uri, cell.io.get_executor(), cell.clock);
+  // A node that answers each upload request 120 ms late (after the master's 100 ms timeout) and
+  // each download 80 ms late (within it).
+  node->on_receive([&](const can::Frame& f) {
+    if (f.id != 0x606) return;
+    const bool upload = f.data[0] == 0x40, download = (f.data[0] >> 5) == 1;
+    if (!upload && !download) return;
+    cell.clock.schedule(
+        cell.clock.now() + (upload ? 120ms : 80ms), cell.io.get_executor(), [&node, upload] {
+          node->send(can::parse_frame(upload ? "586#4318100478563412" : "586#6017100000000000"));
+        });
+  });
+  std::optional<Status> read, write;
+  std::uint64_t value = 0;
+  cell.master->sdo_read(6, 0x1018, 4, [&](const Status& s, std::uint64_t v) {
+    read = s;
+    value = v;
+  });
+  // Asked at 0 and again at 100 ms; the first answer comes at 120 ms, its twin at 220 ms.
+  ASSERT_TRUE(cell.run_until([&] { return read.has_value(); }));
+  ASSERT_TRUE(*read) << read->message;
+  EXPECT_EQ(value, 0x12345678u);
+  // A write under way from 170 to 250 ms, when the twin arrives.
+  cell.run_for(50ms);
+  cell.master->sdo_write(6, 0x1017, 0, 100, 2, [&](const Status& s) { write = s; });
+  ASSERT_TRUE(cell.run_until([&] { return write.has_value(); }));
+  EXPECT_TRUE(*write) << write->message;
 }
 
 TEST(CanopenMaster, SdoTimeoutSendsAbortAndDoesNotRetransmit) {

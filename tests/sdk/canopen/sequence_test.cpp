@@ -44,10 +44,12 @@ TEST(CanopenSequence, ParallelStepsOverlapAndReportTheFirstFailureInStepOrder) {
     run_parallel({read_step(*cell.master, 1, order), read_step(*cell.master, 9, order), read_step(*cell.master, 8, order)},
                  d);
   });
-  // Both missing nodes time out together, after one timeout, not two in a row.
-  EXPECT_EQ(cell.clock.now() - start, Duration(200ms));
+  // Both missing nodes time out together (after a read and its two repeats), not one after the
+  // other.
+  EXPECT_EQ(cell.clock.now() - start, Duration(600ms));
   EXPECT_EQ(order.size(), 3u);
   EXPECT_EQ(s.code, "timeout");
-  EXPECT_EQ(s.message, "node 9: SDO upload 0x1000:00 timed out after 200 ms (no response)");
+  EXPECT_EQ(s.message,
+            "node 9: SDO upload 0x1000:00 timed out after 200 ms (no response, 3 attempts)");
   EXPECT_TRUE(cell.await([&](DoneHandler d) { run_parallel({}, d); }));
 }

@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "support/run.hpp"
+#include "support/steps.hpp"
 
 using nlohmann::json;
 using cellvisor::test::run;
@@ -22,21 +23,8 @@ const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-mach
 
 std::string scratch(const std::string& name) { return ::testing::TempDir() + "/cellvisord_" + name; }
 
-struct Span {
-  double start = -1, end = -1;
-};
-
-// Per workpiece and transition, when its step started and completed.
-std::map<int, std::map<std::string, Span>> spans_of(const std::vector<json>& events) {
-  std::map<int, std::map<std::string, Span>> by_wp;
-  for (const auto& e : events) {
-    if (!e.contains("workpiece") || !e.contains("transition")) continue;
-    auto& s = by_wp[e["workpiece"].get<int>()][e["transition"].get<std::string>()];
-    if (e["kind"] == "step.start") s.start = e["time"].get<double>();
-    if (e["kind"] == "step.complete") s.end = e["time"].get<double>();
-  }
-  return by_wp;
-}
+using cellvisor::test::Span;
+using cellvisor::test::spans_of;
 
 }  // namespace
 
@@ -58,16 +46,7 @@ TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
   const auto spans = spans_of(events);
   ASSERT_EQ(spans.size(), 3u);
   bool shift_overlaps_milling = false;
-  for (const auto& [wp, s] : spans) {
-    for (std::size_t i = 0; i < order.size(); ++i) {
-      ASSERT_TRUE(s.contains(order[i])) << "workpiece " << wp << " missing " << order[i];
-      const Span& cur = s.at(order[i]);
-      EXPECT_GE(cur.end, cur.start) << order[i];
-      if (i > 0) {
-        EXPECT_GE(cur.start, s.at(order[i - 1]).end) << "workpiece " << wp << ": " << order[i];
-      }
-    }
-  }
+  ASSERT_NO_FATAL_FAILURE(cellvisor::test::expect_in_order(spans, order));
   // The shift after placing workpiece k on the stage is labelled with the next workpiece.
   const auto& first = spans.at(1);
   for (const auto& [wp, s] : spans) {
@@ -99,26 +78,76 @@ TEST(Cellvisord, RunsTheLightMachiningCellToCompleteInTable2Order) {
 
 // A soak run: 1,000 workpieces in virtual time, Robot B's milling and the stage's moves failing
 // at random (seeded), every failure routed by its code back into the net to be done again (a
-// recovery sub-net of one retry transition each), and the cell's stated invariants (the stage
-// zone, the stage still while worked) watched after every firing. The cell never holds, and
-// every workpiece goes through every step of its path exactly once to the end.
+// recovery sub-net of one retry transition each), and Robot B also raising device faults
+// (following_error, seeded) that are routed into robotB.fault: the step it ran fails by the same
+// code into its retry, and a recovery sub-net resets the robot (the supervisor's reset_fault) and
+// re-homes it, from idle or with a roughed part in it, and resets it again if it faults right
+// after a reset. The cell's stated invariants (the stage zone, which also holds Robot B homing
+// over a part, and the stage still while worked) are watched after every firing. The cell never
+// holds, and every workpiece goes through every step of its path exactly once to the end.
 TEST(Cellvisord, ASoakOfAThousandWorkpiecesWithRoutedFailuresNeverBreaksAnInvariant) {
   const std::string log = scratch("soak.jsonl"), summary = scratch("soak.json");
   std::remove(log.c_str());
+  const std::string reset = R"("do": {"device": "robotB", "instruction": "reset_fault"})";
   const std::string sets =
       " --set '/devices/robotB/seed=11' --set '/devices/stage/seed=12'"
       " --set '/devices/robotB/instructions/mill/failure_rate=0.05'"
+      " --set '/devices/robotB/instructions/mill/fault_rate=0.03'"
+      " --set '/devices/robotB/instructions/mill/fault_code=\"following_error\"'"
+      " --set '/devices/robotB/instructions/home={\"duration_s\": 4}'"
+      " --set '/devices/robotB/on_fault={\"following_error\": {\"robotB.fault\": 1}}'"
       " --set '/devices/stage/instructions/move/failure_rate=0.03'"
       " --set '/net/places/B.retry={\"kind\": \"workpiece\"}'"
       " --set '/net/places/S.retry_B={\"kind\": \"workpiece\"}'"
       " --set '/net/places/S.retry_A={\"kind\": \"workpiece\"}'"
-      " --set '/net/transitions/B_mill/on_failure={\"simulated_failure\": {\"B.retry\": 1}}'"
-      " --set '/net/transitions/B_finish/on_failure={\"simulated_failure\": {\"robotB.roughed\": 1}}'"
-      " --set '/net/transitions/B_again={\"in\": {\"B.retry\": 1}, \"out\": {\"stage.raw_B\": 1, \"robotB.idle\": 1}}'"
-      " --set '/net/transitions/S_to_B/on_failure={\"simulated_failure\": {\"S.retry_B\": 1, \"stage.idle\": 1}}'"
-      " --set '/net/transitions/S_again_B={\"in\": {\"S.retry_B\": 1}, \"out\": {\"stage.loaded_A\": 1}}'"
-      " --set '/net/transitions/S_to_A/on_failure={\"simulated_failure\": {\"S.retry_A\": 1, \"stage.idle\": 1}}'"
-      " --set '/net/transitions/S_again_A={\"in\": {\"S.retry_A\": 1}, \"out\": {\"stage.milled_B\": 1}}'";
+      " --set '/net/places/robotB.fault={}' --set '/net/places/robotB.rehome={}'"
+      " --set '/net/places/robotB.rehome_busy={\"kind\": \"workpiece\"}'"
+      " --set '/zones/stage/places/3=\"robotB.rehome_busy\"'"
+      " --set '/net/transitions/B_mill/on_failure={\"simulated_failure\": {\"B.retry\": 1}, "
+      "\"following_error\": {\"B.retry\": 1}}'"
+      " --set '/net/transitions/B_finish/on_failure={\"simulated_failure\": {\"robotB.roughed\": "
+      "1}, \"following_error\": {\"robotB.roughed\": 1}}'"
+      " --set '/net/transitions/B_again={\"in\": {\"B.retry\": 1}, \"out\": {\"stage.raw_B\": 1, "
+      "\"robotB.idle\": 1}}'"
+      " --set '/net/transitions/B_reset={\"in\": {\"robotB.fault\": 1, \"robotB.idle\": 1}, "
+      "\"out\": {\"robotB.rehome\": 1}, " +
+      reset +
+      "}'"
+      " --set '/net/transitions/B_reset_again={\"in\": {\"robotB.fault\": 1, \"robotB.rehome\": "
+      "1}, \"out\": {\"robotB.rehome\": 1}, " +
+      reset +
+      "}'"
+      " --set '/net/transitions/B_home={\"in\": {\"robotB.rehome\": 1}, \"out\": {\"robotB.idle\": "
+      "1}, \"do\": {\"device\": \"robotB\", \"instruction\": \"home\"}}'"
+      " --set '/net/transitions/B_reset_busy={\"in\": {\"robotB.fault\": 1, \"robotB.roughed\": "
+      "1}, \"out\": {\"robotB.rehome_busy\": 1}, " +
+      reset +
+      "}'"
+      " --set '/net/transitions/B_reset_busy_again={\"in\": {\"robotB.fault\": 1, "
+      "\"robotB.rehome_busy\": 1}, \"out\": {\"robotB.rehome_busy\": 1}, " +
+      reset +
+      "}'"
+      " --set '/net/transitions/B_home_busy={\"in\": {\"robotB.rehome_busy\": 1}, \"out\": "
+      "{\"robotB.roughed\": 1}, \"do\": {\"device\": \"robotB\", \"instruction\": \"home\"}}'"
+      " --set '/net/transitions/S_to_B/on_failure={\"simulated_failure\": {\"S.retry_B\": 1, "
+      "\"stage.idle\": 1}}'"
+      " --set '/net/transitions/S_again_B={\"in\": {\"S.retry_B\": 1}, \"out\": "
+      "{\"stage.loaded_A\": 1}}'"
+      " --set '/net/transitions/S_to_A/on_failure={\"simulated_failure\": {\"S.retry_A\": 1, "
+      "\"stage.idle\": 1}}'"
+      " --set '/net/transitions/S_again_A={\"in\": {\"S.retry_A\": 1}, \"out\": "
+      "{\"stage.milled_B\": 1}}'";
+  // The recovery sub-net is sound with the rest of the net (a small batch: the state space of
+  // 1,000 is beyond the analysis).
+  auto check =
+      run(kDaemon + " --check " + kCell + " --param workpieces=3" + sets, scratch("soak_check"));
+  ASSERT_EQ(check.exit_code, 0) << check.err;
+  EXPECT_NE(check.out.find("Deadlock-free: holds"), std::string::npos) << check.out;
+  EXPECT_NE(
+      check.out.find("B_reset_busy, B_home_busy, B_finish (fault of robotB: following_error)"),
+      std::string::npos)
+      << check.out;
+
   auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --param workpieces=1000" +
                    sets + " --event-log " + log + " --summary-json " + summary,
                scratch("soak"));
@@ -129,7 +158,8 @@ TEST(Cellvisord, ASoakOfAThousandWorkpiecesWithRoutedFailuresNeverBreaksAnInvari
 
   const auto events = cellvisor::test::read_json_lines(log);
   std::map<std::pair<int, std::string>, int> completed;
-  std::map<std::string, int> failed;
+  std::map<std::string, int> failed, by_fault, recoveries;
+  int faults = 0;
   for (const auto& e : events) {
     ASSERT_NE(e["kind"], "property.violated") << e.dump();
     if (e["kind"] == "state") {
@@ -137,16 +167,36 @@ TEST(Cellvisord, ASoakOfAThousandWorkpiecesWithRoutedFailuresNeverBreaksAnInvari
     }
     if (e["kind"] == "step.complete" && e.contains("workpiece"))
       ++completed[{e["workpiece"].get<int>(), e["transition"].get<std::string>()}];
+    if (e["kind"] == "step.complete") {
+      const std::string t = e["transition"];
+      if (t.rfind("B_reset", 0) == 0 || t.rfind("B_home", 0) == 0) ++recoveries[t];
+    }
     if (e["kind"] == "step.fail") {
       EXPECT_EQ(e["routed"], "fail") << e.dump();
-      EXPECT_EQ(e["route"], "simulated_failure") << e.dump();
-      ++failed[e["transition"].get<std::string>()];
+      const std::string code = e["error"]["code"];
+      EXPECT_EQ(e["route"], code) << e.dump();
+      (code == "following_error" ? by_fault : failed)[e["transition"].get<std::string>()]++;
+    }
+    if (e["kind"] == "device.fault") {
+      ++faults;
+      EXPECT_EQ(e["device"], "robotB") << e.dump();
+      EXPECT_EQ(e["routed"], "following_error") << e.dump();
+      EXPECT_EQ(e["tokens"], json({{"robotB.fault", 1}})) << e.dump();
     }
   }
   // Failures happened on each routed step, in about the proportions asked for.
   for (const char* t : {"B_mill", "B_finish", "S_to_B", "S_to_A"}) EXPECT_GT(failed[t], 5) << t;
+  // Device faults during both of Robot B's steps, each recovered once: reset, then home.
+  EXPECT_GT(by_fault["B_mill"], 5);
+  EXPECT_GT(by_fault["B_finish"], 5);
+  EXPECT_EQ(faults, by_fault["B_mill"] + by_fault["B_finish"]);
+  EXPECT_EQ(recoveries["B_reset"] + recoveries["B_reset_busy"], faults);
+  EXPECT_EQ(recoveries["B_home"], recoveries["B_reset"]);
+  EXPECT_EQ(recoveries["B_home_busy"], recoveries["B_reset_busy"]);
   std::cout << "failures routed: B_mill " << failed["B_mill"] << ", B_finish " << failed["B_finish"]
-            << ", S_to_B " << failed["S_to_B"] << ", S_to_A " << failed["S_to_A"] << "\n";
+            << ", S_to_B " << failed["S_to_B"] << ", S_to_A " << failed["S_to_A"]
+            << "; device faults routed: " << faults << " (during B_mill " << by_fault["B_mill"]
+            << ", B_finish " << by_fault["B_finish"] << ")\n";
   for (int wp = 1; wp <= 1000; ++wp)
     for (const char* t : {"A_pick_raw", "A_place_stage", "S_to_B", "B_mill", "B_finish", "S_to_A",
                           "A_pick_done", "A_place_fixture"})

@@ -160,3 +160,112 @@ TEST(LightMachiningAnalysis, PickingBeforeTheStageIsFreeBreaksTheStageZoneAndThe
             std::string::npos)
       << r.to_text();
 }
+
+namespace {
+
+// A press whose following errors are routed into press.fault; `recovery` is the recovery
+// sub-net's transitions.
+std::string faulting_press(const std::string& on_fault, const std::string& recovery) {
+  return R"({"cell": "press", "devices": {"press": {"type": "sim_device", "on_fault": )" +
+         on_fault + R"(}},
+    "net": {"places": {"raw": {"tokens": 2, "kind": "workpiece"}, "done": {"kind": "workpiece"},
+                       "redo": {"kind": "workpiece"}, "press.idle": {"tokens": 1, "kind": "resource"},
+                       "press.fault": {}, "press.rehome": {}},
+            "transitions": {
+              "press": {"in": {"raw": 1, "press.idle": 1}, "out": {"done": 1, "press.idle": 1},
+                        "do": {"device": "press", "instruction": "press"},
+                        "on_failure": {"following_error": {"redo": 1, "press.idle": 1}}},
+              "again": {"in": {"redo": 1}, "out": {"raw": 1}},
+              "reset": {"in": {"press.fault": 1, "press.idle": 1}, "out": {"press.rehome": 1},
+                        "do": {"device": "press", "instruction": "reset_fault"}} )" +
+         recovery + R"(},
+            "final": [{"done": 2}]}})";
+}
+
+petri::AnalysisReport analyse_with_faults(const Cell& c) {
+  petri::AnalysisOptions o;
+  o.final_markings = c.finals;
+  o.max_seconds = 60;
+  return petri::analyze(analysed_net(c), o);
+}
+
+}  // namespace
+
+// A routed device fault is one more way each step on the device can end (failed into its route,
+// or done and then faulted), so the recovery sub-net is explored: one that re-homes the press
+// is sound, one that never gives the press back deadlocks, with the fault in the sequence.
+TEST(FaultRouteAnalysis, TheRecoverySubNetOfARoutedDeviceFaultIsExplored) {
+  const std::string route = R"({"following_error": {"press.fault": 1}})";
+  // A fault right after the reset finds the press waiting to be homed: reset it again.
+  const std::string home =
+      R"(, "home": {"in": {"press.rehome": 1}, "out": {"press.idle": 1},
+                    "do": {"device": "press", "instruction": "home"}},
+           "reset_again": {"in": {"press.fault": 1, "press.rehome": 1}, "out": {"press.rehome": 1},
+                           "do": {"device": "press", "instruction": "reset_fault"}})";
+  {
+    const Cell c = parse_cell(faulting_press(route, home), "press.json");
+    const petri::Net n = analysed_net(c);
+    std::vector<std::string> added;
+    for (petri::TransitionId t = c.net.transition_count(); t < n.transition_count(); ++t)
+      added.push_back(n.transition(t).name);
+    EXPECT_EQ(added, (std::vector<std::string>{
+                         "press (done, then fault of press: following_error)",
+                         "press (fault of press: following_error)",
+                         "reset (done, then fault of press: following_error)",
+                         "home (done, then fault of press: following_error)",
+                         "reset_again (done, then fault of press: following_error)"}));
+    // Nothing but the reset starts on the press while its fault waits in press.fault.
+    const petri::Transition& press = n.transition(*n.find_transition("press"));
+    ASSERT_EQ(press.inhibit.size(), 1u);
+    EXPECT_EQ(n.place(press.inhibit[0].place).name, "press.fault");
+    EXPECT_TRUE(n.transition(*n.find_transition("reset")).inhibit.empty());
+    const auto r = analyse_with_faults(c);
+    EXPECT_EQ(r.deadlock_free.verdict, petri::Verdict::holds)
+        << r.deadlock_free.detail << ": "
+        << ::testing::PrintToString(r.deadlock_free.counterexample);
+    EXPECT_EQ(r.final_reachable.verdict, petri::Verdict::holds) << r.final_reachable.detail;
+    EXPECT_EQ(r.bounded.verdict, petri::Verdict::holds) << r.bounded.detail;
+    EXPECT_EQ(r.resources_safe.verdict, petri::Verdict::holds);
+    // The recovery runs only after a fault: explored, it is not dead.
+    EXPECT_TRUE(std::find(r.dead_transitions.begin(), r.dead_transitions.end(), "reset") ==
+                r.dead_transitions.end());
+    // Without the route nothing ever puts a token into press.fault.
+    const Cell plain = parse_cell(faulting_press(R"("hold")", home), "press.json");
+    const auto p = analyse_with_faults(plain);
+    EXPECT_TRUE(std::find(p.dead_transitions.begin(), p.dead_transitions.end(), "reset") !=
+                p.dead_transitions.end());
+  }
+  {
+    // The recovery forgets that the press can fault again right after its reset: the press
+    // waits to be homed, which cannot start on a faulted press, and the reset needs the press.
+    std::string text = faulting_press(route, home);
+    text.erase(text.find(R"(,
+           "reset_again")"),
+               std::string::npos);
+    text += R"(}, "final": [{"done": 2}]}})";
+    const Cell c = parse_cell(text, "press.json");
+    const auto r = analyse_with_faults(c);
+    ASSERT_EQ(r.deadlock_free.verdict, petri::Verdict::violated);
+    const auto& seq = r.deadlock_free.counterexample;
+    EXPECT_TRUE(std::any_of(seq.begin(), seq.end(), [](const std::string& s) {
+      return s.find("fault of press: following_error") != std::string::npos;
+    })) << r.deadlock_free.detail;
+    // The cell's own net, faults left out, is sound: only the fault shows the mistake.
+    petri::AnalysisOptions o;
+    o.final_markings = c.finals;
+    EXPECT_EQ(petri::analyze(c.net, o).deadlock_free.verdict, petri::Verdict::holds);
+  }
+  {
+    // "*" routes every code the device names no rule for: here the task's fail arcs.
+    const std::string star = R"({"*": {"press.fault": 1}})";
+    std::string text = faulting_press(star, home);
+    const std::string on_failure =
+        R"("on_failure": {"following_error": {"redo": 1, "press.idle": 1}})";
+    text.replace(text.find(on_failure), on_failure.size(),
+                 R"("fail": {"redo": 1, "press.idle": 1})");
+    const Cell c = parse_cell(text, "press.json");
+    const petri::Net n = analysed_net(c);
+    EXPECT_TRUE(n.find_transition("press (fault of press: *)").has_value());
+    EXPECT_EQ(analyse_with_faults(c).deadlock_free.verdict, petri::Verdict::holds);
+  }
+}

@@ -396,3 +396,74 @@ TEST(CellLoader, AnExclusiveZoneIsAnInvariantAndPropertiesTakeParameters) {
   EXPECT_EQ(c.properties[1].formula.to_string(c.net), "AG (a + b <= 1)");
   EXPECT_EQ(c.property_pointers[1], "/zones/z");
 }
+
+TEST(CellLoader, DeviceFaultRoutesCompileByCodeAndTheirMistakesAreLocated) {
+  const std::string places =
+      R"("places": {"a": {"tokens": 1}, "b": {}, "robotA.fault": {}, "w": {"kind": "workpiece"}})";
+  auto with_on_fault = [&](const std::string& on_fault) {
+    return R"({"cell": "t", "devices": {"robotA": {"type": "sim_device", "on_fault": )" + on_fault +
+           R"(}}, "net": {)" + places +
+           R"(, "transitions": {"t": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "go"}},
+                               "r": {"in": {"robotA.fault": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "reset_fault"}}}}})";
+  };
+  const Cell c = parse_cell(
+      with_on_fault(
+          R"({"following_error": {"robotA.fault": 1}, "bus": "abort", "*": {"robotA.fault": 2}})"),
+      "/srv/cells/t.json");
+  const DeviceSpec& d = c.devices.at(0);
+  ASSERT_EQ(d.fault_routes.size(), 3u);
+  auto fe = d.fault_outcome("following_error");
+  ASSERT_TRUE(fe.route);
+  EXPECT_EQ(fe.route->code, "following_error");
+  ASSERT_EQ(fe.route->out.size(), 1u);
+  EXPECT_EQ(c.net.place(fe.route->out[0].place).name, "robotA.fault");
+  EXPECT_FALSE(d.fault_outcome("bus").route);
+  EXPECT_EQ(d.fault_outcome("bus").rule, FaultRule::abort);
+  auto other = d.fault_outcome("heartbeat_lost");
+  ASSERT_TRUE(other.route);
+  EXPECT_EQ(other.route->code, "*");
+  EXPECT_EQ(other.route->out[0].weight, 2u);
+  // Safety faults and the watchdog are never routed, not even by "*": an unnamed safety fault
+  // aborts, the watchdog goes by the rule for codes without a route (hold).
+  EXPECT_FALSE(d.fault_outcome("emergency").route);
+  EXPECT_EQ(d.fault_outcome("emergency").rule, FaultRule::abort);
+  EXPECT_FALSE(d.fault_outcome("watchdog").route);
+  EXPECT_EQ(d.fault_outcome("watchdog").rule, FaultRule::hold);
+  // The string form keeps its meaning for every code.
+  const Cell s = parse_cell(with_on_fault(R"("abort")"), "/srv/cells/t.json");
+  EXPECT_EQ(s.devices.at(0).fault_outcome("anything").rule, FaultRule::abort);
+  EXPECT_EQ(s.devices.at(0).fault_outcome("emergency").rule, FaultRule::abort);
+  EXPECT_FALSE(s.devices.at(0).fault_outcome("anything").route);
+
+  auto ds = errors_of(with_on_fault(
+      R"({"emergency": {"robotA.fault": 1}, "watchdog": {"robotA.fault": 1}, "Bus Off": "hold",
+          "heartbeat_lost": {"robotA.falt": 1}, "bus": {"w": 1}, "refused": "pause", "stall": {}})"));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/emergency",
+                  "is a safety fault (an emergency stop): it must stop the cell, so it cannot be "
+                  "routed into the net"));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/watchdog", "cannot be routed into the net"));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/Bus Off", "is not a fault code"));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/heartbeat_lost/robotA.falt",
+                  "no place \"robotA.falt\" (did you mean \"robotA.fault\"?)"));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/bus/w", "a device fault brings no workpiece"));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/refused", "\"hold\""));
+  EXPECT_TRUE(has(ds, "/devices/robotA/on_fault/stall", "fewer than 1 properties"));
+}
+
+TEST(CellLoader, ResetFaultTakesNoArguments) {
+  CellDraft draft = inspect_cell(
+      cell_with(
+          R"({"r": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "reset_fault", "args": {"hard": true}}}})"),
+      "cells/test.json");
+  ASSERT_TRUE(draft.diagnostics.empty());
+  DeviceCheckInput in;
+  in.described["robotA"] = DeviceDescription{};
+  auto ds = check_bindings(draft.cell, in);
+  EXPECT_TRUE(has(ds, "/net/transitions/r/do/args",
+                  "reset_fault is the supervisor's own instruction and takes no arguments"));
+  draft = inspect_cell(
+      cell_with(
+          R"({"r": {"in": {"a": 1}, "out": {"b": 1}, "do": {"device": "robotA", "instruction": "reset_fault"}}})"),
+      "cells/test.json");
+  EXPECT_TRUE(check_bindings(draft.cell, in).empty());
+}

@@ -22,9 +22,11 @@ const std::string kPlugin = std::string(CELLVISOR_PLUGIN_DIR) + "/cellvisor_sim_
 class Harness {
  public:
   explicit Harness(const std::string& text, ParameterOverrides params = {},
-                   const std::string& file = std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/supervisor/cell.json") {
+                   const std::string& file = std::string(CELLVISOR_SOURCE_DIR) +
+                                             "/tests/server/supervisor/cell.json",
+                   SupervisorOptions options = {}) {
     plugins.load(kPlugin);
-    sup = std::make_unique<Supervisor>(io, clock, plugins, parse_cell(text, file, params));
+    sup = std::make_unique<Supervisor>(io, clock, plugins, parse_cell(text, file, params), options);
     diagnostics = sup->prepare();
     sup->subscribe([this](const Event& e) { events.push_back(e); });
   }
@@ -561,4 +563,235 @@ TEST(Supervisor, ACellWhoseEventsCannotBeRecordedHoldsAndDoesNotRunAgain) {
   EXPECT_TRUE(h.sup->command(Command::Reset).ok);
   ASSERT_TRUE(h.run_until_state(State::Idle));
   EXPECT_FALSE(h.sup->command(Command::Start).ok);
+}
+
+namespace {
+
+// A press line whose press device routes its following errors into a recovery sub-net: the
+// fault's token in press.fault, the part back to raw, the press reset (the supervisor's
+// reset_fault) and homed before it presses again. `fault` is the press instruction's fault
+// setting, `on_fault` the device's rule.
+std::string recovering_cell(const std::string& fault, const std::string& on_fault) {
+  return R"({
+    "cell": "recovering-line",
+    "parameters": {"parts": {"default": 4}},
+    "devices": {
+      "press": {"type": "sim_device", "on_fault": )" +
+         on_fault + R"(,
+                "instructions": {"press": {"duration_s": 2.0 )" +
+         fault + R"(},
+                                 "home": {"duration_s": 0.5}}},
+      "camera": {"type": "sim_device", "instructions": {"inspect": {"duration_s": 1.0}}}
+    },
+    "net": {
+      "places": {
+        "raw": {"tokens": "${parts}", "kind": "workpiece"},
+        "pressed": {"kind": "workpiece"},
+        "redo": {"kind": "workpiece"},
+        "good": {"kind": "workpiece"},
+        "press.idle": {"tokens": 1, "kind": "resource"},
+        "press.fault": {}, "press.rehome": {},
+        "camera.idle": {"tokens": 1, "kind": "resource"}
+      },
+      "transitions": {
+        "press": {"in": {"raw": 1, "press.idle": 1}, "out": {"pressed": 1, "press.idle": 1},
+                  "do": {"device": "press", "instruction": "press"},
+                  "on_failure": {"following_error": {"redo": 1, "press.idle": 1}}},
+        "press_reset": {"in": {"press.fault": 1, "press.idle": 1}, "out": {"press.rehome": 1},
+                        "do": {"device": "press", "instruction": "reset_fault"}, "priority": 10},
+        "press_home": {"in": {"press.rehome": 1}, "out": {"press.idle": 1},
+                       "do": {"device": "press", "instruction": "home"}},
+        "press_again": {"in": {"redo": 1}, "out": {"raw": 1}},
+        "inspect": {"in": {"pressed": 1, "camera.idle": 1}, "out": {"good": 1, "camera.idle": 1},
+                    "do": {"device": "camera", "instruction": "inspect"}}
+      },
+      "final": [{"good": "${parts}"}]
+    }
+  })";
+}
+
+}  // namespace
+
+// A routed device fault goes into its place, the running step fails with the fault's code into
+// its task's route, and the recovery sub-net (reset_fault, home) brings the device back: the cell
+// runs to Complete without ever holding, and every part is pressed once more for each fault.
+TEST(Supervisor, ARoutedDeviceFaultRunsTheRecoverySubNetToComplete) {
+  Harness h(recovering_cell(R"(, "fault_on": [2, 4], "fault_code": "following_error")",
+                            R"({"following_error": {"press.fault": 1}, "*": "hold"})"));
+  ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  for (const auto& e : h.of_kind("state")) {
+    EXPECT_NE(e.data["state"], "Held") << e.data.dump();
+    EXPECT_NE(e.data["state"], "Aborted") << e.data.dump();
+  }
+  auto faults = h.of_kind("device.fault");
+  ASSERT_EQ(faults.size(), 2u);
+  for (const auto& f : faults) {
+    EXPECT_EQ(f.data["code"], "following_error");
+    EXPECT_EQ(f.data["routed"], "following_error");
+    EXPECT_EQ(f.data["tokens"], Json({{"press.fault", 1}}));
+  }
+  // The steps running on the device failed with the fault's code, into their task's route.
+  auto fails = h.of_kind("step.fail");
+  ASSERT_EQ(fails.size(), 2u);
+  for (const auto& f : fails) {
+    EXPECT_EQ(f.data["transition"], "press");
+    EXPECT_EQ(f.data["error"]["code"], "following_error");
+    EXPECT_EQ(f.data["route"], "following_error");
+  }
+  // The part of each failed press came round again (FIFO: call 2 pressed part 2, call 4 part 4).
+  EXPECT_EQ(fails[0].data["workpiece"], 2);
+  EXPECT_EQ(fails[1].data["workpiece"], 4);
+  EXPECT_EQ(h.count("step.complete", "press_reset"), 2);
+  EXPECT_EQ(h.count("step.complete", "press_home"), 2);
+  EXPECT_EQ(h.count("step.complete", "press"), 4);
+  EXPECT_EQ(h.count("step.complete", "inspect"), 4);
+  // Nothing started on the press between its fault and its reset.
+  bool recovering = false;
+  for (const auto& e : h.events) {
+    if (e.kind == "device.fault") recovering = true;
+    if (e.kind == "step.start" && e.data["device"] == "press") {
+      if (recovering) {
+        EXPECT_EQ(e.data["transition"], "press_reset") << e.data.dump();
+      }
+      if (e.data["transition"] == "press_reset") recovering = false;
+    }
+  }
+  const Json m = h.sup->marking_json()["places"];
+  EXPECT_EQ(m["good"], 4);
+  EXPECT_EQ(m["press.fault"], 0);
+  EXPECT_EQ(m["press.idle"], 1);
+  EXPECT_EQ(h.sup->device_status_json("press")["state"], "active");
+}
+
+// A code the device's on_fault does not route holds by "*" (the recoverable default); a safety
+// code it does not name aborts, whatever "*" says.
+TEST(Supervisor, AnUnroutedDeviceFaultHoldsAndAnUnnamedSafetyFaultAborts) {
+  {
+    Harness h(recovering_cell(R"(, "fault_on": [2], "fault_code": "bus")",
+                              R"({"following_error": {"press.fault": 1}, "*": "hold"})"));
+    ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+    start(h);
+    ASSERT_TRUE(h.run_until_state(State::Held));
+    EXPECT_NE(h.sup->state_reason().find("device press fault: bus"), std::string::npos)
+        << h.sup->state_reason();
+    auto f = h.of_kind("device.fault").at(0);
+    EXPECT_FALSE(f.data.contains("routed"));
+    EXPECT_EQ(f.data["rule"], "hold");
+    EXPECT_EQ(h.sup->marking_json()["places"]["press.fault"], 0);
+  }
+  {
+    Harness h(recovering_cell(R"(, "fault_on": [2], "fault_code": "emergency")",
+                              R"({"following_error": {"press.fault": 1}, "*": "hold"})"));
+    ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+    start(h);
+    ASSERT_TRUE(h.run_until_state(State::Aborted));
+    EXPECT_EQ(h.of_kind("device.fault").at(0).data["rule"], "abort");
+  }
+}
+
+// A route whose running step cannot be routed by the fault's code is not taken: the cell holds
+// by the rule, saying why, and no token goes into the fault place.
+TEST(Supervisor, ADeviceFaultWhoseRunningStepHasNoRouteHolds) {
+  std::string text = recovering_cell(R"(, "fault_on": [2], "fault_code": "following_error")",
+                                     R"({"following_error": {"press.fault": 1}})");
+  const std::string route = R"("on_failure": {"following_error": {"redo": 1, "press.idle": 1}})";
+  text.replace(text.find(route), route.size(),
+               R"("on_failure": {"timeout": {"redo": 1, "press.idle": 1}})");
+  Harness h(text);
+  ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  auto f = h.of_kind("device.fault").at(0);
+  EXPECT_NE(f.data.value("not_routed", "").find("step press runs on the device"), std::string::npos)
+      << f.data.dump();
+  EXPECT_NE(h.sup->state_reason().find("not routed"), std::string::npos) << h.sup->state_reason();
+  EXPECT_EQ(h.sup->marking_json()["places"]["press.fault"], 0);
+}
+
+// The supervisor's reset_fault on a device that reports no fault is harmless and completes; the
+// loader accepts it for any device without the device declaring it.
+TEST(Supervisor, ResetFaultIsTheSupervisorsOwnInstruction) {
+  Harness h(recovering_cell("", R"({"following_error": {"press.fault": 1}})"));
+  ASSERT_TRUE(h.diagnostics.empty()) << h.diagnostics[0].to_string();
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  EXPECT_EQ(h.count("step.start", "press_reset"), 0);
+  EXPECT_TRUE(h.of_kind("device.fault").empty());
+}
+
+// A routed fault is journalled with its route and tokens; a run cut short anywhere after it and
+// resumed from the newest snapshot and the events after it has the fault's tokens where they
+// were, still takes the press for recovering (nothing but the reset starts on it), and the
+// recovery then runs the cell to Complete.
+TEST(Supervisor, AResumedRunReplaysARoutedFaultAsItHappened) {
+  const std::string on_fault = R"({"following_error": {"press.fault": 1}})";
+  // Cut right after the fault's event (its step's failure not yet recorded: resume fails the step
+  // by the fault's code, as the live run would have), or after that failure.
+  for (const std::string last : {"device.fault", "step.fail"})
+    for (std::uint64_t every : {std::uint64_t{1}, std::uint64_t{50}}) {
+      SCOPED_TRACE("a snapshot every " + std::to_string(every) + " events, the last one " + last);
+      SupervisorOptions options;
+      options.snapshot_every = every;
+      struct Recorded {
+        Event event;
+        std::optional<Json> snapshot;
+      };
+      std::vector<Recorded> journal;
+      Harness first(
+          recovering_cell(R"(, "fault_on": [2], "fault_code": "following_error")", on_fault), {},
+          std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/supervisor/cell.json", options);
+      ASSERT_TRUE(first.diagnostics.empty()) << first.diagnostics[0].to_string();
+      first.sup->set_recorder([&](const Event& e, const Json* snapshot) {
+        journal.push_back({e, snapshot ? std::optional<Json>(*snapshot) : std::nullopt});
+      });
+      start(first);
+      ASSERT_TRUE(first.run_until([&] { return !first.of_kind("step.fail").empty(); }));
+      const auto fault = first.of_kind("device.fault");
+      ASSERT_EQ(fault.size(), 1u);
+      EXPECT_EQ(fault[0].data["routed"], "following_error");
+      EXPECT_EQ(fault[0].data["tokens"], Json({{"press.fault", 1}}));
+      std::size_t cut = 0;
+      while (journal[cut].event.kind != last) ++cut;
+      std::optional<Json> snapshot;
+      std::size_t from = 0;
+      for (std::size_t i = 0; i <= cut; ++i)
+        if (journal[i].snapshot) snapshot = journal[i].snapshot, from = i + 1;
+      std::vector<Event> tail;
+      for (std::size_t i = from; i <= cut; ++i) tail.push_back(journal[i].event);
+
+      // The same cell, without the seeded fault, in a new process.
+      Harness second(recovering_cell("", on_fault));
+      ASSERT_TRUE(second.diagnostics.empty()) << second.diagnostics[0].to_string();
+      const ResumeSummary r =
+          second.sup->resume(snapshot ? &*snapshot : nullptr, tail, journal[cut].event.seq);
+      EXPECT_TRUE(r.unresolved.empty());
+      EXPECT_EQ(r.state, State::Held);
+      if (last == "device.fault") {
+        const auto failed = second.of_kind("step.fail");
+        ASSERT_EQ(failed.size(), 1u);
+        EXPECT_EQ(failed[0].data["error"]["code"], "following_error");
+        EXPECT_EQ(failed[0].data["route"], "following_error");
+        EXPECT_EQ(failed[0].data["resumed"], true);
+      }
+      const Json m = second.sup->marking_json()["places"];
+      EXPECT_EQ(m["press.fault"], 1);
+      EXPECT_EQ(m["redo"], 1);
+      EXPECT_EQ(m["press.idle"], 1);
+      EXPECT_EQ(second.sup->device_status_json("press").value("recovering", false), true);
+      ASSERT_TRUE(second.sup->command(Command::Unhold).ok);
+      ASSERT_TRUE(second.run_until_state(State::Complete)) << second.sup->state_reason();
+      std::vector<std::string> press_steps;
+      for (const auto& e : second.of_kind("step.start"))
+        if (e.data["device"] == "press") press_steps.push_back(e.data["transition"]);
+      ASSERT_FALSE(press_steps.empty());
+      EXPECT_EQ(press_steps.front(), "press_reset");
+      EXPECT_EQ(second.count("step.complete", "press_home"), 1);
+      // Parts 1 was pressed before the cut, 2 (the failed one), 3 and 4 after it.
+      EXPECT_EQ(second.count("step.complete", "press"), 3);
+      EXPECT_EQ(second.sup->marking_json()["places"]["good"], 4);
+      EXPECT_EQ(second.sup->marking_json()["places"]["press.fault"], 0);
+      EXPECT_FALSE(second.sup->device_status_json("press").contains("recovering"));
+    }
 }

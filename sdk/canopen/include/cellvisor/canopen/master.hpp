@@ -1,8 +1,9 @@
 // The CANopen master of one bus: NMT with boot-up detection, heartbeat consumer per node and
 // the master's own heartbeat, an SDO client (one transfer at a time per node, the rest queued,
-// per-node timeouts, never retransmitted), PDO configuration through SDO, PDO send and receive,
-// SYNC and EMCY. Everything runs on the executor given at construction and waits through the
-// cell's Clock; every handler is called there, exactly once per request.
+// per-node timeouts; an upload whose answer does not come is asked again, a download never), PDO
+// configuration through SDO, PDO send and receive, SYNC and EMCY. Everything runs on the executor
+// given at construction and waits through the cell's Clock; every handler is called there, exactly
+// once per request.
 #pragma once
 
 #include <boost/asio/any_io_executor.hpp>
@@ -58,6 +59,9 @@ struct MasterOptions {
   NodeId node_id = 0x7F;                                      // the master's own heartbeat id
   Duration sdo_timeout = std::chrono::milliseconds(500);      // default for every node
   Duration boot_timeout = std::chrono::seconds(5);            // default for wait_boot
+  // How often an SDO upload (a read) is sent again after a timeout before it fails; a download
+  // (a write) is never sent again (docs/canopen.md, "SDO").
+  unsigned sdo_upload_retries = 2;
 };
 
 using SubscriptionId = std::uint64_t;

@@ -18,12 +18,42 @@ namespace cellvisor::server {
 
 enum class PlaceKind { buffer, workpiece, resource };
 enum class FaultRule { hold, abort };
+std::string_view to_string(FaultRule r);
+
+// Fault codes that are a safety matter (an emergency stop, a drive's EMCY): never routed into
+// the net, they hold or abort the cell. A device's on_fault object that lists none of them
+// aborts on them.
+bool is_safety_fault(std::string_view code);
+// The supervisor's own instruction for any device: calls Device::reset_fault() and activates
+// the device again, so a recovery sub-net can bring a faulted device back without an operator.
+inline constexpr std::string_view reset_fault_instruction = "reset_fault";
+
+// One member of a device's on_fault object: what a fault with `code` ("*": every code the
+// object does not name) does. A route (`out` not empty) puts tokens into places of the net;
+// otherwise the cell holds or aborts by `rule`.
+struct FaultRoute {
+  std::string code;
+  FaultRule rule = FaultRule::hold;
+  std::vector<petri::Arc> out;
+};
+
+// What one fault of a device does (DeviceSpec::fault_outcome).
+struct FaultOutcome {
+  const FaultRoute* route = nullptr;  // routed into the net; null: the cell holds or aborts
+  FaultRule rule = FaultRule::hold;   // when not routed
+};
 
 struct DeviceSpec {
   std::string name;
   std::string type;
   Json config;  // the device's whole object from the cell file, parameters substituted
+  // "hold" or "abort" for every fault; with an on_fault object, the rule of "*" (or hold).
   FaultRule on_fault = FaultRule::hold;
+  std::vector<FaultRoute> fault_routes;  // the on_fault object's members, in file order
+
+  // The member for the code, else (object form) abort for a safety code, else "*" (never a
+  // route for `watchdog`: an abandoned device does not come back), else on_fault.
+  FaultOutcome fault_outcome(std::string_view code) const;
 };
 
 // A task transition's instruction.
@@ -102,6 +132,15 @@ struct Cell {
 std::filesystem::path resolve_named_file(const std::filesystem::path& folder,
                                          std::string_view path);
 
+// The net the analysis explores: the cell's net and, for every fault a device routes into the
+// net, the ways each task on that device can end with it. "t (fault of d: code)": the step fails
+// with the fault's code into its task's route (only where it has one; otherwise the fault is not
+// routed and holds) and the fault's tokens appear; "t (done, then fault of d: code)": the step
+// completes and the device faults before its next step. For "*" the codes are those the task
+// routes and the device names no rule for, and any other (the task's fail arcs). Added after the
+// net's own transitions, so their ids stay as they are.
+petri::Net analysed_net(const Cell& cell);
+
 using ParameterOverrides = std::map<std::string, long long>;
 // Values set at JSON pointers before validation ("/devices/robotB/instructions/mill/fail_on"),
 // for what-if runs without editing the cell file.
@@ -133,10 +172,11 @@ CellDraft inspect_cell(const std::string& text, const std::filesystem::path& fil
 // What the devices of a cell turned out to be once created and configured.
 struct DeviceCheckInput {
   std::map<std::string, DeviceDescription> described;  // devices that configured
-  std::vector<Diagnostic> device_errors;                // devices that did not
+  std::vector<Diagnostic> device_errors;               // devices that did not
   // Device::check of a configured device: why an instruction (its args valid) can never be
   // carried out, or nothing. Unset: instructions are checked against their schemas only.
-  std::function<std::optional<std::string>(const std::string& device, const Instruction&)> check_instruction;
+  std::function<std::optional<std::string>(const std::string& device, const Instruction&)>
+      check_instruction;
 };
 
 // Checks the net's bindings against the devices: every `do` names a device and an instruction

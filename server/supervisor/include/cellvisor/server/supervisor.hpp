@@ -89,6 +89,9 @@ struct SupervisorOptions {
   // With a recorder, the supervisor's state goes with every state change, every new run and
   // every this many events (docs/journal.md, snapshots).
   std::uint64_t snapshot_every = 50;
+  // How long resume() waits for the devices' answers about their interrupted steps
+  // (Device::query_outcome); a step without an answer by then is unknown.
+  std::chrono::nanoseconds outcome_timeout = std::chrono::seconds(30);
 };
 
 // What Supervisor::resume() rebuilt and decided.
@@ -122,9 +125,10 @@ class Supervisor {
   void bring_up();
   // Instead of bring_up(), after a restart: rebuilds the run the journal recorded from its
   // newest snapshot (null: the initial marking) and the events after it, numbers new events on
-  // from `last_seq`, activates the devices, asks each device what became of its interrupted
-  // steps (Device::query_outcome) and applies what they know, and puts the cell in the state it
-  // had, or Held if it was producing (docs/reliability.md). Throws ResumeError.
+  // from `last_seq`, asks each device what became of its interrupted steps
+  // (Device::query_outcome, before activating it), activates the devices, applies what they know,
+  // and puts the cell in the state it had, or Held if it was producing (docs/reliability.md).
+  // Throws ResumeError.
   ResumeSummary resume(const Json* snapshot, const std::vector<Event>& tail,
                        std::uint64_t last_seq);
   // The supervisor's state as a snapshot records it.
@@ -252,6 +256,9 @@ class Supervisor {
   // A transition the pump fires when it is enabled: every one but an event transition whose
   // event is not buffered (that one fires when its event arrives).
   bool fires_itself(petri::TransitionId t) const;
+  // Not a task on a device recovering from a routed fault, unless it is that device's
+  // reset_fault: the pump starts only what is startable.
+  bool startable(petri::TransitionId t) const;
   // Event transitions that would fire if their device event came now.
   std::vector<petri::TransitionId> waiting_for_events() const;
   // Which places hold tokens and which enabled event transitions wait for which device events.
@@ -261,6 +268,10 @@ class Supervisor {
   void restore(const Json& snapshot);
   void replay(const Event& e);
   Json interrupted_json(const Interrupted& s) const;
+  // Asks each interrupted task step's device what became of it and waits for the answers
+  // (outcome_timeout at most); steps without an answer are left out.
+  std::map<InstructionId, QueriedOutcome> ask_outcomes(
+      const std::map<InstructionId, Interrupted>& steps);
   std::string unresolved_refusal(const std::string& what) const;
   void on_step_done(InstructionId id, Outcome outcome);
   void finish_step(Step& step, const Outcome& outcome);
@@ -309,6 +320,7 @@ class Supervisor {
     std::string device, instruction;
     std::vector<int> workpieces;
     TimePoint started{};
+    std::string why;  // after resume: why its device could not tell what became of it
   };
   std::map<InstructionId, Interrupted> interrupted_;
   std::uint64_t since_snapshot_ = 0;
