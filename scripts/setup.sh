@@ -30,6 +30,7 @@ packages=(
   build-essential cmake ninja-build ccache pkg-config
   libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
   libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev libfastrtps-dev libfastcdr-dev
+  libopenmpi-dev openmpi-bin
 )
 # What the tests use: Google Test and Benchmark, KDL as an independent reference, python-can as
 # an independent CAN peer, QEMU for the real-SocketCAN test in a VM, Redis as the API's anchor

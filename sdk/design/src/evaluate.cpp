@@ -300,4 +300,15 @@ Evaluation Evaluator::evaluate(const kin::RobotModel& model_in, const std::vecto
   return e;
 }
 
+Evaluation Evaluator::evaluate_safely(const Design& design) const {
+  try {
+    return evaluate(design);
+  } catch (const std::exception& e) {
+    Evaluation x;
+    x.reason = e.what();
+    x.cost = 10 * kInfeasible;
+    return x;
+  }
+}
+
 }  // namespace cellvisor::design

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <deque>
+#include <exception>
 #include <latch>
 #include <map>
 #include <mutex>
@@ -28,17 +29,6 @@ using Clock = std::chrono::steady_clock;
 int worker_count(int requested) {
   if (requested > 0) return requested;
   return std::max(1u, std::thread::hardware_concurrency());
-}
-
-Evaluation safe_evaluate(const Evaluator& ev, const Design& d) {
-  try {
-    return ev.evaluate(d);
-  } catch (const std::exception& e) {
-    Evaluation x;
-    x.reason = e.what();
-    x.cost = 10 * kInfeasible;
-    return x;
-  }
 }
 
 // The evaluations done so far: a cache by design key, the best `keep`, the budget, progress.
@@ -114,6 +104,9 @@ class Archive {
     OptimizeResult r;
     r.method = method;
     for (const auto& b : best_) r.best.push_back(b.candidate);
+    // A remote evaluation has no per-pose results or joint loads: evaluated again here.
+    if (opt_.remote)
+      for (Candidate& c : r.best) c.evaluation = ev_.evaluate_safely(c.design);
     r.evaluations = evaluations_;
     r.evaluations_to_best = evaluations_to_best_;
     r.seconds = std::chrono::duration<double>(Clock::now() - start_).count();
@@ -145,8 +138,11 @@ class Archive {
 // the archive does not depend on the number of workers. Returns the costs.
 class BatchEvaluator {
  public:
-  BatchEvaluator(const Evaluator& ev, Archive& archive, int workers)
-      : ev_(ev), archive_(archive), workers_(worker_count(workers)) {
+  BatchEvaluator(const Evaluator& ev, Archive& archive, const OptimizeOptions& opt)
+      : ev_(ev),
+        archive_(archive),
+        remote_(opt.remote.get()),
+        workers_(remote_ ? remote_->count() : worker_count(opt.workers)) {
     if (workers_ > 1)
       pool_ = std::make_unique<boost::asio::thread_pool>(static_cast<std::size_t>(workers_));
   }
@@ -167,17 +163,47 @@ class BatchEvaluator {
         todo.push_back(static_cast<int>(i));
     }
     std::vector<Evaluation> evals(todo.size());
-    if (pool_ && todo.size() > 1) {
+    if (remote_ != nullptr && !todo.empty()) {
+      // One contiguous share per remote evaluator, all sent at once.
+      const std::size_t n = todo.size(), w = static_cast<std::size_t>(workers_);
+      std::vector<std::exception_ptr> errors(w);
+      auto share = [&](std::size_t k) {
+        const std::size_t from = n * k / w, to = n * (k + 1) / w;
+        std::vector<Design> part;
+        for (std::size_t i = from; i < to; ++i)
+          part.push_back(designs[static_cast<std::size_t>(todo[i])]);
+        if (part.empty()) return;
+        try {
+          auto got = remote_->evaluate_on(static_cast<int>(k), part);
+          for (std::size_t i = from; i < to; ++i) evals[i] = std::move(got.at(i - from));
+        } catch (...) {
+          errors[k] = std::current_exception();
+        }
+      };
+      if (pool_) {
+        std::latch done(static_cast<std::ptrdiff_t>(w));
+        for (std::size_t k = 0; k < w; ++k)
+          boost::asio::post(*pool_, [&, k] {
+            share(k);
+            done.count_down();
+          });
+        done.wait();
+      } else {
+        share(0);
+      }
+      for (auto& e : errors)
+        if (e) std::rethrow_exception(e);
+    } else if (pool_ && todo.size() > 1) {
       std::latch done(static_cast<std::ptrdiff_t>(todo.size()));
       for (std::size_t k = 0; k < todo.size(); ++k)
         boost::asio::post(*pool_, [&, k] {
-          evals[k] = safe_evaluate(ev_, designs[static_cast<std::size_t>(todo[k])]);
+          evals[k] = ev_.evaluate_safely(designs[static_cast<std::size_t>(todo[k])]);
           done.count_down();
         });
       done.wait();
     } else {
       for (std::size_t k = 0; k < todo.size(); ++k)
-        evals[k] = safe_evaluate(ev_, designs[static_cast<std::size_t>(todo[k])]);
+        evals[k] = ev_.evaluate_safely(designs[static_cast<std::size_t>(todo[k])]);
     }
     for (std::size_t k = 0; k < todo.size(); ++k) {
       const auto i = static_cast<std::size_t>(todo[k]);
@@ -194,6 +220,7 @@ class BatchEvaluator {
  private:
   const Evaluator& ev_;
   Archive& archive_;
+  RemoteEvaluators* remote_;
   int workers_;
   std::unique_ptr<boost::asio::thread_pool> pool_;
 };
@@ -353,7 +380,7 @@ class Exhaustive : public Optimizer {
   std::string name() const override { return "exhaustive"; }
   OptimizeResult run(const Evaluator& ev, const OptimizeOptions& opt) const override {
     Archive archive(ev, opt, ~std::uint64_t{0});
-    BatchEvaluator batch(ev, archive, opt.workers);
+    BatchEvaluator batch(ev, archive, opt);
     const SearchSpace& space = ev.space();
     const Inventory& inv = space.inventory();
     constexpr std::size_t kBatch = 256;
@@ -397,7 +424,7 @@ class Genetic : public Optimizer {
   std::string name() const override { return "ga"; }
   OptimizeResult run(const Evaluator& ev, const OptimizeOptions& opt) const override {
     Archive archive(ev, opt, 2000);
-    BatchEvaluator batch(ev, archive, opt.workers);
+    BatchEvaluator batch(ev, archive, opt);
     Moves moves(ev.space());
     std::mt19937_64 rng(opt.seed);
     const std::size_t pop_size =
@@ -448,7 +475,7 @@ class Annealing : public Optimizer {
   std::string name() const override { return "sa"; }
   OptimizeResult run(const Evaluator& ev, const OptimizeOptions& opt) const override {
     Archive archive(ev, opt, 2000);
-    BatchEvaluator batch(ev, archive, opt.workers);
+    BatchEvaluator batch(ev, archive, opt);
     Moves moves(ev.space());
     std::mt19937_64 rng(opt.seed);
     constexpr int kNeighbours = 4;  // per step, evaluated together (independent of the workers)
@@ -491,7 +518,7 @@ class Agents : public Optimizer {
   std::string name() const override { return "agents"; }
   OptimizeResult run(const Evaluator& ev, const OptimizeOptions& opt) const override {
     Archive archive(ev, opt, 2000);
-    const int workers = worker_count(opt.workers);
+    const int workers = opt.remote ? opt.remote->count() : worker_count(opt.workers);
     const SearchSpace& space = ev.space();
     Moves moves(space);
     std::mt19937_64 master_rng(opt.seed);
@@ -510,27 +537,52 @@ class Agents : public Optimizer {
     int in_flight = 0;
     std::atomic<bool> stop{false};
 
-    auto evaluate = [&](const Design& d) {
+    // With remote evaluators, a job holds one of them (there are as many threads as
+    // evaluators, so one is always free when a job starts).
+    std::vector<int> free_remote;
+    for (int w = 0; opt.remote && w < workers; ++w) free_remote.push_back(w);
+    std::exception_ptr remote_error;
+    auto evaluate = [&](const Design& d, int remote) {
       const std::string key = space.key(d);
       if (const auto c = archive.cached(key)) return *c;
-      return archive.record(d, key, safe_evaluate(ev, d));
+      if (remote < 0) return archive.record(d, key, ev.evaluate_safely(d));
+      return archive.record(d, key, std::move(opt.remote->evaluate_on(remote, {d}).at(0)));
     };
     // An agent's job: first-improvement hill climbing from its candidate.
-    auto job = [&](int agent, Design d, std::uint64_t job_seed) {
+    auto climb = [&](int agent, Design d, std::uint64_t job_seed, int remote) {
       std::mt19937_64 rng(job_seed);
-      double c = evaluate(d);
+      double c = evaluate(d, remote);
       bool improved = false;
       for (int m = 0; m < kMovesPerJob && !stop.load() && !archive.exhausted(); ++m) {
         Design n = moves.neighbour(d, rng);
-        const double nc = evaluate(n);
+        const double nc = evaluate(n, remote);
         if (nc < c) {
           d = n;
           c = nc;
           improved = true;
         }
       }
+      return Report{agent, d, c, improved};
+    };
+    auto job = [&](int agent, Design d, std::uint64_t job_seed) {
+      int remote = -1;
+      if (opt.remote) {
+        std::lock_guard lock(mutex);
+        remote = free_remote.back();
+        free_remote.pop_back();
+      }
+      Report r{agent, d, 1e300, false};
+      try {
+        r = climb(agent, d, job_seed, remote);
+      } catch (...) {
+        // A lost remote evaluator: the run stops and the error is raised from run().
+        std::lock_guard lock(mutex);
+        if (!remote_error) remote_error = std::current_exception();
+        stop = true;
+      }
       std::lock_guard lock(mutex);
-      reports.push_back({agent, d, c, improved});
+      if (remote >= 0) free_remote.push_back(remote);
+      reports.push_back(r);
       --in_flight;
       cv.notify_one();
     };
@@ -561,7 +613,7 @@ class Agents : public Optimizer {
         reports.pop_front();
       }
       archive.progress();
-      if (archive.exhausted()) {
+      if (archive.exhausted() || stop.load()) {
         stop = true;
         continue;  // collect the reports still in flight
       }
@@ -581,6 +633,7 @@ class Agents : public Optimizer {
       dispatch(r.agent, next);
     }
     pool.join();
+    if (remote_error) std::rethrow_exception(remote_error);
     return archive.result(name());
   }
 };

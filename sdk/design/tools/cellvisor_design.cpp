@@ -14,7 +14,10 @@
 
 #include "cellvisor/design/optimize.hpp"
 #include "cellvisor/kinematics/error.hpp"
-#include "json_util.hpp"
+#include "cellvisor/kinematics/located_json.hpp"
+#ifdef CELLVISOR_DESIGN_MPI
+#include "mpi_evaluators.hpp"
+#endif
 
 namespace fs = std::filesystem;
 namespace kin = cellvisor::kinematics;
@@ -108,6 +111,10 @@ int task_from_cell_cmd(const std::string& cell, const std::string& device, const
   return 0;
 }
 
+#ifdef CELLVISOR_DESIGN_MPI
+std::unique_ptr<mpi::Session> mpi_session;  // when started by mpirun
+#endif
+
 int optimize_cmd(const std::string& task_path, const std::string& inv_path,
                  const std::string& method, const OptimizeOptions& opt, const std::string& out_dir,
                  bool as_json) {
@@ -117,6 +124,15 @@ int optimize_cmd(const std::string& task_path, const std::string& inv_path,
   const Evaluator ev(task, space);
   auto optimizer = make_optimizer(method);
   OptimizeOptions o = opt;
+#ifdef CELLVISOR_DESIGN_MPI
+  if (mpi_session) {
+    if (mpi_session->rank() > 0) {
+      mpi::serve(ev);
+      return 0;
+    }
+    o.remote = mpi::remote_ranks(*mpi_session);
+  }
+#endif
   if (!as_json || !out_dir.empty())
     o.progress = [](const Progress& p) {
       std::fprintf(stderr, "%8.1f s  %8llu evaluations  %7.0f/s  best %.2f  %s\n", p.seconds,
@@ -146,7 +162,8 @@ int optimize_cmd(const std::string& task_path, const std::string& inv_path,
                  {"inventory", inv.name},
                  {"method", r.method},
                  {"seed", opt.seed},
-                 {"workers", opt.workers},
+                 {"workers", o.remote ? o.remote->count() : opt.workers},
+                 {"mpi_ranks", o.remote ? o.remote->count() + 1 : 0},
                  {"evaluations", r.evaluations},
                  {"evaluations_to_best", r.evaluations_to_best},
                  {"seconds", r.seconds},
@@ -201,13 +218,13 @@ int evaluate_cmd(const std::string& task_path, const std::string& inv_path,
 
 int apply_cmd(const std::string& cell_path, const std::string& device, const std::string& assembly,
               std::string out) {
-  json cell = kin::detail::read_file(cell_path);
+  json cell = kin::located::read_file(cell_path);
   const std::string src = cell_path;
-  const json& devices = kin::detail::member(cell, "devices", src, "");
-  const json& dev = kin::detail::member(devices, device, src, "/devices");
+  const json& devices = kin::located::member(cell, "devices", src, "");
+  const json& dev = kin::located::member(devices, device, src, "/devices");
   const std::string type = dev.value("type", "");
   if (type != "modular_robot")
-    throw kin::KinematicsError(kin::detail::at(src, "/devices/" + device + "/type"),
+    throw kin::KinematicsError(kin::located::at(src, "/devices/" + device + "/type"),
                                "device \"" + device + "\" is a " + type + ", not a modular_robot");
   // The assembly must load and generate a model before anything is written.
   const auto aim = kin::AssemblyIncidenceMatrix::load_file(assembly);
@@ -288,13 +305,28 @@ int main(int argc, char** argv) {
   app_c->add_option("--out", out,
                     "the cell to write (default: CELL-ASSEMBLY.json beside the cell)");
 
+#ifdef CELLVISOR_DESIGN_MPI
+  if (mpi::launched()) mpi_session = std::make_unique<mpi::Session>(argc, argv);
+#endif
   CLI11_PARSE(app, argc, argv);
+#ifdef CELLVISOR_DESIGN_MPI
+  // Only optimize shares its work between ranks; every other command runs on rank 0 alone.
+  if (mpi_session && mpi_session->rank() > 0 && !*optc) return 0;
+#endif
   try {
     if (*tfc) return task_from_cell_cmd(cell, device, out);
     if (*optc) return optimize_cmd(task, inventory, method, opt, out, as_json);
     if (*evc) return evaluate_cmd(task, inventory, assembly, as_json);
     if (*app_c) return apply_cmd(cell, device, assembly, out);
   } catch (const std::exception& e) {
+#ifdef CELLVISOR_DESIGN_MPI
+    if (mpi_session && mpi_session->rank() > 0) {
+      // Rank 0 would wait for this rank's answers for ever: the whole run stops.
+      std::cerr << "cellvisor-design (MPI rank " << mpi_session->rank() << "): " << e.what()
+                << "\n";
+      mpi::abort_all(1);
+    }
+#endif
     std::cerr << "cellvisor-design: " << e.what() << "\n";
     return 1;
   }

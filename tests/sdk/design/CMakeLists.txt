@@ -17,3 +17,13 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/cli_test.cpp AND TARGET cellvisord AND TAR
   add_dependencies(design_cli_test cellvisor-design cellvisor-kin cellvisord modular_robot linear_stage sim_device)
   target_compile_definitions(design_cli_test PRIVATE CELLVISOR_DESIGN_EXE="$<TARGET_FILE:cellvisor-design>")
 endif()
+# Under Open MPI's mpirun, ranks as separate processes (only when the tool is built with MPI).
+# Not under the sanitizers: Open MPI's own allocations are reported as leaks.
+if(TARGET cellvisor-design AND CELLVISOR_DESIGN_MPI AND CELLVISOR_MPIRUN)
+  cellvisor_gtest(design_mpi_test SOURCES mpi_test.cpp LIBS nlohmann_json::nlohmann_json
+    TIMEOUT 600 LABELS "design;nosan")
+  target_include_directories(design_mpi_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  add_dependencies(design_mpi_test cellvisor-design)
+  target_compile_definitions(design_mpi_test PRIVATE CELLVISOR_DESIGN_EXE="$<TARGET_FILE:cellvisor-design>"
+    CELLVISOR_MPIRUN="${CELLVISOR_MPIRUN}")
+endif()

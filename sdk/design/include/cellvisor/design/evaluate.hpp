@@ -55,6 +55,9 @@ class Evaluator {
 
   // Thread-safe: evaluate() keeps no state between calls.
   Evaluation evaluate(const Design& design) const;
+  // As evaluate(), but never throws: a design whose model cannot be built is infeasible, with
+  // the reason, at ten times the infeasible cost.
+  Evaluation evaluate_safely(const Design& design) const;
   Evaluation evaluate(const kin::AssemblyIncidenceMatrix& assembly) const;
   // A generated model with the rated effort of each joint (0 = not checked) and its mass.
   Evaluation evaluate(const kin::RobotModel& model, const std::vector<double>& rated,

@@ -7,8 +7,9 @@
 //  - agents: the paper's master-slave agent scheme; a master dispatches candidates to worker
 //    agents on the thread pool, each improves its candidate by local moves and reports back
 //    asynchronously; the master re-dispatches from what it has heard.
-// exhaustive, ga and sa give the same result for a seed whatever the number of workers; the
-// agents' result depends on the order in which reports arrive once there are several workers.
+// exhaustive, ga and sa give the same result for a seed whatever the number of workers, threads
+// or remote evaluators; the agents' result depends on the order in which reports arrive once
+// there are several workers.
 #pragma once
 
 #include <cstdint>
@@ -28,6 +29,20 @@ struct Progress {
   std::string best;  // SearchSpace::describe of the best so far
 };
 
+// Evaluators in other processes (the MPI ranks of `mpirun -n N cellvisor-design optimize`, see
+// docs/design.md), numbered 0 .. count() - 1. A remote evaluation carries the verdict, the cost
+// and its terms, but not the per-pose results and joint loads: the optimisers evaluate the
+// designs they return once more where they run, so the result is complete.
+class RemoteEvaluators {
+ public:
+  virtual ~RemoteEvaluators() = default;
+  virtual int count() const = 0;
+  // Evaluates the designs on evaluator `w` and waits for the answers, in the designs' order.
+  // Calls for different evaluators may come from different threads at once; for one
+  // evaluator, one at a time. Throws std::runtime_error when the evaluator is lost.
+  virtual std::vector<Evaluation> evaluate_on(int w, const std::vector<Design>& designs) = 0;
+};
+
 struct OptimizeOptions {
   std::uint64_t budget = 0;  // distinct evaluations; 0 = the method's default
   std::uint64_t seed = 1;
@@ -37,6 +52,10 @@ struct OptimizeOptions {
       progress;  // called about once a second, from the caller's thread
   // Stop as soon as a design of this cost or lower is found (benchmarks: time to the optimum).
   double target_cost = -1.0;
+  // When set, candidates are evaluated there instead of on `workers` threads: a batch is split
+  // into one contiguous share per remote evaluator, and each agent job runs on one of them.
+  // Results for a seed are the same as on threads (exhaustive, ga, sa).
+  std::shared_ptr<RemoteEvaluators> remote;
 };
 
 struct Candidate {
