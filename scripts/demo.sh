@@ -1,7 +1,12 @@
 #!/usr/bin/env bash
-# Runs the bundled light-machining cell on simulated devices as a service and drives it over
-# its control API with cellctl: start, watch every step until Complete, then stop the service
-# and show its summary. Virtual time by default (seconds of wall time):
+# Runs the bundled light-machining cell as a service and drives it over its control API with
+# cellctl: start, watch every step until Complete, then stop the service and show its summary.
+# The cell by default is cells/light-machining-real.json, the real stack: Robot A and Robot B
+# modular_robot devices (the serial7 arm; the 3-RRRS parallel robot milling the dome), the stage
+# a linear_stage, every drive a simulated CiA 402 drive on a virtual: CAN bus. Virtual time by
+# default (seconds of wall time):
+#   scripts/demo.sh --cell light-machining   the all-timers cell (sim_device timers, for what-if
+#                                       runs), or any cells/NAME.json
 #   scripts/demo.sh --real-time        the same run live, at the devices' real speed
 #   scripts/demo.sh --workpieces N     another batch size (default 4)
 #   scripts/demo.sh --dashboard [PORT]  live, with the web dashboard on 127.0.0.1:PORT (8080),
@@ -9,6 +14,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 time_mode=--virtual-time
+cell=light-machining-real
 workpieces=4
 http_args=()
 http_port=
@@ -16,15 +22,17 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --real-time) time_mode=; shift ;;
     --workpieces) workpieces=$2; shift 2 ;;
+    --cell) cell=${2%.json}; cell=${cell#cells/}; shift 2 ;;
     --dashboard)
       time_mode=
       http_port=8080
       if [[ "${2:-}" =~ ^[0-9]+$ ]]; then http_port=$2; shift; fi
       http_args=(--http "127.0.0.1:$http_port")
       shift ;;
-    *) echo "demo.sh: unknown option $1 (use --real-time, --workpieces N, --dashboard [PORT])" >&2; exit 2 ;;
+    *) echo "demo.sh: unknown option $1 (use --real-time, --workpieces N, --cell NAME, --dashboard [PORT])" >&2; exit 2 ;;
   esac
 done
+[ -f "cells/$cell.json" ] || { echo "demo.sh: no cell cells/$cell.json" >&2; exit 2; }
 scripts/setup.sh >&2
 build=${CELLVISOR_BUILD_DIR:-build}
 cellctl=$build/bin/cellctl
@@ -44,7 +52,7 @@ token=$(head -c 18 /dev/urandom | base64)
 "$cellctl" hash-token --role operator <<<"$token" >"$run/tokens"
 
 # The service, on a free loopback port that it announces on stderr.
-"$build/bin/cellvisord" cells/light-machining.json $time_mode --param "workpieces=$workpieces" \
+"$build/bin/cellvisord" "cells/$cell.json" $time_mode --param "workpieces=$workpieces" \
   --listen 127.0.0.1:0 "${http_args[@]}" --tokens "$run/tokens" --journal "$run/journal.db" --progress \
   --log-level warn >"$run/service.out" 2>"$run/service.err" &
 service=$!
@@ -60,7 +68,9 @@ export CELLVISOR_HOST=127.0.0.1:$port CELLVISOR_TOKEN=$token
 
 clock=real
 [ -n "$time_mode" ] && clock=virtual
-echo "cellvisor demo: the light-machining cell, $workpieces workpieces, $clock time"
+description=$(sed -n 's/^ *"description": "\(.*\)",\{0,1\}$/\1/p' "cells/$cell.json" | head -1)
+echo "cellvisor demo: cells/$cell.json, $workpieces workpieces, $clock time"
+[ -n "$description" ] && echo "$description" | fold -s -w 100
 if [ -n "$http_port" ]; then
   echo "dashboard: http://127.0.0.1:$http_port/  (operator token: $token)"
 fi

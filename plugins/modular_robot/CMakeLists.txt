@@ -1,5 +1,5 @@
 if(NOT TARGET cellvisor_plugin_axes OR NOT "kinematics" IN_LIST CELLVISOR_SDK_PARTS)
   return()
 endif()
-cellvisor_add_plugin(modular_robot modular_robot.cpp)
+cellvisor_add_plugin(modular_robot modular_robot.cpp tool_path.cpp)
 target_link_libraries(modular_robot PRIVATE cellvisor_plugin_axes cellvisor::kinematics)

@@ -4,6 +4,12 @@
 // within the joints' velocity and acceleration limits) and streamed as Cyclic Synchronous
 // Position set-points, one per SYNC.
 //
+// A closed-chain assembly ("parallel": true, e.g. Robot B's 3-RRRS) gets one drive per
+// actuated joint; its passive joints and platform pose come from forward kinematics of the
+// drives' positions. Tool paths (move_linear, mill_path) are sampled at the SYNC rate and solved
+// sample by sample before anything moves, each sample within reach, within the singularity
+// bound and within the actuators' velocity limits (tool_path.hpp has the geometry).
+//
 //   "robotA": { "type": "modular_robot", "assembly": "assemblies/serial7.json",
 //               "bus": "virtual:robotA", "node": 1, "base": {"xyz": [0, 0, 0], "rpy": [0, 0, 0]},
 //               "simulate": true, "sync_hz": 250 }
@@ -13,14 +19,17 @@
 #include <cellvisor/kinematics/ik.hpp>
 #include <cellvisor/kinematics/kinematics.hpp>
 #include <cellvisor/kinematics/model.hpp>
+#include <cellvisor/kinematics/parallel.hpp>
 #include <cellvisor/kinematics/trajectory.hpp>
 #include <cellvisor/plugin.hpp>
 
 #include "axis_device.hpp"
+#include "tool_path.hpp"
 
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <map>
 #include <optional>
 
 namespace {
@@ -31,6 +40,7 @@ using cellvisor::Outcome;
 using cellvisor::canopen::Status;
 namespace cia402 = cellvisor::canopen::cia402;
 namespace kin = cellvisor::kinematics;
+using namespace cellvisor::modular_robot;  // tool paths
 
 std::string num(double v) {
   char buf[32];
@@ -87,6 +97,9 @@ double csp_bits_per_second(std::size_t axes, double sync_hz) {
 }
 
 constexpr double kMaxBusLoad = 0.75;
+// A tool path longer than this many SYNC periods is refused (an hour at 250 Hz): the plan is
+// made in full, in memory, before anything moves.
+constexpr double kMaxPathSamples = 900000;
 
 // One piece of a planned instruction: a trajectory to stream, or a gripper action.
 struct Segment {
@@ -159,6 +172,15 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
         {"type", "array"},
         {"items", {{"type", "number"}}},
         {"description", "joint positions of simulated drives at power-up, one per joint"}};
+    props["max_condition"] = number_setting(
+        0, 1e6, 40,
+        "parallel robots: refuse poses whose singularity measure exceeds this (0: no bound)");
+    props["linear_speed_mm_s"] =
+        number_setting(0, 10000, 100, "tool speed of move_linear and approaches");
+    props["linear_acceleration_mm_s2"] =
+        number_setting(0, 100000, 500, "tool acceleration of Cartesian lines");
+    props["angular_speed_rad_s"] =
+        number_setting(0, 100, 0.5, "tool rotation speed of Cartesian lines");
     props["shift"] = {{"type", "object"},
                       {"description", "the shift instruction's defaults"},
                       {"properties",
@@ -214,6 +236,10 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     if (config.contains("initial_q")) initial_q_ = joints_at(config["initial_q"], "/initial_q");
     for (int i = 0; i < dof; ++i)
       initial_q_[i] = std::clamp(initial_q_[i], model_.joint(i).lower, model_.joint(i).upper);
+    linear_speed_ = config.at("linear_speed_mm_s").get<double>() / 1000.0;
+    linear_acceleration_ = config.at("linear_acceleration_mm_s2").get<double>() / 1000.0;
+    angular_speed_ = config.at("angular_speed_rad_s").get<double>();
+    if (parallel_) configure_parallel(config);
     if (config.contains("shift")) read_shift(config["shift"]);
 
     limits_.max_velocity = kin::JointVector(dof);
@@ -255,7 +281,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     // Bounded by attempts, not by CPU time, so a solve gives the same answer on any machine.
     ik.time_budget = std::chrono::seconds(10);
     ik.max_attempts = 64;
-    ik_ = std::make_unique<kin::IkSolver>(model_, ik);
+    if (!parallel_) ik_ = std::make_unique<kin::IkSolver>(model_, ik);
   }
 
   // What every robot accepts; a configured one says how many joint positions "q" holds.
@@ -265,7 +291,75 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                           {"required", {"at"}},
                           {"properties", {{"at", at}}},
                           {"additionalProperties", false}};
+    const Json pose = {
+        {"type", "object"},
+        {"description", "a tool pose in the cell (m, rad)"},
+        {"properties",
+         {{"xyz",
+           {{"type", "array"}, {"items", {{"type", "number"}}}, {"minItems", 3}, {"maxItems", 3}}},
+          {"rpy",
+           {{"type", "array"},
+            {"items", {{"type", "number"}}},
+            {"minItems", 3},
+            {"maxItems", 3}}}}},
+        {"additionalProperties", false}};
+    const Json pose_args = {
+        {"type", "object"},
+        {"oneOf", Json::array({{{"required", {"pose"}}}, {{"required", {"at"}}}})},
+        {"properties", {{"pose", pose}, {"at", at}}},
+        {"additionalProperties", false}};
+    Json linear_args = pose_args;
+    linear_args["properties"]["speed_mm_s"] = {
+        {"type", "number"},
+        {"exclusiveMinimum", 0},
+        {"description", "tool speed (default: linear_speed_mm_s)"}};
+    const Json positive = {{"type", "number"}, {"exclusiveMinimum", 0}};
+    const Json dome = {
+        {"type", "object"},
+        {"description",
+         "the dome-shaped top of a cylinder, milled by a spiral from the rim to the apex"},
+        {"properties",
+         {{"radius_mm", positive},
+          {"height_mm", positive},
+          {"stepover_mm", positive},
+          {"stock_mm", {{"type", "number"}, {"minimum", 0}}},
+          {"pass", {{"enum", {"rough", "finish"}}}}}},
+        {"additionalProperties", false}};
+    const Json mill_args = {
+        {"type", "object"},
+        {"oneOf", Json::array({{{"required", {"path"}}}, {{"required", {"dome"}}}})},
+        {"properties",
+         {{"at",
+           {{"type", "string"},
+            {"description",
+             "the frame the path is given in (required for a dome: the centre of the cylinder's "
+             "top, z into the material)"}}},
+          {"path",
+           {{"type", "string"},
+            {"description",
+             "a CSV of tool poses x, y, z[, roll, pitch, yaw] (m, rad), relative to the cell "
+             "file"}}},
+          {"dome", dome},
+          {"feed_mm_s",
+           {{"type", "number"},
+            {"exclusiveMinimum", 0},
+            {"description", "feed along the path (default 50)"}}},
+          {"program", {{"type", "string"}, {"description", "a name for the journal"}}}}},
+        {"additionalProperties", false}};
     return {
+        {"move_pose",
+         "move the tool to a pose or a frame of the cell (IK, then a joint-space trajectory)",
+         pose_args},
+        {"move_linear",
+         "move the tool along a straight Cartesian line to a pose or frame, sampled at the SYNC "
+         "rate; refused before "
+         "any motion when a sample is out of reach or too near a singularity",
+         linear_args},
+        {"mill_path",
+         "mill a tool path (a CSV of poses or a generated dome) at a feed, streamed at the SYNC "
+         "rate: approach above "
+         "its start, the path, retreat; every sample checked before anything moves",
+         mill_args},
         {"move_joints",
          "move to joint positions (rad, or m for prismatic joints) along a joint-space trajectory",
          Json{{"type", "object"},
@@ -287,7 +381,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     cellvisor::DeviceDescription d;
     d.type = "modular_robot";
     d.instructions = instructions();
-    Json& q = d.instructions[0].args_schema["properties"]["q"];
+    Json& q = d.instructions[3].args_schema["properties"]["q"];
     q["minItems"] = model_.dof();
     q["maxItems"] = model_.dof();
     return d;
@@ -304,7 +398,10 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     if (group_ && group_->open()) {
       const auto q = measured();
       s["q"] = joints_json(q);
-      s["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
+      if (parallel_)
+        parallel_status(q, s);
+      else
+        s["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
       Json drives = Json::array();
       for (std::size_t i = 0; i < group_->size(); ++i) {
         const auto& d = group_->drive(i);
@@ -344,20 +441,30 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     }
     try {
       aim_ = std::make_unique<kin::AssemblyIncidenceMatrix>(kin::AssemblyIncidenceMatrix::load_file(assembly, catalog_.get()));
-      model_ = kin::generate_model(*aim_);
+      if (aim_->parallel()) {
+        parallel_ = std::make_unique<kin::ParallelModel>(kin::ParallelModel::generate(*aim_));
+        model_ = actuator_model(*parallel_);
+      } else {
+        model_ = kin::generate_model(*aim_);
+      }
     } catch (const kin::KinematicsError& e) {
       throw ConfigError("/assembly", e.what());
     } catch (const std::exception& e) {
       throw ConfigError("/assembly", "assembly " + assembly.string() + ": " + e.what());
     }
     if (model_.dof() == 0) throw ConfigError("/assembly", "assembly " + assembly.string() + " has no actuated joint");
-    if (config.contains("tool")) model_.set_tool(model_.tool() * pose_at(config["tool"], "/tool"));
+    if (config.contains("tool")) {
+      if (parallel_) throw ConfigError("/tool", "a parallel robot's tool is set in its assembly");
+      model_.set_tool(model_.tool() * pose_at(config["tool"], "/tool"));
+    }
   }
 
   // The catalog's velocity limit of a model joint ("j1" is instance j1's only joint, "wrist.pitch"
   // joint pitch of instance wrist); 1 rad/s (or m/s) where the catalog gives none.
   double joint_velocity_limit(int i) const {
-    const std::string& name = model_.joint(i).name;
+    std::string name = model_.joint(i).name;
+    if (const auto slash = name.find('/'); slash != std::string::npos)
+      name = name.substr(slash + 1);  // leg/joint
     const auto dot = name.find('.');
     const int inst = aim_->find_instance(dot == std::string::npos ? name : name.substr(0, dot));
     if (inst >= 0) {
@@ -480,6 +587,29 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
       p.message = std::move(message);
       return p;
     };
+    if (name == "move_pose" || name == "move_linear" || name == "mill_path") {
+      // A tool path takes thousands of IK solutions to plan, on the supervisor's thread; a cell
+      // repeats the same passes from the same place (check() plans the first from the initial
+      // joints), so a plan is kept for the next time the same instruction starts at the same
+      // drive increments.
+      std::string key = name + args.dump();
+      for (int i = 0; i < model_.dof(); ++i)
+        key += " " + std::to_string(std::lround(q[i] * counts_per_unit(i)));
+      if (const auto hit = plan_cache_.find(key); hit != plan_cache_.end()) {
+        ctx_->logger().debug(name + ": the plan made before for this start is reused");
+        return hit->second;
+      }
+      try {
+        plan_tool_motion(name, args, q, from == &initial_q_, p);
+      } catch (const Json::exception& e) {  // an argument of the wrong type
+        return refuse("invalid_args", name + ": " + e.what());
+      }
+      if (p.code.empty()) {
+        if (plan_cache_.size() >= 8) plan_cache_.clear();
+        plan_cache_.emplace(std::move(key), p);
+      }
+      return p;
+    }
     if (name == "move_joints") {
       if (!args.contains("q") || !args["q"].is_array() || int(args["q"].size()) != model_.dof())
         return refuse("invalid_args", "move_joints takes \"q\": " + std::to_string(model_.dof()) + " joint positions");
@@ -495,6 +625,10 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                                          num(j.lower) + ", " + num(j.upper) + "]; nothing moved");
       }
       if (!move(q, goal, "move_joints", p)) return p;
+      if (parallel_) {
+        auto seed = assembled_seed(q, from == &initial_q_);
+        if (!stays_assembled(p.program.back(), seed, p)) return refuse(p.code, p.message);
+      }
       p.target = {{"q", joints_json(goal)}};
       return p;
     }
@@ -535,14 +669,392 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return p;
   }
 
+  // ---- parallel robots and tool paths ------------------------------------------------------
+
+  // The actuated joints of a closed chain as a joint list (names "leg1/j1a", the legs' types
+  // and limits), so the drives, limits and joint-space trajectories treat them as any robot's.
+  static kin::RobotModel actuator_model(const kin::ParallelModel& pm) {
+    std::vector<kin::Joint> joints;
+    for (int index : pm.actuated_indices()) {
+      for (const auto& leg : pm.legs()) {
+        if (index < leg.offset || index >= leg.offset + leg.chain.dof()) continue;
+        kin::Joint j = leg.chain.joint(index - leg.offset);
+        j.name = pm.joint_name(index);
+        j.parent = int(joints.size()) - 1;
+        j.origin = kin::Pose::identity();
+        joints.push_back(j);
+      }
+    }
+    return kin::RobotModel(pm.name() + " (actuators)", std::move(joints), kin::Pose::identity());
+  }
+
+  // The assembled configuration the robot starts in: home (each leg's solution farthest inside
+  // its limits) unless initial_q gives the actuators, then forward kinematics from home.
+  void configure_parallel(const Json& config) {
+    max_condition_ = config.at("max_condition").get<double>();
+    kin::ParallelOptions options;
+    options.max_condition = max_condition_;
+    parallel_ik_ = std::make_unique<kin::ParallelIk>(*parallel_, options);
+    options.max_joint_step = 0.2;  // a path's samples are close: a bigger step is a branch change
+    path_ik_ = std::make_unique<kin::ParallelIk>(*parallel_, options);
+    const auto home = parallel_ik_->solve_centred(parallel_->home());
+    if (!home.ok)
+      throw ConfigError("/assembly", "the assembly's home pose cannot be taken: " + home.reason);
+    initial_all_ = home.q;
+    if (config.contains("initial_q")) {
+      const auto fk = kin::forward_kinematics(*parallel_, initial_q_, home.q);
+      if (!fk.converged)
+        throw ConfigError("/initial_q", "the platform cannot be assembled there: " + fk.reason);
+      initial_all_ = fk.q;
+    } else {
+      initial_q_ = parallel_->actuated(initial_all_);
+    }
+    last_all_ = initial_all_;
+  }
+
+  // Every joint of the closed chain for these actuator positions (forward kinematics seeded by
+  // the last configuration found), or nothing when the loops do not close near it.
+  std::optional<kin::JointVector> assembled(const kin::JointVector& actuated) const {
+    const auto fk = kin::forward_kinematics(*parallel_, actuated, last_all_);
+    if (!fk.converged) return std::nullopt;
+    last_all_ = fk.q;
+    return fk.q;
+  }
+
+  kin::JointVector assembled_seed(const kin::JointVector& actuated, bool initial) const {
+    if (initial) return initial_all_;
+    if (auto all = assembled(actuated)) return *all;
+    return last_all_;
+  }
+
+  // A joint-space trajectory of the actuators keeps the platform assembled and away from
+  // singularities: forward kinematics along every sample, each seeded by the one before.
+  bool stays_assembled(const Segment& seg, kin::JointVector& all, Plan& plan) const {
+    const auto& samples = seg.trajectory.samples;
+    for (std::size_t k = 0; k < samples.size(); ++k) {
+      const auto fk = kin::forward_kinematics(*parallel_, samples[k].q, all);
+      const double measure = fk.converged ? kin::singularity_measure(*parallel_, fk.q) : 0;
+      if (!fk.converged || fk.mode_changed || (max_condition_ > 0 && measure > max_condition_)) {
+        plan.code = "path_refused";
+        plan.message =
+            seg.what + ": sample " + std::to_string(k) + " of " + std::to_string(samples.size()) +
+            ": " +
+            (!fk.converged ? fk.reason
+             : fk.mode_changed
+                 ? std::string("the platform would change its assembly mode")
+                 : "the pose is too close to a singularity: the forward Jacobian's condition " +
+                       num(measure) + " exceeds the bound " + num(max_condition_)) +
+            "; nothing moved";
+        return false;
+      }
+      all = fk.q;
+    }
+    return true;
+  }
+
+  void parallel_status(const kin::JointVector& q, Json& s) const {
+    const auto all = assembled(q);
+    if (!all) {
+      s["assembly"] = "the loops do not close at the measured actuator positions";
+      return;
+    }
+    const kin::Pose tool = parallel_->tool_pose(*all);
+    s["tool"] = pose_json(base_ * tool);
+    s["platform"] = pose_json(base_ * tool * parallel_->tool().inverse());
+    s["singularity_measure"] = kin::singularity_measure(*parallel_, *all);
+    Json joints = Json::array();
+    const auto& act = parallel_->actuated_indices();
+    for (int i = 0; i < parallel_->joint_count(); ++i)
+      joints.push_back({{"name", parallel_->joint_name(i)},
+                        {"q", (*all)[i]},
+                        {"actuated", std::find(act.begin(), act.end(), i) != act.end()}});
+    s["all_joints"] = joints;
+  }
+
+  // The tool pose in the cell for joints q (all joints of a parallel robot in `all`).
+  kin::Pose tool_in_cell(const kin::JointVector& q, const kin::JointVector& all) const {
+    return base_ * (parallel_ ? parallel_->tool_pose(all) : kin::forward_kinematics(model_, q));
+  }
+
+  // The target of move_pose and move_linear: "pose" {xyz, rpy}, or "at" a frame.
+  std::optional<kin::Pose> target_pose(const std::string& name, const Json& args,
+                                       Plan& plan) const {
+    if (args.contains("pose")) {
+      try {
+        plan.target = {{"pose", args["pose"]}};
+        return pose_at(args["pose"], "/pose");
+      } catch (const ConfigError& e) {
+        plan.code = "invalid_args";
+        plan.message = name + ": " + e.what();
+        return std::nullopt;
+      }
+    }
+    if (args.contains("at") && args["at"].is_string()) {
+      const std::string at = args["at"].get<std::string>();
+      auto f = frame_pose(at, plan);
+      if (f) plan.target = {{"at", at}, {"frame", pose_json(*f)}};
+      return f;
+    }
+    plan.code = "invalid_args";
+    plan.message = name + " takes \"pose\" {\"xyz\", \"rpy\"} or \"at\": a frame of the cell";
+    return std::nullopt;
+  }
+
+  // A trajectory through tool poses (cell coordinates), one per SYNC: each solved by IK seeded
+  // by the sample before (parallel robots: on the same branch, within the singularity bound),
+  // and the actuators' speed between samples within their limits. q (and all, for a parallel
+  // robot) are where it starts and, on success, where it ends.
+  bool follow(const std::vector<kin::Pose>& poses, const std::string& what, kin::JointVector& q,
+              kin::JointVector& all, Plan& plan) const {
+    const double period = 1.0 / sync_hz_;
+    kin::Trajectory t;
+    kin::JointVector prev = q;
+    const auto n = poses.size();
+    auto refuse = [&](std::size_t k, const std::string& why) {
+      const auto& p = poses[k].p;
+      plan.code = "path_refused";
+      plan.message = what + ": sample " + std::to_string(k) + " of " + std::to_string(n) + " at [" +
+                     num(p.x()) + ", " + num(p.y()) + ", " + num(p.z()) + "] m: " + why +
+                     "; nothing moved";
+      return false;
+    };
+    for (std::size_t k = 0; k < n; ++k) {
+      const kin::Pose in_base = base_.inverse() * poses[k];
+      kin::JointVector qk;
+      if (parallel_) {
+        const auto r = (k == 0 ? parallel_ik_ : path_ik_)->solve(in_base, all);
+        if (!r.ok) return refuse(k, r.reason);
+        all = r.q;
+        qk = parallel_->actuated(r.q);
+      } else {
+        const auto r = ik_->solve(in_base, prev);
+        if (!r.converged)
+          return refuse(k, "out of reach of " + ctx_->name() + " (best " +
+                               num(r.position_error * 1000) + " mm, " + num(r.orientation_error) +
+                               " rad away, within the joint limits)");
+        qk = r.q;
+      }
+      if (k > 0)
+        for (int i = 0; i < model_.dof(); ++i) {
+          const double speed = std::abs(qk[i] - prev[i]) / period;
+          if (speed > limits_.max_velocity[i] * 1.001)
+            return refuse(k, "joint " + model_.joint(i).name + " would move at " + num(speed) +
+                                 " (limit " + num(limits_.max_velocity[i]) +
+                                 "); lower the speed or feed");
+        }
+      kin::TrajectorySample s;
+      s.t = double(k) * period;
+      s.q = qk;
+      s.qd = kin::JointVector::Zero(model_.dof());
+      s.qdd = kin::JointVector::Zero(model_.dof());
+      t.samples.push_back(std::move(s));
+      prev = qk;
+    }
+    t.ok = true;
+    t.duration = t.samples.empty() ? 0 : t.samples.back().t;
+    plan.program.push_back(Segment{what, std::move(t), false});
+    q = prev;
+    return true;
+  }
+
+  bool line_to(const kin::Pose& to, double speed, const std::string& what, kin::JointVector& q,
+               kin::JointVector& all, Plan& plan) const {
+    const kin::Pose from = tool_in_cell(q, all);
+    const double seconds =
+        std::max((to.p - from.p).norm() / speed,
+                 kin::log_so3(from.R.transpose() * to.R).norm() / angular_speed_);
+    if (!(seconds * sync_hz_ <= kMaxPathSamples)) {
+      plan.code = "invalid_args";
+      plan.message = what + ": the line would take " + num(seconds) + " s, more than " +
+                     num(kMaxPathSamples) + " samples at " + num(sync_hz_) + " Hz";
+      return false;
+    }
+    const auto poses = line_samples(from, to, speed, linear_acceleration_, angular_speed_,
+                                    4 * angular_speed_, 1.0 / sync_hz_);
+    return follow(poses, what, q, all, plan);
+  }
+
+  // mill_path's waypoints in the cell, from the CSV file or the dome, in the frame "at".
+  std::optional<std::vector<kin::Pose>> mill_waypoints(const Json& args, Plan& plan) const {
+    auto fail = [&](const std::string& why) {
+      plan.code = "invalid_args";
+      plan.message = "mill_path: " + why;
+      return std::nullopt;
+    };
+    kin::Pose frame = kin::Pose::identity();
+    if (args.contains("at")) {
+      if (!args["at"].is_string()) return fail("\"at\" names a frame of the cell");
+      auto f = frame_pose(args["at"].get<std::string>(), plan);
+      if (!f) return std::nullopt;
+      frame = *f;
+    }
+    std::vector<kin::Pose> local;
+    if (args.contains("dome")) {
+      const Json& d = args["dome"];
+      if (!args.contains("at")) return fail("a dome needs \"at\": the frame of the cylinder's top");
+      if (!d.is_object())
+        return fail("\"dome\" is an object {radius_mm, height_mm, stepover_mm, stock_mm, pass}");
+      const std::string pass = d.value("pass", "finish");
+      if (pass != "rough" && pass != "finish") return fail("dome pass is \"rough\" or \"finish\"");
+      DomeSpec spec;
+      try {
+        spec.radius = d.value("radius_mm", 75.0) / 1000.0;
+        spec.height = d.value("height_mm", 20.0) / 1000.0;
+        spec.stepover = d.value("stepover_mm", pass == "rough" ? 10.0 : 4.0) / 1000.0;
+        spec.stock = d.value("stock_mm", pass == "rough" ? 1.0 : 0.0) / 1000.0;
+        local = dome_path(spec);
+      } catch (const std::exception& e) {
+        return fail(std::string("dome: ") + e.what());
+      }
+      plan.target["pass"] = pass;
+    } else if (args.contains("path") && args["path"].is_string()) {
+      try {
+        local = read_pose_csv(ctx_->resolve_path(args["path"].get<std::string>()));
+      } catch (const std::exception& e) {
+        return fail(e.what());
+      }
+    } else {
+      return fail("give \"path\": a CSV of poses, or \"dome\": {...}");
+    }
+    for (auto& p : local) p = frame * p;
+    return local;
+  }
+
+  // move_pose, move_linear and mill_path, planned from joints q.
+  void plan_tool_motion(const std::string& name, const Json& args, kin::JointVector q, bool initial,
+                        Plan& plan) {
+    kin::JointVector all = parallel_ ? assembled_seed(q, initial) : kin::JointVector();
+    auto refuse_all = [&plan] { plan.program.clear(); };
+    if (name == "mill_path") {
+      const auto waypoints = mill_waypoints(args, plan);
+      if (!waypoints) return refuse_all();
+      const double feed = args.value("feed_mm_s", 50.0) / 1000.0;
+      if (!(feed > 0)) {
+        plan.code = "invalid_args";
+        plan.message = "mill_path: feed_mm_s must be positive";
+        return refuse_all();
+      }
+      double length = 0;
+      for (std::size_t i = 1; i < waypoints->size(); ++i)
+        length += ((*waypoints)[i].p - (*waypoints)[i - 1].p).norm();
+      if (!(length / feed * sync_hz_ <= kMaxPathSamples)) {
+        plan.code = "invalid_args";
+        plan.message = "mill_path: the path (" + num(length * 1000) + " mm at " + num(feed * 1000) +
+                       " mm/s) would take more than " + num(kMaxPathSamples) + " samples at " +
+                       num(sync_hz_) + " Hz";
+        return refuse_all();
+      }
+      const auto samples = resample(*waypoints, feed, 1.0 / sync_hz_);
+      // Approach and retreat along the tool axis, away from the material.
+      const auto away = [this](const kin::Pose& p) {
+        kin::Pose a = p;
+        a.p -= p.R.col(2) * approach_m_;
+        return a;
+      };
+      if (!line_to(away(samples.front()), linear_speed_,
+                   "mill_path: the approach above the path's start", q, all, plan) ||
+          !line_to(samples.front(), linear_speed_, "mill_path: the plunge to the path's start", q,
+                   all, plan) ||
+          !follow(samples, "mill_path", q, all, plan) ||
+          !line_to(away(samples.back()), linear_speed_,
+                   "mill_path: the retreat from the path's end", q, all, plan))
+        return refuse_all();
+      if (args.contains("program")) plan.target["program"] = args["program"];
+      if (args.contains("at")) plan.target["at"] = args["at"];
+      plan.target["samples"] = samples.size();
+      plan.target["length_mm"] = length * 1000;
+      plan.target["feed_mm_s"] = feed * 1000;
+      return;
+    }
+    const auto target = target_pose(name, args, plan);
+    if (!target) return refuse_all();
+    if (name == "move_linear") {
+      const double speed = args.value("speed_mm_s", linear_speed_ * 1000) / 1000.0;
+      if (!line_to(*target, speed, "move_linear", q, all, plan)) return refuse_all();
+      return;
+    }
+    // move_pose: IK at the target, a joint-space trajectory; a parallel robot's checked for
+    // staying assembled all the way.
+    kin::JointVector goal;
+    if (parallel_) {
+      const auto r = parallel_ik_->solve(base_.inverse() * *target, all);
+      if (!r.ok) {
+        plan.code = "out_of_reach";
+        plan.message = "move_pose: the target at [" + num(target->p.x()) + ", " +
+                       num(target->p.y()) + ", " + num(target->p.z()) +
+                       "] m cannot be taken: " + r.reason + "; nothing moved";
+        return refuse_all();
+      }
+      goal = parallel_->actuated(r.q);
+    } else if (!solve(*target, q, "move_pose target", goal, plan)) {
+      return refuse_all();
+    }
+    if (!move(q, goal, "move_pose", plan)) return refuse_all();
+    if (parallel_ && !stays_assembled(plan.program.back(), all, plan)) return refuse_all();
+  }
+
   cia402::Mode mode() const override { return cia402::Mode::cyclic_sync_position; }
 
   std::optional<Outcome> accept(const cellvisor::Instruction& instruction, Motion&) override {
-    static const char* known[] = {"move_joints", "move_to", "pick", "place", "shift"};
+    static const char* known[] = {"move_joints", "move_to",   "pick",        "place",
+                                  "shift",       "move_pose", "move_linear", "mill_path"};
     if (std::find_if(std::begin(known), std::end(known), [&](const char* k) { return instruction.name == k; }) ==
         std::end(known))
       return Outcome::failure("unknown_instruction", "modular_robot has no instruction " + instruction.name);
+    if (parallel_ && instruction.name != "move_joints" && instruction.name != "move_pose" &&
+        instruction.name != "move_linear" && instruction.name != "mill_path")
+      return Outcome::failure("unknown_instruction",
+                              "the parallel robot " + ctx_->name() + " has no " + instruction.name +
+                                  " (it takes move_joints, move_pose, move_linear and mill_path)");
     return std::nullopt;
+  }
+
+  // After a restart: only move_joints names where the joints end. move_to's joint goal comes
+  // from IK seeded where the motion began, which nothing recorded; pick, place and shift end
+  // above their frame where their approach began, so the joints cannot tell whether the gripper
+  // acted.
+  Goal goal_of(const cellvisor::Instruction& instruction) const override {
+    Goal g;
+    if (instruction.name != "move_joints") {
+      const std::string& n = instruction.name;
+      if (n == "move_to")
+        g.why = "the joint goal of move_to comes from IK seeded where the motion began, which "
+                "is not recorded";
+      else if (n == "pick" || n == "place" || n == "shift")
+        g.why = n +
+                " ends above its frame where its approach began: where the joints stand cannot "
+                "tell whether the gripper acted";
+      else
+        g.why = n + " ends where its path began (a retreat), or its joint goal is not kept "
+                    "across a restart: where the joints stand cannot tell how far it got";
+      return g;
+    }
+    const Json& q = instruction.args.value("q", Json::array());
+    if (!q.is_array() || int(q.size()) != model_.dof()) {
+      g.why = "move_joints takes \"q\": " + std::to_string(model_.dof()) + " joint positions";
+      return g;
+    }
+    for (int i = 0; i < model_.dof(); ++i) {
+      if (!q[std::size_t(i)].is_number()) {
+        g.why = "q[" + std::to_string(i) + "] is not a number";
+        return g;
+      }
+      const double cpu = counts_per_unit(i);
+      g.counts.push_back(std::int32_t(std::lround(q[std::size_t(i)].get<double>() * cpu)));
+      g.window.push_back(
+          std::max<std::uint32_t>(1, std::uint32_t(std::ceil(tolerance_rad_ * cpu))));
+    }
+    return g;
+  }
+
+  Json result_at(const cellvisor::Instruction& instruction,
+                 const std::vector<cellvisor::axes::AxisReading>& axes) const override {
+    kin::JointVector q(model_.dof());
+    for (int i = 0; i < model_.dof(); ++i)
+      q[i] = axes.at(std::size_t(i)).position / counts_per_unit(i);
+    return {{"q", joints_json(q)},
+            {"target", {{"q", instruction.args.value("q", Json::array())}}},
+            {"tool", pose_json(base_ * kin::forward_kinematics(model_, q))}};
   }
 
   // Every pose the instruction passes through (approach, target, retreat) in reach and within
@@ -640,7 +1152,15 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     const auto q = measured();
     Json result = running_->args.value("target", Json::object());
     result["q"] = joints_json(q);
-    result["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
+    if (parallel_) {
+      if (const auto all = assembled(q)) {
+        result["tool"] = pose_json(base_ * parallel_->tool_pose(*all));
+        result["platform"] =
+            pose_json(base_ * parallel_->tool_pose(*all) * parallel_->tool().inverse());
+      }
+    } else {
+      result["tool"] = pose_json(base_ * kin::forward_kinematics(model_, q));
+    }
     result["gripper"] = gripper_closed_ ? "closed" : "open";
     result["duration_s"] = cellvisor::to_seconds(ctx_->clock().now() - running_->started_at);
     succeed(std::move(result));
@@ -649,7 +1169,17 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   std::unique_ptr<kin::ModuleCatalog> catalog_;
   std::unique_ptr<kin::AssemblyIncidenceMatrix> aim_;
   kin::RobotModel model_;
-  std::unique_ptr<kin::IkSolver> ik_;  // refers to model_
+  std::unique_ptr<kin::IkSolver> ik_;  // refers to model_; serial robots only
+  // Parallel robots: the closed-chain model (model_ then holds its actuated joints only), IK
+  // for single targets and for paths (which may not jump branches between samples), the
+  // assembled configuration (all joints) at the initial actuator positions, and the last one
+  // forward kinematics found (its seed for the next).
+  std::unique_ptr<kin::ParallelModel> parallel_;
+  std::unique_ptr<kin::ParallelIk> parallel_ik_, path_ik_;
+  kin::JointVector initial_all_;
+  mutable kin::JointVector last_all_;
+  std::map<std::string, Plan> plan_cache_;  // tool paths planned before, by instruction and start
+  double max_condition_ = 40, linear_speed_ = 0.1, linear_acceleration_ = 0.5, angular_speed_ = 0.5;
   kin::JointLimits limits_;
   kin::Pose base_;
   kin::JointVector initial_q_;

@@ -198,8 +198,15 @@ TEST(ModularRobot, TargetsOutOfReachOrOverALimitAreRefusedWithNoMotion) {
     for (auto v : values) EXPECT_EQ(v, values.front()) << "node " << node;
     EXPECT_EQ(values.front(), std::lround(kInitialQ[std::size_t(node - 1)] * kCountsPerRad)) << "node " << node;
   }
-  // No SDO request went to any drive either.
-  for (const auto& s : *cell.seen) EXPECT_FALSE(s.frame.id > 0x600 && s.frame.id <= 0x600 + kJoints);
+  // No SDO request went to any drive either, but the reading of where each joint stands
+  // (0x6064) before the first instruction after the bring-up is planned, once per joint.
+  std::map<int, int> position_reads;
+  for (const auto& s : *cell.seen) {
+    if (!(s.frame.id > 0x600 && s.frame.id <= 0x600 + kJoints)) continue;
+    EXPECT_EQ(can::to_string(s.frame).substr(3), "#4064600000000000");
+    ++position_reads[int(s.frame.id - 0x600)];
+  }
+  for (int node = 1; node <= kJoints; ++node) EXPECT_EQ(position_reads[node], 1) << "node " << node;
 }
 
 TEST(ModularRobot, ADriveFaultStopsEveryAxisAndBecomesADeviceFault) {
@@ -302,4 +309,34 @@ TEST(ModularRobot, RunsOnDrivesWithTwoTpdosAndReportsTheirOwnPositions) {
     EXPECT_NEAR(out.result["q"][std::size_t(i)].get<double>(), goal[std::size_t(i)], 0.002);
   }
   EXPECT_TRUE(cell.of_kind("device.fault").empty());
+}
+
+// move_pose and move_linear work for the serial arm too: the line's set-points, through the
+// arm's FK, stay on the straight line between the two frames.
+TEST(ModularRobot, MoveLinearOfTheSerialArmKeepsTheToolOnTheLine) {
+  RobotCell cell(true, R"(, "linear_speed_mm_s": 100)");
+  const auto model = serial7();
+  auto out = cell.execute("robotA", "move_pose", {{"at", "fixture.pick"}});
+  ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+  const kin::Vector3 from(0.55, -0.35, 0.12), to(0.55, -0.20, 0.20);
+  cell.seen->clear();
+  out = cell.execute("robotA", "move_linear",
+                     {{"pose", {{"xyz", {to.x(), to.y(), to.z()}}, {"rpy", {0, 3.14159265, 0}}}}});
+  ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
+  auto sp = setpoints(*cell.seen);
+  ASSERT_EQ(sp.size(), std::size_t(kJoints));
+  std::size_t n = SIZE_MAX;
+  for (auto& [node, v] : sp) n = std::min(n, v.size());
+  ASSERT_GT(n, 100u);  // 170 mm at 100 mm/s, 250 SYNCs per second
+  const kin::Vector3 dir = (to - from).normalized();
+  double worst = 0;
+  for (std::size_t k = 0; k < n; ++k) {
+    kin::JointVector q(kJoints);
+    for (int i = 0; i < kJoints; ++i) q[i] = sp[i + 1][k] / kCountsPerRad;
+    const kin::Vector3 d = kin::forward_kinematics(model, q).p - from;
+    worst = std::max(worst, (d - d.dot(dir) * dir).norm());
+  }
+  EXPECT_LT(worst, 2e-4) << "farthest set-point from the line: " << worst << " m";
+  const auto tool = kin::forward_kinematics(model, q_of(cell.status("robotA")));
+  EXPECT_LT((tool.p - to).norm(), 2e-3) << tool.p.transpose();
 }
