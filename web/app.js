@@ -101,6 +101,49 @@ async function refresh() {
   showState(state);
   showMarking(marking);
   showDevices(devices);
+  showProperties(describe.properties || []);
+}
+
+// One row per stated property: its formula, the start-up analysis' verdict (with the firing
+// sequence of a violation on hover) and, for a watched invariant, what the run has shown.
+function showProperties(list) {
+  const body = $("#properties tbody");
+  body.replaceChildren();
+  view.propertyRows = {};
+  for (const p of list) {
+    const tr = document.createElement("tr");
+    tr.dataset.property = p.name;
+    const cells = [p.name, p.text, p.verdict, p.watched ? "watched" : "proved before start only"];
+    cells.forEach((v, i) => {
+      const td = document.createElement("td");
+      td.textContent = v;
+      if (i === 2) {
+        td.className = `verdict ${String(p.verdict).replace(/\s+/g, "-")}`;
+        if (p.counterexample) td.title = `counterexample: ${p.counterexample.join(" → ")}`;
+      }
+      if (i === 3) td.className = "subtle";
+      tr.append(td);
+    });
+    body.append(tr);
+    view.propertyRows[p.name] = tr;
+  }
+  if (list.length === 0) {
+    const tr = document.createElement("tr");
+    const td = document.createElement("td");
+    td.colSpan = 4;
+    td.className = "subtle";
+    td.textContent = "this cell states no properties";
+    tr.append(td);
+    body.append(tr);
+  }
+}
+
+function showViolation(e) {
+  const tr = view.propertyRows && view.propertyRows[e.property];
+  if (!tr) return;
+  const td = tr.cells[3];
+  td.textContent = `violated after ${e.after}`;
+  td.className = "fault";
 }
 
 function refreshSoon() {
@@ -195,6 +238,7 @@ function describeEvent(e) {
     case "device.event": return `event ${d.device}.${d.event}`;
     case "device.fault": return `FAULT ${d.device}: ${d.code} ${d.message}`;
     case "estop": return `E-STOP ${d.reason || ""}`;
+    case "property.violated": return `VIOLATED property ${d.property} after ${d.after}: ${d.formula}`;
     default: return `${e.kind} ${JSON.stringify(d)}`;
   }
 }
@@ -211,7 +255,9 @@ function logLine(s, cls, seq) {
 }
 
 function onEvent(e) {
-  const cls = e.kind === "step.fail" ? "fail" : e.kind === "device.fault" || e.kind === "estop" ? "fault" : "";
+  const cls = e.kind === "step.fail" ? "fail"
+    : e.kind === "device.fault" || e.kind === "estop" || e.kind === "property.violated" ? "fault" : "";
+  if (e.kind === "property.violated") showViolation(e);
   logLine(`${e.time.toFixed(3).padStart(10)}  ${describeEvent(e)}`, cls, e.seq);
   if (typeof e.time === "number") text($("#clock"), `t = ${e.time.toFixed(1)} s`);
   refreshSoon();

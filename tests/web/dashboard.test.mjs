@@ -1,6 +1,6 @@
 // The dashboard in a real browser (Debian's headless Chromium, driven by playwright-core)
 // against a real cellvisord serving it on --http: log in, watch the state, start the cell and
-// see it complete, e-stop it, and refuse a wrong token.
+// see it complete, e-stop it, refuse a wrong token, and show a cell's stated properties.
 //   node tests/web/dashboard.test.mjs   (CELLVISOR_BUILD_DIR: the build tree, default build/)
 // Exits 77 (skipped) when Chromium or playwright-core are not installed.
 import { test, after, before } from "node:test";
@@ -35,23 +35,29 @@ const sha256 = (s) => createHash("sha256").update(s).digest("hex");
 
 let dir, daemon, port, browser;
 
-async function startDaemon() {
-  dir = mkdtempSync(path.join(tmpdir(), "cellvisor-web-"));
-  writeFileSync(path.join(dir, "tokens"), `operator ${sha256(OPERATOR)} web test\nobserver ${sha256(OBSERVER)}\n`);
-  daemon = spawn(path.join(build, "bin/cellvisord"), [
-    path.join(source, "tests/integration/api_cell.json"), "--listen", "127.0.0.1:0", "--http", "127.0.0.1:0",
-    "--tokens", path.join(dir, "tokens"), "--param", "workpieces=3",
+// Starts cellvisord on `cell` with the test's tokens; resolves to the process and its http port.
+function spawnDaemon(cell, extra) {
+  const proc = spawn(path.join(build, "bin/cellvisord"), [
+    cell, "--listen", "127.0.0.1:0", "--http", "127.0.0.1:0", "--tokens", path.join(dir, "tokens"), ...extra,
   ], { stdio: ["ignore", "ignore", "pipe"] });
   let err = "";
   return new Promise((resolve, reject) => {
-    const timer = setTimeout(() => reject(new Error(`cellvisord did not announce its http port:\n${err}`)), 15000);
-    daemon.stderr.on("data", (d) => {
+    const timer = setTimeout(() => reject(new Error(`cellvisord did not announce its http port:\n${err}`)), 30000);
+    proc.stderr.on("data", (d) => {
       err += d;
       const m = /http listening on 127\.0\.0\.1:(\d+)/.exec(err);
-      if (m) { clearTimeout(timer); resolve(Number(m[1])); }
+      if (m) { clearTimeout(timer); resolve({ proc, port: Number(m[1]) }); }
     });
-    daemon.on("exit", (code) => reject(new Error(`cellvisord exited with ${code}:\n${err}`)));
+    proc.on("exit", (code) => reject(new Error(`cellvisord exited with ${code}:\n${err}`)));
   });
+}
+
+async function startDaemon() {
+  dir = mkdtempSync(path.join(tmpdir(), "cellvisor-web-"));
+  writeFileSync(path.join(dir, "tokens"), `operator ${sha256(OPERATOR)} web test\nobserver ${sha256(OBSERVER)}\n`);
+  const d = await spawnDaemon(path.join(source, "tests/integration/api_cell.json"), ["--param", "workpieces=3"]);
+  daemon = d.proc;
+  return d.port;
 }
 
 before(async () => {
@@ -69,11 +75,11 @@ after(async () => {
   if (dir) rmSync(dir, { recursive: true, force: true });
 });
 
-async function openDashboard() {
+async function openDashboard(at = port) {
   const page = await browser.newPage();
   const errors = [];
   page.on("pageerror", (e) => errors.push(e.message));
-  await page.goto(`http://127.0.0.1:${port}/`);
+  await page.goto(`http://127.0.0.1:${at}/`);
   await page.waitForFunction(() => document.querySelector("#link").textContent === "connected");
   return { page, errors };
 }
@@ -147,4 +153,31 @@ test("an observer sees the cell but its commands are refused", async () => {
   assert.equal(await page.textContent("#state"), "Idle");
   assert.deepEqual(errors, []);
   await page.close();
+});
+
+test("a cell's stated properties are listed with their verdicts", async () => {
+  // The light-machining cell states a zone and two properties; the start-up analysis proves them.
+  const lm = await spawnDaemon(path.join(source, "cells/light-machining.json"), ["--virtual-time"]);
+  try {
+    const { page, errors } = await openDashboard(lm.port);
+    await login(page, OBSERVER);
+    await stateIs(page, "Idle");
+    await page.waitForFunction(() => document.querySelectorAll("#properties tbody tr[data-property]").length > 0);
+    const rows = await page.$$eval("#properties tbody tr", (trs) =>
+      trs.map((r) => [...r.cells].map((c) => c.textContent)));
+    const cell = JSON.parse(readFileSync(path.join(source, "cells/light-machining.json"), "utf8"));
+    const stated = [...Object.keys(cell.properties || {}),
+      ...Object.entries(cell.zones || {}).filter(([, z]) => z.exclusive).map(([n]) => `zone ${n}`)];
+    assert.deepEqual(rows.map((r) => r[0]).sort(), stated.sort());
+    for (const r of rows) assert.equal(r[2], "holds", r.join(" | "));
+    // The zone is a watched invariant; always_possible is proved before start only.
+    const byName = Object.fromEntries(rows.map((r) => [r[0], r]));
+    assert.equal(byName["zone stage"][3], "watched");
+    assert.equal(byName.batch_can_finish[3], "proved before start only");
+    assert.match(byName["zone stage"][1], /robotA/);
+    assert.deepEqual(errors, []);
+    await page.close();
+  } finally {
+    lm.proc.kill("SIGTERM");
+  }
 });

@@ -188,11 +188,27 @@ struct Symmetries {
 
 Symmetries find_symmetries(const CompiledNet& net, const std::vector<PartialMarking>& finals);
 
+// A question for the question-guided reduction of explore(): a predicate on markings and, where
+// it does not hold, an up-set: actions of which every firing sequence that makes it hold fires
+// at least one.
+class Goal {
+ public:
+  virtual ~Goal() = default;
+  virtual bool holds(const Marking& m) const = 0;
+  virtual void up_set(const Marking& m, std::vector<std::uint32_t>& out) const = 0;
+};
+
 // Breadth-first exploration from the initial marking. With `reduced`, only a stubborn set of
-// the enabled actions is followed in each state. With `stop_at`, the search ends as soon as
-// that marking is found (graph.target then holds its state).
+// the enabled actions is followed in each state; that keeps every deadlock. With `stop_at`, the
+// search ends as soon as that marking is found (graph.target then holds its state).
+// With `goal`, the search ends at the first marking where the goal holds (graph.target), and
+// each other state follows only the enabled actions of a stubborn set holding the goal's
+// up-set: a goal marking is reachable if and only if this graph finds one (Kristensen, Schmidt
+// and Valmari's question-guided stubborn sets), and its firing sequence is a real one, though
+// not always the shortest.
 StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced,
-                   const Marking* stop_at = nullptr, const Symmetries* symmetry = nullptr);
+                   const Marking* stop_at = nullptr, const Symmetries* symmetry = nullptr,
+                   const Goal* goal = nullptr);
 
 struct CoverabilityResult {
   std::size_t nodes = 0;

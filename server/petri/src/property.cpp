@@ -1,9 +1,11 @@
 // User-stated properties: the JSON form of formulas, and CTL model checking on the explicit
 // reachability graph (labelling, bottom-up; EU and AU backwards from their goal states).
 #include <algorithm>
-#include <cellvisor/petri/json_pointer.hpp>
+#include <cellvisor/json_pointer.hpp>
 #include <cellvisor/petri/property.hpp>
 #include <deque>
+#include <limits>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -701,42 +703,152 @@ std::string limit_words(const StateGraph& g) {
          std::to_string(g.size()) + " states";
 }
 
-// For AF p violated: a maximal path that never meets p, as a firing sequence. It stays inside
-// EG (not p): from the initial state, a successor in that set is taken until the path ends in a
-// deadlock or comes back to a state it passed (a lasso; `detail` says where it repeats from).
-void avoiding_path(Graph& gr, Evaluator& ev, const Formula& p, Answer& a) {
-  Labels np = ev.eval(p);
-  for (char& c : np) c = !c;
-  const Labels eg = globally_exists(gr, np);
-  if (!eg[0]) return;
+void attach_end(Answer& a, const Graph& gr, std::uint32_t s) {
+  const Marking m = gr.g->marking(s);
+  for (PlaceId q = 0; q < m.size(); ++q) {
+    if (m[q] > 0) a.reached.emplace_back(gr.c->net->place(q).name, m[q]);
+  }
+  a.has_counterexample = true;
+}
+
+// A maximal path from `from` (appended to `steps` as transition names) that stays inside
+// `inside`, which must hold EG of itself there: a successor in it is taken until the path ends
+// in a deadlock or comes back to a state it passed (a lasso; `detail` says where it repeats
+// from). Returns the state it ends in.
+std::uint32_t lasso_within(Graph& gr, const Labels& inside, std::uint32_t from, Answer& a,
+                           const char* what) {
   std::vector<std::uint32_t> visited_at(gr.n(), 0);  // 1 + step index, 0: not on the path
-  std::uint32_t s = 0;
-  std::uint32_t step = 0;
-  visited_at[0] = 1;
+  std::uint32_t s = from;
+  auto step = static_cast<std::uint32_t>(a.counterexample.size());
+  visited_at[s] = step + 1;
   for (;;) {
     std::optional<std::uint64_t> next;
     for (std::uint64_t e = gr.out_begin(s); e < gr.out_end(s) && !next; ++e) {
-      if (eg[gr.g->edge_to[e]]) next = e;
+      if (inside[gr.g->edge_to[e]]) next = e;
     }
     if (!next) {
-      a.detail += "; this path avoids it and ends in a deadlock";
+      a.detail += std::string("; this path ") + what + " and ends in a deadlock";
       break;
     }
     a.counterexample.push_back(gr.c->actions[gr.g->edge_action[*next]].name);
     s = gr.g->edge_to[*next];
     ++step;
     if (visited_at[s] != 0) {
-      a.detail += "; this path avoids it for ever: it repeats from step " +
+      a.detail += std::string("; this path ") + what + " for ever: it repeats from step " +
                   std::to_string(visited_at[s]) + " (no fairness is assumed)";
       break;
     }
     visited_at[s] = step + 1;
   }
-  const Marking m = gr.g->marking(s);
-  for (PlaceId q = 0; q < m.size(); ++q) {
-    if (m[q] > 0) a.reached.emplace_back(gr.c->net->place(q).name, m[q]);
+  return s;
+}
+
+// The shortest path from the initial state through `through` states to a `to` state (the
+// initial state may be a `to` state itself); its actions are appended. Returns the state, or
+// nothing when there is none.
+std::optional<std::uint32_t> path_through(Graph& gr, const Labels& through, const Labels& to,
+                                          Answer& a) {
+  const auto none = std::numeric_limits<std::uint32_t>::max();
+  std::vector<std::uint32_t> parent(gr.n(), none), via(gr.n(), 0);
+  std::deque<std::uint32_t> queue{0};
+  parent[0] = 0;
+  while (!queue.empty()) {
+    const std::uint32_t s = queue.front();
+    queue.pop_front();
+    if (to[s]) {
+      std::vector<std::string> names;
+      for (std::uint32_t x = s; x != 0; x = parent[x])
+        names.push_back(gr.c->actions[gr.g->edge_action[via[x]]].name);
+      a.counterexample.insert(a.counterexample.end(), names.rbegin(), names.rend());
+      return s;
+    }
+    if (!through[s] || s >= gr.g->expanded) continue;
+    for (std::uint64_t e = gr.out_begin(s); e < gr.out_end(s); ++e) {
+      const std::uint32_t t = gr.g->edge_to[e];
+      if (parent[t] != none) continue;
+      parent[t] = s;
+      via[t] = static_cast<std::uint32_t>(e);
+      queue.push_back(t);
+    }
   }
-  a.has_counterexample = true;
+  return std::nullopt;
+}
+
+// For a formula decided on the complete graph: the firing sequence that shows its verdict, where
+// its top operator has one (after any negations): for an existential operator that holds, a
+// witness (EX: a successor; EU: a path through the first argument to the second; EG: a path that
+// keeps the argument for ever or to a deadlock; EF: to a marking with it); for a universal one
+// that fails, a counterexample (AX: a successor without it; AU: a path through the first
+// argument without the second to a marking with neither, or one that keeps it without the
+// second for ever; AF: a path that never meets it; AG: to a marking without it).
+void explain(Graph& gr, Evaluator& ev, const Formula& f, bool shown_true, Answer& a) {
+  if (f.op == Op::negation) return explain(gr, ev, f.args[0], !shown_true, a);
+  auto negate = [](Labels l) {
+    for (char& c : l) c = !c;
+    return l;
+  };
+  auto one_step = [&](const Labels& want) {
+    for (std::uint64_t e = gr.out_begin(0); e < gr.out_end(0); ++e) {
+      if (!want[gr.g->edge_to[e]]) continue;
+      a.counterexample.push_back(gr.c->actions[gr.g->edge_action[e]].name);
+      attach_end(a, gr, gr.g->edge_to[e]);
+      return;
+    }
+  };
+  const Labels all(gr.n(), 1);
+  switch (f.op) {
+    case Op::ex:
+    case Op::ax:
+      if (gr.deadlock(0)) {
+        a.detail += " (the initial marking is a deadlock)";
+      } else if ((f.op == Op::ex) == shown_true) {
+        one_step(f.op == Op::ex ? ev.eval(f.args[0]) : negate(ev.eval(f.args[0])));
+      }
+      return;
+    case Op::ef:
+    case Op::ag:
+      if ((f.op == Op::ef) == shown_true) {
+        const Labels p = f.op == Op::ef ? ev.eval(f.args[0]) : negate(ev.eval(f.args[0]));
+        if (auto s = path_through(gr, all, p, a)) attach_end(a, gr, *s);
+      }
+      return;
+    case Op::eu:
+      if (shown_true) {
+        if (auto s = path_through(gr, ev.eval(f.args[0]), ev.eval(f.args[1]), a))
+          attach_end(a, gr, *s);
+      }
+      return;
+    case Op::eg:
+    case Op::af: {
+      if ((f.op == Op::eg) != shown_true) return;
+      const Labels p = f.op == Op::eg ? ev.eval(f.args[0]) : negate(ev.eval(f.args[0]));
+      const Labels keep = globally_exists(gr, p);
+      if (!keep[0]) return;
+      attach_end(a, gr, lasso_within(gr, keep, 0, a, f.op == Op::eg ? "keeps it" : "avoids it"));
+      return;
+    }
+    case Op::au: {
+      if (shown_true) return;
+      // A[p U q] fails: p and not q until neither holds, or p and not q for ever.
+      const Labels p = ev.eval(f.args[0]), q = ev.eval(f.args[1]);
+      Labels p_not_q(gr.n()), neither(gr.n());
+      for (std::size_t s = 0; s < gr.n(); ++s) {
+        p_not_q[s] = p[s] && !q[s];
+        neither[s] = !p[s] && !q[s];
+      }
+      if (auto s = path_through(gr, p_not_q, neither, a)) {
+        a.detail += "; this path meets neither argument's second before the first fails";
+        attach_end(a, gr, *s);
+        return;
+      }
+      const Labels keep = globally_exists(gr, p_not_q);
+      if (keep[0])
+        attach_end(a, gr, lasso_within(gr, keep, 0, a, "never meets the second argument"));
+      return;
+    }
+    default:
+      return;
+  }
 }
 
 // One formula on one explored graph.
@@ -785,11 +897,10 @@ PropertyAnswer decide(Graph& gr, Evaluator& ev, const Formula& f) {
   const bool v = ev.eval(f)[0] != 0;
   a.verdict = v ? Verdict::holds : Verdict::violated;
   a.detail = v ? "it holds in the initial marking" : "it does not hold in the initial marking";
-  if (!v && f.op == Op::af) {
-    avoiding_path(gr, ev, f.args[0], a);
-  } else if (!v && (f.op == Op::ax || f.op == Op::au) && gr.deadlock(0)) {
-    a.detail += " (the initial marking is a deadlock)";
-  }
+  explain(gr, ev, f, v, a);
+  out.witness = v && a.has_counterexample;  // the sequence shows the verdict
+  if (a.has_counterexample)
+    a.detail += out.witness ? " (witness attached)" : " (counterexample attached)";
   return out;
 }
 
@@ -800,20 +911,189 @@ struct Explored {
   std::unique_ptr<detail::Budget> budget;
 };
 
-std::unique_ptr<Explored> explore_model(const Net& net, bool two_phase, const AnalysisOptions& o) {
+// The model and its compiled actions; the graph is left to explore.
+std::unique_ptr<Explored> compile_model(const Net& net, bool two_phase, const AnalysisOptions& o) {
   auto x = std::make_unique<Explored>();
   x->model =
       make_model(o.inputs.empty() ? net : detail::without_input_arcs(net, o.inputs), two_phase);
   x->budget = std::make_unique<detail::Budget>(o);
   x->compiled = detail::compile(x->model.net, *x->budget);
-  if (x->compiled.cut_short()) {
-    x->graph.places = x->model.net.place_count();
-    x->graph.limit = x->compiled.limit;
-    return x;
-  }
-  x->graph = detail::explore(x->compiled, *x->budget, false);
+  x->graph.places = x->model.net.place_count();
+  if (x->compiled.cut_short()) x->graph.limit = x->compiled.limit;
   return x;
 }
+
+std::unique_ptr<Explored> explore_model(const Net& net, bool two_phase, const AnalysisOptions& o) {
+  auto x = compile_model(net, two_phase, o);
+  if (!x->compiled.cut_short()) x->graph = detail::explore(x->compiled, *x->budget, false);
+  return x;
+}
+
+// The question "can a marking where `f` holds (a state predicate of the model) be reached?"
+// for the question-guided stubborn sets. The up-set of a predicate that does not hold: for a
+// comparison, the actions that move its difference the needed way (exactly, by their effect);
+// for enabled(t), the actions that can remove one reason t is disabled; for a conjunction, the
+// up-set of one false member; for a disjunction, the union of all of them; negations are pushed
+// inwards.
+class PredicateGoal : public detail::Goal {
+ public:
+  PredicateGoal(const Formula& f, const Net& net, const CompiledNet& c)
+      : f_(f), net_(net), c_(c), inc_(net.place_count()), dec_(net.place_count()) {
+    for (std::uint32_t a = 0; a < c.actions.size(); ++a) {
+      for (const auto& [p, d] : c.actions[a].delta) (d > 0 ? inc_ : dec_)[p].push_back(a);
+    }
+    index_comparisons(f);
+  }
+
+  bool holds(const Marking& m) const override { return f_.holds(net_, m, none_); }
+
+  void up_set(const Marking& m, std::vector<std::uint32_t>& out) const override {
+    out.clear();
+    up(f_, true, m, out);
+    std::sort(out.begin(), out.end());
+    out.erase(std::unique(out.begin(), out.end()), out.end());
+  }
+
+ private:
+  static Compare negated(Compare c) {
+    switch (c) {
+      case Compare::lt:
+        return Compare::ge;
+      case Compare::le:
+        return Compare::gt;
+      case Compare::eq:
+        return Compare::ne;
+      case Compare::ne:
+        return Compare::eq;
+      case Compare::ge:
+        return Compare::lt;
+      case Compare::gt:
+        return Compare::le;
+    }
+    return c;
+  }
+
+  // Appends the actions of which one must fire for `f` to become `want` (it is !want now).
+  void up(const Formula& f, bool want, const Marking& m, std::vector<std::uint32_t>& out) const {
+    switch (f.op) {
+      case Op::constant:
+        return;  // it never changes
+      case Op::negation:
+        return up(f.args[0], !want, m, out);
+      case Op::conjunction:
+      case Op::disjunction: {
+        // Becoming true needs every member of a conjunction (one false member will do) or any
+        // member of a disjunction (all of them); becoming false, the other way round.
+        const bool every = (f.op == Op::conjunction) == want;
+        for (const Formula& a : f.args) {
+          if (a.holds(net_, m, none_) == want) continue;
+          up(a, want, m, out);
+          if (every) return;
+        }
+        return;
+      }
+      case Op::compare: {
+        const Compare c = want ? f.cmp : negated(f.cmp);
+        const std::int64_t d = f.lhs.value(m) - f.rhs.value(m);
+        const Moves& mv = moves_.at(&f);
+        if (c == Compare::lt || c == Compare::le || (c == Compare::eq && d > 0)) {
+          append(out, mv.shrink);
+        } else if (c == Compare::gt || c == Compare::ge || c == Compare::eq) {
+          append(out, mv.grow);
+        } else {
+          append(out, mv.grow);
+          append(out, mv.shrink);
+        }
+        return;
+      }
+      case Op::enabled: {
+        if (want) {
+          // Every transition is disabled: for each, the actions that can lift one reason.
+          for (TransitionId t : f.transitions) enabling(t, m, out);
+        } else {
+          // Each enabled one must become disabled: one of them will do.
+          for (TransitionId t : f.transitions) {
+            if (enabled_at(net_, t, m)) return disabling(t, out);
+          }
+        }
+        return;
+      }
+      default:
+        return;  // not a state predicate: never asked
+    }
+  }
+
+  // Per comparison of the predicate: the actions that make lhs - rhs grow, and shrink.
+  struct Moves {
+    std::vector<std::uint32_t> grow, shrink;
+  };
+
+  void index_comparisons(const Formula& f) {
+    if (f.op == Op::compare) {
+      Moves& mv = moves_[&f];
+      for (std::uint32_t a = 0; a < c_.actions.size(); ++a) {
+        const std::int64_t e = effect(f, c_.actions[a]);
+        if (e > 0) mv.grow.push_back(a);
+        if (e < 0) mv.shrink.push_back(a);
+      }
+    }
+    for (const Formula& a : f.args) index_comparisons(a);
+  }
+
+  // An action's effect on lhs - rhs.
+  static std::int64_t effect(const Formula& f, const detail::Action& a) {
+    std::int64_t e = 0;
+    for (const auto& [p, d] : a.delta) {
+      for (const auto& [q, w] : f.lhs.places)
+        if (q == p) e += w * d;
+      for (const auto& [q, w] : f.rhs.places)
+        if (q == p) e -= w * d;
+    }
+    return e;
+  }
+
+  void append(std::vector<std::uint32_t>& out, const std::vector<std::uint32_t>& v) const {
+    out.insert(out.end(), v.begin(), v.end());
+  }
+
+  // t is disabled at m: the actions that can take away the reason with the fewest of them.
+  void enabling(TransitionId t, const Marking& m, std::vector<std::uint32_t>& out) const {
+    const Transition& tr = net_.transition(t);
+    const std::vector<std::uint32_t>* fix = nullptr;
+    auto consider = [&](const std::vector<std::uint32_t>& v) {
+      if (fix == nullptr || v.size() < fix->size()) fix = &v;
+    };
+    for (const Arc& x : tr.in)
+      if (m[x.place] < x.weight) consider(inc_[x.place]);
+    for (const Arc& x : tr.inhibit)
+      if (m[x.place] >= x.weight) consider(dec_[x.place]);
+    for (const Arc& x : tr.out) {
+      const auto cap = net_.place(x.place).capacity;
+      if (!cap) continue;
+      Tokens in = 0;
+      for (const Arc& i : tr.in)
+        if (i.place == x.place) in = i.weight;
+      if (std::uint64_t{m[x.place]} + x.weight > std::uint64_t{*cap} + in) consider(dec_[x.place]);
+    }
+    if (fix != nullptr) append(out, *fix);
+  }
+
+  // t is enabled: the actions that can disable it.
+  void disabling(TransitionId t, std::vector<std::uint32_t>& out) const {
+    const Transition& tr = net_.transition(t);
+    for (const Arc& x : tr.in) append(out, dec_[x.place]);
+    for (const Arc& x : tr.inhibit) append(out, inc_[x.place]);
+    for (const Arc& x : tr.out)
+      if (net_.place(x.place).capacity) append(out, inc_[x.place]);
+  }
+
+  const Formula& f_;
+  const Net& net_;
+  const CompiledNet& c_;
+  std::vector<std::vector<std::uint32_t>> inc_, dec_;  // per place: actions adding, removing
+  std::map<const Formula*, Moves> moves_;
+  const std::vector<std::uint32_t> none_;
+};
 
 // The places a formula reads.
 void places_read(const Formula& f, std::vector<PlaceId>& out) {
@@ -833,8 +1113,8 @@ std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<F
       if (formulas[i].mentions_running() == two_phase) mine.push_back(i);
     }
     if (mine.empty()) continue;
-    const auto x = explore_model(net, two_phase, options);
-    if (x->graph.size() == 0) {
+    const auto x = compile_model(net, two_phase, options);
+    if (x->compiled.cut_short()) {
       for (std::size_t i : mine) {
         out[i].answer.verdict = Verdict::unknown;
         out[i].answer.limit = x->graph.limit;
@@ -843,6 +1123,15 @@ std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<F
       }
       continue;
     }
+    // The question-guided reduction explores a graph per formula; it pays only when no formula
+    // of this model needs the full graph anyway.
+    auto reducible = [&](const Formula& f) {
+      return (f.op == Op::ag || f.op == Op::ef) && f.args[0].is_state_predicate();
+    };
+    const bool reduce = options.property_reduction &&
+                        std::all_of(mine.begin(), mine.end(),
+                                    [&](std::size_t i) { return reducible(formulas[i]); });
+    bool explored = false;  // the full graph, built for the first formula that needs it
     Graph gr;
     gr.c = &x->compiled;
     gr.g = &x->graph;
@@ -865,8 +1154,34 @@ std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<F
                                " as it comes: the analysis does not model when";
         continue;
       }
-      out[i] = decide(gr, ev, to_model(formulas[i], x->model));
-      if (two_phase) out[i].answer.method += " (tasks in two phases)";
+      const Formula f = to_model(formulas[i], x->model);
+      const char* phases = two_phase ? " (tasks in two phases)" : "";
+      // AG p and EF p over a state predicate: the stubborn sets that keep every reachable
+      // marking of the places p reads decide it on a smaller graph. Should that graph be cut
+      // short without an answer, the full one is tried.
+      if (reduce) {
+        // AG p is decided as "no marking where not p is reachable".
+        const Formula goal_f = f.op == Op::ef ? f.args[0] : Formula::unary(Op::negation, f.args[0]);
+        const PredicateGoal goal(goal_f, x->model.net, x->compiled);
+        const StateGraph reduced =
+            detail::explore(x->compiled, *x->budget, false, nullptr, nullptr, &goal);
+        Graph rg;
+        rg.c = &x->compiled;
+        rg.g = &reduced;
+        Evaluator rev{rg, x->model.net};
+        PropertyAnswer a = decide(rg, rev, f);
+        if (a.answer.verdict != Verdict::unknown) {
+          a.answer.method += std::string(", stubborn sets guided by the question") + phases;
+          out[i] = std::move(a);
+          continue;
+        }
+      }
+      if (!explored) {
+        x->graph = detail::explore(x->compiled, *x->budget, false);
+        explored = true;
+      }
+      out[i] = decide(gr, ev, f);
+      out[i].answer.method += phases;
     }
   }
   return out;

@@ -178,20 +178,32 @@ class StubbornSets {
     out = best_;
   }
 
+  // The enabled actions of the stubborn set that holds every action of `seeds` (an up-set of a
+  // goal); empty when none of it can become enabled, and then no goal marking can be reached.
+  void choose_containing(const Tokens* m, const std::vector<std::uint32_t>& seeds,
+                         std::vector<std::uint32_t>& out) {
+    closure(m, seeds, out);
+  }
+
  private:
   static void append(std::vector<std::uint32_t>& v, const std::vector<std::uint32_t>& w) {
     v.insert(v.end(), w.begin(), w.end());
   }
 
   void closure(const Tokens* m, std::uint32_t seed, std::vector<std::uint32_t>& enabled_out) {
+    one_[0] = seed;
+    closure(m, one_, enabled_out);
+  }
+
+  void closure(const Tokens* m, const std::vector<std::uint32_t>& seeds,
+               std::vector<std::uint32_t>& enabled_out) {
     if (++epoch_ == 0) {
       std::fill(stamp_.begin(), stamp_.end(), 0);
       epoch_ = 1;
     }
     enabled_out.clear();
     work_.clear();
-    stamp_[seed] = epoch_;
-    work_.push_back(seed);
+    for (std::uint32_t seed : seeds) push(seed);
     while (!work_.empty()) {
       const std::uint32_t a = work_.back();
       work_.pop_back();
@@ -238,6 +250,7 @@ class StubbornSets {
   std::vector<std::uint32_t> work_;
   std::vector<std::uint32_t> trial_;
   std::vector<std::uint32_t> best_;
+  std::vector<std::uint32_t> one_ = std::vector<std::uint32_t>(1);
 };
 
 }  // namespace
@@ -389,7 +402,7 @@ std::size_t StateGraph::memory() const {
 }
 
 StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const Marking* stop_at,
-                   const Symmetries* symmetry) {
+                   const Symmetries* symmetry, const Goal* goal) {
   StateGraph g;
   g.places = net.places;
   g.reduced = reduced;
@@ -399,7 +412,8 @@ StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const M
   StateTable table(g);
   // Built only when it is used: its conflict lists can be large on a dense net.
   std::optional<StubbornSets> stubborn;
-  if (reduced) stubborn.emplace(net);
+  if (reduced || goal != nullptr) stubborn.emplace(net);
+  std::vector<std::uint32_t> up;
   std::vector<std::uint32_t> stamp;
   std::uint32_t epoch = 0;
 
@@ -452,7 +466,15 @@ StateGraph explore(const CompiledNet& net, Budget& budget, bool reduced, const M
     net.enabled_actions(cur.data(), enabled, stamp, epoch);
     budget.charge(np + enabled.size());
     const std::vector<std::uint32_t>* succ = &enabled;
-    if (reduced && enabled.size() > 1) {
+    if (goal != nullptr) {
+      if (goal->holds(cur)) {
+        g.target = s;
+        break;
+      }
+      goal->up_set(cur, up);
+      stubborn->choose_containing(cur.data(), up, follow);
+      succ = &follow;
+    } else if (reduced && enabled.size() > 1) {
       stubborn->choose(cur.data(), enabled, follow);
       succ = &follow;
     }

@@ -5,6 +5,7 @@
 
 #include <cellvisor/petri/property.hpp>
 #include <nlohmann/json.hpp>
+#include <random>
 
 using namespace cellvisor::petri;
 using nlohmann::json;
@@ -182,6 +183,63 @@ TEST(Property, UntilOperators) {
   EXPECT_EQ(verdict(le, {{"AU", {lp0, done}}}), Verdict::violated);  // the loop never ends
 }
 
+// Every top operator's verdict comes with the sequence that shows it, where one exists; each
+// is replayed on the engine and the marking it ends in checked against the formula's arguments.
+TEST(Property, EveryVerdictThatAPathCanShowComesWithOneThatReplays) {
+  const Net r = ring(4);
+  auto holds_at_end = [](const Net& net, const PropertyAnswer& a, const json& p) {
+    const Replayed end = replay(net, a.answer.counterexample);
+    return parse_formula(net, p, "").holds(net, end.marking, end.in_flight);
+  };
+  const json p1 = {{">=", {"p1", 1}}}, p2 = {{">=", {"p2", 1}}}, p3 = {{">=", {"p3", 1}}};
+  const json p01 = {{">=", {json{{"sum", {"p0", "p1"}}}, 1}}};
+  struct Case {
+    json formula;
+    Verdict verdict;
+    std::vector<std::string> steps;
+    json at_end;  // holds where the sequence ends
+  };
+  const Case cases[] = {
+      {{{"EX", p1}}, Verdict::holds, {"t01"}, p1},
+      {{{"AX", p2}}, Verdict::violated, {"t01"}, {{"not", p2}}},
+      {{{"EU", {p01, p2}}}, Verdict::holds, {"t01", "t12"}, p2},
+      // p0 or p1 until p3 fails at p2, where neither holds.
+      {{{"AU", {p01, p3}}}, Verdict::violated, {"t01", "t12"}, {{"not", {{"or", {p01, p3}}}}}},
+      // The ring keeps one token for ever: a lasso back to the start.
+      {{{"EG", {{"==", {json{{"sum", {"p0", "p1", "p2", "p3"}}}, 1}}}}},
+       Verdict::holds,
+       {"t01", "t12", "t23", "t30"},
+       {{">=", {"p0", 1}}}},
+      // not EF p2 fails: the witness of EF p2 is its counterexample.
+      {{{"not", {{"EF", p2}}}}, Verdict::violated, {"t01", "t12"}, p2},
+      {{{"not", {{"AX", p1}}}}, Verdict::violated, {}, {{">=", {"p0", 1}}}},
+  };
+  for (const Case& c : cases) {
+    const PropertyAnswer a = check(r, c.formula);
+    ASSERT_EQ(a.answer.verdict, c.verdict) << c.formula.dump();
+    EXPECT_EQ(a.answer.counterexample, c.steps) << c.formula.dump();
+    if (c.steps.empty()) {
+      // not AX p1 is violated because AX p1 holds: no single path shows that.
+      EXPECT_FALSE(a.answer.has_counterexample) << c.formula.dump();
+      continue;
+    }
+    ASSERT_TRUE(a.answer.has_counterexample) << c.formula.dump();
+    EXPECT_EQ(a.witness, c.verdict == Verdict::holds) << c.formula.dump();
+    EXPECT_TRUE(holds_at_end(r, a, c.at_end)) << c.formula.dump();
+  }
+  // A[p0 U done] fails on loop_or_end by looping for ever without done.
+  const Net le = loop_or_end();
+  const PropertyAnswer au = check(le, {{"AU", {json{{"==", {"p0", 1}}}, json{{"==", {"done", 1}}}}}});
+  ASSERT_EQ(au.answer.verdict, Verdict::violated);
+  EXPECT_EQ(au.answer.counterexample, (std::vector<std::string>{"t_loop"}));
+  EXPECT_NE(au.answer.detail.find("repeats from step 1"), std::string::npos) << au.answer.detail;
+  // EG (p0 + done == 1) holds along t_end to the deadlock or along the loop; either is shown.
+  const PropertyAnswer eg = check(le, {{"EG", {{"==", {json{{"sum", {"p0", "done"}}}, 1}}}}});
+  ASSERT_EQ(eg.answer.verdict, Verdict::holds);
+  EXPECT_TRUE(eg.witness);
+  EXPECT_FALSE(eg.answer.counterexample.empty());
+}
+
 TEST(Property, StatePredicatesAndEnabled) {
   const Net le = loop_or_end();
   EXPECT_EQ(verdict(le, {{"enabled", "t_end"}}), Verdict::holds);
@@ -274,6 +332,127 @@ TEST(Property, DeviceEventsAreInputsAndTheirPlacesAreNotDecided) {
   EXPECT_EQ(open.answer.verdict, Verdict::unknown);
   EXPECT_NE(open.answer.detail.find("keeps event \"seen\" of device \"eye\""), std::string::npos)
       << open.answer.detail;
+}
+
+// Ten independent toggles beside a three-step chain that can mark `bad`: 4,096 markings in
+// all, of which the stubborn sets keeping `bad` (or q0 and q1) need only a few.
+Net toggles_and_a_chain() {
+  Net net;
+  for (int i = 0; i < 10; ++i) {
+    const PlaceId p = net.add_place({"p" + std::to_string(i), 1, {}, false});
+    const PlaceId q = net.add_place({"q" + std::to_string(i), 0, {}, false});
+    net.add_transition({"on" + std::to_string(i), {{p, 1}}, {{q, 1}}, {}, {}, 0, false, {}});
+    net.add_transition({"off" + std::to_string(i), {{q, 1}}, {{p, 1}}, {}, {}, 0, false, {}});
+  }
+  PlaceId at = net.add_place({"c0", 1, {}, false});
+  for (int i = 1; i <= 3; ++i) {
+    const PlaceId next = net.add_place({i == 3 ? "bad" : "c" + std::to_string(i), 0, {}, false});
+    net.add_transition(
+        {"step" + std::to_string(i), {{at, 1}}, {{next, 1}}, {}, {}, 0, false, {}});
+    at = next;
+  }
+  return net;
+}
+
+TEST(Property, StubbornSetsKeepingTheReadPlacesGiveTheSameAnswersOnFewerStates) {
+  const Net net = toggles_and_a_chain();
+  AnalysisOptions full;
+  full.property_reduction = false;
+  const json never_bad = {{"invariant", {{"==", {"bad", 0}}}}};
+  const json both_on_then_bad = {
+      {"possibly", {{"and", {json{{">=", {"q0", 1}}}, json{{">=", {"q1", 1}}},
+                             json{{">=", {"bad", 1}}}}}}}};
+  const json at_most_two = {{"invariant", {{"<=", {json{{"sum", {"q0", "q1"}}}, 2}}}}};
+  const json off_enabled = {{"invariant", {{"not", {{"enabled", "off3"}}}}}};
+  for (const json& f : {never_bad, both_on_then_bad, at_most_two, off_enabled}) {
+    const PropertyAnswer r = check(net, f);
+    const PropertyAnswer u = check(net, f, full);
+    EXPECT_EQ(r.answer.verdict, u.answer.verdict) << f.dump();
+    EXPECT_EQ(u.states, 4096u) << f.dump();
+    EXPECT_LT(r.states, 200u) << f.dump();
+    EXPECT_NE(r.answer.method.find("stubborn sets"), std::string::npos) << r.answer.method;
+    if (r.answer.has_counterexample) {
+      // A witness satisfies the predicate, a counterexample violates it: replayed on the engine.
+      const Formula p = parse_formula(net, f.begin().value(), "");
+      const Replayed end = replay(net, r.answer.counterexample);
+      EXPECT_EQ(p.holds(net, end.marking, end.in_flight), r.witness) << f.dump();
+    }
+  }
+  EXPECT_EQ(check(net, never_bad).answer.verdict, Verdict::violated);
+  EXPECT_EQ(check(net, both_on_then_bad).answer.verdict, Verdict::holds);
+  EXPECT_EQ(check(net, at_most_two).answer.verdict, Verdict::holds);
+  EXPECT_EQ(check(net, off_enabled).answer.verdict, Verdict::violated);
+  // Only the three steps of the chain are needed to show `bad` can be marked.
+  EXPECT_EQ(check(net, never_bad).answer.counterexample,
+            (std::vector<std::string>{"step1", "step2", "step3"}));
+}
+
+// Random small nets (inhibitor arcs, weights, capacities, cycles, tasks with fail arcs):
+// every AG and EF answer on the reduced graph is the full graph's, and every sequence replays.
+TEST(Property, TheReductionAgreesWithTheFullGraphOnRandomNets) {
+  std::mt19937 rng(20261217);
+  auto pick = [&](int n) { return static_cast<int>(rng() % static_cast<unsigned>(n)); };
+  int decided = 0, reduced_smaller = 0;
+  for (int round = 0; round < 300; ++round) {
+    Net net;
+    const int places = 3 + pick(5);
+    for (int i = 0; i < places; ++i) {
+      Place pl{"p" + std::to_string(i), static_cast<Tokens>(pick(3) == 0 ? 1 + pick(2) : 0), {},
+               false};
+      if (pick(5) == 0) pl.capacity = static_cast<Tokens>(1 + pick(2));
+      if (pl.capacity && pl.initial > *pl.capacity) pl.initial = *pl.capacity;
+      net.add_place(pl);
+    }
+    const int transitions = 2 + pick(7);
+    for (int t = 0; t < transitions; ++t) {
+      Transition tr{"t" + std::to_string(t), {}, {}, {}, {}, 0, false, {}};
+      const int ins = 1 + pick(2), outs = pick(3);
+      for (int k = 0; k < ins; ++k) {
+        const auto p = static_cast<PlaceId>(pick(places));
+        if (std::none_of(tr.in.begin(), tr.in.end(), [&](const Arc& a) { return a.place == p; }))
+          tr.in.push_back({p, static_cast<Tokens>(1 + pick(3) / 2)});
+      }
+      for (int k = 0; k < outs; ++k) {
+        const auto p = static_cast<PlaceId>(pick(places));
+        if (std::none_of(tr.out.begin(), tr.out.end(), [&](const Arc& a) { return a.place == p; }))
+          tr.out.push_back({p, 1});
+      }
+      if (pick(4) == 0) tr.inhibit.push_back({static_cast<PlaceId>(pick(places)), 1});
+      if (pick(5) == 0) {
+        tr.task = true;
+        if (pick(2) == 0) tr.fail_out.push_back({static_cast<PlaceId>(pick(places)), 1});
+      }
+      net.add_transition(tr);
+    }
+    // A predicate over one or two places, or an enabled(t).
+    json pred;
+    const std::string a = "p" + std::to_string(pick(places));
+    const std::string b = "p" + std::to_string(pick(places));
+    switch (pick(3)) {
+      case 0: pred = {{">=", {a, 1 + pick(2)}}}; break;
+      case 1: pred = {{"<=", {json{{"sum", {a, b}}}, pick(3)}}}; break;
+      default: pred = {{"enabled", "t" + std::to_string(pick(transitions))}}; break;
+    }
+    const json f = pick(2) == 0 ? json{{"invariant", pred}} : json{{"possibly", pred}};
+    AnalysisOptions lim;
+    lim.max_states = 5000;
+    AnalysisOptions full = lim;
+    full.property_reduction = false;
+    const PropertyAnswer r = check(net, f, lim);
+    const PropertyAnswer u = check(net, f, full);
+    if (u.answer.verdict == Verdict::unknown || r.answer.verdict == Verdict::unknown) continue;
+    ++decided;
+    if (r.states < u.states) ++reduced_smaller;
+    ASSERT_EQ(r.answer.verdict, u.answer.verdict) << "round " << round << ": " << f.dump();
+    if (r.answer.has_counterexample) {
+      const Formula p = parse_formula(net, pred, "");
+      const Replayed end = replay(net, r.answer.counterexample);
+      EXPECT_EQ(p.holds(net, end.marking, end.in_flight), r.witness)
+          << "round " << round << ": " << f.dump();
+    }
+  }
+  EXPECT_GT(decided, 150);
+  EXPECT_GT(reduced_smaller, 10);
 }
 
 TEST(Property, ErrorsNameThePointer) {

@@ -106,8 +106,13 @@ struct AnalysisOptions {
   // reached where only they are enabled, and each input place is unbounded.
   std::vector<Input> inputs;
   // Properties the user states (a cell's "properties" and "zones"), decided after the soundness
-  // answers on a full reachability graph of their own under the same limits (property.hpp).
+  // answers on a reachability graph of their own under the same limits (property.hpp).
   std::vector<NamedFormula> properties;
+  // Decide AG p and EF p (p a state predicate: invariants, zones, "possibly") on a graph
+  // reduced by stubborn sets guided by the question: a marking where p holds (EF), or fails
+  // (AG), is found if and only if one is reachable. Their firing sequences are then real ones,
+  // but not always the shortest.
+  bool property_reduction = true;
 };
 
 enum class Verdict { holds, violated, unknown, not_applicable };

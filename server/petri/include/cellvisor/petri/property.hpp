@@ -16,9 +16,10 @@ namespace cellvisor::petri {
 
 // The answer to one formula: verdict holds (the formula is true in the initial marking),
 // violated (false) or unknown (with the limit that cut the search short). `counterexample`
-// holds, when `has_counterexample`, the shortest firing sequence that shows the verdict: for
-// AG p false, to a marking violating p; for EF p true, a witness to a marking satisfying p
-// (`witness` is then true); for a state predicate, empty.
+// holds, when `has_counterexample`, a firing sequence that shows the verdict where the top
+// operator (after negations) has one: a witness of EX, EF, EU or EG that holds (`witness` is
+// then true), a counterexample of AX, AG, AU or AF that fails; for a state predicate, empty.
+// See docs/petri.md, "Counterexamples and witnesses".
 struct PropertyAnswer {
   Answer answer;
   bool witness = false;
