@@ -6,6 +6,7 @@
 #include "cellvisor/kinematics/assembly.hpp"
 #include "cellvisor/kinematics/error.hpp"
 #include "cellvisor/kinematics/model.hpp"
+#include "inertia.hpp"
 
 namespace cellvisor::kinematics {
 
@@ -24,19 +25,6 @@ struct Edge {
   const JointSpec* joint;        // nullptr = rigid
   int instance;
 };
-
-// Adds the inertia `in` (about its own com, in the axes of frame F) placed by `F_in_link`.
-void accumulate(Inertia& acc, const Inertia& in, const Pose& F_in_link) {
-  if (in.mass <= 0) return;
-  Vector3 c = F_in_link * in.com;
-  Matrix3 I = F_in_link.R * in.about_com * F_in_link.R.transpose();
-  double m = acc.mass + in.mass;
-  Vector3 com = (acc.mass * acc.com + in.mass * c) / m;
-  auto shift = [](double mass, const Vector3& d) { return mass * (d.squaredNorm() * Matrix3::Identity() - d * d.transpose()); };
-  acc.about_com = acc.about_com + shift(acc.mass, acc.com - com) + I + shift(in.mass, c - com);
-  acc.mass = m;
-  acc.com = com;
-}
 
 }  // namespace
 
@@ -160,7 +148,7 @@ RobotModel generate_model(const AssemblyIncidenceMatrix& a) {
     const BodySpec& spec = inst.spec->bodies[static_cast<std::size_t>(bodies[b].body)];
     Pose Xl = link < 0 ? Pose{} : X[static_cast<std::size_t>(link)];
     Pose module_in_link = Xl.inverse() * W[static_cast<std::size_t>(bodies[b].instance)];
-    if (link >= 0) accumulate(joints[static_cast<std::size_t>(link)].link, spec.inertia, module_in_link);
+    if (link >= 0) detail::accumulate(joints[static_cast<std::size_t>(link)].link, spec.inertia, module_in_link);
     if (spec.geometry.shape != Geometry::Shape::none) {
       Visual v{link, spec.geometry};
       v.geometry.origin = module_in_link * spec.geometry.origin;

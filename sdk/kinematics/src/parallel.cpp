@@ -11,6 +11,7 @@
 #include "cellvisor/kinematics/error.hpp"
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
+#include "inertia.hpp"
 
 namespace cellvisor::kinematics {
 
@@ -75,12 +76,22 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
     throw KinematicsError(src + "#/connections", "more than six branches to the platform (" +
                                                      std::to_string(a.branches().size()) + ")");
   std::vector<Pose> platform_via;  // platform frame at q = 0 through each leg
+  struct PlacedBody {
+    int leg, link, instance;  // link: index in the leg's chain, -1 = fixed to the base
+    const BodySpec* spec;
+  };
+  std::vector<PlacedBody> bodies;
+  std::vector<std::vector<Joint>> leg_joints;
+  std::vector<std::vector<Pose>> joint_frames;
+  std::vector<Pose> leg_tools;
   std::vector<Vector3> revolute_axes, prismatic_axes;
   for (const Branch& b : a.branches()) {
     ParallelLeg leg;
     leg.name = b.base_port;
     leg.offset = pm.joint_count_;
     std::vector<Joint> joints;
+    std::vector<Pose> X;  // every joint's frame at q = 0, base coordinates
+    std::vector<Visual> visuals;
     Pose X_prev;  // base frame
     int near = a.root();
     for (const BranchStep& s : b.steps) {
@@ -90,8 +101,19 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
       placed[i] = true;
       near = s.instance;
       const ModuleSpec& spec = *insts[i].spec;
-      for (auto [js, sense] :
-           joint_path(spec, spec.find_port(s.in_port)->body, spec.find_port(s.out_port)->body)) {
+      const std::string& in_body = spec.find_port(s.in_port)->body;
+      const int first = static_cast<int>(joints.size());
+      const auto path = joint_path(spec, in_body, spec.find_port(s.out_port)->body);
+      // Each body of the module moves with the last joint crossed from the module's input body
+      // to it (the joint before the module when none is); a body fixed to the base has no
+      // dynamics but is drawn.
+      for (const BodySpec& body : spec.bodies) {
+        auto crossed = static_cast<int>(
+            std::min(joint_path(spec, in_body, body.name).size(), path.size()));
+        bodies.push_back({static_cast<int>(pm.legs_.size()), first + crossed - 1,
+                          static_cast<int>(i), &body});
+      }
+      for (auto [js, sense] : path) {
         Joint j;
         j.name = spec.joints.size() == 1 ? insts[i].name : insts[i].name + "." + js->name;
         j.type = js->type;
@@ -102,6 +124,7 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
         Pose Xi{W[i].R, W[i] * js->origin};
         j.origin = X_prev.inverse() * Xi;
         X_prev = Xi;
+        X.push_back(Xi);
         (j.type == JointType::revolute ? revolute_axes : prismatic_axes).push_back(Xi.R * j.axis);
         joints.push_back(j);
         leg.actuated.push_back(js->actuated);
@@ -117,8 +140,10 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
       throw KinematicsError(
           src, "more than " + std::to_string(kMaxJoints) + " joints over all branches");
     pm.joint_count_ += static_cast<int>(joints.size());
-    leg.chain = RobotModel(a.name() + "/" + b.base_port, std::move(joints), X_prev.inverse() * Wp);
+    leg_joints.push_back(std::move(joints));
+    joint_frames.push_back(std::move(X));
     pm.legs_.push_back(std::move(leg));
+    leg_tools.push_back(X_prev.inverse() * Wp);
   }
   for (const auto& leg : pm.legs_)
     for (std::size_t j = 0; j < leg.actuated.size(); ++j)
@@ -139,6 +164,57 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
         W[f] = across(a, c, c.to.instance, W[t]), placed[f] = progress = true;
     }
   }
+  // The platform and every module reached from it off the legs (spindle, tooling) move with
+  // the platform: leg 0's last link carries them.
+  {
+    std::vector<bool> on_leg(insts.size(), false);
+    on_leg[static_cast<std::size_t>(a.root())] = true;
+    on_leg[pi] = true;
+    for (const Branch& b : a.branches())
+      for (const BranchStep& s : b.steps) on_leg[static_cast<std::size_t>(s.instance)] = true;
+    // Modules reached from `start` without passing a module of a leg.
+    auto reached = [&](int start) {
+      std::vector<int> out{start};
+      std::vector<bool> seen = on_leg;
+      seen[static_cast<std::size_t>(start)] = true;
+      for (std::size_t k = 0; k < out.size(); ++k)
+        for (const auto& c : conns)
+          for (auto [x, y] : {std::pair{c.from.instance, c.to.instance},
+                              std::pair{c.to.instance, c.from.instance}})
+            if (x == out[k] && !seen[static_cast<std::size_t>(y)])
+              seen[static_cast<std::size_t>(y)] = true, out.push_back(y);
+      return out;
+    };
+    const int last = static_cast<int>(leg_joints[0].size()) - 1;
+    for (int inst : reached(a.platform()))
+      for (const BodySpec& body : insts[static_cast<std::size_t>(inst)].spec->bodies)
+        bodies.push_back({0, last, inst, &body});
+    // The base and what is fixed to it: drawn with leg 0, no dynamics. (A module hanging off a
+    // leg's module, on neither side, is not modelled.)
+    for (int inst : reached(a.root()))
+      for (const BodySpec& body : insts[static_cast<std::size_t>(inst)].spec->bodies)
+        bodies.push_back({0, -1, inst, &body});
+  }
+  std::vector<std::vector<Visual>> leg_visuals(pm.legs_.size());
+  for (const PlacedBody& pb : bodies) {
+    auto l = static_cast<std::size_t>(pb.leg);
+    Pose Xl = pb.link < 0 ? Pose{} : joint_frames[l][static_cast<std::size_t>(pb.link)];
+    Pose module_in_link = Xl.inverse() * W[static_cast<std::size_t>(pb.instance)];
+    if (pb.link >= 0)
+      detail::accumulate(leg_joints[l][static_cast<std::size_t>(pb.link)].link,
+                         pb.spec->inertia, module_in_link);
+    if (pb.spec->geometry.shape != Geometry::Shape::none) {
+      Visual v{pb.link, pb.spec->geometry};
+      v.geometry.origin = module_in_link * pb.spec->geometry.origin;
+      leg_visuals[l].push_back(v);
+    }
+  }
+  for (std::size_t l = 0; l < pm.legs_.size(); ++l) {
+    auto& leg = pm.legs_[l];
+    leg.chain = RobotModel(a.name() + "/" + leg.name, std::move(leg_joints[l]), leg_tools[l]);
+    leg.chain.visuals() = std::move(leg_visuals[l]);
+  }
+
   if (const auto& tm = a.tool()) {
     const auto& inst = insts[static_cast<std::size_t>(tm->at.instance)];
     pm.tool_ = W[pi].inverse() * W[static_cast<std::size_t>(tm->at.instance)] *
@@ -202,6 +278,21 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
 
 ParallelModel ParallelModel::load_file(const std::filesystem::path& path) {
   return generate(AssemblyIncidenceMatrix::load_file(path));
+}
+
+ParallelModel ParallelModel::with_leg_chains(std::vector<RobotModel> chains) const {
+  if (chains.size() != legs_.size())
+    throw KinematicsError(name_, std::to_string(chains.size()) + " leg chains for " +
+                                     std::to_string(legs_.size()) + " legs");
+  ParallelModel out = *this;
+  for (std::size_t l = 0; l < legs_.size(); ++l) {
+    if (chains[l].dof() != legs_[l].chain.dof())
+      throw KinematicsError(name_, "leg \"" + legs_[l].name + "\" has " +
+                                       std::to_string(legs_[l].chain.dof()) + " joints, not " +
+                                       std::to_string(chains[l].dof()));
+    out.legs_[l].chain = std::move(chains[l]);
+  }
+  return out;
 }
 
 std::string ParallelModel::joint_name(int index) const {

@@ -9,6 +9,7 @@
 #include <numbers>
 #include <tuple>
 
+#include "cellvisor/kinematics/dynamics.hpp"
 #include "cellvisor/kinematics/error.hpp"
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
@@ -416,7 +417,7 @@ ParallelFkResult forward_kinematics(const ParallelModel& m, const JointVector& a
 // ---------------------------------------------------------------------------------------------
 // Jacobians and singularity measure
 
-Eigen::MatrixXd forward_jacobian(const ParallelModel& m, const JointVector& all) {
+Eigen::MatrixXd joint_rates(const ParallelModel& m, const JointVector& all) {
   Closure c;
   closure(m, all, true, c);
   SquareMatrix A = reduced(m, c);
@@ -424,22 +425,24 @@ Eigen::MatrixXd forward_jacobian(const ParallelModel& m, const JointVector& all)
   Eigen::MatrixXd qp =
       -Eigen::MatrixXd(A.partialPivLu().solve(B));  // passive rates per actuator rate
   const auto& act = m.actuated_indices();
-  const auto& leg0 = m.legs()[0];
-  Jacobian J0 = space_jacobian(leg0.chain, all.segment(leg0.offset, leg0.chain.dof()));
-  Eigen::MatrixXd V = Eigen::MatrixXd::Zero(6, m.dof());
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(m.joint_count(), m.dof());
   for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
-    bool a = ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j;
-    bool in_leg0 = j < leg0.chain.dof();
-    if (a) {
-      if (in_leg0) V.col(ia) += J0.col(j);
-      ++ia;
-    } else {
-      if (in_leg0) V += J0.col(j) * qp.row(ip);
-      ++ip;
-    }
+    if (ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j)
+      G(j, ia++) = 1.0;
+    else
+      G.row(j) = qp.row(ip++);
   }
+  return G;
+}
+
+Eigen::MatrixXd forward_jacobian(const ParallelModel& m, const JointVector& all) {
+  Eigen::MatrixXd G = joint_rates(m, all);
+  const auto& leg0 = m.legs()[0];
+  JointVector q0 = all.segment(leg0.offset, leg0.chain.dof());
+  Jacobian J0 = space_jacobian(leg0.chain, q0);
+  Eigen::MatrixXd V = J0 * G.topRows(leg0.chain.dof());
   // Space twists -> angular velocity and the velocity of the tool origin.
-  Vector3 p = (c.platform * m.tool()).p;
+  Vector3 p = (forward_kinematics(leg0.chain, q0) * m.tool()).p;
   for (int k = 0; k < m.dof(); ++k) {
     Vector3 w = V.col(k).head<3>();
     V.col(k).tail<3>() += w.cross(p);
@@ -461,6 +464,94 @@ double singularity_measure(const ParallelModel& m, const JointVector& all) {
   if (!(lo > 0) || !std::isfinite(s[0])) return std::numeric_limits<double>::infinity();
   double k = s[0] / lo;
   return k > 1e15 ? std::numeric_limits<double>::infinity() : k;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Statics and dynamics
+
+namespace {
+
+Eigen::MatrixXd checked_rates(const ParallelModel& m, const JointVector& all) {
+  Eigen::MatrixXd G = joint_rates(m, all);
+  if (!G.allFinite() || G.cwiseAbs().maxCoeff() > 1e12)
+    throw KinematicsError(m.name(), "the efforts are not determined at a forward singularity "
+                                    "(the passive joints can move with the actuators locked)");
+  return G;
+}
+
+// tau_act = G^T tau_open, the tool wrench acting on leg 0's platform frame.
+JointVector project(const ParallelModel& m, const JointVector& all, const Eigen::MatrixXd& G,
+                    const JointVector& qd, const JointVector& qdd, const Wrench& tool_wrench) {
+  Eigen::VectorXd tau_open(m.joint_count());
+  for (int l = 0; l < static_cast<int>(m.legs().size()); ++l) {
+    const auto& leg = m.legs()[static_cast<std::size_t>(l)];
+    const int n = leg.chain.dof();
+    Wrench w = l == 0 ? m.tool().transform(tool_wrench) : Wrench{};
+    JointVector q = all.segment(leg.offset, n);
+    JointVector v = qd.segment(leg.offset, n), a = qdd.segment(leg.offset, n);
+    tau_open.segment(leg.offset, n) = inverse_dynamics(leg.chain, q, v, a, w);
+  }
+  return JointVector(G.transpose() * tau_open);
+}
+
+JointMotion motion_with(const ParallelModel& m, const JointVector& all, const Eigen::MatrixXd& G,
+                        const JointVector& actuated_qd, const JointVector& actuated_qdd) {
+  if (actuated_qd.size() != m.dof() || actuated_qdd.size() != m.dof())
+    throw KinematicsError(m.name(), "expected " + std::to_string(m.dof()) +
+                                        " actuator velocities and accelerations");
+  JointMotion out;
+  out.qd = G * actuated_qd;
+  out.qdd = G * actuated_qdd;
+  // The passive accelerations also carry -(d/dt of the loop-closure Jacobian) qd, taken by a
+  // central difference along qd (the Jacobian is smooth in q, closed or not).
+  const double speed = out.qd.cwiseAbs().maxCoeff();
+  if (speed > 0) {
+    const double h = 1e-5 / speed;
+    Closure plus, minus, here;
+    JointVector ahead = all + h * out.qd, behind = all - h * out.qd;
+    closure(m, ahead, true, plus);
+    closure(m, behind, true, minus);
+    closure(m, all, true, here);
+    Eigen::VectorXd qd_p(m.joint_count() - m.dof());
+    const auto& act = m.actuated_indices();
+    for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
+      if (ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j) ++ia;
+      else qd_p[ip++] = out.qd[j];
+    }
+    ClosureVector jdot_qd = ((plus.passive - minus.passive) * qd_p +
+                             (plus.active - minus.active) * actuated_qd) /
+                            (2 * h);
+    Eigen::VectorXd extra =
+        -Eigen::VectorXd(reduced(m, here).partialPivLu().solve(m.closure_rows() * jdot_qd));
+    for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
+      if (ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j) ++ia;
+      else out.qdd[j] += extra[ip++];
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+JointMotion joint_motion(const ParallelModel& m, const JointVector& all,
+                         const JointVector& actuated_qd, const JointVector& actuated_qdd) {
+  return motion_with(m, all, checked_rates(m, all), actuated_qd, actuated_qdd);
+}
+
+JointVector actuator_statics(const ParallelModel& m, const JointVector& all,
+                             const Wrench& tool_wrench) {
+  Eigen::MatrixXd G = checked_rates(m, all);
+  JointVector zero = JointVector::Zero(m.joint_count());
+  return project(m, all, G, zero, zero, tool_wrench);
+}
+
+JointVector actuator_inverse_dynamics(const ParallelModel& m, const JointVector& all,
+                                      const JointVector& actuated_qd,
+                                      const JointVector& actuated_qdd,
+                                      const Wrench& tool_wrench) {
+  Eigen::MatrixXd G = checked_rates(m, all);
+  JointMotion motion = motion_with(m, all, G, actuated_qd, actuated_qdd);
+  return project(m, all, G, motion.qd, motion.qdd, tool_wrench);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -116,6 +116,36 @@ int main(int argc, char** argv) {
     if (failed)
       std::printf("%-12s (%zu of %zu path samples unreachable, timed from the last good one)\n",
                   name, failed, samples);
+    // Dynamics along the same path: efforts against gravity and a milling wrench, and inverse
+    // dynamics with the actuators' rates (differences along the path at 1 kHz).
+    Wrench cut{Vector3::Zero(), Vector3(20, 0, -50)};
+    row("statics (gravity + tool wrench)", time_chunks(samples, rounds, [&](std::size_t k) {
+          sink = sink + actuator_statics(m, q[k], cut)[0];
+        }));
+    row("inverse dynamics", time_chunks(samples / 4, rounds, [&](std::size_t k) {
+          JointVector v = (act[k] - act[k - 1]) * 1e3;
+          sink = sink + actuator_inverse_dynamics(m, q[k], v, JointVector::Zero(m.dof()), cut)[0];
+        }));
+  }
+
+  // The paper's point about reconfiguration: the same links driven at other joints have another
+  // usable workspace (within a singularity bound), with the platform turned by 0.35 rad (where
+  // neither is singular at home) on a 5 mm grid.
+  std::printf("\n%-18s %-10s %16s %26s\n", "3-RRR actuated at", "assembly", "reachable area",
+              "area within condition 10");
+  for (const char* file : {"planar3rrr", "planar3rrr-elbow"}) {
+    ParallelModel m = ParallelModel::load_file(std::string(CELLVISOR_SOURCE_DIR) + "/cells/assemblies/" +
+                                               file + ".json");
+    WorkspaceOptions o;
+    o.step = 0.005;
+    o.home_orientation = false;
+    o.rpy = Vector3(0, 0, 0.35);
+    double free_area = reachable_workspace(m, o).measure;
+    o.max_condition = 10;
+    double bounded = reachable_workspace(m, o).measure;
+    std::printf("%-18s %-10s %13.4f m2 %23.4f m2\n",
+                std::string(file).find("elbow") != std::string::npos ? "the elbows" : "the base",
+                file, free_area, bounded);
   }
   return 0;
 }

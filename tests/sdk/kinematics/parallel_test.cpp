@@ -10,6 +10,8 @@
 #include <nlohmann/json.hpp>
 #include <random>
 
+#include "cellvisor/kinematics/calibration.hpp"
+#include "cellvisor/kinematics/dynamics.hpp"
 #include "cellvisor/kinematics/error.hpp"
 #include "cellvisor/kinematics/ik.hpp"
 #include "cellvisor/kinematics/kinematics.hpp"
@@ -582,4 +584,323 @@ TEST(ParallelFk, NonConvergenceAndAssemblyModeChangeAreReported) {
         name.c_str(), compared, agreed, flagged);
     EXPECT_GE(compared, 50);
   }
+}
+
+// ---- statics and dynamics -----------------------------------------------------------------------
+// Checked against energy and work computed here from link frames and forward kinematics alone
+// (no joint_rates): the gradient of the potential energy, the work of the tool wrench, and the
+// balance of the actuators' power against the rate of change of the robot's energy.
+
+namespace {
+
+ParallelOptions tight() {
+  ParallelOptions o;
+  o.tolerance = 1e-11;  // Newton stops when the loops close to 1e-14
+  return o;
+}
+
+// All joints for actuator values `qa`, by forward kinematics from `seed`.
+JointVector closed(const ParallelModel& m, const JointVector& qa, const JointVector& seed) {
+  auto f = forward_kinematics(m, qa, seed, tight());
+  EXPECT_TRUE(f.converged) << f.reason;
+  return f.q;
+}
+
+// Potential energy of every link of every leg (the platform rides on leg 0's last link).
+double potential_energy(const ParallelModel& m, const JointVector& all) {
+  double u = 0;
+  for (const auto& leg : m.legs()) {
+    LinkFrames f;
+    forward_kinematics(leg.chain, all.segment(leg.offset, leg.chain.dof()), f);
+    for (int i = 0; i < leg.chain.dof(); ++i) {
+      const Inertia& in = leg.chain.joint(i).link;
+      u -= in.mass * leg.chain.gravity().dot(f[i] * in.com);
+    }
+  }
+  return u;
+}
+
+double kinetic_energy(const ParallelModel& m, const JointVector& all, const JointVector& qd) {
+  double t = 0;
+  for (const auto& leg : m.legs()) {
+    const int n = leg.chain.dof();
+    JointVector v = qd.segment(leg.offset, n);
+    t += 0.5 * v.dot(mass_matrix(leg.chain, all.segment(leg.offset, n)) * v);
+  }
+  return t;
+}
+
+double moving_mass(const ParallelModel& m) {
+  double mass = 0;
+  for (const auto& leg : m.legs())
+    for (const auto& j : leg.chain.joints()) mass += j.link.mass;
+  return mass;
+}
+
+}  // namespace
+
+TEST(ParallelDynamics, EveryModuleMovesItsMassExceptTheBaseAndTheHousingsFixedToIt) {
+  for (const std::string name : {"planar3rrr", "rrrs6"}) {
+    json doc = read_json(assembly_path(name));
+    ParallelModel m = load(name);
+    // Expected from the assembly file and the catalog: every module but the root, less the
+    // body each leg's first module is fixed to the base by (the housing of its input port).
+    double expected = 0;
+    const std::string root = doc["root"];
+    for (const auto& [inst, module] : doc["modules"].items())
+      if (inst != root) expected += catalog().find(module.get<std::string>())->mass();
+    for (const auto& c : doc["connections"]) {
+      std::string from = c["from"], to = c["to"];
+      if (from.substr(0, from.find('.')) != root) continue;
+      std::string inst = to.substr(0, to.find('.')), port = to.substr(to.find('.') + 1);
+      const ModuleSpec* spec = catalog().find(doc["modules"][inst].get<std::string>());
+      ASSERT_FALSE(spec->joints.empty()) << name << ": " << inst;
+      expected -= spec->bodies[static_cast<std::size_t>(
+                                   spec->body_index(spec->find_port(port)->body))]
+                      .inertia.mass;
+    }
+    EXPECT_GT(expected, 0.5) << name;
+    EXPECT_NEAR(moving_mass(m), expected, 1e-9) << name;
+    // Every moving body is drawn: the leg chains carry the catalog's shapes.
+    std::size_t visuals = 0;
+    for (const auto& leg : m.legs()) visuals += leg.chain.visuals().size();
+    EXPECT_GE(visuals, doc["modules"].size()) << name;
+  }
+}
+
+TEST_P(ParallelRobots, StaticEffortsAreTheGradientOfPotentialEnergyLessTheWorkOfTheToolWrench) {
+  ParallelModel m = load(GetParam());
+  ParallelIk ik(m);
+  JointVector home = home_joints(m);
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> u(-1, 1);
+  int checked = 0;
+  for (int k = 0; k < 20; ++k) {
+    auto r = ik.solve(random_pose(m, rng), home);
+    if (!r.ok) continue;
+    Wrench F{Vector3(u(rng), u(rng), u(rng)) * 5.0, Vector3(u(rng), u(rng), u(rng)) * 50.0};
+    JointVector tau = actuator_statics(m, r.q, F);
+    JointVector tau_gravity = actuator_statics(m, r.q);
+    ASSERT_EQ(tau.size(), m.dof());
+    JointVector qa = m.actuated(r.q);
+    const double h = 1e-6;
+    for (int a = 0; a < m.dof(); ++a) {
+      JointVector up = qa, down = qa;
+      up[a] += h;
+      down[a] -= h;
+      JointVector q_up = closed(m, up, r.q), q_down = closed(m, down, r.q);
+      double dU = (potential_energy(m, q_up) - potential_energy(m, q_down)) / (2 * h);
+      // The tool's displacement per unit of this actuator, a twist in the tool frame.
+      Vector6 xi = log_se3(m.tool_pose(q_down).inverse() * m.tool_pose(q_up)) / (2 * h);
+      double work = F.torque.dot(xi.head<3>()) + F.force.dot(xi.tail<3>());
+      double scale = 1.0 + std::abs(dU) + std::abs(work);
+      EXPECT_NEAR(tau_gravity[a], dU, 1e-5 * scale) << GetParam() << " sample " << k << " " << a;
+      EXPECT_NEAR(tau[a], dU - work, 1e-5 * scale) << GetParam() << " sample " << k << " " << a;
+    }
+    ++checked;
+    if (HasFailure()) return;
+  }
+  EXPECT_GE(checked, 15);
+}
+
+TEST_P(ParallelRobots, InverseDynamicsBalancesTheActuatorsPowerAgainstTheRateOfEnergy) {
+  ParallelModel m = load(GetParam());
+  JointVector home = home_joints(m);
+  JointVector qa0 = m.actuated(home);
+  const int n = m.dof();
+  // Each actuator swings about its home value: qa(t) = qa0 + A sin(w t + phi).
+  std::mt19937_64 rng(31);
+  std::uniform_real_distribution<double> u(0.5, 1.0);
+  JointVector A(n), w(n), phi(n);
+  for (int a = 0; a < n; ++a) A[a] = 0.03 * u(rng), w[a] = 2.0 * u(rng), phi[a] = 3.0 * u(rng);
+  auto qa = [&](double t) {
+    JointVector q(n);
+    for (int a = 0; a < n; ++a) q[a] = qa0[a] + A[a] * std::sin(w[a] * t + phi[a]);
+    return q;
+  };
+  auto qda = [&](double t) {
+    JointVector q(n);
+    for (int a = 0; a < n; ++a) q[a] = A[a] * w[a] * std::cos(w[a] * t + phi[a]);
+    return q;
+  };
+  auto qdda = [&](double t) {
+    JointVector q(n);
+    for (int a = 0; a < n; ++a) q[a] = -A[a] * w[a] * w[a] * std::sin(w[a] * t + phi[a]);
+    return q;
+  };
+  JointVector seed = closed(m, qa(0), home);
+  auto energy = [&](double t, JointVector& q) {
+    q = closed(m, qa(t), q);
+    JointMotion mo = joint_motion(m, q, qda(t), qdda(t));
+    return kinetic_energy(m, q, mo.qd) + potential_energy(m, q);
+  };
+  double worst_power = 0, worst_qd = 0, worst_qdd = 0, peak = 0;
+  for (int k = 0; k <= 20; ++k) {
+    double t = 0.15 * k;
+    JointVector q = closed(m, qa(t), seed);
+    seed = q;
+    JointMotion mo = joint_motion(m, q, qda(t), qdda(t));
+    // Joint velocities and accelerations against differences of forward kinematics.
+    const double h = 1e-3;
+    JointVector qp = closed(m, qa(t + h), q), qm = closed(m, qa(t - h), q);
+    worst_qd = std::max(worst_qd, (mo.qd - (qp - qm) / (2 * h)).cwiseAbs().maxCoeff());
+    worst_qdd = std::max(worst_qdd, (mo.qdd - (qp - 2 * q + qm) / (h * h)).cwiseAbs().maxCoeff());
+    // Power of the actuators = d/dt (kinetic + potential energy).
+    JointVector tau = actuator_inverse_dynamics(m, q, qda(t), qdda(t));
+    double power = tau.dot(qda(t));
+    const double he = 1e-4;
+    JointVector a = q, b = q;
+    double dE = (energy(t + he, a) - energy(t - he, b)) / (2 * he);
+    worst_power = std::max(worst_power, std::abs(power - dE));
+    peak = std::max(peak, std::abs(power));
+  }
+  std::printf("%s: peak actuator power %.3f W, worst balance %.2e W, qd %.2e, qdd %.2e\n",
+              GetParam().c_str(), peak, worst_power, worst_qd, worst_qdd);
+  EXPECT_GT(peak, 1e-5);
+  EXPECT_LE(worst_power, 1e-5 * peak);
+  EXPECT_LE(worst_qd, 1e-6);
+  EXPECT_LE(worst_qdd, 1e-3);
+}
+
+// ---- self-calibration ---------------------------------------------------------------------------
+
+TEST_P(ParallelRobots, SelfCalibrationFromThePassiveJointsReducesTheClosureResidueTenfoldOnFreshPoses) {
+  ParallelModel nominal = load(GetParam());
+  // The robot as built: every joint's initial pose and every leg's platform frame off by up to
+  // 1 mm and 0.2 degrees, in random directions (a planar robot's within its plane: about the
+  // joint's axis and across it, as a planar mechanism is built).
+  std::mt19937_64 rng(41);
+  std::uniform_real_distribution<double> u(-1, 1);
+  auto error = [&](const Vector3& axis) {
+    Vector3 w(u(rng), u(rng), u(rng)), v(u(rng), u(rng), u(rng));
+    if (nominal.planar()) w = axis * axis.dot(w), v -= axis * axis.dot(v);
+    Vector6 d;
+    d << 0.0035 * w, 0.001 * v;
+    return d;
+  };
+  std::vector<RobotModel> built;
+  for (const auto& leg : nominal.legs()) {
+    std::vector<Vector6> e;
+    for (int i = 0; i < leg.chain.dof(); ++i) e.push_back(error(leg.chain.joint(i).axis));
+    Vector3 last_axis = leg.chain.joint(leg.chain.dof() - 1).axis;
+    built.push_back(apply_origin_errors(leg.chain, e, error(leg.chain.tool().R.transpose() * last_axis)));
+  }
+  ParallelModel truth = nominal.with_leg_chains(std::move(built));
+  // Readings: the actuators are sent where the nominal model puts a pose; the real robot closes
+  // its loops there (FK of the truth), and every joint's sensor reads its angle with noise of
+  // 4e-5 rad (0.02 mm at half a metre).
+  ParallelIk ik(nominal);
+  std::normal_distribution<double> noise(0, 4e-5);
+  auto readings = [&](std::uint64_t seed, int count) {
+    std::mt19937_64 poses(seed);
+    std::vector<JointVector> out;
+    for (int tries = 0; static_cast<int>(out.size()) < count; ++tries) {
+      if (tries == 20 * count) {
+        ADD_FAILURE() << "the perturbed robot closes its loops at too few poses";
+        break;
+      }
+      auto r = ik.solve_centred(random_pose(nominal, poses));
+      if (!r.ok) continue;
+      auto f = forward_kinematics(truth, nominal.actuated(r.q), r.q, tight());
+      if (!f.converged) continue;
+      JointVector q = f.q;
+      for (int j = 0; j < q.size(); ++j) q[j] += noise(rng);
+      out.push_back(q);
+    }
+    return out;
+  };
+  std::vector<JointVector> data = readings(101, 60), fresh = readings(202, 40);
+  ClosureCalibrationResult r = calibrate_closure(nominal, data);
+  ClosureResidue before = closure_residue(nominal, fresh), after = closure_residue(r.corrected, fresh);
+  ClosureResidue noise_only = closure_residue(truth, fresh);
+  std::printf("%s: closure residue on fresh poses %.4f mm -> %.4f mm (the noise alone %.4f mm), "
+              "%.3f -> %.3f mrad; rank %d of %d, %d iterations\n",
+              GetParam().c_str(), before.rms * 1e3, after.rms * 1e3, noise_only.rms * 1e3,
+              before.rms_angle * 1e3, after.rms_angle * 1e3, r.rank,
+              static_cast<int>(6 * (nominal.joint_count() + nominal.legs().size())), r.iterations);
+  // The identified parameters stay of the size of the injected errors (what closure cannot see
+  // is held at nominal), and the tool, placed by forward kinematics from the actuators as a
+  // controller does, comes no farther from where the real robot puts it.
+  double largest_shift = 0;
+  for (const auto& leg : r.parameters)
+    for (const auto& d : leg) largest_shift = std::max(largest_shift, d.tail<3>().norm());
+  for (const auto& d : r.platform_parameters)
+    largest_shift = std::max(largest_shift, d.tail<3>().norm());
+  double tool_nominal = 0, tool_calibrated = 0;
+  int placed = 0;
+  std::mt19937_64 poses(303);
+  for (int k = 0; k < 30; ++k) {
+    auto s = ik.solve_centred(random_pose(nominal, poses));
+    if (!s.ok) continue;
+    JointVector qa = nominal.actuated(s.q);
+    auto real = forward_kinematics(truth, qa, s.q, tight());
+    auto fn = forward_kinematics(nominal, qa, s.q, tight());
+    auto fc = forward_kinematics(r.corrected, qa, s.q, tight());
+    if (!real.converged || !fn.converged || !fc.converged) continue;
+    tool_nominal += (real.tool.p - fn.tool.p).squaredNorm();
+    tool_calibrated += (real.tool.p - fc.tool.p).squaredNorm();
+    ++placed;
+  }
+  ASSERT_GE(placed, 20);
+  tool_nominal = std::sqrt(tool_nominal / placed);
+  tool_calibrated = std::sqrt(tool_calibrated / placed);
+  std::printf("%s: tool position from the actuators %.3f mm -> %.3f mm off the real robot's; "
+              "largest parameter shift %.2f mm\n",
+              GetParam().c_str(), tool_nominal * 1e3, tool_calibrated * 1e3, largest_shift * 1e3);
+  EXPECT_LT(largest_shift, 0.005);
+  EXPECT_LT(tool_calibrated, tool_nominal);
+  EXPECT_GT(before.rms, 5e-4);  // the injected errors are visible
+  EXPECT_LE(after.rms, before.rms / 10);
+  EXPECT_LE(after.rms_angle, before.rms_angle / 10);
+  EXPECT_LT(r.rms_after, r.rms_before / 10);  // on the identification data too
+}
+
+TEST(ParallelCalibration, ReadingsOfTheWrongSizeAndTooFewReadingsAreRefused) {
+  ParallelModel m = load("rrrs6");
+  JointVector home = home_joints(m);
+  EXPECT_THROW(calibrate_closure(m, {JointVector::Zero(3)}), KinematicsError);
+  try {
+    calibrate_closure(m, {home, home});
+    FAIL() << "two readings for 126 parameters were accepted";
+  } catch (const KinematicsError& e) {
+    EXPECT_NE(std::string(e.what()).find("too few readings"), std::string::npos) << e.what();
+  }
+}
+
+// ---- where the actuators sit --------------------------------------------------------------------
+
+TEST(ParallelWorkspace, MovingTheActuatorsAlongTheBranchesChangesTheUsableWorkspace) {
+  // The same links, connectors and joint axes, driven at the base (planar3rrr) or at the
+  // elbows (planar3rrr-elbow, the actuator and the passive joint of each branch swapped).
+  ParallelModel base = load("planar3rrr"), elbow = load("planar3rrr-elbow");
+  ASSERT_EQ(base.dof(), 3);
+  ASSERT_EQ(elbow.dof(), 3);
+  EXPECT_NE(base.actuated_indices(), elbow.actuated_indices());
+  // Driven at the elbows, each leg is a rigid link between two passive joints: at the
+  // symmetric pose of planar3rrr's home the three links meet in one point, a forward
+  // singularity, where the base-driven robot is well conditioned.
+  auto at_base_home = ParallelIk(elbow).solve_centred(base.home());
+  ASSERT_TRUE(at_base_home.ok) << at_base_home.reason;
+  EXPECT_GT(singularity_measure(elbow, at_base_home.q), 1e6);
+  EXPECT_LT(singularity_measure(base, home_joints(base)), 10);
+  // The workspace on the home branch, with the platform turned by 0.35 rad (where neither is
+  // singular at home), without and within a singularity bound.
+  WorkspaceOptions free_options;
+  free_options.step = 0.01;
+  free_options.home_orientation = false;
+  free_options.rpy = Vector3(0, 0, 0.35);
+  Workspace base_free = reachable_workspace(base, free_options);
+  Workspace elbow_free = reachable_workspace(elbow, free_options);
+  WorkspaceOptions bounded = free_options;
+  bounded.max_condition = 10;
+  Workspace base_bounded = reachable_workspace(base, bounded);
+  Workspace elbow_bounded = reachable_workspace(elbow, bounded);
+  std::printf("3-RRR workspace (platform turned 0.35 rad, 10 mm grid): actuated at the base %.4f m^2, "
+              "%.4f m^2 within condition 10; at the elbow %.4f m^2, %.4f m^2 within condition 10\n",
+              base_free.measure, base_bounded.measure, elbow_free.measure, elbow_bounded.measure);
+  ASSERT_EQ(base_free.dimension, 2);
+  EXPECT_LE(base_bounded.measure, base_free.measure);
+  EXPECT_LE(elbow_bounded.measure, elbow_free.measure);
+  EXPECT_GT(std::abs(base_free.measure - elbow_free.measure),
+            0.1 * std::max(base_free.measure, elbow_free.measure));
 }

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "cellvisor/kinematics/model.hpp"
+#include "cellvisor/kinematics/parallel.hpp"
 
 namespace cellvisor::kinematics {
 
@@ -48,5 +49,35 @@ RobotModel apply_origin_errors(const RobotModel& model, const std::vector<Vector
 
 // RMS of |p_measured - p_model| over the measurements.
 double rms_position_error(const RobotModel& model, const std::vector<CalibrationMeasurement>& data);
+
+// Self-calibration of a closed-chain robot whose passive joints carry sensors: with every joint
+// read, the legs of the nominal model disagree about where the platform is (the loop-closure
+// residue), and the same error model per leg, d_i for every joint and d_platform for the leg's
+// platform frame (its chain's tool), is identified to make them agree, by the same damped least
+// squares. No external measurement is needed; what closure cannot see (moving every leg's
+// platform frame together, the robot's placement in the cell) is left as it was.
+struct ClosureCalibrationResult {
+  ParallelModel corrected;
+  std::vector<std::vector<Vector6>> parameters;  // per leg, d_i per joint
+  std::vector<Vector6> platform_parameters;      // per leg, d_platform
+  // Loop-closure residue over the readings: the distance between the platform origins the legs
+  // reach (m) and the angle between their platform frames (rad), RMS and largest.
+  double rms_before = 0.0, rms_after = 0.0, max_before = 0.0, max_after = 0.0;
+  double rms_angle_before = 0.0, rms_angle_after = 0.0;
+  int iterations = 0;
+  int rank = 0;
+};
+
+// `readings`: every joint (ParallelModel's order) at poses the robot was moved to.
+ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
+                                           const std::vector<JointVector>& readings,
+                                           const CalibrationOptions& options = {});
+
+// RMS and largest loop-closure residue (m) and RMS angle (rad) of `model` over `readings`; for
+// a planar robot, in its plane of motion (what its loop-closure equations constrain).
+struct ClosureResidue {
+  double rms = 0.0, max = 0.0, rms_angle = 0.0;
+};
+ClosureResidue closure_residue(const ParallelModel& model, const std::vector<JointVector>& readings);
 
 }  // namespace cellvisor::kinematics

@@ -53,6 +53,10 @@ class ParallelModel {
   // robots, the plane's three per loop for planar ones); used by the solvers.
   const Eigen::MatrixXd& closure_rows() const { return rows_; }
 
+  // The same robot with other leg chains of the same joints (a calibrated model; tests perturb
+  // one this way). Throws if a chain's joint count differs from its leg's.
+  ParallelModel with_leg_chains(std::vector<RobotModel> chains) const;
+
  private:
   std::string name_;
   std::vector<ParallelLeg> legs_;
@@ -150,6 +154,37 @@ double singularity_measure(const ParallelModel& model, const JointVector& all);
 // exceeds options.max_condition), -1 if all can; `why` names the sample and the reason.
 int check_path(const ParallelIk& ik, const std::vector<Pose>& path, const JointVector& seed,
                std::string* why = nullptr);
+
+// Statics and dynamics of the closed chain, by the principle of virtual work. Every leg is an
+// open chain carrying its own modules' masses (a body moves with the last joint before it on the
+// leg); leg 0's last link also carries the platform and every module on it (spindle, tooling).
+// The actuators' efforts are the open legs' joint torques mapped through joint_rates():
+//   tau_act = G^T tau_open,  G = d(all joints)/d(actuated joints),
+// which leaves the passive joints free of torque. Gravity is each leg chain's gravity(); the
+// tool wrench is the wrench the environment exerts on the tool, in the tool frame about the tool
+// origin (as for serial robots, dynamics.hpp). At a forward singularity G does not exist and
+// these throw KinematicsError.
+//
+// Rates of all joints per actuator rate (joint_count x dof), where the loops close.
+Eigen::MatrixXd joint_rates(const ParallelModel& model, const JointVector& all);
+// All joints' velocities and accelerations for the actuators' velocities and accelerations, at a
+// configuration where the loops close (the accelerations include the term of the changing
+// rates, dG/dt qd).
+struct JointMotion {
+  JointVector qd, qdd;  // all joints
+};
+JointMotion joint_motion(const ParallelModel& model, const JointVector& all,
+                         const JointVector& actuated_qd, const JointVector& actuated_qdd);
+// Actuator efforts (N m or N, one per actuated joint) that hold the robot at rest at `all`
+// against gravity and `tool_wrench`.
+JointVector actuator_statics(const ParallelModel& model, const JointVector& all,
+                             const Wrench& tool_wrench = {});
+// Actuator efforts along a motion: inertia, Coriolis and centrifugal terms, gravity and the
+// tool wrench.
+JointVector actuator_inverse_dynamics(const ParallelModel& model, const JointVector& all,
+                                      const JointVector& actuated_qd,
+                                      const JointVector& actuated_qdd,
+                                      const Wrench& tool_wrench = {});
 
 // The reachable workspace at one tool orientation: the grid points (spacing `step`) connected to
 // the home position that IK reaches from a neighbour's solution (so on the home branch), within
