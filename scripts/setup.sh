@@ -3,9 +3,10 @@
 # and builds into build/ (or $CELLVISOR_BUILD_DIR). Safe to run again: it skips what is done.
 #   scripts/setup.sh [--tests] [--build-dir DIR] [--sanitize] [--no-build] [-- extra cmake args]
 # Without --tests it installs and builds the product only: cellvisord, cellctl, the tools, the
-# plugins and the dashboard (what scripts/demo.sh runs). --tests adds what the tests need (the
-# test libraries, KDL, python-can, QEMU and the VM's kernel, Redis, Chromium, npm packages) and
-# builds the tests and benchmarks too.
+# plugins and the dashboard (what scripts/demo.sh runs; bundled from web/'s npm packages, which
+# npm ci installs from web/package-lock.json when that changed). --tests adds what the tests need
+# (the test libraries, KDL, python-can, QEMU and the VM's kernel, Redis, Chromium) and builds the
+# tests and benchmarks too.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -32,6 +33,8 @@ packages=(
   libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev libfastrtps-dev libfastcdr-dev
   libopenmpi-dev openmpi-bin
 )
+# Node.js and npm bundle the dashboard (Vite, three.js, dagre; web/package-lock.json).
+command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm)
 # What the tests use: Google Test and Benchmark, KDL as an independent reference, python-can as
 # an independent CAN peer, QEMU for the real-SocketCAN test in a VM, Redis as the API's anchor
 # (and valgrind to count what a request costs it),
@@ -41,7 +44,6 @@ if [ "$tests" = 1 ]; then
   packages+=(libgtest-dev libgmock-dev libbenchmark-dev
     liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
     openssl redis-server redis-tools valgrind chromium clang libclang-rt-dev)
-  command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm)
 fi
 
 if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
@@ -61,15 +63,19 @@ if [ "$tests" = 1 ] && [ -x tests/vm/setup-kernel.sh ]; then
     echo "setup: the VM test's kernel could not be fetched; that test will be skipped" >&2
 fi
 
-# The browser test's npm packages (web/package-lock.json), only when the lock file changed.
-if [ "$tests" = 1 ] && [ -f web/package-lock.json ] && command -v npm >/dev/null; then
+# The dashboard's npm packages (web/package-lock.json: Vite, three.js, dagre, and playwright-core
+# for its browser test), only when the lock file changed. Without them the build still succeeds
+# and says that the dashboard was not built.
+if [ -f web/package-lock.json ] && command -v npm >/dev/null; then
   if ! cmp -s web/package-lock.json web/node_modules/.cellvisor-installed-lock 2>/dev/null; then
     if (cd web && npm ci --no-audit --no-fund --loglevel=error); then
       cp web/package-lock.json web/node_modules/.cellvisor-installed-lock
     else
-      echo "setup: npm ci in web/ failed; the dashboard's browser test will be skipped" >&2
+      echo "setup: npm ci in web/ failed; the dashboard will not be built and its browser test is skipped" >&2
     fi
   fi
+else
+  echo "setup: npm is missing; the dashboard will not be built" >&2
 fi
 
 [ "$do_build" = 1 ] || exit 0

@@ -384,6 +384,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     Json& q = d.instructions[3].args_schema["properties"]["q"];
     q["minItems"] = model_.dof();
     q["maxItems"] = model_.dof();
+    d.model = drawing_model();
     return d;
   }
 
@@ -428,6 +429,72 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     std::string code, message;  // a refusal
     Json target;                // for the result
   };
+
+  // The generated model as a viewer draws it (docs/api.md, device.model): every joint's frame
+  // at q = 0 relative to its parent, its axis and limits; the catalog's bodies on the links they
+  // move with; the base's pose in the cell. A viewer applies T_parent,i(0) * exp([axis] q_i)
+  // down each chain with the joint positions device.status reports ("q", or for a closed chain
+  // "all_joints"), and needs no kinematics of its own.
+  Json drawing_model() const {
+    Json joints = Json::array(), visuals = Json::array();
+    const auto add_visual = [&](const kin::Visual& v, const Json& link) {
+      const auto& g = v.geometry;
+      Json j = {{"link", link}, {"origin", pose_json(g.origin)}};
+      if (g.shape == kin::Geometry::Shape::box) {
+        j["shape"] = "box";
+        j["size"] = {g.size.x(), g.size.y(), g.size.z()};
+      } else {
+        j["shape"] = "cylinder";
+        j["radius"] = g.size.x();
+        j["length"] = g.size.y();
+      }
+      visuals.push_back(std::move(j));
+    };
+    const auto add_chain = [&](const kin::RobotModel& chain, int offset, const std::vector<bool>* actuated) {
+      for (int i = 0; i < chain.dof(); ++i) {
+        const auto& j = chain.joint(i);
+        joints.push_back({{"name", parallel_ ? parallel_->joint_name(offset + i) : j.name},
+                          {"type", j.type == kin::JointType::revolute ? "revolute" : "prismatic"},
+                          {"parent", j.parent < 0 ? -1 : j.parent + offset},
+                          {"origin", pose_json(j.origin)},
+                          {"axis", {j.axis.x(), j.axis.y(), j.axis.z()}},
+                          {"limits", {j.lower, j.upper}},
+                          {"actuated", actuated ? bool((*actuated)[std::size_t(i)]) : true}});
+      }
+      for (const auto& v : chain.visuals()) add_visual(v, v.link < 0 ? -1 : v.link + offset);
+    };
+    Json m = {{"format", "cellvisor-drawing/1"}, {"base", pose_json(base_)}};
+    if (parallel_) {
+      m["name"] = parallel_->name();
+      m["kind"] = "parallel";
+      m["positions"] = "all_joints";
+      Json legs = Json::array();
+      for (const auto& leg : parallel_->legs()) {
+        add_chain(leg.chain, leg.offset, &leg.actuated);
+        legs.push_back({{"name", leg.name},
+                        {"first_joint", leg.offset},
+                        {"joints", leg.chain.dof()},
+                        {"platform", {{"parent", leg.offset + leg.chain.dof() - 1},
+                                      {"origin", pose_json(leg.chain.tool())}}}});
+      }
+      m["legs"] = std::move(legs);
+      for (const auto& v : parallel_->base_visuals()) add_visual(v, -1);
+      for (const auto& v : parallel_->platform_visuals()) add_visual(v, "platform");
+      const auto& leg0 = parallel_->legs().front();
+      m["platform"] = {{"parent", leg0.offset + leg0.chain.dof() - 1},
+                       {"origin", pose_json(leg0.chain.tool())}};
+      m["tool"] = {{"parent", "platform"}, {"origin", pose_json(parallel_->tool())}};
+    } else {
+      m["name"] = model_.name();
+      m["kind"] = "serial";
+      m["positions"] = "q";
+      add_chain(model_, 0, nullptr);
+      m["tool"] = {{"parent", model_.tool_parent()}, {"origin", pose_json(model_.tool())}};
+    }
+    m["joints"] = std::move(joints);
+    m["visuals"] = std::move(visuals);
+    return m;
+  }
 
   void load_model(const Json& config) {
     const auto assembly = ctx_->resolve_path(config["assembly"].get<std::string>());

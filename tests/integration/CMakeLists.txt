@@ -27,6 +27,13 @@ if(CELLVISOR_PYTHON3)
 endif()
 add_dependencies(api_http_test cellvisor_web)
 
+# device.model of the real-stack cell's robots against the SDK's models of the same assemblies.
+if(TARGET modular_robot AND TARGET linear_stage)
+  cellvisor_gtest(api_model_test SOURCES api_model_test.cpp LIBS cellvisor::api cellvisor::kinematics
+    TIMEOUT 120 LABELS integration api)
+  add_dependencies(api_model_test cellvisord modular_robot linear_stage)
+endif()
+
 # The event journal of a running cellvisord, read back with SQLite on its own.
 find_package(SQLite3 REQUIRED)
 cellvisor_gtest(journal_daemon_test SOURCES journal_daemon_test.cpp

@@ -109,21 +109,32 @@ int ApiHttp::port_ = 0;
 }  // namespace
 
 TEST_F(ApiHttp, ServesTheDashboard) {
+  // What the build put in share/cellvisor/web (the bundle, or the page saying it was not built).
+  const fs::path root = fs::path(CELLVISOR_BINARY_DIR) / "share/cellvisor/web";
   Http h(port_);
   auto index = h.get("/");
   ASSERT_EQ(index.result(), http::status::ok);
   EXPECT_EQ(index[http::field::content_type], "text/html; charset=utf-8");
   EXPECT_NE(index.body().find("<title>cellvisor</title>"), std::string::npos);
-  EXPECT_NE(index.body().find("app.js"), std::string::npos);
-  EXPECT_EQ(index.body(), slurp(fs::path(CELLVISOR_SOURCE_DIR) / "web/index.html"));
+  EXPECT_EQ(index.body(), slurp(root / "index.html"));
   EXPECT_EQ(index[http::field::server], "cellvisord");
   EXPECT_EQ(index["X-Content-Type-Options"], "nosniff");
 
-  auto js = h.get("/app.js");
-  ASSERT_EQ(js.result(), http::status::ok);
-  EXPECT_EQ(js[http::field::content_type], "text/javascript; charset=utf-8");
-  EXPECT_EQ(js.body(), slurp(fs::path(CELLVISOR_SOURCE_DIR) / "web/app.js"));
-  EXPECT_EQ(h.get("/style.css?v=2")[http::field::content_type], "text/css; charset=utf-8");
+  // Every file the page names is served as the build wrote it, with its type.
+  static const std::regex ref(R"re((?:src|href)="\./([^"]+)")re");
+  int named = 0;
+  for (std::sregex_iterator it(index.body().begin(), index.body().end(), ref), end; it != end; ++it) {
+    const std::string file = (*it)[1];
+    auto res = h.get("/" + file + "?v=2");
+    ASSERT_EQ(res.result(), http::status::ok) << file;
+    EXPECT_EQ(res.body(), slurp(root / file)) << file;
+    const std::string type(res[http::field::content_type]);
+    if (file.ends_with(".js")) EXPECT_EQ(type, "text/javascript; charset=utf-8");
+    if (file.ends_with(".css")) EXPECT_EQ(type, "text/css; charset=utf-8");
+    ++named;
+  }
+  // A bundle names its script and style sheet.
+  if (index.body().find("assets/") != std::string::npos) EXPECT_GE(named, 2);
 
   auto head = h.request(http::verb::head, "/index.html");
   EXPECT_EQ(head.result(), http::status::ok);

@@ -1,96 +1,33 @@
 // The dashboard in a real browser (Debian's headless Chromium, driven by playwright-core)
-// against a real cellvisord serving it on --http: log in, watch the state, start the cell and
-// see it complete, e-stop it, refuse a wrong token, and show a cell's stated properties.
+// against a real cellvisord serving the bundled dashboard on --http, on the small API test cell
+// (sim_device devices): log in, watch the state, the net drawn with its marking, a transition's
+// step on click, start the cell and see it complete, e-stop it, refuse a wrong token, an
+// observer's disabled commands, the lost-link banner and reconnect across a daemon restart, a
+// cell's stated properties. Any console error fails the test.
 //   node tests/web/dashboard.test.mjs   (CELLVISOR_BUILD_DIR: the build tree, default build/)
-// Exits 77 (skipped) when Chromium or playwright-core are not installed.
 import { test, after, before } from "node:test";
 import assert from "node:assert/strict";
-import { spawn } from "node:child_process";
-import { createHash } from "node:crypto";
-import { existsSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
-import { createRequire } from "node:module";
-import { tmpdir } from "node:os";
+import { readFileSync } from "node:fs";
 import path from "node:path";
-import { fileURLToPath } from "node:url";
+import { OBSERVER, OPERATOR, launchBrowser, login, openDashboard as open, scratch, shot, source, spawnDaemon,
+  stateIs, stopped } from "./harness.mjs";
 
-const source = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "../..");
-const build = path.resolve(process.env.CELLVISOR_BUILD_DIR || path.join(source, "build"));
-const chromiumPath = process.env.CELLVISOR_CHROMIUM || "/usr/bin/chromium";
-
-let chromium;
-try {
-  chromium = createRequire(path.join(source, "web/package.json"))("playwright-core").chromium;
-} catch {
-  console.log("skipped: playwright-core is not installed in web/ (scripts/setup.sh runs npm ci there)");
-  process.exit(77);
-}
-if (!existsSync(chromiumPath)) {
-  console.log(`skipped: no Chromium at ${chromiumPath} (apt-get install chromium)`);
-  process.exit(77);
-}
-
-const OPERATOR = "dashboard-operator-secret";
-const OBSERVER = "dashboard-observer-secret";
-const sha256 = (s) => createHash("sha256").update(s).digest("hex");
-
-let dir, daemon, port, browser;
-
-// Starts cellvisord on `cell` with the test's tokens; resolves to the process and its http port.
-function spawnDaemon(cell, extra) {
-  const proc = spawn(path.join(build, "bin/cellvisord"), [
-    cell, "--listen", "127.0.0.1:0", "--http", "127.0.0.1:0", "--tokens", path.join(dir, "tokens"), ...extra,
-  ], { stdio: ["ignore", "ignore", "pipe"] });
-  let err = "";
-  return new Promise((resolve, reject) => {
-    const timer = setTimeout(() => reject(new Error(`cellvisord did not announce its http port:\n${err}`)), 30000);
-    proc.stderr.on("data", (d) => {
-      err += d;
-      const m = /http listening on 127\.0\.0\.1:(\d+)/.exec(err);
-      if (m) { clearTimeout(timer); resolve({ proc, port: Number(m[1]) }); }
-    });
-    proc.on("exit", (code) => reject(new Error(`cellvisord exited with ${code}:\n${err}`)));
-  });
-}
-
-async function startDaemon() {
-  dir = mkdtempSync(path.join(tmpdir(), "cellvisor-web-"));
-  writeFileSync(path.join(dir, "tokens"), `operator ${sha256(OPERATOR)} web test\nobserver ${sha256(OBSERVER)}\n`);
-  const d = await spawnDaemon(path.join(source, "tests/integration/api_cell.json"), ["--param", "workpieces=3"]);
-  daemon = d.proc;
-  return d.port;
-}
+let tmp, daemon, port, browser;
+const openDashboard = (at = port, allow = []) => open(browser, at, allow);
 
 before(async () => {
-  port = await startDaemon();
-  browser = await chromium.launch({
-    executablePath: chromiumPath,
-    args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-      "--disable-background-networking", "--disable-component-update", "--disable-sync"],
-  });
+  tmp = scratch();
+  const d = await spawnDaemon(tmp.dir, path.join(source, "tests/integration/api_cell.json"), ["--param", "workpieces=3"]);
+  daemon = d.proc;
+  port = d.port;
+  browser = await launchBrowser();
 });
 
 after(async () => {
   if (browser) await browser.close();
-  if (daemon && daemon.exitCode === null) daemon.kill("SIGTERM");
-  if (dir) rmSync(dir, { recursive: true, force: true });
+  if (daemon) await stopped(daemon);
+  if (tmp) tmp.cleanup();
 });
-
-async function openDashboard(at = port) {
-  const page = await browser.newPage();
-  const errors = [];
-  page.on("pageerror", (e) => errors.push(e.message));
-  await page.goto(`http://127.0.0.1:${at}/`);
-  await page.waitForFunction(() => document.querySelector("#link").textContent === "connected");
-  return { page, errors };
-}
-
-async function login(page, token) {
-  await page.fill("#token", token);
-  await page.click("#login button[type=submit]");
-}
-
-const stateIs = (page, s) =>
-  page.waitForFunction((want) => document.querySelector("#state").textContent === want, s, { timeout: 15000 });
 
 test("without a token the page says one is needed; a wrong one is refused", async () => {
   const { page, errors } = await openDashboard();
@@ -110,15 +47,29 @@ test("an operator logs in, starts the cell and watches it to Complete", async ()
   assert.equal(await page.textContent("#cell-name"), "api-test");
   assert.equal(await page.textContent("#mode"), "Production");
 
-  // What the page shows is what the cell file says.
+  // What the page shows is what the cell file says: the marking, the net's nodes, the devices.
   const cell = JSON.parse(readFileSync(path.join(source, "tests/integration/api_cell.json"), "utf8"));
   const places = await page.$$eval("#marking tbody tr td:first-child", (tds) => tds.map((t) => t.textContent));
   assert.deepEqual(places.sort(), Object.keys(cell.net.places).sort());
+  const drawn = await page.$$eval("#net [data-place]", (gs) => gs.map((g) => g.dataset.place));
+  assert.deepEqual(drawn.sort(), Object.keys(cell.net.places).sort());
+  const bars = await page.$$eval("#net [data-transition]", (gs) => gs.map((g) => g.dataset.transition));
+  assert.deepEqual(bars.sort(), Object.keys(cell.net.transitions).sort());
   const raw = await page.$eval("#marking tbody", (b) =>
     [...b.rows].find((r) => r.cells[0].textContent === "raw").cells[2].textContent);
   assert.equal(raw, "3");
-  const devices = await page.$$eval("#devices tbody tr", (rows) => rows.map((r) => [r.cells[0].textContent, r.cells[2].textContent]));
+  assert.equal(await page.textContent("#net [data-place='raw'] .tokens"), "3");
+  const devices = await page.$$eval("#devices .device-card", (cards) =>
+    cards.map((c) => [c.dataset.device, c.querySelector(".lifecycle").textContent]));
   assert.deepEqual(devices.sort(), Object.keys(cell.devices).sort().map((d) => [d, "active"]));
+
+  // Clicking a transition shows its step.
+  const first = Object.entries(cell.net.transitions).find(([, t]) => t.do);
+  await page.click(`#net [data-transition='${first[0]}']`);
+  const info = await page.textContent("#transition-info");
+  assert.match(info, new RegExp(`device${first[1].do.device}`));
+  assert.match(info, new RegExp(`instruction${first[1].do.instruction}`));
+  assert.equal(await page.isDisabled("#fire"), true);  // Production mode: no firing by hand
 
   await page.click("#commands button:text-is('Start')");
   await stateIs(page, "Complete");
@@ -144,20 +95,46 @@ test("an operator logs in, starts the cell and watches it to Complete", async ()
   await page.close();
 });
 
-test("an observer sees the cell but its commands are refused", async () => {
+test("an observer sees the cell but no enabled command, each saying why", async () => {
   const { page, errors } = await openDashboard();
   await login(page, OBSERVER);
   await stateIs(page, "Idle");
-  await page.click("#commands button:text-is('Start')");
-  await page.waitForFunction(() => /operator/.test(document.querySelector("#error").textContent));
+  await page.waitForSelector("#commands button:text-is('Start')");
+  assert.equal(await page.isDisabled("#commands button:text-is('Start')"), true);
+  assert.match(await page.getAttribute("#commands button:text-is('Start')", "title"), /operator role.*observer/);
+  for (const b of await page.$$("[data-mode]")) assert.equal(await b.isDisabled(), true);
+  assert.equal(await page.isDisabled("#estop"), false);  // the e-stop is always there
   assert.equal(await page.textContent("#state"), "Idle");
+  assert.deepEqual(errors, []);
+  await page.close();
+});
+
+test("a lost link shows a banner; the page reconnects to the restarted daemon", async () => {
+  // The browser logs the failed WebSocket handshakes while the daemon is down.
+  const { page, errors } = await openDashboard(port, [/WebSocket connection to .* failed/]);
+  await login(page, OPERATOR);
+  await stateIs(page, "Idle");
+  assert.equal(await page.isHidden("#banner"), true);
+  await stopped(daemon);
+  await page.waitForSelector("#banner", { state: "visible" });
+  assert.match(await page.textContent("#banner"), /link to cellvisord is lost/);
+  assert.equal(await page.isDisabled("#commands button:text-is('Start')"), true);
+  await shot(page, "lost-link");
+  const d = await spawnDaemon(tmp.dir, path.join(source, "tests/integration/api_cell.json"), ["--param", "workpieces=2"],
+    `127.0.0.1:${port}`);
+  daemon = d.proc;
+  await page.waitForSelector("#banner", { state: "hidden", timeout: 20000 });
+  // The token was kept for the tab: logged in again without asking, the new marking read.
+  await page.waitForFunction(() => document.querySelector("#role").textContent === "logged in as operator");
+  await page.waitForFunction(() => document.querySelector("#net [data-place='raw'] .tokens").textContent === "2");
+  assert.equal(await page.isDisabled("#commands button:text-is('Start')"), false);
   assert.deepEqual(errors, []);
   await page.close();
 });
 
 test("a cell's stated properties are listed with their verdicts", async () => {
   // The light-machining cell states a zone and two properties; the start-up analysis proves them.
-  const lm = await spawnDaemon(path.join(source, "cells/light-machining.json"), ["--virtual-time"]);
+  const lm = await spawnDaemon(tmp.dir, path.join(source, "cells/light-machining.json"), ["--virtual-time"]);
   try {
     const { page, errors } = await openDashboard(lm.port);
     await login(page, OBSERVER);
@@ -178,6 +155,7 @@ test("a cell's stated properties are listed with their verdicts", async () => {
     assert.deepEqual(errors, []);
     await page.close();
   } finally {
-    lm.proc.kill("SIGTERM");
+    await stopped(lm.proc);
   }
 });
+

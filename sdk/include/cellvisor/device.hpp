@@ -72,6 +72,11 @@ struct DeviceDescription {
   std::string type;
   std::vector<InstructionSpec> instructions;
   std::vector<EventSpec> events;
+  // What a viewer needs to draw the device, or null: the API's device.model returns it as it is.
+  // A modular robot gives its generated model (joint frames, axes, limits, the catalog's bodies,
+  // its base pose in the cell; docs/api.md, "device.model"); the joint positions to apply come
+  // from status().
+  Json model;
 
   const InstructionSpec* find_instruction(std::string_view name) const {
     for (const auto& i : instructions)

@@ -52,7 +52,8 @@ namespace cellvisor {
 // 4: DeviceType gained settings_schema and instructions; the loader validates settings.
 // 5: query_outcome() takes the instruction (id, name, args) and answers through a callback, so
 //    a device can ask its hardware (a drive's position) before it answers.
-inline constexpr std::uint32_t kPluginAbiVersion = 5;
+// 6: DeviceDescription gained `model`, what a viewer draws (device.model in the API).
+inline constexpr std::uint32_t kPluginAbiVersion = 6;
 inline constexpr const char* kPluginEntrySymbol = "cellvisor_plugin_descriptor";
 
 struct DeviceType {

@@ -82,6 +82,7 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
     leg.offset = pm.joint_count_;
     std::vector<Joint> joints;
     Pose X_prev;  // base frame
+    std::vector<Visual> visuals;
     int near = a.root();
     for (const BranchStep& s : b.steps) {
       auto i = static_cast<std::size_t>(s.instance);
@@ -90,6 +91,17 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
       placed[i] = true;
       near = s.instance;
       const ModuleSpec& spec = *insts[i].spec;
+      // A body on the leg's path moves with the last joint crossed before it.
+      auto draw = [&](const std::string& body, int link, const Pose& X_link) {
+        const int bi = spec.body_index(body);
+        if (bi < 0) return;
+        const Geometry& g = spec.bodies[static_cast<std::size_t>(bi)].geometry;
+        if (g.shape == Geometry::Shape::none) return;
+        Visual v{link, g};
+        v.geometry.origin = X_link.inverse() * W[i] * g.origin;
+        visuals.push_back(v);
+      };
+      draw(spec.find_port(s.in_port)->body, static_cast<int>(joints.size()) - 1, X_prev);
       for (auto [js, sense] :
            joint_path(spec, spec.find_port(s.in_port)->body, spec.find_port(s.out_port)->body)) {
         Joint j;
@@ -105,6 +117,8 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
         (j.type == JointType::revolute ? revolute_axes : prismatic_axes).push_back(Xi.R * j.axis);
         joints.push_back(j);
         leg.actuated.push_back(js->actuated);
+        draw(sense > 0 ? js->child_body : js->parent_body, static_cast<int>(joints.size()) - 1,
+             Xi);
       }
     }
     if (joints.empty())
@@ -118,6 +132,7 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
           src, "more than " + std::to_string(kMaxJoints) + " joints over all branches");
     pm.joint_count_ += static_cast<int>(joints.size());
     leg.chain = RobotModel(a.name() + "/" + b.base_port, std::move(joints), X_prev.inverse() * Wp);
+    leg.chain.visuals() = std::move(visuals);
     pm.legs_.push_back(std::move(leg));
   }
   for (const auto& leg : pm.legs_)
@@ -137,6 +152,20 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
         W[t] = across(a, c, c.from.instance, W[f]), placed[t] = progress = true;
       if (placed[t] && !placed[f])
         W[f] = across(a, c, c.to.instance, W[t]), placed[f] = progress = true;
+    }
+  }
+  // The bodies not on a leg: the base module's, and the platform's with its tooling.
+  for (std::size_t i = 0; i < insts.size(); ++i) {
+    bool on_leg = false;
+    for (const Branch& b : a.branches())
+      for (const BranchStep& s : b.steps) on_leg = on_leg || s.instance == static_cast<int>(i);
+    if (on_leg || !placed[i]) continue;
+    const bool base = static_cast<int>(i) == a.root();
+    for (const BodySpec& body : insts[i].spec->bodies) {
+      if (body.geometry.shape == Geometry::Shape::none) continue;
+      Visual v{-1, body.geometry};
+      v.geometry.origin = (base ? W[i] : W[pi].inverse() * W[i]) * body.geometry.origin;
+      (base ? pm.base_visuals_ : pm.platform_visuals_).push_back(v);
     }
   }
   if (const auto& tm = a.tool()) {

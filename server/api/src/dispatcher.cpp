@@ -408,6 +408,18 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins,
         }
       });
 
+  add("device.model", Role::Observer,
+      strict_object({{"device", {{"type", "string"}, {"maxLength", 200}}}}, {"device"}),
+      [this](Session&, const Json& p, Reply reply) {
+        const auto& name = p["device"].get_ref<const std::string&>();
+        try {
+          reply(Result::success(sup_.device_model_json(name)));
+        } catch (const std::out_of_range&) {
+          reply(Result::failure(code::kUnknownDevice, "device.model: no device \"" + name + "\"",
+                                {{"pointer", "/params/device"}}));
+        }
+      });
+
   add("device.execute", Role::Operator,
       strict_object({{"device", {{"type", "string"}}},
                      {"instruction", {{"type", "string"}}},

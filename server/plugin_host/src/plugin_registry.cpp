@@ -68,11 +68,17 @@ const LoadedPlugin& PluginRegistry::load(const fs::path& file) {
         ": since ABI 4 every device type declares the JSON Schema of its settings; rebuild the "
         "plugin against this SDK with a static settings_schema() in each device class "
         "(docs/plugin-guide.md, \"Settings\")");
-  if (d->abi_version == 4 && kPluginAbiVersion == 5)
+  if (d->abi_version == 4)
     throw fail(
-        "ABI version 4, this cellvisord needs 5: since ABI 5 Device::query_outcome() "
+        "ABI version 4, this cellvisord needs " + std::to_string(kPluginAbiVersion) +
+        ": since ABI 5 Device::query_outcome() "
         "takes the instruction and answers through a callback; rebuild the plugin against "
         "this SDK (docs/plugin-guide.md, \"After a restart\")");
+  if (d->abi_version == 5)
+    throw fail(
+        "ABI version 5, this cellvisord needs " + std::to_string(kPluginAbiVersion) +
+        ": since ABI 6 DeviceDescription carries a `model` (what a viewer draws, or null), which "
+        "changes its layout; rebuild the plugin against this SDK (docs/plugin-guide.md)");
   if (d->abi_version != kPluginAbiVersion)
     throw fail("ABI version " + std::to_string(d->abi_version) + ", this cellvisord needs " +
                std::to_string(kPluginAbiVersion) + " (rebuild the plugin against this SDK)");

@@ -1661,6 +1661,12 @@ Json Supervisor::devices_json() const {
   return out;
 }
 
+Json Supervisor::device_model_json(const std::string& name) const {
+  const DeviceSlot* d = find_slot(name);
+  if (!d) throw std::out_of_range("no device \"" + name + "\"");
+  return {{"device", d->spec.name}, {"type", d->spec.type}, {"model", d->description.model}};
+}
+
 // status() of a device, caught: what it throws is its answer, not a fault.
 static Json status_of(const Device& dev) {
   try {

@@ -18,7 +18,8 @@ namespace cellvisor::kinematics {
 
 struct ParallelLeg {
   std::string name;            // "leg1": the name of the root port the leg starts at
-  RobotModel chain;            // base -> platform frame through this leg
+  RobotModel chain;            // base -> platform frame through this leg; its visuals() are
+                               // the bodies of the leg's modules, each on the link it moves with
   std::vector<bool> actuated;  // per joint of the chain
   int offset = 0;              // index of its first joint in the full joint vector
 };
@@ -36,6 +37,10 @@ class ParallelModel {
   const std::vector<ParallelLeg>& legs() const { return legs_; }
   const Pose& tool() const { return tool_; }  // tool in the platform frame
   const Pose& home() const { return home_; }  // a tool pose the robot is assembled in
+  // Drawing data: the base module's bodies in the base frame, and the bodies of the platform and
+  // the modules mounted on it in the platform frame (the legs' bodies are in each leg's chain).
+  const std::vector<Visual>& base_visuals() const { return base_visuals_; }
+  const std::vector<Visual>& platform_visuals() const { return platform_visuals_; }
   double characteristic_length() const { return length_; }
   // Index in the full joint vector of every actuated joint, in order.
   const std::vector<int>& actuated_indices() const { return actuated_; }
@@ -62,6 +67,7 @@ class ParallelModel {
   Pose tool_;
   Pose home_;
   double length_ = 1.0;
+  std::vector<Visual> base_visuals_, platform_visuals_;
   Eigen::MatrixXd rows_;
 };
 

@@ -195,6 +195,9 @@ class Supervisor {
   Json marking_json() const;
   Json describe_json() const;
   Json devices_json() const;
+  // What a viewer draws of the device (DeviceDescription::model, null when it gives none), as
+  // configure() described it; throws std::out_of_range for an unknown name.
+  Json device_model_json(const std::string& device) const;
   // Throws std::out_of_range for an unknown device. Waits for the device's status() (at most
   // the watchdog limit): device_status() is the one that never waits.
   Json device_status_json(const std::string& device);
