@@ -59,6 +59,14 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
         {"minimum", 0},
         {"default", 0},
         {"description", "where a simulated drive stands at power-up, within the stroke"}};
+    const Json vec3 = {
+        {"type", "array"}, {"items", {{"type", "number"}}}, {"minItems", 3}, {"maxItems", 3}};
+    props["base"] = {{"type", "object"},
+                     {"description",
+                      "where the carriage's top centre stands in the cell at 0 mm, its x axis the "
+                      "direction of travel (m, rad); the stage is drawn there (device.model)"},
+                     {"properties", {{"xyz", vec3}, {"rpy", vec3}}},
+                     {"additionalProperties", false}};
     props["simulation_tick_ms"]["default"] = 1;
     return {{"type", "object"}, {"required", {"bus", "stroke_mm"}}, {"properties", props}};
   }
@@ -85,6 +93,11 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
     if (velocity_mm_s_ * counts_per_mm_ > max_counts || acceleration_mm_s2_ * 2 * counts_per_mm_ > max_counts)
       throw ConfigError("/counts_per_mm", "velocity or acceleration in counts exceeds the drive's 32-bit range");
 
+    base_ = config.contains("base") ? config["base"] : Json();
+    if (base_.is_object()) {
+      base_.emplace("xyz", Json::array({0, 0, 0}));  // emplace keeps a value given
+      base_.emplace("rpy", Json::array({0, 0, 0}));
+    }
     stations_.clear();
     if (config.contains("stations")) {
       for (auto& [name, v] : config["stations"].items()) {
@@ -138,7 +151,38 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
       for (const auto& [name, mm] : stations_) names.push_back(name);
       d.instructions[0].args_schema["properties"]["to"]["enum"] = names;
     }
+    if (base_.is_object()) d.model = drawing_model();
     return d;
+  }
+
+  // A one-joint drawing (docs/api.md, device.model): a rail along the stroke and the carriage on
+  // a prismatic joint along x, its position status.q (m).
+  Json drawing_model() const {
+    const double stroke = stroke_mm_ / 1000.0;
+    const Json zero = {{"xyz", {0, 0, 0}}, {"rpy", {0, 0, 0}}};
+    return {{"format", "cellvisor-drawing/1"},
+            {"name", "linear stage"},
+            {"kind", "linear"},
+            {"base", base_},
+            {"positions", "q"},
+            {"joints",
+             {{{"name", "carriage"},
+               {"type", "prismatic"},
+               {"parent", -1},
+               {"origin", zero},
+               {"axis", {1, 0, 0}},
+               {"limits", {0, stroke}},
+               {"actuated", true}}}},
+            {"visuals",
+             {{{"link", -1},
+               {"shape", "box"},
+               {"size", {stroke + 0.3, 0.12, 0.04}},
+               {"origin", {{"xyz", {stroke / 2, 0, -0.07}}, {"rpy", {0, 0, 0}}}}},
+              {{"link", 0},
+               {"shape", "box"},
+               {"size", {0.24, 0.2, 0.05}},
+               {"origin", {{"xyz", {0, 0, -0.025}}, {"rpy", {0, 0, 0}}}}}}},
+            {"tool", {{"parent", 0}, {"origin", zero}}}};
   }
 
   Json status() const override {
@@ -148,6 +192,7 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
       const auto& d = group_->drive(0);
       const double mm = d.position() / counts_per_mm_;
       s["position_mm"] = mm;
+      s["q"] = Json::array({mm / 1000.0});  // the carriage joint of device.model, in m
       s["state"] = cia402::to_string(d.state());
       s["following_error_mm"] = d.following_error() / counts_per_mm_;
       if (!d.feedback_plan().empty()) s["feedback"] = d.feedback_plan();
@@ -246,6 +291,7 @@ class LinearStage final : public cellvisor::axes::AxisDevice<Move> {
   }
 
   std::map<std::string, double> stations_;
+  Json base_;  // the "base" setting, or null: no drawing
   double stroke_mm_ = 0, counts_per_mm_ = 100, velocity_mm_s_ = 500, acceleration_mm_s2_ = 1000;
 };
 

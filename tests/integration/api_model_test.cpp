@@ -22,10 +22,11 @@ namespace {
 
 const fs::path kCell = fs::path(CELLVISOR_SOURCE_DIR) / "cells/light-machining-real.json";
 
-kin::Pose pose_of(const json& j) {
-  return kin::Pose::from_xyz_rpy(kin::Vector3(j["xyz"][0], j["xyz"][1], j["xyz"][2]),
-                                 kin::Vector3(j["rpy"][0], j["rpy"][1], j["rpy"][2]));
+kin::Vector3 vec3(const json& j) {
+  return {j.at(0).get<double>(), j.at(1).get<double>(), j.at(2).get<double>()};
 }
+
+kin::Pose pose_of(const json& j) { return kin::Pose::from_xyz_rpy(vec3(j.at("xyz")), vec3(j.at("rpy"))); }
 
 // What the dashboard does with a model: down each chain, T_parent,i(0) * exp([axis] q_i).
 std::vector<kin::Pose> joint_frames(const json& model, const std::vector<double>& q) {
@@ -33,9 +34,9 @@ std::vector<kin::Pose> joint_frames(const json& model, const std::vector<double>
   const json& joints = model["joints"];
   for (std::size_t i = 0; i < joints.size(); ++i) {
     const json& j = joints[i];
-    const int parent = j["parent"];
+    const int parent = j["parent"].get<int>();
     const kin::Pose at = parent < 0 ? kin::Pose::identity() : frames.at(std::size_t(parent));
-    const kin::Vector3 axis(j["axis"][0], j["axis"][1], j["axis"][2]);
+    const kin::Vector3 axis = vec3(j["axis"]);
     kin::Pose motion;
     if (j["type"] == "revolute")
       motion.R = kin::rotation_about(axis.normalized(), q.at(i));
@@ -83,7 +84,7 @@ TEST_F(ApiModel, SerialRobotsModelIsItsAssemblysAndPlacesTheToolWhereTheDeviceSa
     EXPECT_EQ(j["parent"], rj.parent);
     EXPECT_EQ(j["type"], rj.type == kin::JointType::revolute ? "revolute" : "prismatic");
     EXPECT_LT(distance(pose_of(j["origin"]), rj.origin), 1e-9) << rj.name;
-    EXPECT_LT((kin::Vector3(j["axis"][0], j["axis"][1], j["axis"][2]) - rj.axis).norm(), 1e-12) << rj.name;
+    EXPECT_LT((vec3(j["axis"]) - rj.axis).norm(), 1e-12) << rj.name;
     EXPECT_EQ(j["limits"], json::array({rj.lower, rj.upper})) << rj.name;
     EXPECT_EQ(j["actuated"], true);
   }
@@ -98,15 +99,14 @@ TEST_F(ApiModel, SerialRobotsModelIsItsAssemblysAndPlacesTheToolWhereTheDeviceSa
   // The base pose from the cell file; the joint transforms at the reported positions end at the
   // tool pose the device reports.
   const json cell = json::parse(slurp(kCell));
-  EXPECT_LT(distance(pose_of(m["base"]), kin::Pose::from_xyz_rpy(
-      kin::Vector3(0, 0, 0), kin::Vector3(0, 0, 0))), 1e-12);
+  EXPECT_LT(distance(pose_of(m["base"]), pose_of(cell["devices"]["robotA"]["base"])), 1e-12);
   const json st = c.call("device.status", {{"device", "robotA"}})["status"];
   const auto q = st["q"].get<std::vector<double>>();
   const auto initial = cell["devices"]["robotA"]["initial_q"].get<std::vector<double>>();
   ASSERT_EQ(q.size(), initial.size());
   for (std::size_t i = 0; i < q.size(); ++i) EXPECT_NEAR(q[i], initial[i], 1e-3);
   const auto frames = joint_frames(m, q);
-  const int tp = m["tool"]["parent"];
+  const int tp = m["tool"]["parent"].get<int>();
   const kin::Pose tool = pose_of(m["base"]) * (tp < 0 ? kin::Pose::identity() : frames.at(std::size_t(tp))) *
                          pose_of(m["tool"]["origin"]);
   EXPECT_LT(distance(tool, pose_of(st["tool"])), 1e-6);
@@ -150,10 +150,12 @@ TEST_F(ApiModel, ParallelRobotsModelHasEveryLegAndItsPlatformWhereTheDeviceSays)
   // Every leg, at the positions device.status reports, reaches the platform the device reports.
   const json st = c.call("device.status", {{"device", "robotB"}})["status"];
   std::vector<double> q;
-  for (const json& j : st["all_joints"]) q.push_back(j["q"]);
+  for (const json& j : st["all_joints"]) q.push_back(j["q"].get<double>());
   ASSERT_EQ(q.size(), m["joints"].size());
   const auto frames = joint_frames(m, q);
   const kin::Pose base = pose_of(m["base"]);
+  const json cell = json::parse(slurp(kCell));
+  EXPECT_LT(distance(base, pose_of(cell["devices"]["robotB"]["base"])), 1e-9);
   for (const json& leg : m["legs"]) {
     const kin::Pose platform = base * frames.at(leg["platform"]["parent"].get<std::size_t>()) *
                                pose_of(leg["platform"]["origin"]);
@@ -163,11 +165,21 @@ TEST_F(ApiModel, ParallelRobotsModelHasEveryLegAndItsPlatformWhereTheDeviceSays)
   EXPECT_LT(distance(platform * pose_of(m["tool"]["origin"]), pose_of(st["tool"])), 1e-5);
 }
 
-TEST_F(ApiModel, ADeviceWithoutAModelGivesNullAndAnUnknownOneIsRefused) {
+TEST_F(ApiModel, AStageIsOneSlideAlongItsStrokeAndAnUnknownDeviceIsRefused) {
   auto c = daemon_->client(kObserverToken);
   const json stage = c.call("device.model", {{"device", "stage"}});
   EXPECT_EQ(stage["type"], "linear_stage");
-  EXPECT_TRUE(stage["model"].is_null());
+  const json& m = stage["model"];
+  const json cell = json::parse(slurp(kCell));
+  EXPECT_EQ(m["kind"], "linear");
+  EXPECT_EQ(m["base"], cell["devices"]["stage"]["base"]);
+  ASSERT_EQ(m["joints"].size(), 1u);
+  EXPECT_EQ(m["joints"][0]["type"], "prismatic");
+  EXPECT_EQ(m["joints"][0]["limits"],
+            json::array({0, cell["devices"]["stage"]["stroke_mm"].get<double>() / 1000}));
+  const json st = c.call("device.status", {{"device", "stage"}})["status"];
+  EXPECT_DOUBLE_EQ(st["q"][0].get<double>(), st["position_mm"].get<double>() / 1000);
+
   const json unknown = c.request("device.model", {{"device", "robotC"}});
   EXPECT_EQ(unknown["error"]["code"], code::kUnknownDevice);
   EXPECT_EQ(unknown["error"]["data"]["pointer"], "/params/device");

@@ -34,10 +34,10 @@ test("the real-stack cell in 3D: robots move, steps light up, hold and unhold, C
     await login(page, OPERATOR);
     await stateIs(page, "Idle");
     const cell = JSON.parse(readFileSync(cellFile, "utf8"));
-    // Both robots drawn, with as many joint objects as their models have joints.
-    await page.waitForFunction(() => Object.keys(window.cellvisor.scene().robots).length === 2);
+    // Both robots and the stage drawn, with as many joint objects as their models have joints.
+    await page.waitForFunction(() => Object.keys(window.cellvisor.scene().robots).length === 3);
     const before = await page.evaluate(() => window.cellvisor.scene());
-    assert.deepEqual(Object.keys(before.robots).sort(), ["robotA", "robotB"]);
+    assert.deepEqual(Object.keys(before.robots).sort(), ["robotA", "robotB", "stage"]);
     assert.equal(before.robots.robotA.joints.length, cell.devices.robotA.initial_q.length);
     // The scene holds the drives' positions: Robot A starts at its initial_q.
     await page.waitForFunction((q0) => {

@@ -126,7 +126,7 @@ async function refresh(full) {
     cards.setDevices(devices, models);
     scene.setCell(describe.frames, models);
     $("#view3d-note").textContent = scene.available
-      ? `${models.size} robot${models.size === 1 ? "" : "s"} drawn from their generated models; drag to orbit, right-drag to pan, wheel to zoom.`
+      ? `${[...models.keys()].join(", ")} drawn from the models their devices describe; drag to orbit, right-drag to pan, wheel to zoom.`
       : $("#view3d-note").textContent;
     showProperties(describe.properties || []);
     startPollers(devices);
