@@ -152,6 +152,7 @@ function refreshSoon() {
 // device.status of each device, one request at a time per device: a drawn robot often while it
 // runs a step, the others (and idle robots) twice a second.
 function startPollers(devices) {
+  view.generation += 1;  // the pollers of an earlier read stop
   const generation = view.generation;
   for (const d of devices) {
     const poll = async () => {

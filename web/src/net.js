@@ -38,7 +38,8 @@ export class NetView {
     }
     layout(g);
     const { width, height } = g.graph();
-    const svg = el("svg", { viewBox: `0 0 ${width} ${height}`, class: "net", role: "img" });
+    // Drawn at its own size, scaled down (never up) to the panel's width.
+    const svg = el("svg", { viewBox: `0 0 ${width} ${height}`, width, height, class: "net", role: "img" });
     const defs = el("defs", {}, svg);
     const marker = el("marker", { id: "arrow", viewBox: "0 0 10 10", refX: 9, refY: 5, markerWidth: 7, markerHeight: 7, orient: "auto-start-reverse" }, defs);
     el("path", { d: "M 0 0 L 10 5 L 0 10 z", class: "arrowhead" }, marker);

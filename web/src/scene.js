@@ -157,7 +157,9 @@ export class CellScene {
     trail.setAttribute("position", new THREE.BufferAttribute(new Float32Array(TRAIL_POINTS * 3), 3));
     trail.setDrawRange(0, 0);
     this.trail = { geometry: trail, count: 0, device: null };
-    this.scene.add(new THREE.Line(trail, new THREE.LineBasicMaterial({ color: 0xb3261e })));
+    const line = new THREE.Line(trail, new THREE.LineBasicMaterial({ color: 0xb3261e }));
+    line.frustumCulled = false;
+    this.scene.add(line);
     new ResizeObserver(() => this.resize()).observe(container);
     this.resize();
     const loop = () => {
@@ -173,9 +175,11 @@ export class CellScene {
 
   resize() {
     if (!this.renderer) return;
+    // The container has its own size (a 16:9 box in the style sheet); the canvas fills it, so
+    // resizing the drawing buffer never changes what is observed.
     const w = Math.max(this.container.clientWidth, 100);
-    const h = Math.round(w * 9 / 16);
-    this.renderer.setSize(w, h);
+    const h = Math.max(this.container.clientHeight, 56);
+    this.renderer.setSize(w, h, false);
     this.camera.aspect = w / h;
     this.camera.updateProjectionMatrix();
     this.dirty = true;
