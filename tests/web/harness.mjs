@@ -41,7 +41,8 @@ const sha256 = (s) => createHash("sha256").update(s).digest("hex");
 // A scratch folder with the tokens file; removed by cleanup().
 export function scratch() {
   const dir = mkdtempSync(path.join(tmpdir(), "cellvisor-web-"));
-  writeFileSync(path.join(dir, "tokens"), `operator ${sha256(OPERATOR)} web test\nobserver ${sha256(OBSERVER)}\n`);
+  writeFileSync(path.join(dir, "tokens"), `operator ${sha256(OPERATOR)} web test\nobserver ${sha256(OBSERVER)}\n`,
+    { mode: 0o600 });
   return { dir, cleanup: () => rmSync(dir, { recursive: true, force: true }) };
 }
 

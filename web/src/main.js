@@ -125,9 +125,10 @@ async function refresh(full) {
     net.setNet(describe.net);
     cards.setDevices(devices, models);
     scene.setCell(describe.frames, models);
-    $("#view3d-note").textContent = scene.available
-      ? `${[...models.keys()].join(", ")} drawn from the models their devices describe; drag to orbit, right-drag to pan, wheel to zoom.`
-      : $("#view3d-note").textContent;
+    if (scene.available)
+      $("#view3d-note").textContent = models.size === 0
+        ? "No device of this cell describes a model to draw (device.model); the cell's frames are shown."
+        : `${[...models.keys()].join(", ")} drawn from the models their devices describe; drag to orbit, right-drag to pan, wheel to zoom.`;
     showProperties(describe.properties || []);
     startPollers(devices);
   }
