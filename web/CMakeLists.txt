@@ -7,7 +7,7 @@
 set(web_out ${CMAKE_BINARY_DIR}/${CELLVISOR_WEB_INSTALL_DIR})
 set(web_stamp ${CMAKE_CURRENT_BINARY_DIR}/dashboard.stamp)
 find_program(CELLVISOR_NODE_FOR_WEB node)
-file(GLOB web_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*)
+file(GLOB web_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/* ${CMAKE_CURRENT_SOURCE_DIR}/public/*)
 add_custom_command(OUTPUT ${web_stamp}
   COMMAND ${CMAKE_COMMAND} -DNODE=${CELLVISOR_NODE_FOR_WEB} -DWEB_DIR=${CMAKE_CURRENT_SOURCE_DIR}
           -DOUT=${web_out} -DSTAMP=${web_stamp} -P ${CMAKE_CURRENT_SOURCE_DIR}/build_dashboard.cmake

@@ -50,7 +50,7 @@ TEST_F(ApiMethods, ServerInfoAndLoginNeedNoToken) {
   EXPECT_EQ(info["limits"]["max_line_bytes"], 1 << 20);
   for (const char* m :
        {"cell.describe", "cell.state", "cell.command", "cell.estop", "net.marking", "net.fire",
-        "device.list", "device.status", "device.execute", "events.subscribe", "events.unsubscribe",
+        "device.list", "device.status", "device.model", "device.execute", "events.subscribe", "events.unsubscribe",
         "journal.query", "plugins.list", "plugins.describe", "session.login", "server.info"})
     EXPECT_NE(std::find(info["methods"].begin(), info["methods"].end(), m), info["methods"].end()) << m;
 
