@@ -1,6 +1,6 @@
 # Test plugins: real shared libraries, each broken in one way.
 set(test_plugin_dir ${CMAKE_CURRENT_BINARY_DIR}/test_plugins)
-foreach(p good wrong_abi old_abi settings throwing duplicate no_entry hidden_asio)
+foreach(p good wrong_abi old_abi abi5 settings throwing duplicate no_entry hidden_asio)
   add_library(test_plugin_${p} MODULE plugins/${p}.cpp)
   target_link_libraries(test_plugin_${p} PRIVATE cellvisor::sdk)
   set_target_properties(test_plugin_${p} PROPERTIES PREFIX "" OUTPUT_NAME "cellvisor_test_${p}"
@@ -12,7 +12,7 @@ target_link_options(test_plugin_hidden_asio PRIVATE
 cellvisor_gtest(plugin_registry_test SOURCES plugin_registry_test.cpp
   LIBS cellvisor::plugin_host cellvisor::supervisor)
 target_compile_definitions(plugin_registry_test PRIVATE TEST_PLUGIN_DIR="${test_plugin_dir}")
-add_dependencies(plugin_registry_test test_plugin_good test_plugin_wrong_abi test_plugin_old_abi test_plugin_settings test_plugin_throwing
+add_dependencies(plugin_registry_test test_plugin_good test_plugin_wrong_abi test_plugin_old_abi test_plugin_abi5 test_plugin_settings test_plugin_throwing
   test_plugin_duplicate test_plugin_no_entry test_plugin_hidden_asio)
 
 # A plugin doing its own Asio socket I/O, built like every bundled plugin, run inside the real

@@ -71,6 +71,18 @@ TEST(PluginRegistry, RefusesAnAbiMismatch) {
   EXPECT_FALSE(r.has_type("future"));
 }
 
+// ABI 5 plugins have a DeviceDescription without `model`: refused, saying so (plugin.hpp).
+TEST(PluginRegistry, RefusesAnAbi5PluginSayingDeviceDescriptionChanged) {
+  PluginRegistry r;
+  auto e = error_of(r, plugin("abi5"));
+  EXPECT_EQ(e, plugin("abi5") + ": ABI version 5, this cellvisord needs " +
+                   std::to_string(kPluginAbiVersion) +
+                   ": since ABI 6 DeviceDescription carries a `model` (what a viewer draws, or "
+                   "null), which changes its layout; rebuild the plugin against this SDK "
+                   "(docs/plugin-guide.md)");
+  EXPECT_FALSE(r.has_type("abi5"));
+}
+
 // ABI 3 plugins declare no settings schema: refused, saying so (plugin.hpp, docs/plugin-guide.md).
 TEST(PluginRegistry, RefusesAPluginOfTheOlderAbiSayingItDeclaresNoSettingsSchema) {
   PluginRegistry r;
