@@ -10,9 +10,9 @@ import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import path from "node:path";
 import { OBSERVER, OPERATOR, launchBrowser, login, openDashboard as open, scratch, shot, source, spawnDaemon,
-  stateIs, stopped } from "./harness.mjs";
+  stateIs, stopped, tcpSubscriber } from "./harness.mjs";
 
-let tmp, daemon, port, browser;
+let tmp, daemon, port, apiPort, browser;
 const openDashboard = (at = port, allow = []) => open(browser, at, allow);
 
 before(async () => {
@@ -20,6 +20,7 @@ before(async () => {
   const d = await spawnDaemon(tmp.dir, path.join(source, "tests/integration/api_cell.json"), ["--param", "workpieces=3"]);
   daemon = d.proc;
   port = d.port;
+  apiPort = d.apiPort;
   browser = await launchBrowser();
 });
 
@@ -71,8 +72,25 @@ test("an operator logs in, starts the cell and watches it to Complete", async ()
   assert.match(info, new RegExp(`instruction${first[1].do.instruction}`));
   assert.equal(await page.isDisabled("#fire"), true);  // Production mode: no firing by hand
 
+  // Event to screen: when each event's line appears in the page's log, against when a plain TCP
+  // subscriber received the same event (a figure, not a check).
+  const anchor = await tcpSubscriber(apiPort, OBSERVER);
+  await page.evaluate(() => {
+    window.shown = {};
+    new MutationObserver((records) => {
+      for (const r of records) for (const n of r.addedNodes) if (n.value) window.shown[n.value] = Date.now();
+    }).observe(document.querySelector("#events"), { childList: true });
+  });
   await page.click("#commands button:text-is('Start')");
   await stateIs(page, "Complete");
+  await shot(page, "api-cell-complete");
+  const shown = await page.evaluate(() => window.shown);
+  anchor.close();
+  const lag = Object.entries(shown).filter(([seq]) => anchor.arrivals.has(Number(seq)))
+    .map(([seq, at]) => at - anchor.arrivals.get(Number(seq))).sort((a, b) => a - b);
+  if (lag.length > 0)
+    console.log(`figure: event to the page's DOM, after a plain TCP subscriber got it: median ${lag[lag.length >> 1]} ms, ` +
+      `max ${lag[lag.length - 1]} ms over ${lag.length} events (Date.now() resolution)`);
   const log = await page.$$eval("#events li", (lis) => lis.map((l) => l.textContent));
   assert.ok(log.some((l) => /state Completing → Complete/.test(l)), log.join("\n"));
   assert.ok(log.filter((l) => /done {2}\S+ {2}robot\.pick/.test(l)).length >= 3, log.join("\n"));

@@ -4,6 +4,7 @@
 // A test file that imports this exits 77 (skipped) when Chromium or playwright-core are not
 // installed, or the dashboard was not built.
 import { spawn } from "node:child_process";
+import net from "node:net";
 import { createHash } from "node:crypto";
 import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
 import { createRequire } from "node:module";
@@ -46,7 +47,8 @@ export function scratch() {
   return { dir, cleanup: () => rmSync(dir, { recursive: true, force: true }) };
 }
 
-// Starts cellvisord on `cell` with the tokens in `dir`; resolves to the process and its http port.
+// Starts cellvisord on `cell` with the tokens in `dir`; resolves to the process, its http port
+// and its TCP API port.
 export function spawnDaemon(dir, cell, extra, http = "127.0.0.1:0") {
   const proc = spawn(path.join(build, "bin/cellvisord"), [
     cell, "--listen", "127.0.0.1:0", "--http", http, "--tokens", path.join(dir, "tokens"), ...extra,
@@ -57,7 +59,8 @@ export function spawnDaemon(dir, cell, extra, http = "127.0.0.1:0") {
     proc.stderr.on("data", (d) => {
       err += d;
       const m = /http listening on 127\.0\.0\.1:(\d+)/.exec(err);
-      if (m) { clearTimeout(timer); resolve({ proc, port: Number(m[1]) }); }
+      const api = /api listening on 127\.0\.0\.1:(\d+)/.exec(err);
+      if (m && api) { clearTimeout(timer); resolve({ proc, port: Number(m[1]), apiPort: Number(api[1]) }); }
     });
     proc.on("exit", (code) => reject(new Error(`cellvisord exited with ${code}:\n${err}`)));
   });
@@ -104,3 +107,27 @@ export const stateIs = (page, s, timeout = 15000) =>
 
 export const shot = (page, name, selector) =>
   (selector ? page.locator(selector) : page).screenshot({ path: path.join(shots, `${name}.png`) });
+
+// A plain JSON-RPC client over TCP (node's net, one object per line), subscribed to every event:
+// the anchor the page's figures are measured against. `arrivals` maps seq to Date.now().
+export function tcpSubscriber(apiPort, token) {
+  return new Promise((resolve, reject) => {
+    const arrivals = new Map();
+    const socket = net.connect(apiPort, "127.0.0.1");
+    let buffer = "";
+    socket.setEncoding("utf8");
+    socket.on("error", reject);
+    socket.on("data", (d) => {
+      buffer += d;
+      for (let nl = buffer.indexOf("\n"); nl >= 0; nl = buffer.indexOf("\n")) {
+        const line = buffer.slice(0, nl);
+        buffer = buffer.slice(nl + 1);
+        const msg = JSON.parse(line);
+        if (msg.method === "event") arrivals.set(msg.params.seq, Date.now());
+        else if (msg.id === 2) resolve({ arrivals, close: () => socket.destroy() });
+      }
+    });
+    socket.write(`${JSON.stringify({ jsonrpc: "2.0", id: 1, method: "session.login", params: { token } })}\n`);
+    socket.write(`${JSON.stringify({ jsonrpc: "2.0", id: 2, method: "events.subscribe", params: {} })}\n`);
+  });
+}
