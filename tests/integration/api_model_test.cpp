@@ -100,9 +100,21 @@ TEST_F(ApiModel, SerialRobotsModelIsItsAssemblysAndPlacesTheToolWhereTheDeviceSa
   // tool pose the device reports.
   const json cell = json::parse(slurp(kCell));
   EXPECT_LT(distance(pose_of(m["base"]), pose_of(cell["devices"]["robotA"]["base"])), 1e-12);
-  const json st = c.call("device.status", {{"device", "robotA"}})["status"];
-  const auto q = st["q"].get<std::vector<double>>();
+  // The drives report their positions once their first feedback has come: until then, ask again.
   const auto initial = cell["devices"]["robotA"]["initial_q"].get<std::vector<double>>();
+  json st;
+  std::vector<double> q;
+  const auto at_initial = [&] {
+    if (q.size() != initial.size()) return false;
+    for (std::size_t i = 0; i < q.size(); ++i)
+      if (std::abs(q[i] - initial[i]) > 1e-3) return false;
+    return true;
+  };
+  for (int tries = 0; tries < 400 && !at_initial(); ++tries) {
+    if (tries > 0) std::this_thread::sleep_for(std::chrono::milliseconds(25));
+    st = c.call("device.status", {{"device", "robotA"}})["status"];
+    q = st.value("q", json::array()).get<std::vector<double>>();
+  }
   ASSERT_EQ(q.size(), initial.size());
   for (std::size_t i = 0; i < q.size(); ++i) EXPECT_NEAR(q[i], initial[i], 1e-3);
   const auto frames = joint_frames(m, q);

@@ -105,7 +105,12 @@ export class DeviceCards {
     for (const [k, v] of Object.entries(st)) {
       if (typeof v !== "number" && typeof v !== "boolean" && typeof v !== "string") continue;
       if (k === "running" || k === "segment" || k === "segments") continue;
-      figures.append(make("dt", "", k), make("dd", "", fmt(v)));
+      const dd = make("dd", "", fmt(v));
+      if (typeof v === "string" && v.length > 40) {
+        dd.textContent = `${v.slice(0, 38)}…`;  // the whole text on hover
+        dd.title = v;
+      }
+      figures.append(make("dt", "", k), dd);
     }
     if (st.tool && st.tool.xyz) figures.append(make("dt", "", "tool xyz"), make("dd", "", st.tool.xyz.map((v) => v.toFixed(3)).join(", ")));
     if (st.error) figures.append(make("dt", "", "error"), make("dd", "fault", st.error));

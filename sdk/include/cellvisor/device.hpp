@@ -76,7 +76,7 @@ struct DeviceDescription {
   // A modular robot gives its generated model (joint frames, axes, limits, the catalog's bodies,
   // its base pose in the cell; docs/api.md, "device.model"); the joint positions to apply come
   // from status().
-  Json model;
+  Json model = nullptr;  // (initialised here, so brace-initialised descriptions may leave it out)
 
   const InstructionSpec* find_instruction(std::string_view name) const {
     for (const auto& i : instructions)
