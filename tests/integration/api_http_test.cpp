@@ -129,12 +129,18 @@ TEST_F(ApiHttp, ServesTheDashboard) {
     ASSERT_EQ(res.result(), http::status::ok) << file;
     EXPECT_EQ(res.body(), slurp(root / file)) << file;
     const std::string type(res[http::field::content_type]);
-    if (file.ends_with(".js")) EXPECT_EQ(type, "text/javascript; charset=utf-8");
-    if (file.ends_with(".css")) EXPECT_EQ(type, "text/css; charset=utf-8");
+    if (file.ends_with(".js")) {
+      EXPECT_EQ(type, "text/javascript; charset=utf-8");
+    }
+    if (file.ends_with(".css")) {
+      EXPECT_EQ(type, "text/css; charset=utf-8");
+    }
     ++named;
   }
   // A bundle names its script and style sheet.
-  if (index.body().find("assets/") != std::string::npos) EXPECT_GE(named, 2);
+  if (index.body().find("assets/") != std::string::npos) {
+    EXPECT_GE(named, 2);
+  }
 
   auto head = h.request(http::verb::head, "/index.html");
   EXPECT_EQ(head.result(), http::status::ok);

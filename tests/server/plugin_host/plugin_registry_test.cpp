@@ -229,9 +229,9 @@ TEST(PluginRegistry, LoadDirectoriesReportsEveryRefusalAndKeepsTheGoodOnes) {
   EXPECT_TRUE(r.has_type("echo"));
   EXPECT_TRUE(r.has_type("throwing"));
   EXPECT_TRUE(r.has_type("settings"));
-  // duplicate (after good, in name order), hidden_asio, no_entry, old_abi and wrong_abi are
-  // refused.
-  EXPECT_EQ(errors.size(), 5u);
+  // abi5, duplicate (after good, in name order), hidden_asio, no_entry, old_abi and wrong_abi
+  // are refused.
+  EXPECT_EQ(errors.size(), 6u);
 }
 
 TEST(PluginRegistry, AThrowingFactoryIsAnErrorNotACrash) {
