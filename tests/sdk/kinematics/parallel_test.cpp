@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <set>
+
 #include <Eigen/SVD>
 #include <cmath>
 #include <fstream>
@@ -266,6 +268,27 @@ TEST(ParallelLoader, Rrrs6IsThreeLegsOfTwoActiveOnePassiveRevoluteAndASphericalJ
   EXPECT_EQ(m.joint_name(5), "leg1/sp1.z");
   // The holding points of the platform are the spherical joints' centres, 0.12 m out.
   for (const auto& leg : m.legs()) EXPECT_NEAR(leg.chain.tool().inverse().p.norm(), 0.1265, 1e-3);
+}
+
+// Drawing data: the catalog's bodies of every leg's modules on the links they move with, the
+// base's and the platform's on their own.
+TEST(ParallelLoader, Rrrs6DrawsEveryLegsBodiesOnTheirLinksAndTheBaseAndPlatform) {
+  ParallelModel m = load("rrrs6");
+  EXPECT_FALSE(m.base_visuals().empty());
+  EXPECT_FALSE(m.platform_visuals().empty());
+  const auto count = m.legs().front().chain.visuals().size();
+  EXPECT_GT(count, 0u);
+  for (const auto& leg : m.legs()) {
+    EXPECT_EQ(leg.chain.visuals().size(), count) << leg.name;  // the legs are alike
+    std::set<int> links;
+    for (const auto& v : leg.chain.visuals()) {
+      EXPECT_GE(v.link, -1);
+      EXPECT_LT(v.link, leg.chain.dof());
+      links.insert(v.link);
+    }
+    EXPECT_TRUE(links.contains(0)) << leg.name;  // the first actuator's moving body
+    EXPECT_TRUE(links.contains(1)) << leg.name;
+  }
 }
 
 TEST(ParallelLoader, ABranchThatDoesNotReachThePlatformIsAnOpenLoop) {
