@@ -79,6 +79,7 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
   struct PlacedBody {
     int leg, link, instance;  // link: index in the leg's chain, -1 = fixed to the base
     const BodySpec* spec;
+    enum class Side { leg, base, platform } side = Side::leg;
   };
   std::vector<PlacedBody> bodies;
   std::vector<std::vector<Joint>> leg_joints;
@@ -111,7 +112,7 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
         auto crossed = static_cast<int>(
             std::min(joint_path(spec, in_body, body.name).size(), path.size()));
         bodies.push_back({static_cast<int>(pm.legs_.size()), first + crossed - 1,
-                          static_cast<int>(i), &body});
+                          static_cast<int>(i), &body, PlacedBody::Side::leg});
       }
       for (auto [js, sense] : path) {
         Joint j;
@@ -188,12 +189,12 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
     const int last = static_cast<int>(leg_joints[0].size()) - 1;
     for (int inst : reached(a.platform()))
       for (const BodySpec& body : insts[static_cast<std::size_t>(inst)].spec->bodies)
-        bodies.push_back({0, last, inst, &body});
-    // The base and what is fixed to it: drawn with leg 0, no dynamics. (A module hanging off a
-    // leg's module, on neither side, is not modelled.)
+        bodies.push_back({0, last, inst, &body, PlacedBody::Side::platform});
+    // The base and what is fixed to it: drawn, no dynamics. (A module hanging off a leg's
+    // module, on neither side, is not modelled.)
     for (int inst : reached(a.root()))
       for (const BodySpec& body : insts[static_cast<std::size_t>(inst)].spec->bodies)
-        bodies.push_back({0, -1, inst, &body});
+        bodies.push_back({0, -1, inst, &body, PlacedBody::Side::base});
   }
   std::vector<std::vector<Visual>> leg_visuals(pm.legs_.size());
   for (const PlacedBody& pb : bodies) {
@@ -203,10 +204,29 @@ ParallelModel ParallelModel::generate(const AssemblyIncidenceMatrix& a) {
     if (pb.link >= 0)
       detail::accumulate(leg_joints[l][static_cast<std::size_t>(pb.link)].link,
                          pb.spec->inertia, module_in_link);
-    if (pb.spec->geometry.shape != Geometry::Shape::none) {
-      Visual v{pb.link, pb.spec->geometry};
-      v.geometry.origin = module_in_link * pb.spec->geometry.origin;
-      leg_visuals[l].push_back(v);
+    if (pb.spec->geometry.shape == Geometry::Shape::none) continue;
+    // Drawing data: a leg's bodies on the links they move with, the base's in the base frame,
+    // the platform's and its tooling's in the platform frame.
+    const Pose& Wm = W[static_cast<std::size_t>(pb.instance)];
+    switch (pb.side) {
+      case PlacedBody::Side::leg: {
+        Visual v{pb.link, pb.spec->geometry};
+        v.geometry.origin = module_in_link * pb.spec->geometry.origin;
+        leg_visuals[l].push_back(v);
+        break;
+      }
+      case PlacedBody::Side::base: {
+        Visual v{-1, pb.spec->geometry};
+        v.geometry.origin = Wm * pb.spec->geometry.origin;
+        pm.base_visuals_.push_back(v);
+        break;
+      }
+      case PlacedBody::Side::platform: {
+        Visual v{-1, pb.spec->geometry};
+        v.geometry.origin = W[pi].inverse() * Wm * pb.spec->geometry.origin;
+        pm.platform_visuals_.push_back(v);
+        break;
+      }
     }
   }
   for (std::size_t l = 0; l < pm.legs_.size(); ++l) {
