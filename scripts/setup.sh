@@ -30,17 +30,18 @@ packages=(
   build-essential cmake ninja-build ccache pkg-config
   libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
   libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev libfastrtps-dev libfastcdr-dev
+  fastddsgen default-jre-headless
   libopenmpi-dev openmpi-bin
 )
 # What the tests use: Google Test and Benchmark, KDL as an independent reference, python-can as
 # an independent CAN peer, QEMU for the real-SocketCAN test in a VM, Redis as the API's anchor
-# (and valgrind to count what a request costs it),
+# (and valgrind to count what a request costs it), fastdds-tools to clean Fast DDS shared memory,
 # Chromium for the dashboard's browser test (on Node.js with npm packages), clang and its
 # libFuzzer runtime for tests/fuzz/run.sh.
 if [ "$tests" = 1 ]; then
   packages+=(libgtest-dev libgmock-dev libbenchmark-dev
     liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
-    openssl redis-server redis-tools valgrind chromium clang libclang-rt-dev)
+    openssl redis-server redis-tools valgrind chromium clang libclang-rt-dev fastdds-tools)
   command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm)
 fi
 

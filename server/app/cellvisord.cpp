@@ -114,6 +114,26 @@ int main(int argc, char** argv) {
                  "Seconds a call into a device may run before the device is faulted and abandoned")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
+  bool isolate_plugins = false;
+  int dds_domain = 0;
+  double host_lease_s = 1.0;
+  std::string devhost_program, devhost_log_dir;
+  app.add_flag("--isolate-plugins", isolate_plugins,
+               "Run every device without a \"host\" of its own in a cellvisor-devhost process "
+               "that cellvisord starts and supervises (as \"host\": \"process\")");
+  app.add_option("--dds-domain", dds_domain, "The DDS domain of the device hosts (0 to 232)")
+      ->check(CLI::Range(0, 232))
+      ->capture_default_str();
+  app.add_option("--host-lease", host_lease_s,
+                 "Seconds of silence after which a device host is lost (the device faults with "
+                 "host_lost)")
+      ->check(CLI::Range(0.1, 60.0))
+      ->capture_default_str();
+  app.add_option("--devhost", devhost_program,
+                 "The cellvisor-devhost program for process hosts (default: beside cellvisord)");
+  app.add_option("--devhost-log-dir", devhost_log_dir,
+                 "A folder where each process host keeps its record of instructions "
+                 "(DEVICE.log)");
   app.add_flag("--exit-when-complete", exit_when_complete,
                "Exit 0 when the cell reaches Complete, 1 if it ends Held or Aborted");
   app.add_flag("--progress", progress,
@@ -338,6 +358,19 @@ int main(int argc, char** argv) {
   sup_options.watchdog = std::chrono::duration_cast<std::chrono::nanoseconds>(
       std::chrono::duration<double>(watchdog_s));
   sup_options.snapshot_every = snapshot_every;
+  sup_options.hosting.isolate_all = isolate_plugins;
+  sup_options.hosting.domain = dds_domain;
+  sup_options.hosting.lease = std::chrono::milliseconds(std::llround(host_lease_s * 1000));
+  sup_options.hosting.log_dir = devhost_log_dir;
+  sup_options.hosting.program =
+      devhost_program.empty() ? std::filesystem::read_symlink("/proc/self/exe").parent_path() /
+                                    "cellvisor-devhost"
+                              : std::filesystem::path(devhost_program);
+  if (isolate_plugins && virtual_time) {
+    std::cerr << "cellvisord: --isolate-plugins runs devices in real time only (their hosts keep "
+                 "the wall clock); it cannot be combined with --virtual-time\n";
+    return kBadUsage;
+  }
   Supervisor sup(io, *clock, plugins, std::move(*cell), sup_options);
   if (auto diags = sup.prepare(); !diags.empty()) {
     print_diagnostics(diags);

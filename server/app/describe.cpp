@@ -41,7 +41,7 @@ std::string describe_types_text(const json& types) {
   std::ostringstream o;
   for (const auto& t : types) {
     o << t.value("type", "") << " (plugin " << t.value("plugin", "") << " "
-      << t.value("version", "") << ")\n  settings (besides type, description, on_fault):\n";
+      << t.value("version", "") << ")\n  settings (besides type, description, on_fault, host):\n";
     const json& schema = t["settings_schema"];
     std::vector<std::string> required;
     if (auto r = schema.find("required"); r != schema.end() && r->is_array())

@@ -12,7 +12,7 @@
 // The loader checks abi_version before it reads anything else of the descriptor.
 //
 // Settings. Every device type declares the JSON Schema (draft 7) of its settings: the members of
-// its object in the cell file besides the ones every device has (type, description, on_fault),
+// its object in the cell file besides the ones every device has (type, description, on_fault, host),
 // which belong to the loader. The loader validates each device's settings against it before
 // configure() and reports every mistake of every device at once (an unknown key with the closest
 // known one, a wrong type, a value out of range, a missing required setting, a value not in an

@@ -627,6 +627,7 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
           string_at(d, "on_fault", "hold") == "abort" ? FaultRule::abort : FaultRule::hold;
       if (d.contains("on_fault") && d["on_fault"].is_object())
         fault_objects.emplace_back(cell.devices.size(), d["on_fault"]);
+      spec.host = string_at(d, "host");
       spec.config = nlohmann::json::parse(d.dump());
       cell.devices.push_back(std::move(spec));
     }

@@ -5,7 +5,7 @@
 namespace cellvisor::server {
 
 const std::vector<std::string>& common_device_keys() {
-  static const std::vector<std::string> keys{"type", "description", "on_fault"};
+  static const std::vector<std::string> keys{"type", "description", "on_fault", "host"};
   return keys;
 }
 

@@ -1,11 +1,15 @@
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
 #include <cellvisor/clocks.hpp>
 #include <cellvisor/server/device_settings.hpp>
+#include <cellvisor/device_json.hpp>
 #include <cellvisor/server/device_thread.hpp>
+#include <cellvisor/server/devhost/hosted_device.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <cellvisor/server/supervisor.hpp>
 #include <condition_variable>
@@ -64,6 +68,8 @@ struct Supervisor::DeviceSlot {
       status_waiters;  // device.status not yet answered
   std::uint64_t next_status = 1;
   std::unique_ptr<Context> context;
+  devhost::HostedDevice* hosted = nullptr;  // the device, when it runs in a device host
+  std::string host;                         // its "host" ("process", "dds:<name>"), or ""
 
   CallMonitor& monitor() { return thread ? thread->monitor() : direct_monitor; }
   LifecycleState state = LifecycleState::unconfigured;
@@ -397,6 +403,98 @@ std::vector<Diagnostic> Supervisor::prepare() {
   return create_devices(cell_, devices_);
 }
 
+// A device in a device host: a HostedDevice stands in for the plugin's device. The host is
+// started (process) or found (dds) first, on this thread and outside the watchdog (it may take
+// a while), then configured through the proxy as any device.
+void Supervisor::create_hosted(const Cell& cell, DeviceSlot& slot, DeviceCheckInput& input) {
+  const DeviceSpec& spec = slot.spec;
+  const std::string file = cell.file.string();
+  const std::string ptr = "/devices/" + pointer_token(spec.name);
+  const std::string at = spec.host.empty() ? ptr : ptr + "/host";
+  const std::string how =
+      spec.host.empty() ? "\"process\" (cellvisord --isolate-plugins)" : "\"" + spec.host + "\"";
+  auto refuse = [&](std::string pointer, std::string message) {
+    input.device_errors.push_back({file, std::move(pointer), std::move(message)});
+    slot.state = LifecycleState::fault;
+  };
+  if (clock_.is_virtual()) {
+    refuse(at, "device \"" + spec.name + "\" runs in a device host (" + how +
+                   "), and a hosted device runs in real time only: its host keeps the wall "
+                   "clock; run the cell without --virtual-time, or the device in cellvisord");
+    return;
+  }
+  devhost::HostSpec h;
+  h.device = spec.name;
+  h.domain = options_.hosting.domain;
+  h.lease = options_.hosting.lease;
+  h.attach_timeout = options_.hosting.attach_timeout;
+  h.watchdog = std::chrono::duration_cast<std::chrono::milliseconds>(options_.watchdog);
+  // The proxy's calls wait for the host well within the watchdog's limit.
+  h.reply_timeout = std::max(std::chrono::milliseconds(10), h.watchdog / 2);
+  const bool known = plugins_.has_type(spec.type);
+  if (slot.host == "process") {
+    if (!known) {
+      std::string types;
+      for (const auto& t : plugins_.types()) types += (types.empty() ? "" : ", ") + t;
+      refuse(ptr + "/type", "no plugin provides device type \"" + spec.type +
+                                "\" for its process host (loaded types: " +
+                                (types.empty() ? "none" : types) + ")");
+      return;
+    }
+    h.kind = devhost::HostSpec::Kind::process;
+    // Unique on the machine while this cellvisord runs; a host name has at most 64 characters.
+    std::string device = spec.name;
+    if (device.size() > 40)
+      device = device.substr(0, 32) + fmt::format("{:08x}", std::hash<std::string>{}(spec.name) & 0xffffffffu);
+    static std::atomic<unsigned> hosts_started{0};  // a reloaded cell's hosts get new names
+    h.name = "cellvisord-" + std::to_string(::getpid()) + "-" + std::to_string(++hosts_started) +
+             "-" + device;
+    h.program = options_.hosting.program;
+    h.plugin = plugins_.plugin_of(spec.type).file;
+    if (!options_.hosting.log_dir.empty()) h.log = options_.hosting.log_dir / (spec.name + ".log");
+  } else {
+    h.kind = devhost::HostSpec::Kind::dds;
+    h.name = slot.host.substr(4);
+  }
+  // Settings are checked here when this cellvisord knows the type, else by the host.
+  Json config = spec.config;
+  if (known) {
+    CheckedSettings settings =
+        check_device_settings(file, spec, plugins_.settings_schema(spec.type));
+    if (!settings.diagnostics.empty()) {
+      for (auto& d : settings.diagnostics) input.device_errors.push_back(std::move(d));
+      slot.state = LifecycleState::fault;
+      return;
+    }
+    config = std::move(settings.config);
+  }
+  slot.spec.config = config;
+  try {
+    auto proxy = std::make_unique<devhost::HostedDevice>(h, spec.type, cell.frames, cell.directory());
+    slot.hosted = proxy.get();
+    slot.device = DevicePtr(proxy.release(), [](Device* d) { delete d; });
+    slot.hosted->attach();
+    auto description = std::make_shared<DeviceDescription>();
+    auto r = run_call(slot, "configure()",
+                      [dev = slot.device.get(), ctx = slot.context.get(), config, description] {
+                        dev->configure(config, *ctx);
+                        *description = dev->describe();
+                      });
+    if (!r.returned) throw std::runtime_error(slot.abandoned_why);
+    if (r.error) std::rethrow_exception(r.error);
+    slot.description = *description;
+    slot.state = LifecycleState::inactive;
+    input.described.emplace(spec.name, slot.description);
+    spdlog::info("[{}] runs in {} on DDS domain {}", spec.name, devhost::describe_host(h),
+                 h.domain);
+  } catch (const ConfigError& e) {
+    refuse(ptr + e.pointer(), e.what());
+  } catch (const std::exception& e) {
+    refuse(at, "device \"" + spec.name + "\" (" + spec.type + ", host " + how +
+                   ") could not be configured: " + e.what());
+  }
+}
+
 std::vector<Diagnostic> Supervisor::create_devices(
     const Cell& cell, std::vector<std::unique_ptr<DeviceSlot>>& devices) {
   DeviceCheckInput input;
@@ -426,6 +524,12 @@ std::vector<Diagnostic> Supervisor::create_devices(
       slot->watch_id = watchdog_->watch(slot->monitor(), slot->thread.get(), std::move(report));
     }
     const std::string ptr = "/devices/" + pointer_token(spec.name);
+    slot->host = spec.host.empty() && options_.hosting.isolate_all ? "process" : spec.host;
+    if (!slot->host.empty()) {
+      create_hosted(cell, *slot, input);
+      devices.push_back(std::move(slot));
+      continue;
+    }
     if (!plugins_.has_type(spec.type)) {
       std::string known;
       for (const auto& t : plugins_.types()) known += (known.empty() ? "" : ", ") + t;
@@ -629,6 +733,18 @@ bool Supervisor::activate(DeviceSlot& slot) {
   if (!slot.device || slot.abandoned) return false;
   if (slot.state == LifecycleState::active) return true;
   if (slot.state == LifecycleState::fault) {
+    if (slot.hosted && slot.hosted->lost()) {
+      // The operator's reset brings a lost host back: started again (process) or found again
+      // (dds), configured again if it was restarted. On this thread, bounded by the attach
+      // timeout, outside the watchdog.
+      try {
+        slot.hosted->attach();
+      } catch (const std::exception& e) {
+        slot.fault = std::string("host_lost: ") + e.what();
+        spdlog::error("[{}] {}", slot.spec.name, slot.fault);
+        return false;
+      }
+    }
     auto cleared = std::make_shared<bool>(false);
     if (!guarded(slot, "reset_fault()",
                  [dev = slot.device.get(), cleared] { *cleared = dev->reset_fault(); }) ||
@@ -1642,18 +1758,12 @@ Json Supervisor::describe_json() const {
 Json Supervisor::devices_json() const {
   Json out = Json::array();
   for (const auto& d : devices_) {
-    Json instr = Json::array();
-    for (const auto& i : d->description.instructions)
-      instr.push_back(
-          {{"name", i.name}, {"description", i.description}, {"args_schema", i.args_schema}});
-    Json events = Json::array();
-    for (const auto& e : d->description.events)
-      events.push_back({{"name", e.name}, {"description", e.description}});
     Json j = {{"name", d->spec.name},
               {"type", d->spec.type},
               {"state", to_string(d->state)},
-              {"instructions", instr},
-              {"events", events}};
+              {"instructions", Json(d->description.instructions)},
+              {"events", Json(d->description.events)}};
+    if (!d->host.empty()) j["host"] = d->host;
     if (!d->fault.empty()) j["fault"] = d->fault;
     if (d->recovering) j["recovering"] = true;  // until its reset_fault step
     out.push_back(std::move(j));
@@ -1678,6 +1788,7 @@ Json Supervisor::status_json(const DeviceSlot& d, Json status) const {
   if (!d.fault.empty()) j["fault"] = d.fault;
   if (d.recovering) j["recovering"] = true;  // until its reset_fault step
   if (d.abandoned) j["abandoned"] = d.abandoned_why;
+  if (!d.host.empty()) j["host"] = d.host;
   return j;
 }
 

@@ -1,7 +1,13 @@
-// A device that gets stuck on purpose, for the watchdog's tests. Its configuration:
+// A device that gets stuck or crashes on purpose, for the watchdog's and the device hosts'
+// tests. Its configuration:
 //   "stall": "execute"  execute() of "work" loops forever (a busy loop, as a plugin with a bug)
 //            "status"   status() blocks forever (as a plugin waiting for a lock that never comes)
+//            "segfault" execute() of "work" writes through a null pointer (SIGSEGV)
+//            "abort"    execute() of "work" calls std::abort() (SIGABRT)
 //            "none"     neither (the default)
+//   "once": a file (relative to the cell) created just before the device stalls or crashes; while
+//           it exists the device does neither, so a restarted host (a new process, its call
+//           count back at 0) works
 //   "stall_on": which call of "work" stalls (1 = the first, the default)
 //   "duration_s": how long a "work" that does not stall takes, on the device's clock (0.05);
 //                 0 completes it inside execute()
@@ -14,6 +20,8 @@
 #include <cellvisor/plugin.hpp>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <string>
@@ -33,7 +41,9 @@ class StallDevice final : public cellvisor::Device {
   static Json settings_schema() {
     return {{"type", "object"},
             {"properties",
-             {{"stall", {{"enum", {"none", "execute", "status"}}, {"default", "none"}}},
+             {{"stall",
+               {{"enum", {"none", "execute", "status", "segfault", "abort"}}, {"default", "none"}}},
+              {"once", {{"type", "string"}}},
               {"stall_on", {{"type", "integer"}, {"minimum", 1}, {"default", 1}}},
               {"duration_s", {{"type", "number"}, {"minimum", 0}, {"default", 0.05}}},
               {"log", {{"type", "string"}}}}}};
@@ -43,6 +53,7 @@ class StallDevice final : public cellvisor::Device {
     stall_ = config.at("stall").get<std::string>();
     stall_on_ = config.at("stall_on").get<int>();
     duration_s_ = config.at("duration_s").get<double>();
+    if (config.contains("once")) once_ = ctx.resolve_path(config["once"].get<std::string>());
     if (config.contains("log"))
       log_ = std::fopen(ctx.resolve_path(config["log"].get<std::string>()).c_str(), "a");
     note("configure");
@@ -57,8 +68,14 @@ class StallDevice final : public cellvisor::Device {
     char thread[16] = {};
     pthread_getname_np(pthread_self(), thread, sizeof thread);
     note("execute " + std::to_string(call) + " on " + thread);
-    if (stall_ == "execute" && call == stall_on_) {
-      while (!g_never.load(std::memory_order_relaxed)) std::this_thread::yield();
+    if (call == stall_on_ && stall_ != "none" && stall_ != "status" && arm()) {
+      if (stall_ == "execute")
+        while (!g_never.load(std::memory_order_relaxed)) std::this_thread::yield();
+      if (stall_ == "segfault") {
+        volatile int* nowhere = nullptr;
+        *nowhere = call;
+      }
+      if (stall_ == "abort") std::abort();
     }
     if (duration_s_ <= 0) {
       done(cellvisor::Outcome::success());
@@ -96,6 +113,14 @@ class StallDevice final : public cellvisor::Device {
     if (!node.empty())
       node.mapped().done(cellvisor::Outcome::failure(code, std::string("work ") + code));
   }
+  // False when the once file says it happened already; otherwise creates it.
+  bool arm() {
+    if (once_.empty()) return true;
+    if (std::filesystem::exists(once_)) return false;
+    std::FILE* f = std::fopen(once_.c_str(), "w");
+    if (f) std::fclose(f);
+    return true;
+  }
   void note(const std::string& line) {
     if (!log_) return;
     std::fprintf(log_, "%s\n", line.c_str());
@@ -108,6 +133,7 @@ class StallDevice final : public cellvisor::Device {
   double duration_s_ = 0.05;
   int calls_ = 0;
   std::FILE* log_ = nullptr;
+  std::filesystem::path once_;
   std::map<cellvisor::InstructionId, Run> running_;
 };
 

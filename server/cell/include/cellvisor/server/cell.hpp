@@ -50,6 +50,9 @@ struct DeviceSpec {
   // "hold" or "abort" for every fault; with an on_fault object, the rule of "*" (or hold).
   FaultRule on_fault = FaultRule::hold;
   std::vector<FaultRoute> fault_routes;  // the on_fault object's members, in file order
+  // Where the device runs: "" in cellvisord's process, "process" in a cellvisor-devhost that
+  // cellvisord starts, "dds:<name>" in the cellvisor-devhost of that name (docs/distributed.md).
+  std::string host;
 
   // The member for the code, else (object form) abort for a safety code, else "*" (never a
   // route for `watchdog`: an abandoned device does not come back), else on_fault.

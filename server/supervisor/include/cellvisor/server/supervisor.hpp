@@ -18,6 +18,7 @@
 #include <chrono>
 #include <deque>
 #include <exception>
+#include <filesystem>
 #include <functional>
 #include <map>
 #include <memory>
@@ -92,6 +93,17 @@ struct SupervisorOptions {
   // How long resume() waits for the devices' answers about their interrupted steps
   // (Device::query_outcome); a step without an answer by then is unknown.
   std::chrono::nanoseconds outcome_timeout = std::chrono::seconds(30);
+  // Devices in device hosts (a device's "host", docs/distributed.md).
+  struct Hosting {
+    // Every device without a "host" of its own runs in a process host (--isolate-plugins).
+    bool isolate_all = false;
+    int domain = 0;                         // the DDS domain of every host (--dds-domain)
+    std::filesystem::path program;          // cellvisor-devhost, for process hosts
+    std::filesystem::path log_dir;          // where process hosts keep their logs ("": none)
+    std::chrono::milliseconds lease{1000};  // a host silent this long is lost
+    // How long starting or finding a host may take (at load, and at the reset after a loss).
+    std::chrono::milliseconds attach_timeout{10000};
+  } hosting;
 };
 
 // What Supervisor::resume() rebuilt and decided.
@@ -234,6 +246,7 @@ class Supervisor {
 
   std::vector<Diagnostic> create_devices(const Cell& cell,
                                          std::vector<std::unique_ptr<DeviceSlot>>& out);
+  void create_hosted(const Cell& cell, DeviceSlot& slot, DeviceCheckInput& input);
   void destroy_devices(std::vector<std::unique_ptr<DeviceSlot>>& slots);
   void retire(DeviceSlot& slot);
   template <class F>

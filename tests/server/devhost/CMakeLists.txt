@@ -1,0 +1,19 @@
+# Device hosts: cellvisor-devhost as a real process over Fast DDS, alone (devhost_link_test, the
+# wire from this side) and under the real cellvisord (remote hosts, process hosts that crash,
+# abort and hang). Each test has a DDS domain of its own.
+set(DEVHOST_IT_DEPS cellvisord cellvisor-devhost sim_device)
+cellvisor_gtest(devhost_link_test SOURCES devhost_link_test.cpp LIBS cellvisor::devhost
+  TIMEOUT 180 LABELS integration devhost)
+target_include_directories(devhost_link_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+add_dependencies(devhost_link_test ${DEVHOST_IT_DEPS})
+
+foreach(t remote isolation)
+  cellvisor_gtest(devhost_${t}_test SOURCES devhost_${t}_test.cpp LIBS cellvisor::api
+    TIMEOUT 300 LABELS integration devhost)
+  target_include_directories(devhost_${t}_test PRIVATE ${PROJECT_SOURCE_DIR}/tests
+    ${PROJECT_SOURCE_DIR}/tests/integration)
+  add_dependencies(devhost_${t}_test ${DEVHOST_IT_DEPS})
+endforeach()
+add_dependencies(devhost_isolation_test test_plugin_stall)
+target_compile_definitions(devhost_isolation_test PRIVATE
+  STALL_PLUGIN_DIR="${PROJECT_BINARY_DIR}/tests/server/plugin_host/stall_plugin")

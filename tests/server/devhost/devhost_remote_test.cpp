@@ -1,0 +1,166 @@
+// A remote device: the press of remote_cell.json runs in a cellvisor-devhost process of its
+// own ("host": "dds:<name>"), the real cellvisord drives the cell over its API. The cell runs
+// to Complete; a host killed with SIGKILL in the middle of a step faults the press with
+// host_lost and holds the cell; the host restarted, the operator's stop, reset and start finish
+// it, and the host's log shows no instruction started twice.
+#include <gtest/gtest.h>
+
+#include <api_harness.hpp>
+#include <support/devhost.hpp>
+
+namespace {
+
+namespace fs = std::filesystem;
+using apitest::Daemon;
+using apitest::json;
+using cellvisor::test::DevHostProcess;
+
+constexpr int kDomain = 142;  // this test's own DDS domain
+
+fs::path cell_file() { return fs::path(CELLVISOR_SOURCE_DIR) / "tests/server/devhost/remote_cell.json"; }
+
+class DevhostRemoteTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("devhost-remote-" + std::to_string(::getpid()) + "-" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::create_directories(dir_);
+    host_name_ = "press-" + std::to_string(::getpid());
+  }
+  void TearDown() override {
+    host_.reset();
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+    cellvisor::test::clean_dds_shm();
+  }
+  void start_host() {
+    if (!host_)
+      host_ = std::make_unique<DevHostProcess>(
+          fs::path(CELLVISOR_BINARY_DIR) / "bin/cellvisor-devhost",
+          std::vector<std::string>{"--name", host_name_, "--domain", std::to_string(kDomain),
+                                   "--plugin",
+                                   std::string(CELLVISOR_PLUGIN_DIR) + "/cellvisor_sim_device.so",
+                                   "--log", log().string()},
+          dir_ / "host.err");
+    else
+      host_->start();
+  }
+  std::unique_ptr<Daemon> daemon() {
+    return std::make_unique<Daemon>(
+        std::vector<std::string>{"--dds-domain", std::to_string(kDomain), "--set",
+                                 "/devices/press/host=\"dds:" + host_name_ + "\""},
+        true, true, cell_file());
+  }
+  fs::path log() const { return dir_ / "press.log"; }
+  json device(cellvisor::server::api::ApiClient& api, const std::string& name) {
+    for (const auto& d : api.call("device.list"))
+      if (d["name"] == name) return d;
+    return {};
+  }
+
+  fs::path dir_;
+  std::string host_name_;
+  std::unique_ptr<DevHostProcess> host_;
+};
+
+TEST_F(DevhostRemoteTest, ACellWithAHostedDeviceRunsToComplete) {
+  start_host();
+  auto d = daemon();
+  auto api = d->client(apitest::kOperatorToken);
+  json press = device(api, "press");
+  EXPECT_EQ(press["host"], "dds:" + host_name_) << press.dump();
+  EXPECT_EQ(press["state"], "active");
+  ASSERT_EQ(press["instructions"][0]["name"], "form");  // described by the host
+  json status = api.call("device.status", {{"device", "press"}});
+  EXPECT_EQ(status["status"]["host"]["state"], "attached") << status.dump();
+  api.call("cell.command", {{"command", "start"}});
+  json s = apitest::poll_state(api, "Complete", std::chrono::seconds(60));
+  ASSERT_EQ(s["state"], "Complete") << s.dump() << d->stderr_text() << host_->text();
+  const auto hl = cellvisor::test::read_host_log(log());
+  EXPECT_EQ(hl.starts.size(), 3u);
+  for (const auto& [id, n] : hl.starts) {
+    EXPECT_EQ(n, 1) << "instruction " << id;
+    EXPECT_EQ(hl.names.at(id), "form");
+    EXPECT_EQ(hl.ends.at(id)["ok"], true);
+  }
+}
+
+TEST_F(DevhostRemoteTest, AKilledHostFaultsItsDeviceAndTheCellFinishesAfterReset) {
+  start_host();
+  auto d = daemon();
+  auto api = d->client(apitest::kOperatorToken);
+  api.call("cell.command", {{"command", "start"}});
+  // Mid-step: the host has started a form it has not ended.
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  bool running = false;
+  while (!running && std::chrono::steady_clock::now() < until) {
+    const auto hl = cellvisor::test::read_host_log(log());
+    for (const auto& [id, n] : hl.starts) running |= !hl.ends.count(id);
+    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_TRUE(running) << host_->text();
+  host_->kill();
+
+  json s = apitest::poll_state(api, "Held", std::chrono::seconds(60));
+  ASSERT_EQ(s["state"], "Held") << s.dump() << d->stderr_text();
+  EXPECT_NE(s.value("reason", "").find("press"), std::string::npos) << s.dump();
+  EXPECT_NE(s.value("reason", "").find("host_lost"), std::string::npos) << s.dump();
+  json press = device(api, "press");
+  EXPECT_EQ(press["state"], "fault");
+  EXPECT_NE(press.value("fault", "").find("host_lost"), std::string::npos) << press.dump();
+  EXPECT_NE(press.value("fault", "").find(host_name_), std::string::npos) << press.dump();
+  json status = api.call("device.status", {{"device", "press"}});
+  EXPECT_EQ(status["status"]["host"]["state"], "lost") << status.dump();
+  // A reset without the host: the cell cannot come back, and says why.
+  api.call("cell.command", {{"command", "stop"}});
+  ASSERT_EQ(apitest::poll_state(api, "Stopped", std::chrono::seconds(30))["state"], "Stopped");
+
+  cellvisor::test::clean_dds_shm();
+  start_host();
+  api.call("cell.command", {{"command", "reset"}});
+  s = apitest::poll_state(api, "Idle", std::chrono::seconds(60));
+  ASSERT_EQ(s["state"], "Idle") << s.dump() << d->stderr_text();
+  EXPECT_EQ(device(api, "press")["state"], "active");
+  api.call("cell.command", {{"command", "start"}});
+  s = apitest::poll_state(api, "Complete", std::chrono::seconds(60));
+  ASSERT_EQ(s["state"], "Complete") << s.dump() << d->stderr_text() << host_->text();
+
+  // Nothing ran twice: every id started once; the one that the kill interrupted never ended,
+  // its step was sent again under a new id; three forms finished.
+  const auto hl = cellvisor::test::read_host_log(log());
+  int finished = 0, unfinished = 0;
+  for (const auto& [id, n] : hl.starts) {
+    EXPECT_EQ(n, 1) << "instruction " << id << " started " << n << " times";
+    if (hl.ends.count(id) && hl.ends.at(id)["ok"] == true)
+      ++finished;
+    else
+      ++unfinished;
+  }
+  EXPECT_EQ(finished, 3);
+  EXPECT_EQ(unfinished, 1);
+}
+
+TEST_F(DevhostRemoteTest, AMissingHostIsALocatedErrorAtLoad) {
+  // No host runs under this name: cellvisord refuses the cell and names device and host.
+  apitest::Daemon d({"--dds-domain", std::to_string(kDomain), "--set",
+                     "/devices/press/host=\"dds:nobody-" + host_name_ + "\"", "--check"},
+                    true, false, cell_file());
+  auto code = d.wait_exit(std::chrono::seconds(60));
+  ASSERT_TRUE(code.has_value());
+  EXPECT_EQ(*code, 2);
+  const std::string err = d.stderr_text() + d.stdout_text();
+  EXPECT_NE(err.find("/devices/press/host"), std::string::npos) << err;
+  EXPECT_NE(err.find("nobody-" + host_name_), std::string::npos) << err;
+}
+
+TEST_F(DevhostRemoteTest, VirtualTimeRefusesAHostedDeviceWithWords) {
+  apitest::Daemon d({"--virtual-time", "--check"}, true, false, cell_file());
+  auto code = d.wait_exit(std::chrono::seconds(60));
+  ASSERT_TRUE(code.has_value());
+  EXPECT_EQ(*code, 2);
+  const std::string err = d.stderr_text() + d.stdout_text();
+  EXPECT_NE(err.find("/devices/press/host"), std::string::npos) << err;
+  EXPECT_NE(err.find("real time only"), std::string::npos) << err;
+}
+
+}  // namespace
