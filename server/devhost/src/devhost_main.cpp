@@ -12,6 +12,8 @@
 #include <cellvisor/server/devhost/link.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cmath>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
 #include <iostream>
 #include <thread>
 
@@ -41,6 +43,10 @@ int main(int argc, char** argv) {
   app.add_flag("--exit-with-parent", exit_with_parent,
                "End when the process that started this one ends (cellvisord's own hosts)");
   CLI11_PARSE(app, argc, argv);
+  // Logs on stderr, as cellvisord's: stdout stays free, and a process host's lines land beside
+  // its supervisor's.
+  spdlog::set_default_logger(spdlog::stderr_color_mt("cellvisor-devhost"));
+  spdlog::set_pattern("[%H:%M:%S.%e] [%^%l%$] %v");
   if (auto why = devhost::check_host_name(options.name); !why.empty()) {
     std::cerr << "cellvisor-devhost: --name " << options.name << ": " << why << "\n";
     return 2;
