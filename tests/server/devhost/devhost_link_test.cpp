@@ -206,7 +206,7 @@ TEST_F(DevhostLinkTest, AnInstructionIdNeverRunsTwice) {
     EXPECT_EQ(c.count("done", 5), 0u);
 
     // Killed in the middle of instruction 6.
-    ASSERT_TRUE(c.link().send("execute", 0, instruction(6, "form")));
+    ASSERT_TRUE(c.link().send("execute", 0, instruction(6, "hold")));
     c.wait([](const Message& m) { return m.kind == "accepted" && m.body.value("id", 0ull) == 6; });
     h->kill();
     // Seen as gone within the lease (0.5 s) and its announcement; the bound asserted here is
@@ -220,7 +220,7 @@ TEST_F(DevhostLinkTest, AnInstructionIdNeverRunsTwice) {
   ASSERT_TRUE(c.link().wait_for_peer(std::chrono::seconds(10))) << h->text();
   EXPECT_EQ(c.attach().body["configured"], false);
   configure(c);
-  ASSERT_TRUE(c.link().send("execute", 0, instruction(6, "form")));
+  ASSERT_TRUE(c.link().send("execute", 0, instruction(6, "hold")));
   Message six = c.done(6);
   EXPECT_EQ(six.body["outcome"]["ok"], false);
   EXPECT_EQ(six.body["outcome"]["code"], "interrupted") << six.body.dump();
