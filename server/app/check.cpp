@@ -116,7 +116,9 @@ std::vector<Diagnostic> every_problem(const PluginRegistry& plugins, CellDraft d
   try {
     boost::asio::io_context io;
     VirtualClock clock;
-    Supervisor probe(io, clock, plugins, std::move(draft.cell));
+    SupervisorOptions o;
+    o.hosting.contact = false;  // no device host is started or asked for a refused cell
+    Supervisor probe(io, clock, plugins, std::move(draft.cell), o);
     for (auto& d : probe.prepare()) all.push_back(std::move(d));
   } catch (const std::exception& e) {
     spdlog::warn("the devices of the refused cell could not be checked: {}", e.what());

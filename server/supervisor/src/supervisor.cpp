@@ -10,6 +10,7 @@
 #include <cellvisor/device_json.hpp>
 #include <cellvisor/server/device_thread.hpp>
 #include <cellvisor/server/devhost/hosted_device.hpp>
+#include <cellvisor/server/devhost/link.hpp>
 #include <cellvisor/server/json_schema.hpp>
 #include <cellvisor/server/supervisor.hpp>
 #include <condition_variable>
@@ -417,6 +418,10 @@ void Supervisor::create_hosted(const Cell& cell, DeviceSlot& slot, DeviceCheckIn
     input.device_errors.push_back({file, std::move(pointer), std::move(message)});
     slot.state = LifecycleState::fault;
   };
+  const bool dds = slot.host.rfind("dds:", 0) == 0;
+  if (!options_.hosting.contact ||
+      (slot.host != "process" && (!dds || !devhost::check_host_name(slot.host.substr(4)).empty())))
+    return;  // not asked now, or a host the cell schema has refused already
   if (clock_.is_virtual()) {
     refuse(at, "device \"" + spec.name + "\" runs in a device host (" + how +
                    "), and a hosted device runs in real time only: its host keeps the wall "

@@ -17,3 +17,6 @@ endforeach()
 add_dependencies(devhost_isolation_test test_plugin_stall)
 target_compile_definitions(devhost_isolation_test PRIVATE
   STALL_PLUGIN_DIR="${PROJECT_BINARY_DIR}/tests/server/plugin_host/stall_plugin")
+# Its restarts of a process host run on cellvisord's thread (the operator's reset waits for the
+# new host); alone, a loaded machine does not stretch them past the API client's 10 s.
+set_tests_properties(devhost_isolation_test PROPERTIES RUN_SERIAL TRUE)

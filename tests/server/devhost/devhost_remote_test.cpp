@@ -163,4 +163,15 @@ TEST_F(DevhostRemoteTest, VirtualTimeRefusesAHostedDeviceWithWords) {
   EXPECT_NE(err.find("real time only"), std::string::npos) << err;
 }
 
+TEST_F(DevhostRemoteTest, AHostTheSchemaRefusesIsOneLocatedError) {
+  apitest::Daemon d({"--check", "--set", "/devices/press/host=\"ssh:press\""}, true, false,
+                    cell_file());
+  auto code = d.wait_exit(std::chrono::seconds(60));
+  ASSERT_TRUE(code.has_value());
+  EXPECT_EQ(*code, 2);
+  const std::string err = d.stderr_text() + d.stdout_text();
+  EXPECT_NE(err.find("/devices/press/host: \"ssh:press\" does not match"), std::string::npos) << err;
+  EXPECT_NE(err.find("1 error in"), std::string::npos) << err;  // no host asked, nothing more
+}
+
 }  // namespace

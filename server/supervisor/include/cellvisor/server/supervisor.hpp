@@ -103,6 +103,9 @@ struct SupervisorOptions {
     std::chrono::milliseconds lease{1000};  // a host silent this long is lost
     // How long starting or finding a host may take (at load, and at the reset after a loss).
     std::chrono::milliseconds attach_timeout{10000};
+    // False: hosted devices are left unconfigured and no host is started or asked (the probe
+    // that lists every problem of a cell already refused for others).
+    bool contact = true;
   } hosting;
 };
 
