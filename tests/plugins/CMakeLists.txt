@@ -60,7 +60,9 @@ if(TARGET linear_stage AND TARGET cellvisor-canhub AND TARGET cellvisor-drive-si
   add_dependencies(canopen_hub_resume_test cellvisord linear_stage cellvisor-canhub cellvisor-drive-sim)
   # Real time against heartbeat timeouts, as canopen_hub_cell_test: alone. One drive and a 4 s
   # consumer time for a 1.5 s move leave room for a sanitizer build.
-  set_tests_properties(canopen_hub_resume_test PROPERTIES RUN_SERIAL TRUE)
+  # Plain build only, as canopen_hub_cell_test: a hub and drive processes in real time beside an
+  # instrumented daemon on two cores.
+  set_tests_properties(canopen_hub_resume_test PROPERTIES RUN_SERIAL TRUE LABELS nosan)
 endif()
 if(TARGET canopen_hub_cell_test)
   # Real time against heartbeat timeouts: alone, not beside the rest of the suite, and not in

@@ -20,3 +20,11 @@ target_compile_definitions(devhost_isolation_test PRIVATE
 # Its restarts of a process host run on cellvisord's thread (the operator's reset waits for the
 # new host); alone, a loaded machine does not stretch them past the API client's 10 s.
 set_tests_properties(devhost_isolation_test PROPERTIES RUN_SERIAL TRUE)
+# Not yet run under the sanitizers: real-time hosts and supervisors in separate processes, as
+# canopen_hub_cell_test (docs/distributed.md). Fast DDS needs ASan's new_delete_type_mismatch
+# check off (tests/sdk/dds) when they are.
+foreach(t link remote isolation)
+  set_property(TEST devhost_${t}_test APPEND PROPERTY LABELS nosan)
+  set_property(TEST devhost_${t}_test PROPERTY ENVIRONMENT_MODIFICATION
+               "ASAN_OPTIONS=string_append::new_delete_type_mismatch=0")
+endforeach()
