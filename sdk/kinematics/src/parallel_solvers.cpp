@@ -417,22 +417,36 @@ ParallelFkResult forward_kinematics(const ParallelModel& m, const JointVector& a
 // ---------------------------------------------------------------------------------------------
 // Jacobians and singularity measure
 
+namespace {
+
+// G at a configuration whose loop closure `c` (with its Jacobian) is known, and the LU of the
+// reduced closure matrix it was solved with (the dynamics solve with it again).
+struct Rates {
+  Eigen::MatrixXd G;
+  Eigen::PartialPivLU<SquareMatrix> lu;
+};
+
+Rates rates_of(const ParallelModel& m, const Closure& c) {
+  Rates r{Eigen::MatrixXd::Zero(m.joint_count(), m.dof()),
+          Eigen::PartialPivLU<SquareMatrix>(reduced(m, c))};
+  ClosureMatrix B = m.closure_rows() * c.active;
+  Eigen::MatrixXd qp = -Eigen::MatrixXd(r.lu.solve(B));  // passive rates per actuator rate
+  const auto& act = m.actuated_indices();
+  for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
+    if (ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j)
+      r.G(j, ia++) = 1.0;
+    else
+      r.G.row(j) = qp.row(ip++);
+  }
+  return r;
+}
+
+}  // namespace
+
 Eigen::MatrixXd joint_rates(const ParallelModel& m, const JointVector& all) {
   Closure c;
   closure(m, all, true, c);
-  SquareMatrix A = reduced(m, c);
-  ClosureMatrix B = m.closure_rows() * c.active;
-  Eigen::MatrixXd qp =
-      -Eigen::MatrixXd(A.partialPivLu().solve(B));  // passive rates per actuator rate
-  const auto& act = m.actuated_indices();
-  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(m.joint_count(), m.dof());
-  for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
-    if (ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j)
-      G(j, ia++) = 1.0;
-    else
-      G.row(j) = qp.row(ip++);
-  }
-  return G;
+  return rates_of(m, c).G;
 }
 
 Eigen::MatrixXd forward_jacobian(const ParallelModel& m, const JointVector& all) {
@@ -471,12 +485,15 @@ double singularity_measure(const ParallelModel& m, const JointVector& all) {
 
 namespace {
 
-Eigen::MatrixXd checked_rates(const ParallelModel& m, const JointVector& all) {
-  Eigen::MatrixXd G = joint_rates(m, all);
-  if (!G.allFinite() || G.cwiseAbs().maxCoeff() > 1e12)
+// The rates at `all`, refused at a forward singularity.
+Rates checked_rates(const ParallelModel& m, const JointVector& all) {
+  Closure here;
+  closure(m, all, true, here);
+  Rates r = rates_of(m, here);
+  if (!r.G.allFinite() || r.G.cwiseAbs().maxCoeff() > 1e12)
     throw KinematicsError(m.name(), "the efforts are not determined at a forward singularity "
                                     "(the passive joints can move with the actuators locked)");
-  return G;
+  return r;
 }
 
 // tau_act = G^T tau_open, the tool wrench acting on leg 0's platform frame.
@@ -494,8 +511,9 @@ JointVector project(const ParallelModel& m, const JointVector& all, const Eigen:
   return JointVector(G.transpose() * tau_open);
 }
 
-JointMotion motion_with(const ParallelModel& m, const JointVector& all, const Eigen::MatrixXd& G,
+JointMotion motion_with(const ParallelModel& m, const JointVector& all, const Rates& rates,
                         const JointVector& actuated_qd, const JointVector& actuated_qdd) {
+  const Eigen::MatrixXd& G = rates.G;
   if (actuated_qd.size() != m.dof() || actuated_qdd.size() != m.dof())
     throw KinematicsError(m.name(), "expected " + std::to_string(m.dof()) +
                                         " actuator velocities and accelerations");
@@ -507,11 +525,10 @@ JointMotion motion_with(const ParallelModel& m, const JointVector& all, const Ei
   const double speed = out.qd.cwiseAbs().maxCoeff();
   if (speed > 0) {
     const double h = 1e-5 / speed;
-    Closure plus, minus, here;
+    Closure plus, minus;
     JointVector ahead = all + h * out.qd, behind = all - h * out.qd;
     closure(m, ahead, true, plus);
     closure(m, behind, true, minus);
-    closure(m, all, true, here);
     Eigen::VectorXd qd_p(m.joint_count() - m.dof());
     const auto& act = m.actuated_indices();
     for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
@@ -522,7 +539,7 @@ JointMotion motion_with(const ParallelModel& m, const JointVector& all, const Ei
                              (plus.active - minus.active) * actuated_qd) /
                             (2 * h);
     Eigen::VectorXd extra =
-        -Eigen::VectorXd(reduced(m, here).partialPivLu().solve(m.closure_rows() * jdot_qd));
+        -Eigen::VectorXd(rates.lu.solve(m.closure_rows() * jdot_qd));
     for (int j = 0, ia = 0, ip = 0; j < m.joint_count(); ++j) {
       if (ia < static_cast<int>(act.size()) && act[static_cast<std::size_t>(ia)] == j) ++ia;
       else out.qdd[j] += extra[ip++];
@@ -540,18 +557,17 @@ JointMotion joint_motion(const ParallelModel& m, const JointVector& all,
 
 JointVector actuator_statics(const ParallelModel& m, const JointVector& all,
                              const Wrench& tool_wrench) {
-  Eigen::MatrixXd G = checked_rates(m, all);
   JointVector zero = JointVector::Zero(m.joint_count());
-  return project(m, all, G, zero, zero, tool_wrench);
+  return project(m, all, checked_rates(m, all).G, zero, zero, tool_wrench);
 }
 
 JointVector actuator_inverse_dynamics(const ParallelModel& m, const JointVector& all,
                                       const JointVector& actuated_qd,
                                       const JointVector& actuated_qdd,
                                       const Wrench& tool_wrench) {
-  Eigen::MatrixXd G = checked_rates(m, all);
-  JointMotion motion = motion_with(m, all, G, actuated_qd, actuated_qdd);
-  return project(m, all, G, motion.qd, motion.qdd, tool_wrench);
+  Rates rates = checked_rates(m, all);
+  JointMotion motion = motion_with(m, all, rates, actuated_qd, actuated_qdd);
+  return project(m, all, rates.G, motion.qd, motion.qdd, tool_wrench);
 }
 
 // ---------------------------------------------------------------------------------------------
