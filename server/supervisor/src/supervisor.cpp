@@ -84,6 +84,15 @@ struct Supervisor::DeviceSlot {
   Duration busy{};
   int running = 0;
   TimePoint busy_since{};
+  bool stopping = false;  // emergency_stop() posted to its thread and not yet returned
+  // A lost host is brought back (attach()) on a thread of its own, kept for the next time: the
+  // first message to a new host opens Fast DDS's shared-memory port to it from the sending
+  // thread, and that port is taken for dead when the thread ends. Unwatched, since attach() is
+  // bounded by the host's attach timeout; after `device`, so that it is joined first.
+  std::unique_ptr<DeviceThread> attacher;
+  bool attaching = false;
+  std::optional<std::string> attach_error;  // the last attach's failure, not yet reported
+  std::vector<std::function<void()>> attach_waiters;
 };
 
 struct Supervisor::Step {
@@ -321,6 +330,29 @@ void Supervisor::post_call(DeviceSlot& slot, const char* what, F f,
   });
 }
 
+// The e-stop of one device. On a device thread, the slot is `stopping` until emergency_stop()
+// has returned (or thrown, or the watchdog abandoned the device), so that Aborted means every
+// device has taken it.
+void Supervisor::emergency_stop(DeviceSlot& slot) {
+  if (slot.abandoned || !slot.device) return;
+  if (!slot.thread) {
+    guarded(slot, "emergency_stop()", [dev = slot.device.get()] { dev->emergency_stop(); });
+    return;
+  }
+  slot.stopping = true;
+  auto stopped = [this, &slot] {
+    slot.stopping = false;
+    schedule_pump();
+  };
+  post_call(
+      slot, "emergency_stop()",
+      [dev = slot.device.get(), outbox = slot.outbox, stopped] {
+        dev->emergency_stop();
+        outbox->post(stopped);
+      },
+      stopped);
+}
+
 // A device whose call did not return in time. A thread cannot be killed safely, so the device is
 // left where it is: it gets no more calls, what it reports is dropped, its running steps fail
 // with `watchdog`, and its thread, device object and plugin library stay until the process ends.
@@ -328,6 +360,8 @@ void Supervisor::abandon(DeviceSlot& slot, const std::string& call,
                          std::chrono::nanoseconds elapsed) {
   if (slot.abandoned) return;
   slot.abandoned = true;
+  slot.stopping = false;
+  schedule_pump();
   slot.outbox->close();
   watchdog_->unwatch(slot.watch_id);
   slot.watch_id = 0;
@@ -365,6 +399,7 @@ std::vector<std::string> Supervisor::abandoned_devices() const {
 // that does not stop is stuck: it and everything it may still touch are kept until exit.
 void Supervisor::retire(DeviceSlot& slot) {
   if (slot.outbox) slot.outbox->close();
+  slot.attacher.reset();  // joined: an attach() still running ends within its attach timeout
   if (slot.watch_id) watchdog_->unwatch(slot.watch_id);
   slot.watch_id = 0;
   if (alive_)
@@ -740,15 +775,18 @@ bool Supervisor::activate(DeviceSlot& slot) {
   if (slot.state == LifecycleState::fault) {
     if (slot.hosted && slot.hosted->lost()) {
       // The operator's reset brings a lost host back: started again (process) or found again
-      // (dds), configured again if it was restarted. On this thread, bounded by the attach
-      // timeout, outside the watchdog.
-      try {
-        slot.hosted->attach();
-      } catch (const std::exception& e) {
-        slot.fault = std::string("host_lost: ") + e.what();
+      // (dds), configured again if it was restarted. That takes up to the attach timeout, so it
+      // runs on a thread of its own and the supervisor answers meanwhile: the caller sees
+      // `attaching` and is called again once it is done (schedule_pump, attach_waiters).
+      if (slot.attaching) return false;
+      if (slot.attach_error) {
+        slot.fault = "host_lost: " + *slot.attach_error;
+        slot.attach_error.reset();
         spdlog::error("[{}] {}", slot.spec.name, slot.fault);
         return false;
       }
+      start_attach(slot);
+      return false;
     }
     auto cleared = std::make_shared<bool>(false);
     if (!guarded(slot, "reset_fault()",
@@ -763,6 +801,62 @@ bool Supervisor::activate(DeviceSlot& slot) {
     return true;
   }
   return false;
+}
+
+void Supervisor::start_attach(DeviceSlot& slot) {
+  if (!slot.attacher) slot.attacher = std::make_unique<DeviceThread>(slot.spec.name + "-attach");
+  slot.attaching = true;
+  slot.fault = "host_lost: its host is being brought back";
+  spdlog::info("[{}] bringing back {}", slot.spec.name, devhost::describe_host(slot.hosted->host()));
+  slot.attacher->post("attach()", [this, &slot, hosted = slot.hosted, outbox = slot.outbox] {
+    std::optional<std::string> error;
+    try {
+      hosted->attach();
+    } catch (const std::exception& e) {
+      error = e.what();
+    } catch (...) {
+      error = "attach() threw a non-standard exception";
+    }
+    outbox->post([this, &slot, error = std::move(error)] {
+      slot.attaching = false;
+      slot.attach_error = error;
+      if (!error) slot.fault.clear();
+      auto waiters = std::move(slot.attach_waiters);
+      slot.attach_waiters.clear();
+      for (auto& w : waiters) w();
+      schedule_pump();
+    });
+  });
+}
+
+// The supervisor's own instruction: the device's reset_fault(), then activate() again. What
+// those calls throw faults the device and may end this step already: only its id is used. A lost
+// host is brought back first; the step goes on when that is done.
+void Supervisor::reset_fault_step(DeviceSlot& slot, InstructionId id) {
+  bool cleared = false;
+  if (slot.state == LifecycleState::fault) {
+    cleared = activate(slot);
+    if (!cleared && slot.attaching) {
+      slot.attach_waiters.push_back([this, &slot, id] {
+        if (steps_.count(id)) reset_fault_step(slot, id);
+      });
+      return;
+    }
+  } else {
+    auto ok = std::make_shared<bool>(false);
+    cleared = guarded(slot, "reset_fault()",
+                      [dev = slot.device.get(), ok] { *ok = dev->reset_fault(); }) &&
+              *ok && activate(slot);
+  }
+  if (cleared) {
+    slot.recovering = false;
+    slot.fault.clear();
+    on_step_done(id, Outcome::success({{"state", to_string(slot.state)}}));
+  } else {
+    on_step_done(id, Outcome::failure("fault_not_cleared",
+                                      "device \"" + slot.spec.name + "\" still reports a fault" +
+                                          (slot.fault.empty() ? "" : ": " + slot.fault)));
+  }
 }
 
 void Supervisor::bring_up() {
@@ -875,9 +969,7 @@ void Supervisor::enter(State s, std::string reason) {
   switch (s) {
     case State::Aborting:
       // Posted to every device at once: one that is stuck does not delay the others.
-      for (auto& d2 : devices_)
-        if (d2->device)
-          post_call(*d2, "emergency_stop()", [dev = d2->device.get()] { dev->emergency_stop(); });
+      for (auto& d2 : devices_) emergency_stop(*d2);
       break;
     case State::Stopping:
       for (auto& [id, step] : steps_)
@@ -909,6 +1001,7 @@ void Supervisor::check_state_complete() {
     case State::Starting: {
       for (auto& d : devices_)
         if (!activate(*d)) {
+          if (d->attaching) return;  // Starting waits for its host to come back
           enter(State::Held, "device \"" + d->spec.name + "\" is not active" +
                                  (d->fault.empty() ? "" : ": " + d->fault));
           return;
@@ -920,6 +1013,7 @@ void Supervisor::check_state_complete() {
       if (net_->total_in_flight() == 0 && cell_.is_final(net_->marking())) reset_net();
       for (auto& d : devices_)
         if (!activate(*d)) {
+          if (d->attaching) return;  // Resetting waits for its host to come back
           enter(State::Stopped, "device \"" + d->spec.name + "\" could not be activated" +
                                     (d->fault.empty() ? "" : ": " + d->fault));
           return;
@@ -959,7 +1053,10 @@ void Supervisor::check_state_complete() {
       if (idle_devices) enter(State::Stopped, reason_);
       return;
     case State::Aborting:
-      if (idle_devices) enter(State::Aborted, reason_);
+      // Aborted once every device has taken its e-stop (or was abandoned by the watchdog).
+      if (idle_devices && std::none_of(devices_.begin(), devices_.end(),
+                                       [](const auto& d) { return d->stopping; }))
+        enter(State::Aborted, reason_);
       return;
     default:
       return;
@@ -1247,27 +1344,7 @@ void Supervisor::dispatch(petri::TransitionId t, std::vector<int> workpieces, bo
 
   if (slot->running++ == 0) slot->busy_since = s.started;
   if (b.instruction == reset_fault_instruction && slot->device && !slot->abandoned) {
-    // The supervisor's own instruction: the device's reset_fault(), then activate() again. What
-    // those calls throw faults the device and may end this step already: only its id is used.
-    const InstructionId id = s.id;
-    bool cleared = false;
-    if (slot->state == LifecycleState::fault) {
-      cleared = activate(*slot);
-    } else {
-      auto ok = std::make_shared<bool>(false);
-      cleared = guarded(*slot, "reset_fault()",
-                        [dev = slot->device.get(), ok] { *ok = dev->reset_fault(); }) &&
-                *ok && activate(*slot);
-    }
-    if (cleared) {
-      slot->recovering = false;
-      slot->fault.clear();
-      on_step_done(id, Outcome::success({{"state", to_string(slot->state)}}));
-    } else {
-      on_step_done(id, Outcome::failure("fault_not_cleared",
-                                        "device \"" + b.device + "\" still reports a fault" +
-                                            (slot->fault.empty() ? "" : ": " + slot->fault)));
-    }
+    reset_fault_step(*slot, s.id);
     return;
   }
   if (!slot->device || slot->state != LifecycleState::active) {
@@ -1564,9 +1641,7 @@ CommandResult Supervisor::estop(const std::string& reason) {
   if (packml::on_command(state_, Command::Abort)) {
     enter(State::Aborting, "emergency stop: " + reason);  // stops every device
   } else {
-    for (auto& d : devices_)
-      if (d->device)
-        post_call(*d, "emergency_stop()", [dev = d->device.get()] { dev->emergency_stop(); });
+    for (auto& d : devices_) emergency_stop(*d);
   }
   return {true, {}, state_};
 }

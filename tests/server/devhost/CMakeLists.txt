@@ -17,8 +17,8 @@ endforeach()
 add_dependencies(devhost_isolation_test test_plugin_stall)
 target_compile_definitions(devhost_isolation_test PRIVATE
   STALL_PLUGIN_DIR="${PROJECT_BINARY_DIR}/tests/server/plugin_host/stall_plugin")
-# Its restarts of a process host run on cellvisord's thread (the operator's reset waits for the
-# new host); alone, a loaded machine does not stretch them past the API client's 10 s.
+# Alone: it starts process hosts again and again, each found on DDS within its 10 s attach
+# timeout, which two cores busy with other tests' daemons and browsers would stretch.
 set_tests_properties(devhost_isolation_test PROPERTIES RUN_SERIAL TRUE)
 # Not yet run under the sanitizers: real-time hosts and supervisors in separate processes, as
 # canopen_hub_cell_test (docs/distributed.md). Fast DDS needs ASan's new_delete_type_mismatch

@@ -84,8 +84,18 @@ TEST_P(DevhostIsolationTest, AFailingHostFaultsOnlyItsDeviceAndIsRestartedOnRese
   api.call("cell.command", {{"command", "stop"}});
   ASSERT_EQ(apitest::poll_state(api, "Stopped", std::chrono::seconds(30))["state"], "Stopped");
   api.call("cell.command", {{"command", "reset"}});
-  s = apitest::poll_state(api, "Idle", std::chrono::seconds(60));
+  // The host is brought back off the supervisor's thread: the API answers meanwhile, and says
+  // Resetting until the host is up again (starting a process and finding it on DDS takes well
+  // over the 10 ms between two questions).
+  int resetting = 0;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  do {
+    s = api.call("cell.state");
+    resetting += s["state"] == "Resetting";
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  } while (s["state"] == "Resetting" && std::chrono::steady_clock::now() < until);
   ASSERT_EQ(s["state"], "Idle") << s.dump() << d.stderr_text();
+  EXPECT_GT(resetting, 0) << "the API did not answer while the host was being brought back";
   const pid_t second = host_pid(api, "bad");
   EXPECT_GT(second, 0);
   EXPECT_NE(second, first);  // a restarted host

@@ -259,6 +259,9 @@ class Supervisor {
   CallResult run_call(DeviceSlot& slot, const char* what, F f);
   template <class F>
   void post_call(DeviceSlot& slot, const char* what, F f, std::function<void()> on_throw = {});
+  void emergency_stop(DeviceSlot& slot);
+  void start_attach(DeviceSlot& slot);
+  void reset_fault_step(DeviceSlot& slot, InstructionId id);
   void abandon(DeviceSlot& slot, const std::string& call, std::chrono::nanoseconds elapsed);
   void answer_status_waiters(DeviceSlot& slot, const std::string& why);
   Json status_json(const DeviceSlot& d, Json status) const;
