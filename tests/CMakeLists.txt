@@ -61,7 +61,7 @@ endfunction()
 # Test folders mirror the rooms: tests/sdk/<part>, tests/server/<part>, tests/plugins/<name>,
 # tests/integration, tests/vm; tests/bench holds the benchmarks.
 foreach(dir sdk/can sdk/canopen sdk/kinematics sdk/design sdk/dds sdk/core server/petri server/cell server/plugin_host server/devhost
-            server/supervisor server/app server/api server/journal plugins integration out_of_tree vm web)
+            server/bus server/supervisor server/app server/api server/journal plugins integration out_of_tree vm web)
   if(dir MATCHES "^sdk/(.*)$" AND NOT CMAKE_MATCH_1 STREQUAL "core" AND NOT CMAKE_MATCH_1 IN_LIST CELLVISOR_SDK_PARTS)
     continue()
   endif()

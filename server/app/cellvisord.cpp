@@ -9,6 +9,7 @@
 #include <cellvisor/petri/pnml.hpp>
 #include <cellvisor/server/api/server.hpp>
 #include <cellvisor/server/api/tokens.hpp>
+#include <cellvisor/server/bus/cell_bus.hpp>
 #include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/journal.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
@@ -121,8 +122,23 @@ int main(int argc, char** argv) {
   app.add_flag("--isolate-plugins", isolate_plugins,
                "Run every device without a \"host\" of its own in a cellvisor-devhost process "
                "that cellvisord starts and supervises (as \"host\": \"process\")");
-  app.add_option("--dds-domain", dds_domain, "The DDS domain of the device hosts (0 to 232)")
+  app.add_option("--dds-domain", dds_domain,
+                 "The DDS domain of the device hosts and of --dds (0 to 232)")
       ->check(CLI::Range(0, 232))
+      ->capture_default_str();
+  bool dds_publish = false;
+  bus::CellBusOptions bus_options;
+  app.add_flag("--dds", dds_publish,
+               "Publish the cell on DDS: state and mode, steps, devices and joint states under "
+               "ROS 2 names (rt/<cell>/state, rt/<cell>/<device>/joint_states; "
+               "docs/distributed.md)");
+  app.add_option("--dds-joint-rate", bus_options.joint_rate_hz,
+                 "Joint-state samples per second and robot with --dds")
+      ->check(CLI::Range(0.1, 1000.0))
+      ->capture_default_str();
+  app.add_option("--dds-status-rate", bus_options.status_rate_hz,
+                 "Device status samples per second and device with --dds")
+      ->check(CLI::Range(0.1, 1000.0))
       ->capture_default_str();
   app.add_option("--host-lease", host_lease_s,
                  "Seconds of silence after which a device host is lost (the device faults with "
@@ -561,6 +577,19 @@ int main(int argc, char** argv) {
     for (const auto& ep : api_server->http_endpoints())
       std::cerr << "cellvisord: http listening on " << endpoint_text(ep) << " (dashboard http://"
                 << endpoint_text(ep) << "/, WebSocket /api)" << std::endl;
+  }
+  std::optional<bus::CellBus> cell_bus;
+  if (dds_publish) {
+    try {
+      bus_options.domain = dds_domain;
+      cell_bus.emplace(io, sup, bus_options);
+      spdlog::info("dds: the cell is published on DDS domain {} (rt/{}/...)", dds_domain,
+                   bus::ros_token(sup.cell().name));
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisord: --dds: " << e.what() << "\n";
+      if (api_server) api_server->stop();
+      return kStartup;
+    }
   }
   if (unfinished) {
     try {
