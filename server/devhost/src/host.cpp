@@ -288,14 +288,17 @@ struct Host::Impl final : DeviceContext, Logger {
       }
       return;
     }
-    link->send("accepted", 0, {{"id", ins.id}});
     if (!configured) {
+      link->send("accepted", 0, {{"id", ins.id}});
       send_done(ins.id, Outcome::failure("device_unavailable",
                                          "the host has no device configured yet"));
       return;
     }
+    // Recorded before it is acknowledged or started: a host killed right after either finds
+    // it in its log when it comes back, and never runs it again.
     records[ins.id] = Record{ins.name, false, true, {}};
     append({{"event", "start"}, {"id", ins.id}, {"instruction", ins.name}, {"args", ins.args}});
+    link->send("accepted", 0, {{"id", ins.id}});
     const InstructionId id = ins.id;
     auto once = std::make_shared<bool>(false);
     Completion done = [this, id, once](Outcome o) {
