@@ -100,4 +100,9 @@ if(TARGET modular_robot)
     LIBS nlohmann_json::nlohmann_json TIMEOUT 900)
   target_include_directories(light_machining_real_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   add_dependencies(light_machining_real_test cellvisord modular_robot linear_stage)
+  # The 3-RPRS sliding robot's milling cell, the same way.
+  cellvisor_gtest(sliding_machining_test SOURCES sliding_machining_test.cpp
+    LIBS nlohmann_json::nlohmann_json TIMEOUT 600)
+  target_include_directories(sliding_machining_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  add_dependencies(sliding_machining_test cellvisord modular_robot sim_device)
 endif()

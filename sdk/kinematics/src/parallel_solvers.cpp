@@ -253,6 +253,14 @@ bool ParallelIk::solve_leg(int index, const Pose& platform, const JointVector* s
       break;
     }
     case LegSolver::Kind::numerical: {
+      // Along a path the seed is the last sample's solution: one damped Newton descent from it
+      // stays on its branch and costs a few iterations. The full search (restarts, up to
+      // max_solutions, the nearest kept) is for a pose without such a seed and for a step the
+      // descent cannot take.
+      if (seed_all) {
+        IkResult near = s.numeric->refine(platform, seed, 30);
+        if (near.converged && consider(near.q)) break;
+      }
       IkResult r = s.numeric->solve(platform, seed);
       if (!r.converged || !consider(r.q)) return fail("no solution found within the joint limits");
       break;

@@ -1,0 +1,83 @@
+// cellvisord as a separate process on cells/sliding-machining.json in virtual time: the 3-RPRS
+// sliding parallel robot (modular_robot on assemblies/rprs6.json, six simulated CiA 402 drives:
+// three yaws and three slides) mills each workpiece's dome in a rough and a finish pass between
+// the loader's load and unload. The cell runs to Complete in that order per workpiece, each pass
+// streams the whole dome and ends retreated above its apex, and --check accepts the cell and
+// refuses a dome the robot cannot reach.
+#include <gtest/gtest.h>
+
+#include <map>
+#include <nlohmann/json.hpp>
+
+#include "support/run.hpp"
+#include "support/steps.hpp"
+
+using cellvisor::test::run;
+using nlohmann::json;
+
+namespace {
+
+const std::string kDaemon =
+    std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0";
+const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/sliding-machining.json";
+
+std::string scratch(const std::string& name) {
+  return ::testing::TempDir() + "/sliding_" + name;
+}
+
+}  // namespace
+
+TEST(SlidingMachining, TheSlidingRobotMillsEveryDomeInTwoPasses) {
+  const json cell = json::parse(cellvisor::test::read_file(kCell));
+  ASSERT_EQ(cell["devices"]["slider"]["type"], "modular_robot");
+  ASSERT_EQ(cell["devices"]["slider"]["assembly"], "assemblies/rprs6.json");
+
+  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
+  std::remove(log.c_str());
+  auto r = run(kDaemon + " " + kCell +
+                   " --virtual-time --autostart --exit-when-complete --param workpieces=2" +
+                   " --log-level warn --event-log " + log + " --summary-json " + summary,
+               scratch("run"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json sum = json::parse(cellvisor::test::read_file(summary));
+  EXPECT_EQ(sum["state"], "Complete");
+  EXPECT_EQ(sum["workpieces_done"], 2);
+  EXPECT_EQ(sum["steps_failed"], 0);
+
+  const auto events = cellvisor::test::read_json_lines(log);
+  const json& top = cell["frames"]["workpiece.top"]["xyz"];
+  const double apex =
+      top[2].get<double>() + 0.020 + cell["devices"]["slider"]["approach_mm"].get<double>() / 1000;
+  std::map<std::string, int> passes;
+  for (const auto& e : events) {
+    EXPECT_NE(e["kind"], "device.fault") << e.dump();
+    if (e["kind"] != "step.complete" || e.value("device", "") != "slider") continue;
+    const json& res = e["result"];
+    ++passes[res["pass"].get<std::string>()];
+    EXPECT_EQ(res["program"], "dome-150");
+    EXPECT_GT(res["samples"].get<int>(), 1000) << res.dump();
+    EXPECT_NEAR(res["tool"]["xyz"][0].get<double>(), top[0].get<double>(), 2e-3) << res.dump();
+    EXPECT_NEAR(res["tool"]["xyz"][1].get<double>(), top[1].get<double>(), 2e-3) << res.dump();
+    EXPECT_NEAR(res["tool"]["xyz"][2].get<double>(), apex + (res["pass"] == "rough" ? 0.001 : 0),
+                2e-3)
+        << res.dump();
+  }
+  EXPECT_EQ(passes["rough"], 2);
+  EXPECT_EQ(passes["finish"], 2);
+  const auto spans = cellvisor::test::spans_of(events);
+  ASSERT_EQ(spans.size(), 2u);
+  ASSERT_NO_FATAL_FAILURE(
+      cellvisor::test::expect_in_order(spans, {"load", "rough", "finish", "unload"}));
+}
+
+TEST(SlidingMachining, CheckAcceptsTheCellAndRefusesADomeOutOfReach) {
+  auto ok = run(kDaemon + " " + kCell + " --check", scratch("check_ok"));
+  ASSERT_EQ(ok.exit_code, 0) << ok.err;
+  auto r = run(kDaemon + " " + kCell +
+                   " --check --set '/net/transitions/finish/do/args/dome/radius_mm=400'",
+               scratch("check_dome"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("/net/transitions/finish/do/args"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("slider.mill_path can never be carried out"), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("/net/transitions/rough/"), std::string::npos) << r.err;
+}
