@@ -105,4 +105,9 @@ if(TARGET modular_robot)
     LIBS nlohmann_json::nlohmann_json TIMEOUT 600)
   target_include_directories(sliding_machining_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   add_dependencies(sliding_machining_test cellvisord modular_robot sim_device)
+  # The 3-RRR planar robot's positioning cell, the same way.
+  cellvisor_gtest(planar_positioning_test SOURCES planar_positioning_test.cpp
+    LIBS nlohmann_json::nlohmann_json TIMEOUT 600)
+  target_include_directories(planar_positioning_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+  add_dependencies(planar_positioning_test cellvisord modular_robot sim_device)
 endif()
