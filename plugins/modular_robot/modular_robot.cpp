@@ -15,6 +15,7 @@
 //               "simulate": true, "sync_hz": 250 }
 #include <cellvisor/kinematics/assembly.hpp>
 #include <cellvisor/kinematics/catalog.hpp>
+#include <cellvisor/kinematics/dynamics.hpp>
 #include <cellvisor/kinematics/error.hpp>
 #include <cellvisor/kinematics/ik.hpp>
 #include <cellvisor/kinematics/kinematics.hpp>
@@ -232,6 +233,19 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     gripper_ = cellvisor::from_seconds(config.at("gripper_s").get<double>());
 
     base_ = config.contains("base") ? pose_at(config["base"], "/base") : kin::Pose::identity();
+    // Gravity is -z of the cell; the models take it in their base frame (a robot hanging upside
+    // down has it along its +z).
+    const kin::Vector3 gravity = base_.R.transpose() * kin::Vector3(0, 0, -9.81);
+    if (parallel_) {
+      std::vector<kin::RobotModel> legs;
+      for (const auto& leg : parallel_->legs()) {
+        legs.push_back(leg.chain);
+        legs.back().set_gravity(gravity);
+      }
+      parallel_ = std::make_unique<kin::ParallelModel>(parallel_->with_leg_chains(std::move(legs)));
+    } else {
+      model_.set_gravity(gravity);
+    }
     initial_q_ = kin::JointVector::Zero(dof);
     if (config.contains("initial_q")) initial_q_ = joints_at(config["initial_q"], "/initial_q");
     for (int i = 0; i < dof; ++i)
@@ -244,6 +258,9 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
 
     limits_.max_velocity = kin::JointVector(dof);
     limits_.max_acceleration = kin::JointVector(dof);
+    rated_effort_.assign(std::size_t(dof), 0.0);
+    for (int i = 0; i < dof; ++i)
+      if (const auto* j = catalog_joint(i)) rated_effort_[std::size_t(i)] = j->max_effort;
     std::vector<cellvisor::axes::AxisSettings> axes;
     for (int i = 0; i < dof; ++i) {
       const auto& j = model_.joint(i);
@@ -344,6 +361,15 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
            {{"type", "number"},
             {"exclusiveMinimum", 0},
             {"description", "feed along the path (default 50)"}}},
+          {"force_n",
+           {{"type", "array"},
+            {"items", {{"type", "number"}}},
+            {"minItems", 3},
+            {"maxItems", 3},
+            {"description",
+             "the cutting force the material exerts on the tool along the path, in the tool "
+             "frame (N); the actuators' efforts against it and gravity are checked against "
+             "their rated efforts"}}},
           {"program", {{"type", "string"}, {"description", "a name for the journal"}}}}},
         {"additionalProperties", false}};
     return {
@@ -526,20 +552,52 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     }
   }
 
-  // The catalog's velocity limit of a model joint ("j1" is instance j1's only joint, "wrist.pitch"
-  // joint pitch of instance wrist); 1 rad/s (or m/s) where the catalog gives none.
-  double joint_velocity_limit(int i) const {
+  // The catalog's spec of a model joint ("j1" is instance j1's only joint, "wrist.pitch" joint
+  // pitch of instance wrist, "leg1/j1a" joint j1a of leg 1), or null.
+  const kin::JointSpec* catalog_joint(int i) const {
     std::string name = model_.joint(i).name;
     if (const auto slash = name.find('/'); slash != std::string::npos)
       name = name.substr(slash + 1);  // leg/joint
     const auto dot = name.find('.');
     const int inst = aim_->find_instance(dot == std::string::npos ? name : name.substr(0, dot));
-    if (inst >= 0) {
-      const auto* spec = aim_->instances()[std::size_t(inst)].spec;
-      for (const auto& j : spec->joints)
-        if ((dot == std::string::npos || j.name == name.substr(dot + 1)) && j.max_velocity > 0) return j.max_velocity;
+    if (inst < 0) return nullptr;
+    const auto* spec = aim_->instances()[std::size_t(inst)].spec;
+    for (const auto& j : spec->joints)
+      if (dot == std::string::npos || j.name == name.substr(dot + 1)) return &j;
+    return nullptr;
+  }
+  // Its velocity limit; 1 rad/s (or m/s) where the catalog gives none.
+  double joint_velocity_limit(int i) const {
+    const auto* j = catalog_joint(i);
+    return j && j->max_velocity > 0 ? j->max_velocity : 1.0;
+  }
+
+  // Why holding the tool still at a path sample (actuators q; every joint `all` of a parallel
+  // robot) needs more of an actuator than its rated effort, against gravity and `wrench` (the
+  // environment's on the tool, in the tool frame); empty if none does. Statics: the inertial
+  // terms of the feeds milled here are small beside gravity and cutting, and are not included.
+  std::string effort_problem(const kin::JointVector& q, const kin::JointVector& all,
+                             const kin::Wrench& wrench) const {
+    kin::JointVector tau;
+    try {
+      if (parallel_) {
+        tau = kin::actuator_statics(*parallel_, all, wrench);
+      } else {
+        const kin::JointVector zero = kin::JointVector::Zero(model_.dof());
+        tau = kin::inverse_dynamics(model_, q, zero, zero, wrench);
+      }
+    } catch (const kin::KinematicsError& e) {
+      return e.what();
     }
-    return 1.0;
+    for (int i = 0; i < model_.dof(); ++i) {
+      const double rated = rated_effort_[std::size_t(i)];
+      if (rated > 0 && std::abs(tau[i]) > rated) {
+        const char* unit = model_.joint(i).type == kin::JointType::prismatic ? " N" : " N m";
+        return "joint " + model_.joint(i).name + " would need " + num(std::abs(tau[i])) + unit +
+               " against gravity and the tool force, more than its rated " + num(rated) + unit;
+      }
+    }
+    return {};
   }
 
   double counts_per_unit(int i) const {
@@ -872,7 +930,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   // and the actuators' speed between samples within their limits. q (and all, for a parallel
   // robot) are where it starts and, on success, where it ends.
   bool follow(const std::vector<kin::Pose>& poses, const std::string& what, kin::JointVector& q,
-              kin::JointVector& all, Plan& plan) const {
+              kin::JointVector& all, Plan& plan, const kin::Wrench& wrench = {}) const {
     const double period = 1.0 / sync_hz_;
     kin::Trajectory t;
     kin::JointVector prev = q;
@@ -909,6 +967,9 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                                  " (limit " + num(limits_.max_velocity[i]) +
                                  "); lower the speed or feed");
         }
+      // The efforts of every tenth sample and of the last (they change slowly along a path).
+      if (k % 10 == 0 || k + 1 == n)
+        if (auto why = effort_problem(qk, all, wrench); !why.empty()) return refuse(k, why);
       kin::TrajectorySample s;
       s.t = double(k) * period;
       s.q = qk;
@@ -1011,6 +1072,18 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                        num(sync_hz_) + " Hz";
         return refuse_all();
       }
+      kin::Wrench cutting;
+      if (args.contains("force_n")) {
+        const Json& f = args["force_n"];
+        if (!f.is_array() || f.size() != 3 || !f[0].is_number() || !f[1].is_number() ||
+            !f[2].is_number()) {
+          plan.code = "invalid_args";
+          plan.message = "mill_path: force_n is [fx, fy, fz] in newtons, in the tool frame";
+          return refuse_all();
+        }
+        cutting.force = kin::Vector3(f[0].get<double>(), f[1].get<double>(), f[2].get<double>());
+        plan.target["force_n"] = f;
+      }
       const auto samples = resample(*waypoints, feed, 1.0 / sync_hz_);
       // Approach and retreat along the tool axis, away from the material.
       const auto away = [this](const kin::Pose& p) {
@@ -1022,7 +1095,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                    "mill_path: the approach above the path's start", q, all, plan) ||
           !line_to(samples.front(), linear_speed_, "mill_path: the plunge to the path's start", q,
                    all, plan) ||
-          !follow(samples, "mill_path", q, all, plan) ||
+          !follow(samples, "mill_path", q, all, plan, cutting) ||
           !line_to(away(samples.back()), linear_speed_,
                    "mill_path: the retreat from the path's end", q, all, plan))
         return refuse_all();
@@ -1248,6 +1321,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   std::map<std::string, Plan> plan_cache_;  // tool paths planned before, by instruction and start
   double max_condition_ = 40, linear_speed_ = 0.1, linear_acceleration_ = 0.5, angular_speed_ = 0.5;
   kin::JointLimits limits_;
+  std::vector<double> rated_effort_;  // per actuated joint, N m or N; 0: not rated
   kin::Pose base_;
   kin::JointVector initial_q_;
   std::string shift_at_;

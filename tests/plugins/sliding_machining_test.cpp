@@ -3,7 +3,7 @@
 // three yaws and three slides) mills each workpiece's dome in a rough and a finish pass between
 // the loader's load and unload. The cell runs to Complete in that order per workpiece, each pass
 // streams the whole dome and ends retreated above its apex, and --check accepts the cell and
-// refuses a dome the robot cannot reach.
+// refuses a dome the robot cannot reach and a cutting force beyond its slides' rated effort.
 #include <gtest/gtest.h>
 
 #include <map>
@@ -80,4 +80,21 @@ TEST(SlidingMachining, CheckAcceptsTheCellAndRefusesADomeOutOfReach) {
   EXPECT_NE(r.err.find("/net/transitions/finish/do/args"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("slider.mill_path can never be carried out"), std::string::npos) << r.err;
   EXPECT_EQ(r.err.find("/net/transitions/rough/"), std::string::npos) << r.err;
+}
+
+TEST(SlidingMachining, ACuttingForceBeyondTheSlidesRatingIsRefusedAtCheck) {
+  // 2 kN of thrust along the tool: the vertical slides (prismatic-90, rated 400 N) carry it.
+  auto r = run(kDaemon + " " + kCell +
+                   " --check --set '/net/transitions/rough/do/args/force_n=[0,0,-2000]'",
+               scratch("check_force"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("/net/transitions/rough/do/args: slider.mill_path can never be carried out"),
+            std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("against gravity and the tool force, more than its rated 400 N;"),
+            std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("would need "), std::string::npos) << r.err;
+  EXPECT_EQ(r.err.find("/net/transitions/finish/"), std::string::npos) << r.err;
+  // The cell's own 60 N passes (the first test) are within every rating.
 }
