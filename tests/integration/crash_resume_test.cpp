@@ -15,6 +15,7 @@
 #include <set>
 
 #include "api_harness.hpp"
+#include "support/scratch.hpp"
 #include "support/run.hpp"
 
 using namespace apitest;
@@ -28,19 +29,8 @@ fs::path light_machining() {
 
 constexpr int kWorkpieces = 4;
 
-struct Scratch {
-  Scratch() {
-    static int counter = 0;
-    dir = fs::temp_directory_path() /
-          ("cellvisor-crash-" + std::to_string(::getpid()) + "-" + std::to_string(++counter));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  fs::path dir;
+struct Scratch : cellvisor::test::Scratch {
+  Scratch() : cellvisor::test::Scratch("cellvisor-crash") {}
 };
 
 // The cell in real time with its durations scaled down and a log per device.

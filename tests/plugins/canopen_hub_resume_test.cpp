@@ -16,6 +16,7 @@
 
 #include "api_harness.hpp"
 #include "process.hpp"
+#include "support/scratch.hpp"
 #include "support/run.hpp"
 
 using nlohmann::json;
@@ -26,16 +27,8 @@ using cellvisor::test::frames_with_id;
 
 namespace {
 
-struct Scratch {
-  Scratch() : dir(fs::path(::testing::TempDir()) / ("hub_resume_" + std::to_string(::getpid()))) {
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-  }
-  ~Scratch() {
-    std::error_code ec;
-    fs::remove_all(dir, ec);
-  }
-  fs::path dir;
+struct Scratch : cellvisor::test::Scratch {
+  Scratch() : cellvisor::test::Scratch("hub_resume") {}
 };
 
 // 300 mm at 300 mm/s with 600 mm/s^2 ramps: 1.5 s a move, well inside the drive's 4 s consumer
