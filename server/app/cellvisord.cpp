@@ -11,6 +11,7 @@
 #include <cellvisor/server/api/tokens.hpp>
 #include <cellvisor/server/bus/cell_bus.hpp>
 #include <cellvisor/server/cell.hpp>
+#include <cellvisor/server/devhost/link.hpp>
 #include <cellvisor/server/journal.hpp>
 #include <cellvisor/server/plugin_registry.hpp>
 #include <cellvisor/server/supervisor.hpp>
@@ -132,6 +133,11 @@ int main(int argc, char** argv) {
                "Publish the cell on DDS: state and mode, steps, devices and joint states under "
                "ROS 2 names (rt/<cell>/state, rt/<cell>/<device>/joint_states; "
                "docs/distributed.md)");
+  std::string dds_profile;
+  app.add_option("--dds-profile", dds_profile,
+                 "A Fast DDS XML profiles file whose default participant profile (transports, "
+                 "discovery, DDS Security) every DDS participant of cellvisord and of the device "
+                 "hosts it starts takes");
   app.add_option("--dds-joint-rate", bus_options.joint_rate_hz,
                  "Joint-state samples per second and robot with --dds")
       ->check(CLI::Range(0.1, 1000.0))
@@ -260,6 +266,14 @@ int main(int argc, char** argv) {
   spdlog::set_level(spdlog::level::from_str(log_level));
 
   limits.progress = !json_report;
+  if (!dds_profile.empty()) {
+    try {
+      devhost::use_dds_profile(dds_profile);
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisord: --dds-profile: " << e.what() << "\n";
+      return kStartup;
+    }
+  }
 
   // A bare P/T net: analysed on its own, no devices.
   if (check && std::filesystem::path(cell_path).extension() == ".pnml") {

@@ -40,6 +40,10 @@ int main(int argc, char** argv) {
   app.add_option("--watchdog", watchdog_s,
                  "Seconds a call into the device may take before the host reports it and exits")
       ->check(CLI::Range(0.01, 3600.0));
+  std::string dds_profile;
+  app.add_option("--dds-profile", dds_profile,
+                 "A Fast DDS XML profiles file whose default participant profile (transports, "
+                 "discovery, DDS Security) the host's participant takes");
   app.add_flag("--exit-with-parent", exit_with_parent,
                "End when the process that started this one ends (cellvisord's own hosts)");
   CLI11_PARSE(app, argc, argv);
@@ -50,6 +54,14 @@ int main(int argc, char** argv) {
   if (auto why = devhost::check_host_name(options.name); !why.empty()) {
     std::cerr << "cellvisor-devhost: --name " << options.name << ": " << why << "\n";
     return 2;
+  }
+  if (!dds_profile.empty()) {
+    try {
+      devhost::use_dds_profile(dds_profile);
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisor-devhost: --dds-profile: " << e.what() << "\n";
+      return 3;
+    }
   }
   if (exit_with_parent) {
     const pid_t parent = ::getppid();

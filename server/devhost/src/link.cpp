@@ -14,6 +14,7 @@
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
+#include <filesystem>
 #include <mutex>
 #include <random>
 
@@ -231,6 +232,21 @@ Link::Link(End end, LinkOptions options, std::function<void(Message)> on_message
 Link::~Link() { impl_->tear_down(); }
 
 std::uint64_t Link::instance() const { return impl_->instance; }
+
+void use_dds_profile(const std::string& file) {
+  std::error_code ec;
+  const auto status = std::filesystem::status(file, ec);
+  if (ec || !std::filesystem::exists(status))
+    throw LinkError("the DDS profile " + file + " does not exist");
+  if (!std::filesystem::is_regular_file(status))
+    throw LinkError("the DDS profile " + file + " is not a regular file");
+  const std::string absolute = std::filesystem::absolute(file).string();
+  if (fdds::DomainParticipantFactory::get_instance()->load_XML_profiles_file(absolute) !=
+      ReturnCode_t::RETCODE_OK)
+    throw LinkError("Fast DDS does not accept the DDS profile " + file +
+                    " (its XML parser says why above)");
+  ::setenv("FASTRTPS_DEFAULT_PROFILES_FILE", absolute.c_str(), 1);
+}
 
 bool Link::send(const std::string& kind, std::uint64_t seq, const Json& body) {
   cellvisor::devhost::HostMessage m;

@@ -5,18 +5,6 @@
 // sample that reads proves the documented topic names, type names and layout.
 #include <gtest/gtest.h>
 
-#include <fastdds/dds/domain/DomainParticipant.hpp>
-#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
-#include <fastdds/dds/subscriber/DataReader.hpp>
-#include <fastdds/dds/subscriber/SampleInfo.hpp>
-#include <fastdds/dds/subscriber/Subscriber.hpp>
-#include <fastdds/dds/topic/Topic.hpp>
-#include <fastdds/dds/topic/TypeSupport.hpp>
-#include <fastrtps/types/DynamicDataFactory.h>
-#include <fastrtps/types/DynamicPubSubType.h>
-#include <fastrtps/types/DynamicTypeBuilderFactory.h>
-#include <fastrtps/types/DynamicTypeBuilderPtr.h>
-
 #include <chrono>
 #include <map>
 #include <set>
@@ -25,10 +13,11 @@
 #include <api_harness.hpp>
 #include <support/devhost.hpp>
 
+#include "bus_types.hpp"
+
 namespace {
 
-namespace fdds = eprosima::fastdds::dds;
-namespace types = eprosima::fastrtps::types;
+using namespace bustest;
 using apitest::Daemon;
 using apitest::json;
 using namespace std::chrono_literals;
@@ -38,140 +27,6 @@ constexpr int kDomain = 151;  // this test's own DDS domain
 std::filesystem::path cell_file() {
   return std::filesystem::path(CELLVISOR_SOURCE_DIR) / "tests/server/bus/bus_cell.json";
 }
-
-// --- the documented types, by hand ------------------------------------------------------------
-types::DynamicTypeBuilderFactory& factory() {
-  return *types::DynamicTypeBuilderFactory::get_instance();
-}
-types::DynamicType_ptr string_type() { return factory().create_string_type(types::BOUND_UNLIMITED); }
-types::DynamicType_ptr sequence_of(types::DynamicType_ptr element) {
-  types::DynamicTypeBuilder_ptr b(factory().create_sequence_builder(element, types::BOUND_UNLIMITED));
-  return b->build();
-}
-
-struct Member {
-  std::string name;
-  types::DynamicType_ptr type;
-};
-types::DynamicType_ptr structure(const std::string& name, const std::vector<Member>& members) {
-  types::DynamicTypeBuilder_ptr b(factory().create_struct_builder());
-  types::MemberId id = 0;
-  for (const auto& m : members) EXPECT_EQ(b->add_member(id++, m.name, m.type), types::ReturnCode_t::RETCODE_OK);
-  b->set_name(name);
-  return b->build();
-}
-
-types::DynamicType_ptr time_type() {
-  return structure("builtin_interfaces::msg::dds_::Time_",
-                   {{"sec", factory().create_int32_type()}, {"nanosec", factory().create_uint32_type()}});
-}
-
-// sensor_msgs/msg/JointState: header (stamp, frame_id), name[], position[], velocity[], effort[].
-types::DynamicType_ptr joint_state_type() {
-  auto header = structure("std_msgs::msg::dds_::Header_", {{"stamp", time_type()}, {"frame_id", string_type()}});
-  auto doubles = sequence_of(factory().create_float64_type());
-  return structure("sensor_msgs::msg::dds_::JointState_", {{"header", header},
-                                                           {"name", sequence_of(string_type())},
-                                                           {"position", doubles},
-                                                           {"velocity", doubles},
-                                                           {"effort", doubles}});
-}
-
-types::DynamicType_ptr cell_state_type() {
-  return structure("cellvisor::msg::dds_::CellState_", {{"stamp", time_type()},
-                                                        {"time", factory().create_float64_type()},
-                                                        {"seq", factory().create_uint64_type()},
-                                                        {"cell", string_type()},
-                                                        {"run", factory().create_int64_type()},
-                                                        {"state", string_type()},
-                                                        {"mode", string_type()},
-                                                        {"reason", string_type()},
-                                                        {"commands", sequence_of(string_type())}});
-}
-
-types::DynamicType_ptr step_event_type() {
-  return structure("cellvisor::msg::dds_::StepEvent_", {{"stamp", time_type()},
-                                                        {"time", factory().create_float64_type()},
-                                                        {"seq", factory().create_uint64_type()},
-                                                        {"cell", string_type()},
-                                                        {"kind", string_type()},
-                                                        {"step", factory().create_uint64_type()},
-                                                        {"transition", string_type()},
-                                                        {"device", string_type()},
-                                                        {"instruction", string_type()},
-                                                        {"workpiece", factory().create_int32_type()},
-                                                        {"error_code", string_type()},
-                                                        {"error_message", string_type()}});
-}
-
-// --- reading them -------------------------------------------------------------------------------
-std::vector<std::string> strings(types::DynamicData& d, types::MemberId id) {
-  std::vector<std::string> out;
-  types::DynamicData* seq = d.loan_value(id);
-  for (std::uint32_t i = 0; i < seq->get_item_count(); ++i) out.push_back(seq->get_string_value(i));
-  d.return_loaned_value(seq);
-  return out;
-}
-std::vector<double> doubles(types::DynamicData& d, types::MemberId id) {
-  std::vector<double> out;
-  types::DynamicData* seq = d.loan_value(id);
-  for (std::uint32_t i = 0; i < seq->get_item_count(); ++i) out.push_back(seq->get_float64_value(i));
-  d.return_loaned_value(seq);
-  return out;
-}
-
-struct JointSample {
-  std::string frame_id;
-  std::int32_t sec = 0;
-  std::vector<std::string> names;
-  std::vector<double> position;
-};
-
-// One participant with a reader per topic, each taking its samples into JSON-like records.
-class Subscriber {
- public:
-  Subscriber() {
-    participant_ = fdds::DomainParticipantFactory::get_instance()->create_participant(
-        kDomain, fdds::PARTICIPANT_QOS_DEFAULT);
-    if (!participant_) throw std::runtime_error("no participant");
-    subscriber_ = participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
-  }
-  ~Subscriber() {
-    participant_->delete_contained_entities();
-    fdds::DomainParticipantFactory::get_instance()->delete_participant(participant_);
-  }
-
-  // A reader of `topic` with `type`: reliable; transient local to get the last sample of a
-  // topic that keeps it.
-  fdds::DataReader* read(const std::string& topic, types::DynamicType_ptr type, bool transient_local) {
-    fdds::TypeSupport ts(new types::DynamicPubSubType(type));
-    if (!types_.count(ts.get_type_name())) {
-      EXPECT_EQ(ts.register_type(participant_), types::ReturnCode_t::RETCODE_OK);
-      types_.emplace(ts.get_type_name(), type);
-    }
-    fdds::Topic* t = participant_->create_topic(topic, ts.get_type_name(), fdds::TOPIC_QOS_DEFAULT);
-    fdds::DataReaderQos q = fdds::DATAREADER_QOS_DEFAULT;
-    q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
-    q.durability().kind = transient_local ? fdds::TRANSIENT_LOCAL_DURABILITY_QOS : fdds::VOLATILE_DURABILITY_QOS;
-    q.history().kind = fdds::KEEP_LAST_HISTORY_QOS;
-    q.history().depth = 200;
-    return subscriber_->create_datareader(t, q);
-  }
-
-  // Every sample waiting on `r`, each handed to `f` as dynamic data of `type`.
-  template <class F>
-  void take(fdds::DataReader* r, types::DynamicType_ptr type, F f) {
-    types::DynamicData_ptr data(types::DynamicDataFactory::get_instance()->create_data(type));
-    fdds::SampleInfo info;
-    while (r->take_next_sample(data.get(), &info) == types::ReturnCode_t::RETCODE_OK)
-      if (info.valid_data) f(*data);
-  }
-
- private:
-  fdds::DomainParticipant* participant_ = nullptr;
-  fdds::Subscriber* subscriber_ = nullptr;
-  std::map<std::string, types::DynamicType_ptr> types_;
-};
 
 TEST(CellBus, AnIndependentSubscriberFollowsTheCellByItsDocumentedTopicsAndTypes) {
   struct CleanShm {
@@ -184,7 +39,7 @@ TEST(CellBus, AnIndependentSubscriberFollowsTheCellByItsDocumentedTopicsAndTypes
   const json joint_names = status["status"]["joints"];
   ASSERT_EQ(joint_names.size(), 7u) << status.dump();
 
-  Subscriber sub;
+  Subscriber sub(kDomain);
   // "bus-test.cell" as a ROS 2 name token.
   const auto cell_type = cell_state_type();
   const auto step_type = step_event_type();

@@ -43,6 +43,13 @@ class LinkError : public std::runtime_error {
 
 // What is wrong with a host name (letters, digits, '_', '-', '.', 1 to 64 of them), or "".
 std::string check_host_name(const std::string& name);
+
+// Makes the Fast DDS XML profiles file `file` this process's DDS configuration (--dds-profile):
+// its default participant profile (is_default_profile="true": transports, discovery, DDS
+// Security) applies to every participant created after (device-host links, the cell bus, DDS
+// sensors), and to the device hosts this process starts (FASTRTPS_DEFAULT_PROFILES_FILE). Throws
+// LinkError for a file that is missing, not a regular file, or that Fast DDS refuses.
+void use_dds_profile(const std::string& file);
 // The topics of a host: "cellvisor/devhost/<name>/request" and ".../reply".
 std::string request_topic(const std::string& host);
 std::string reply_topic(const std::string& host);
