@@ -384,6 +384,8 @@ int main(int argc, char** argv) {
 
   std::optional<Journal> journal;           // outlives the supervisor that records into it
   std::optional<UnfinishedRun> unfinished;  // the journal's last run, to be resumed
+  // The cell file's DDS domain, unless the command line gives one.
+  if (cell->dds.domain && app.count("--dds-domain") == 0) dds_domain = *cell->dds.domain;
   SupervisorOptions sup_options;
   sup_options.watchdog = std::chrono::duration_cast<std::chrono::nanoseconds>(
       std::chrono::duration<double>(watchdog_s));

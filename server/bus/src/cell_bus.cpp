@@ -114,7 +114,7 @@ struct CellBus::Impl : std::enable_shared_from_this<Impl> {
     participant = factory->create_participant(static_cast<fdds::DomainId_t>(options.domain), pq);
     if (!participant)
       throw BusError("Fast DDS could not join DDS domain " + std::to_string(options.domain));
-    publisher = participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
+    publisher = participant->create_publisher(publisher_qos());
     if (!publisher) throw BusError("Fast DDS could not create a publisher");
     add_type(new cellvisor::msg::CellStatePubSubType());
     add_type(new cellvisor::msg::StepEventPubSubType());
@@ -142,6 +142,13 @@ struct CellBus::Impl : std::enable_shared_from_this<Impl> {
     subscription = 0;
     joint_timer.cancel();
     status_timer.cancel();
+  }
+
+  // The cell's partition ("dds": {"partition"} in the cell file), or the default one.
+  fdds::PublisherQos publisher_qos() const {
+    fdds::PublisherQos q = fdds::PUBLISHER_QOS_DEFAULT;
+    if (!sup.cell().dds.partition.empty()) q.partition().push_back(sup.cell().dds.partition.c_str());
+    return q;
   }
 
   std::string state_topic() const { return "rt/" + cell + "/state"; }
@@ -198,7 +205,9 @@ struct CellBus::Impl : std::enable_shared_from_this<Impl> {
       } else if (e.kind == "device.state" || e.kind == "device.fault") {
         publish_device(e.data.value("device", ""));
       } else if (e.kind == "cell.reloaded") {
-        // The cell may have another name and other devices: the topics follow.
+        // The cell may have another name, partition and devices: the topics follow.
+        if (publisher->set_qos(publisher_qos()) != ReturnCode_t::RETCODE_OK)
+          spdlog::warn("dds: the reloaded cell's partition could not be applied");
         cell = ros_token(sup.cell().name);
         writer(state_topic(), "cellvisor::msg::dds_::CellState_", {true, 1});
         writer(steps_topic(), "cellvisor::msg::dds_::StepEvent_", {false, 100});

@@ -606,6 +606,11 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
   cell.description = string_at(doc, "description");
   if (doc.contains("frames") && doc["frames"].is_object())
     cell.frames = nlohmann::json::parse(doc["frames"].dump());
+  if (auto it = doc.find("dds"); it != doc.end() && it->is_object()) {
+    if (auto d = it->find("domain"); d != it->end() && d->is_number_integer())
+      cell.dds.domain = d->get<int>();
+    cell.dds.partition = string_at(*it, "partition");
+  }
 
   // Every device name counts for references, even a device left out for its own problems.
   std::vector<std::string> device_names;

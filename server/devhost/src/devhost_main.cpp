@@ -40,6 +40,8 @@ int main(int argc, char** argv) {
   app.add_option("--watchdog", watchdog_s,
                  "Seconds a call into the device may take before the host reports it and exits")
       ->check(CLI::Range(0.01, 3600.0));
+  app.add_option("--partition", options.partition,
+                 "The DDS partition of the cell it serves (the cell file's /dds/partition)");
   std::string dds_profile;
   app.add_option("--dds-profile", dds_profile,
                  "A Fast DDS XML profiles file whose default participant profile (transports, "

@@ -387,7 +387,8 @@ Host::Host(HostOptions options, const PluginRegistry& plugins)
                        p->overran(call, elapsed);
                      });
   im.link = std::make_unique<Link>(
-      End::host, LinkOptions{im.options.domain, im.options.name, im.options.lease},
+      End::host,
+      LinkOptions{im.options.domain, im.options.name, im.options.lease, im.options.partition},
       [p = &im](Message m) { p->on_message(std::move(m)); },
       [p = &im](bool alive) { p->on_peer(alive); });
 }

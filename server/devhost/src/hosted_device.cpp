@@ -255,6 +255,7 @@ struct HostedDevice::Impl : std::enable_shared_from_this<Impl> {
                                      fmt::format("{}", spec.watchdog.count() / 1000.0),
                                      "--exit-with-parent"};
     if (!spec.log.empty()) args.insert(args.end(), {"--log", spec.log.string()});
+    if (!spec.partition.empty()) args.insert(args.end(), {"--partition", spec.partition});
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -322,7 +323,8 @@ HostedDevice::HostedDevice(HostSpec spec, std::string type, Json frames,
   impl_->cell_dir = std::move(cell_dir);
   Impl* p = impl_.get();
   impl_->link = std::make_unique<Link>(
-      End::proxy, LinkOptions{impl_->spec.domain, impl_->spec.name, impl_->spec.lease},
+      End::proxy,
+      LinkOptions{impl_->spec.domain, impl_->spec.name, impl_->spec.lease, impl_->spec.partition},
       [p](Message m) { p->on_message(std::move(m)); }, [p](bool alive) { p->on_peer(alive); });
 }
 

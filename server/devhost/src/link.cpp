@@ -187,8 +187,14 @@ Link::Link(End end, LinkOptions options, std::function<void(Message)> on_message
                                                 fdds::TOPIC_QOS_DEFAULT);
     im.in_topic = im.participant->create_topic(in_name, im.type.get_type_name(),
                                                fdds::TOPIC_QOS_DEFAULT);
-    im.publisher = im.participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
-    im.subscriber = im.participant->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
+    fdds::PublisherQos pub_qos = fdds::PUBLISHER_QOS_DEFAULT;
+    fdds::SubscriberQos sub_qos = fdds::SUBSCRIBER_QOS_DEFAULT;
+    if (!options.partition.empty()) {
+      pub_qos.partition().push_back(options.partition.c_str());
+      sub_qos.partition().push_back(options.partition.c_str());
+    }
+    im.publisher = im.participant->create_publisher(pub_qos);
+    im.subscriber = im.participant->create_subscriber(sub_qos);
     if (!im.out_topic || !im.in_topic || !im.publisher || !im.subscriber)
       throw LinkError("Fast DDS could not create the topics of host " + options.host);
 

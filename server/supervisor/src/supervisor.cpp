@@ -496,6 +496,7 @@ void Supervisor::create_hosted(const Cell& cell, DeviceSlot& slot, DeviceCheckIn
     h.kind = devhost::HostSpec::Kind::dds;
     h.name = slot.host.substr(4);
   }
+  h.partition = cell.dds.partition;
   // Settings are checked here when this cellvisord knows the type, else by the host.
   Json config = spec.config;
   if (known) {

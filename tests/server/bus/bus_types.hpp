@@ -17,7 +17,9 @@
 #include <fastrtps/types/DynamicTypeBuilderFactory.h>
 #include <fastrtps/types/DynamicTypeBuilderPtr.h>
 
+#include <chrono>
 #include <map>
+#include <thread>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -118,11 +120,14 @@ struct JointSample {
 class Subscriber {
  public:
   // A participant on `domain` with the factory's default QoS (an XML default profile, if one
-  // was loaded), or with `qos`.
-  explicit Subscriber(int domain, const fdds::DomainParticipantQos& qos = fdds::PARTICIPANT_QOS_DEFAULT) {
+  // was loaded), or with `qos`; its readers in `partition` ("": the default partition).
+  explicit Subscriber(int domain, const fdds::DomainParticipantQos& qos = fdds::PARTICIPANT_QOS_DEFAULT,
+                      const std::string& partition = "") {
     participant_ = fdds::DomainParticipantFactory::get_instance()->create_participant(domain, qos);
     if (!participant_) throw std::runtime_error("no participant");
-    subscriber_ = participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
+    fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
+    if (!partition.empty()) sq.partition().push_back(partition.c_str());
+    subscriber_ = participant_->create_subscriber(sq);
   }
   ~Subscriber() {
     participant_->delete_contained_entities();
@@ -160,5 +165,19 @@ class Subscriber {
   fdds::Subscriber* subscriber_ = nullptr;
   std::map<std::string, types::DynamicType_ptr> types_;
 };
+
+// The PackML states of the cell-state samples read on `reader` within `limit` (up to the first
+// one with `stop_at_first`).
+inline std::vector<std::string> states(Subscriber& sub, fdds::DataReader* reader,
+                                       const types::DynamicType_ptr& type,
+                                       std::chrono::milliseconds limit, bool stop_at_first) {
+  std::vector<std::string> out;
+  const auto until = std::chrono::steady_clock::now() + limit;
+  while (std::chrono::steady_clock::now() < until && !(stop_at_first && !out.empty())) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    sub.take(reader, type, [&](types::DynamicData& m) { out.push_back(m.get_string_value(5)); });
+  }
+  return out;
+}
 
 }  // namespace bustest

@@ -111,19 +111,6 @@ fs::path profile(const fs::path& dir, const std::string& name) {
   return p;
 }
 
-// The states read on `reader` within `limit`.
-std::vector<std::string> states(Subscriber& sub, fdds::DataReader* reader,
-                                const types::DynamicType_ptr& type, std::chrono::milliseconds limit,
-                                bool stop_at_first) {
-  std::vector<std::string> out;
-  const auto until = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < until && !(stop_at_first && !out.empty())) {
-    std::this_thread::sleep_for(20ms);
-    sub.take(reader, type, [&](types::DynamicData& m) { out.push_back(m.get_string_value(5)); });
-  }
-  return out;
-}
-
 TEST(CellBusSecurity, OnlyAnAuthenticatedPermittedParticipantReadsTheCell) {
   struct CleanShm {
     ~CleanShm() { cellvisor::test::clean_dds_shm(); }

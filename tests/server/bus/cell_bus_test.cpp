@@ -158,4 +158,28 @@ TEST(CellBus, AnIndependentSubscriberFollowsTheCellByItsDocumentedTopicsAndTypes
   for (std::size_t i = 0; i < 7; ++i) EXPECT_NEAR(joints.back().position[i], initial[i], 1e-3) << i;
 }
 
+// The cell file's "dds": its domain when the command line gives none, and a partition the bus
+// writes in: a subscriber in that partition reads the cell, one in the default partition of the
+// same domain does not.
+TEST(CellBus, TheCellFilesDomainAndPartitionPlaceTheBus) {
+  struct CleanShm {
+    ~CleanShm() { cellvisor::test::clean_dds_shm(); }
+  } clean_at_end;
+  constexpr int kCellDomain = 153;
+  Daemon d({"--dds", "--set", "/dds={\"domain\": 153, \"partition\": \"line-1\"}"}, true, true,
+           cell_file());
+  const auto cell_type = cell_state_type();
+  Subscriber inside(kCellDomain, fdds::PARTICIPANT_QOS_DEFAULT, "line-1");
+  auto* in_reader = inside.read("rt/bus_test_cell/state", cell_type, true);
+  ASSERT_TRUE(in_reader);
+  const auto seen = states(inside, in_reader, cell_type, 20s, true);
+  ASSERT_FALSE(seen.empty()) << "nothing in partition line-1 of domain 153\n" << d.stderr_text();
+  EXPECT_EQ(seen.front(), "Idle");
+  Subscriber outside(kCellDomain);
+  auto* out_reader = outside.read("rt/bus_test_cell/state", cell_type, true);
+  ASSERT_TRUE(out_reader);
+  EXPECT_TRUE(states(outside, out_reader, cell_type, 3s, true).empty())
+      << "a reader in the default partition read the cell's state";
+}
+
 }  // namespace

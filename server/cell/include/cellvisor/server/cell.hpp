@@ -101,10 +101,17 @@ struct PlaceInfo {
   std::optional<std::pair<double, double>> position;
 };
 
+// The cell on DDS ("dds" in the cell file).
+struct DdsSettings {
+  std::optional<int> domain;  // of the hosts and the cell bus, unless --dds-domain says
+  std::string partition;      // "": the default partition
+};
+
 struct Cell {
   std::filesystem::path file;
   std::string name;
   std::string description;
+  DdsSettings dds;
   std::map<std::string, long long> parameters;  // resolved values
   Json frames = Json::object();
   std::vector<DeviceSpec> devices;  // declaration order

@@ -33,6 +33,7 @@ struct HostOptions {
   std::chrono::milliseconds lease{1000};
   std::chrono::milliseconds watchdog{2000};
   std::filesystem::path log;  // empty: no record kept across runs
+  std::string partition;      // the DDS partition of the cell it serves ("": the default)
 };
 
 class Host {

@@ -32,6 +32,7 @@ struct HostSpec {
   std::string name;  // the host's name: from "dds:<name>", or made up for a process host
   std::string device;  // the device's name in the cell, for messages
   int domain = 0;
+  std::string partition;  // the cell's DDS partition ("": the default)
   std::chrono::milliseconds lease{1000};
   std::chrono::milliseconds reply_timeout{1000};
   std::chrono::milliseconds attach_timeout{10000};

@@ -34,6 +34,7 @@ struct LinkOptions {
   std::string host;        // the host's name (check_host_name)
   // How long a silent peer is still taken as alive. Liveliness is asserted every quarter of it.
   std::chrono::milliseconds lease{1000};
+  std::string partition;   // the DDS partition both ends write and read in ("": the default)
 };
 
 class LinkError : public std::runtime_error {
