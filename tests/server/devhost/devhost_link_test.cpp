@@ -27,7 +27,7 @@ constexpr int kDomain = 141;  // this test's own DDS domain
 class Client {
  public:
   explicit Client(const std::string& host)
-      : link_(End::proxy, LinkOptions{kDomain, host, std::chrono::milliseconds(500)},
+      : link_(End::proxy, LinkOptions{kDomain, host, std::chrono::milliseconds(500), ""},
               [this](Message m) {
                 std::lock_guard lock(mutex_);
                 inbox_.push_back(std::move(m));
