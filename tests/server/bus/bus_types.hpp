@@ -17,6 +17,7 @@
 #include <fastrtps/types/DynamicTypeBuilderFactory.h>
 #include <fastrtps/types/DynamicTypeBuilderPtr.h>
 
+#include <algorithm>
 #include <chrono>
 #include <map>
 #include <thread>
@@ -166,14 +167,20 @@ class Subscriber {
   std::map<std::string, types::DynamicType_ptr> types_;
 };
 
-// The PackML states of the cell-state samples read on `reader` within `limit` (up to the first
-// one with `stop_at_first`).
+// The PackML states of the cell-state samples read on `reader` within `limit`, up to the first
+// one that is `until_state` ("": up to the first at all). A subscriber that joins while the cell
+// comes up reads its bring-up (Stopped, Resetting) before Idle.
 inline std::vector<std::string> states(Subscriber& sub, fdds::DataReader* reader,
                                        const types::DynamicType_ptr& type,
-                                       std::chrono::milliseconds limit, bool stop_at_first) {
+                                       std::chrono::milliseconds limit,
+                                       const std::string& until_state = "") {
   std::vector<std::string> out;
   const auto until = std::chrono::steady_clock::now() + limit;
-  while (std::chrono::steady_clock::now() < until && !(stop_at_first && !out.empty())) {
+  auto done = [&] {
+    return !out.empty() && (until_state.empty() ||
+                            std::find(out.begin(), out.end(), until_state) != out.end());
+  };
+  while (std::chrono::steady_clock::now() < until && !done()) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
     sub.take(reader, type, [&](types::DynamicData& m) { out.push_back(m.get_string_value(5)); });
   }

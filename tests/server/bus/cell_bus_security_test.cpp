@@ -132,9 +132,9 @@ TEST(CellBusSecurity, OnlyAnAuthenticatedPermittedParticipantReadsTheCell) {
   Subscriber secure(kDomain);
   auto* reader = secure.read("rt/bus_test_cell/state", cell_type, true);
   ASSERT_TRUE(reader);
-  const auto seen = states(secure, reader, cell_type, 20s, true);
+  const auto seen = states(secure, reader, cell_type, 20s, "Idle");
   ASSERT_FALSE(seen.empty()) << "the authenticated watcher read no state\n" << d.stderr_text();
-  EXPECT_EQ(seen.front(), "Idle");
+  EXPECT_EQ(seen.back(), "Idle");
 
   // Without security, on the same domain: nothing, not even the transient-local state.
   {
@@ -143,7 +143,7 @@ TEST(CellBusSecurity, OnlyAnAuthenticatedPermittedParticipantReadsTheCell) {
     ASSERT_TRUE(open_reader);
     // The bus is up (the watcher read it); discovery takes well under a second here, and an
     // open bus answers a late joiner at once (cell_bus_test).
-    EXPECT_TRUE(states(plain, open_reader, cell_type, 3s, true).empty())
+    EXPECT_TRUE(states(plain, open_reader, cell_type, 3s).empty())
         << "a participant without security read the cell's state";
   }
 }

@@ -60,9 +60,11 @@ TEST(CellBus, AnIndependentSubscriberFollowsTheCellByItsDocumentedTopicsAndTypes
       EXPECT_EQ(m.get_string_value(6), "Production");
     });
   };
-  // A late joiner gets the last state at once (transient local): the cell is Idle.
+  // Transient local: a late joiner gets the last state at once; one that joined while the
+  // cell came up reads its way to Idle.
   const auto until_idle = std::chrono::steady_clock::now() + 20s;
-  while (states.empty() && std::chrono::steady_clock::now() < until_idle) {
+  while (std::find(states.begin(), states.end(), "Idle") == states.end() &&
+         std::chrono::steady_clock::now() < until_idle) {
     std::this_thread::sleep_for(20ms);
     take_states();
   }
@@ -172,13 +174,13 @@ TEST(CellBus, TheCellFilesDomainAndPartitionPlaceTheBus) {
   Subscriber inside(kCellDomain, fdds::PARTICIPANT_QOS_DEFAULT, "line-1");
   auto* in_reader = inside.read("rt/bus_test_cell/state", cell_type, true);
   ASSERT_TRUE(in_reader);
-  const auto seen = states(inside, in_reader, cell_type, 20s, true);
+  const auto seen = states(inside, in_reader, cell_type, 20s, "Idle");
   ASSERT_FALSE(seen.empty()) << "nothing in partition line-1 of domain 153\n" << d.stderr_text();
-  EXPECT_EQ(seen.front(), "Idle");
+  EXPECT_EQ(seen.back(), "Idle") << json(seen).dump();
   Subscriber outside(kCellDomain);
   auto* out_reader = outside.read("rt/bus_test_cell/state", cell_type, true);
   ASSERT_TRUE(out_reader);
-  EXPECT_TRUE(states(outside, out_reader, cell_type, 3s, true).empty())
+  EXPECT_TRUE(states(outside, out_reader, cell_type, 3s).empty())
       << "a reader in the default partition read the cell's state";
 }
 
