@@ -39,21 +39,16 @@ TEST(LightMachiningModular, RunsToCompleteOnTheCanopenDevices) {
   EXPECT_EQ(cell["net"], plain["net"]);
   EXPECT_EQ(cell["frames"], plain["frames"]);
 
-  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
-  std::remove(log.c_str());
   // Two workpieces: every instruction of Robot A (pick, place and shift) and both stage moves.
-  auto r = run(kDaemon + " " + kCell + " --virtual-time --autostart --exit-when-complete --param workpieces=2" +
-                   " --log-level warn --event-log " + log + " --summary-json " + summary,
-               scratch("run"));
+  auto r = cellvisor::test::run_cell(kCell, "--param workpieces=2", scratch("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const json sum = json::parse(cellvisor::test::read_file(summary));
-  EXPECT_EQ(sum["state"], "Complete");
-  EXPECT_EQ(sum["workpieces_done"], 2);
-  EXPECT_EQ(sum["steps_failed"], 0);
+  EXPECT_EQ(r.summary["state"], "Complete");
+  EXPECT_EQ(r.summary["workpieces_done"], 2);
+  EXPECT_EQ(r.summary["steps_failed"], 0);
 
   const double approach = cell["devices"]["robotA"]["approach_mm"].get<double>() / 1000.0;
   std::map<std::string, int> done;
-  for (const auto& e : cellvisor::test::read_json_lines(log)) {
+  for (const auto& e : r.events) {
     EXPECT_NE(e["kind"], "device.fault") << e.dump();
     if (e["kind"] != "step.complete") continue;
     const std::string transition = e["transition"];

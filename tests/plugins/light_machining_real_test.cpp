@@ -35,19 +35,13 @@ TEST(LightMachiningReal, RunsToCompleteWithTableTwosOrderPerWorkpiece) {
   for (const char* t : {"B_mill", "B_finish"})
     ASSERT_EQ(cell["net"]["transitions"][t]["do"]["instruction"], "mill_path");
 
-  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
-  std::remove(log.c_str());
-  auto r = run(kDaemon + " " + kCell +
-                   " --virtual-time --autostart --exit-when-complete --param workpieces=3" +
-                   " --log-level warn --event-log " + log + " --summary-json " + summary,
-               scratch("run"));
+  auto r = cellvisor::test::run_cell(kCell, "--param workpieces=3", scratch("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const json sum = json::parse(cellvisor::test::read_file(summary));
-  EXPECT_EQ(sum["state"], "Complete");
-  EXPECT_EQ(sum["workpieces_done"], 3);
-  EXPECT_EQ(sum["steps_failed"], 0);
+  EXPECT_EQ(r.summary["state"], "Complete");
+  EXPECT_EQ(r.summary["workpieces_done"], 3);
+  EXPECT_EQ(r.summary["steps_failed"], 0);
 
-  const auto events = cellvisor::test::read_json_lines(log);
+  const auto& events = r.events;
   const auto spans = cellvisor::test::spans_of(events);
   std::map<std::string, int> passes;
   const json& top = cell["frames"]["workpiece.top_B"]["xyz"];

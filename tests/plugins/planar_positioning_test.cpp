@@ -30,19 +30,13 @@ std::string scratch(const std::string& name) {
 TEST(PlanarPositioning, ThePlanarRobotTakesEveryPartToEachSpot) {
   const json cell = json::parse(cellvisor::test::read_file(kCell));
   ASSERT_EQ(cell["devices"]["planar"]["assembly"], "assemblies/planar3rrr.json");
-  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
-  std::remove(log.c_str());
-  auto r = run(kDaemon + " " + kCell +
-                   " --virtual-time --autostart --exit-when-complete --param parts=3" +
-                   " --log-level warn --event-log " + log + " --summary-json " + summary,
-               scratch("run"));
+  auto r = cellvisor::test::run_cell(kCell, "--param parts=3", scratch("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const json sum = json::parse(cellvisor::test::read_file(summary));
-  EXPECT_EQ(sum["state"], "Complete");
-  EXPECT_EQ(sum["workpieces_done"], 3);
-  EXPECT_EQ(sum["steps_failed"], 0);
+  EXPECT_EQ(r.summary["state"], "Complete");
+  EXPECT_EQ(r.summary["workpieces_done"], 3);
+  EXPECT_EQ(r.summary["steps_failed"], 0);
 
-  const auto events = cellvisor::test::read_json_lines(log);
+  const auto& events = r.events;
   int moves = 0;
   for (const auto& e : events) {
     EXPECT_NE(e["kind"], "device.fault") << e.dump();

@@ -32,19 +32,13 @@ TEST(SlidingMachining, TheSlidingRobotMillsEveryDomeInTwoPasses) {
   ASSERT_EQ(cell["devices"]["slider"]["type"], "modular_robot");
   ASSERT_EQ(cell["devices"]["slider"]["assembly"], "assemblies/rprs6.json");
 
-  const std::string log = scratch("events.jsonl"), summary = scratch("summary.json");
-  std::remove(log.c_str());
-  auto r = run(kDaemon + " " + kCell +
-                   " --virtual-time --autostart --exit-when-complete --param workpieces=2" +
-                   " --log-level warn --event-log " + log + " --summary-json " + summary,
-               scratch("run"));
+  auto r = cellvisor::test::run_cell(kCell, "--param workpieces=2", scratch("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const json sum = json::parse(cellvisor::test::read_file(summary));
-  EXPECT_EQ(sum["state"], "Complete");
-  EXPECT_EQ(sum["workpieces_done"], 2);
-  EXPECT_EQ(sum["steps_failed"], 0);
+  EXPECT_EQ(r.summary["state"], "Complete");
+  EXPECT_EQ(r.summary["workpieces_done"], 2);
+  EXPECT_EQ(r.summary["steps_failed"], 0);
 
-  const auto events = cellvisor::test::read_json_lines(log);
+  const auto& events = r.events;
   const json& top = cell["frames"]["workpiece.top"]["xyz"];
   const double apex =
       top[2].get<double>() + 0.020 + cell["devices"]["slider"]["approach_mm"].get<double>() / 1000;
