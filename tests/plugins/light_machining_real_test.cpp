@@ -16,8 +16,10 @@ using nlohmann::json;
 
 namespace {
 
+// check() plans every path of the net; in a sanitizer build on two busy cores one milling pass
+// takes seconds, and the watchdog's 2 s is not what these tests are about.
 const std::string kDaemon =
-    std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0";
+    std::string(CELLVISOR_BINARY_DIR) + "/bin/cellvisord --listen 127.0.0.1:0 --watchdog 30";
 const std::string kCell = std::string(CELLVISOR_SOURCE_DIR) + "/cells/light-machining-real.json";
 
 std::string scratch(const std::string& name) {
