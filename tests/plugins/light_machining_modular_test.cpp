@@ -9,7 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "support/run.hpp"
+#include "support/cell_run.hpp"
 
 using nlohmann::json;
 using cellvisor::test::run;

@@ -9,7 +9,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 
-#include "support/run.hpp"
+#include "support/cell_run.hpp"
 #include "support/steps.hpp"
 
 using cellvisor::test::run;
