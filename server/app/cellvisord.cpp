@@ -10,6 +10,7 @@
 #include <cellvisor/server/api/server.hpp>
 #include <cellvisor/server/api/tokens.hpp>
 #include <cellvisor/server/bus/cell_bus.hpp>
+#include <cellvisor/server/bus/line.hpp>
 #include <cellvisor/server/cell.hpp>
 #include <cellvisor/server/devhost/link.hpp>
 #include <cellvisor/server/journal.hpp>
@@ -603,6 +604,19 @@ int main(int argc, char** argv) {
                    bus::ros_token(sup.cell().name));
     } catch (const std::exception& e) {
       std::cerr << "cellvisord: --dds: " << e.what() << "\n";
+      if (api_server) api_server->stop();
+      return kStartup;
+    }
+  }
+  // A cell of a line: its handovers go over DDS from the start (before a resume, which sends
+  // again what was pending).
+  std::optional<bus::LineLink> line;
+  if (!sup.cell().handovers.empty()) {
+    try {
+      line.emplace(io, sup, bus::LineOptions{dds_domain});
+      spdlog::info("line: {} handovers on DDS domain {}", sup.cell().handovers.size(), dds_domain);
+    } catch (const std::exception& e) {
+      std::cerr << "cellvisord: handovers: " << e.what() << "\n";
       if (api_server) api_server->stop();
       return kStartup;
     }

@@ -53,6 +53,14 @@ std::string event_line(const nlohmann::json& e) {
   if (kind == "estop") return t + "  E-STOP   " + str(e, "reason");
   if (kind == "fire") return t + "  fire     " + str(e, "transition");
   if (kind == "run") return t + "  run      " + str(e, "run") + " of " + str(e, "cell") + " begins";
+  if (kind == "handover.acked")
+    return t + "  handover " + pad(str(e, "place"), 18) + pad("-> " + str(e, "by"), 20) +
+           "workpiece " + str(e, "workpiece") + " (acknowledged)";
+  if (kind == "handover.received") {
+    const auto& from = e.contains("from") ? e["from"] : nlohmann::json::object();
+    return t + "  handover " + pad(str(e, "place"), 18) + pad("<- " + str(from, "cell"), 20) +
+           "workpiece " + str(e, "workpiece") + " (its " + str(from, "workpiece") + ")";
+  }
   if (kind == "cell.reloaded")
     return t + "  reload   cell " + str(e, "cell") + " (generation " + str(e, "generation") + ")";
   return t + "  " + pad(kind, 9) + e.dump();

@@ -56,3 +56,10 @@ cellvisor_gtest(crash_resume_test SOURCES crash_resume_test.cpp
   LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 360 LABELS integration journal)
 target_include_directories(crash_resume_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 add_dependencies(crash_resume_test ${API_IT_DEPS})
+
+# A line of two cells over DDS, each its own cellvisord: every workpiece handed over once, with
+# each supervisor killed once and resumed.
+cellvisor_gtest(line_test SOURCES line_test.cpp
+  LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 300 LABELS integration journal dds)
+target_include_directories(line_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+add_dependencies(line_test ${API_IT_DEPS})

@@ -175,6 +175,12 @@ const EventMeaning* Cell::find_event(std::string_view device, std::string_view e
   return nullptr;
 }
 
+const HandoverSpec* Cell::find_handover(petri::PlaceId place) const {
+  for (const auto& h : handovers)
+    if (h.place == place) return &h;
+  return nullptr;
+}
+
 std::string_view to_string(EventRule r) {
   switch (r) {
     case EventRule::buffer:
@@ -212,7 +218,7 @@ petri::Net analysed_net(const Cell& cell) {
   bool routes = false;
   for (const DeviceSpec& d : cell.devices)
     for (const FaultRoute& r : d.fault_routes) routes = routes || !r.out.empty();
-  if (!routes) return cell.net;
+  if (!routes && cell.handovers.empty()) return cell.net;
   auto plus = [](std::vector<petri::Arc> arcs, const std::vector<petri::Arc>& more) {
     for (const petri::Arc& a : more) {
       auto it = std::find_if(arcs.begin(), arcs.end(),
@@ -259,6 +265,18 @@ petri::Net analysed_net(const Cell& cell) {
   petri::Net net;
   for (petri::PlaceId p = 0; p < cell.net.place_count(); ++p) net.add_place(cell.net.place(p));
   for (auto& tr : own_transitions) net.add_transition(tr);
+  // An incoming handover: the run's workpieces wait upstream and arrive one at a time.
+  for (const HandoverSpec& h : cell.handovers) {
+    if (h.outgoing) continue;
+    const std::string& place = cell.net.place(h.place).name;
+    const petri::PlaceId upstream =
+        net.add_place(petri::Place{"handover " + place, h.expect, std::nullopt, false});
+    petri::Transition arrive;
+    arrive.name = "handover into " + place;
+    arrive.in = {{upstream, 1}};
+    arrive.out = {{h.place, 1}};
+    net.add_transition(std::move(arrive));
+  }
   for (petri::TransitionId t = 0; t < own; ++t) {
     const auto& step = cell.transitions[t].step;
     if (!step) continue;
@@ -463,6 +481,72 @@ namespace {
 
 // The cell's "properties" (formulas, petri::parse_formula) and the exclusive "zones" (at most
 // one token in the zone's places together, an invariant), each located by its JSON pointer.
+// The cell file's "handovers" (the schema has checked their shape): each names a workpiece place
+// of the net, at most one handover per place and per name, and an outgoing place has no output
+// arcs (its workpieces wait there for their acknowledgement).
+void read_handovers(const OJson& doc, Cell& cell, Collector& out) {
+  auto it = doc.find("handovers");
+  if (it == doc.end() || !it->is_array()) return;
+  std::vector<std::string> place_names;
+  for (petri::PlaceId p = 0; p < cell.net.place_count(); ++p)
+    place_names.push_back(cell.net.place(p).name);
+  for (std::size_t i = 0; i < it->size(); ++i) {
+    const OJson& h = (*it)[i];
+    const std::string ptr = "/handovers/" + std::to_string(i);
+    if (!h.is_object() || !h.contains("place") || !h["place"].is_string()) continue;
+    const bool outgoing = h.contains("to") && h["to"].is_string();
+    if (!outgoing && !(h.contains("from") && h["from"].is_string())) continue;
+    HandoverSpec spec;
+    spec.outgoing = outgoing;
+    spec.name = h[outgoing ? "to" : "from"].get<std::string>();
+    if (!outgoing) {
+      if (!h.contains("expect") || !h["expect"].is_number_integer()) continue;
+      auto n = tokens_of(h["expect"]);
+      if (!n || *n == 0) continue;
+      spec.expect = *n;
+    }
+    const std::string place = h["place"].get<std::string>();
+    auto id = cell.net.find_place(place);
+    if (!id) {
+      out.add(ptr + "/place", "no place \"" + place + "\"" + did_you_mean(place, place_names));
+      continue;
+    }
+    spec.place = *id;
+    if (cell.places[*id].kind != PlaceKind::workpiece) {
+      out.add(ptr + "/place", "\"" + place +
+                                  "\" is not a workpiece place: a handover carries workpieces "
+                                  "(give the place \"kind\": \"workpiece\")");
+      continue;
+    }
+    if (const HandoverSpec* other = cell.find_handover(*id)) {
+      out.add(ptr + "/place", "place \"" + place + "\" already has a handover (\"" + other->name +
+                                  "\"); one per place");
+      continue;
+    }
+    if (std::any_of(cell.handovers.begin(), cell.handovers.end(),
+                    [&](const HandoverSpec& o) { return o.name == spec.name; })) {
+      out.add(ptr + "/" + (outgoing ? "to" : "from"),
+              "\"" + spec.name + "\" is already a handover of this cell" +
+                  " (a cell does not hand workpieces over to itself, and one name is one place)");
+      continue;
+    }
+    if (outgoing) {
+      std::vector<std::string> takers;
+      for (petri::TransitionId t = 0; t < cell.net.transition_count(); ++t)
+        for (const auto& a : cell.net.transition(t).in)
+          if (a.place == *id) takers.push_back(cell.net.transition(t).name);
+      if (!takers.empty()) {
+        out.add(ptr + "/place", "\"" + place +
+                                    "\" hands its workpieces over, so nothing in the cell may "
+                                    "take them out; it is an input of " +
+                                    quoted_list(takers));
+        continue;
+      }
+    }
+    cell.handovers.push_back(std::move(spec));
+  }
+}
+
 void read_properties(const OJson& doc, Cell& cell, Collector& out) {
   if (doc.contains("properties") && doc["properties"].is_object()) {
     for (const auto& item : doc["properties"].items()) {
@@ -581,7 +665,7 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
       out.add("/parameters",
               "no parameter \"" + name + "\" to set" +
                   did_you_mean(name, keys_of(doc.value("parameters", OJson::object()))));
-  for (const char* section : {"devices", "net", "properties"})
+  for (const char* section : {"devices", "net", "properties", "handovers"})
     if (doc.contains(section))
       substitute(doc[section], std::string("/") + section, cell.parameters, out);
 
@@ -987,6 +1071,7 @@ CellDraft inspect_cell(const std::string& text, const fs::path& file,
       cell.finals.push_back(std::move(m));
     }
   }
+  read_handovers(doc, cell, out);
   read_properties(doc, cell, out);
   draft.checkable = true;
   return finish();

@@ -169,15 +169,7 @@ Link::Link(End end, LinkOptions options, std::function<void(Message)> on_message
   factory->get_default_participant_qos(pqos);
   pqos.name(std::string(end == End::host ? "cellvisor-devhost " : "cellvisor proxy ") +
             options.host);
-  // UDP only, unless a profile chose the transports: a host restarted after a crash takes the
-  // dead one's participant id, and with it its shared-memory port, which Fast DDS 2.9's proxy
-  // end keeps using stale for seconds (requests to the new host were lost for up to 10 s and
-  // more). Over loopback UDP costs a few microseconds per message.
-  if (pqos.transport().use_builtin_transports && pqos.transport().user_transports.empty()) {
-    pqos.transport().use_builtin_transports = false;
-    pqos.transport().user_transports.push_back(
-        std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>());
-  }
+  use_restart_safe_transports(pqos);
   // A participant that vanished is forgotten after a few leases, not the default 20 s.
   auto& disc = pqos.wire_protocol().builtin.discovery_config;
   disc.leaseDuration = duration(std::max(options.lease * 3, std::chrono::milliseconds(2000)));
@@ -246,6 +238,14 @@ Link::Link(End end, LinkOptions options, std::function<void(Message)> on_message
 }
 
 Link::~Link() { impl_->tear_down(); }
+
+void use_restart_safe_transports(fdds::DomainParticipantQos& qos) {
+  if (qos.transport().use_builtin_transports && qos.transport().user_transports.empty()) {
+    qos.transport().use_builtin_transports = false;
+    qos.transport().user_transports.push_back(
+        std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>());
+  }
+}
 
 std::uint64_t Link::instance() const { return impl_->instance; }
 

@@ -1038,6 +1038,8 @@ void Supervisor::check_state_complete() {
       enter(State::Stopped);
       return;
     case State::Completing:
+      // A line's cell is complete once the next cell has every workpiece it handed over.
+      if (!pending_handovers().empty()) return;
       enter(State::Complete);
       return;
     case State::Unholding:
@@ -1122,7 +1124,7 @@ void Supervisor::pump() {
       enter(State::Completing, "final marking reached");
       return;
     }
-    const bool waiting_for_event = !waiting_for_events().empty();
+    const bool waiting_for_event = !waiting_for_events().empty() || waiting_for_handovers();
     if (!waiting_for_event && mode_ == Mode::Production)
       enter(State::Holding, "deadlock: no transition is enabled and the marking is not final; " +
                                 waiting_description());
@@ -1134,7 +1136,7 @@ bool Supervisor::stuck() const {
       pump_scheduled_)
     return false;
   if (!steps_.empty() || !retries_.empty() || net_->total_in_flight() != 0 ||
-      cell_.is_final(net_->marking()))
+      cell_.is_final(net_->marking()) || waiting_for_handovers())
     return false;
   for (auto t : net_->enabled())
     if (fires_itself(t) && startable(t)) return false;  // the pump fires it
@@ -1309,6 +1311,10 @@ void Supervisor::reset_net() {
   workpiece_times_.clear();
   steps_completed_ = steps_failed_ = 0;
   dropped_events_.clear();
+  handed_over_.clear();
+  for (const auto& h : cell_.handovers)
+    if (h.outgoing) handed_over_[h.place];
+  received_.clear();
   run_started_.reset();
   run_ended_.reset();
   for (auto& d : devices_) {
@@ -1749,6 +1755,13 @@ Json Supervisor::state_json() const {
   }
   if (!reason_.empty()) j["reason"] = reason_;
   if (!recording_error_.empty()) j["recording_error"] = recording_error_;
+  if (!cell_.handovers.empty()) {
+    std::size_t pending = 0;
+    for (const auto& h : cell_.handovers)
+      if (h.outgoing)
+        for (int wp : place_workpieces_[h.place]) pending += !handed_over_.at(h.place).contains(wp);
+    j["handovers"] = {{"pending", pending}, {"received", received_.size()}};
+  }
   return j;
 }
 
@@ -2031,6 +2044,13 @@ Json Supervisor::snapshot_json() const {
   Json dropped = Json::array();
   for (const auto& [key, n] : dropped_events_) dropped.push_back({key.first, key.second, n});
   j["dropped_events"] = std::move(dropped);
+  if (!cell_.handovers.empty()) {
+    Json sent = Json::object(), received = Json::object();
+    for (const auto& [p, wps] : handed_over_)
+      if (!wps.empty()) sent[net.place(p).name] = std::vector<int>(wps.begin(), wps.end());
+    for (const auto& [id, at] : received_) received[id] = {at.first, at.second};
+    j["handovers"] = {{"acknowledged", std::move(sent)}, {"received", std::move(received)}};
+  }
   if (run_started_) j["run_started_ns"] = ns_of(*run_started_);
   if (run_ended_) j["run_ended_ns"] = ns_of(*run_ended_);
   return j;
@@ -2097,6 +2117,17 @@ void Supervisor::restore(const Json& s) {
   for (const auto& x : s.value("dropped_events", Json::array()))
     dropped_events_[{x.at(0).get<std::string>(), x.at(1).get<std::string>()}] =
         x.at(2).get<std::uint64_t>();
+  if (auto h = s.find("handovers"); h != s.end()) {
+    for (const auto& [name, wps] : h->at("acknowledged").items()) {
+      const petri::PlaceId p = place(name);
+      if (!cell_.find_handover(p) || !cell_.find_handover(p)->outgoing)
+        throw ResumeError("the snapshot has handovers from \"" + name +
+                          "\", which hands nothing over in this cell");
+      for (int wp : wps.get<std::vector<int>>()) handed_over_[p].insert(wp);
+    }
+    for (const auto& [id, at] : h->at("received").items())
+      received_[id] = {at.at(0).get<std::string>(), at.at(1).get<int>()};
+  }
   if (s.contains("run_started_ns")) run_started_ = at_ns(s["run_started_ns"].get<std::int64_t>());
   if (s.contains("run_ended_ns")) run_ended_ = at_ns(s["run_ended_ns"].get<std::int64_t>());
 }
@@ -2206,6 +2237,22 @@ void Supervisor::replay(const Event& e) {
     // A device event kept as a token in its event place.
     const EventMeaning* spec = cell_.find_event(d.value("device", ""), d.value("event", ""));
     if (spec && spec->place) net_->deposit(*spec->place);
+  } else if (e.kind == "handover.acked") {
+    auto p = cell_.net.find_place(d.value("place", ""));
+    if (!p || !cell_.find_handover(*p) || !cell_.find_handover(*p)->outgoing)
+      throw ResumeError("it acknowledges a handover from \"" + d.value("place", "") +
+                        "\", which hands nothing over in this cell");
+    handed_over_[*p].insert(d.at("workpiece").get<int>());
+  } else if (e.kind == "handover.received") {
+    auto p = cell_.net.find_place(d.value("place", ""));
+    if (!p || !cell_.find_handover(*p) || cell_.find_handover(*p)->outgoing)
+      throw ResumeError("it receives a workpiece into \"" + d.value("place", "") +
+                        "\", which receives no handover in this cell");
+    const int wp = d.at("workpiece").get<int>();
+    received_[d.at("id").get<std::string>()] = {d.value("handover", ""), wp};
+    net_->deposit(*p);
+    place_workpieces_[*p].push_back(wp);
+    next_workpiece_ = std::max(next_workpiece_, wp + 1);
   } else if (e.kind == "fire") {
     auto t = transition();
     if (!t) return;
@@ -2436,7 +2483,8 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
       break;
     case State::Complete:
     case State::Completing:
-      enter(State::Complete, why);
+      // Completing still waits for the next cell of the line to acknowledge what it was sent.
+      enter(pending_handovers().empty() ? State::Complete : State::Completing, why);
       break;
     default:
       enter(State::Held, why);
@@ -2444,6 +2492,105 @@ ResumeSummary Supervisor::resume(const Json* snapshot, const std::vector<Event>&
   }
   sum.state = state_;
   return sum;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Handovers of a line. An outgoing workpiece stays in its place (the cell's exit, which nothing
+// takes from) and is pending until acknowledged; an incoming one is journalled before it is
+// acknowledged, so that after a restart of either cell it is neither lost nor received twice.
+
+static std::string handover_id(const Cell& cell, std::int64_t run, int workpiece) {
+  return cell.name + "/" + std::to_string(run) + "/" + std::to_string(workpiece);
+}
+
+std::vector<OutgoingHandover> Supervisor::pending_handovers() const {
+  std::vector<OutgoingHandover> out;
+  for (const auto& h : cell_.handovers) {
+    if (!h.outgoing) continue;
+    const auto& done = handed_over_.at(h.place);
+    for (int wp : place_workpieces_[h.place]) {
+      if (done.contains(wp)) continue;
+      Json data = Json::object();
+      if (auto it = workpiece_times_.find(wp); it != workpiece_times_.end())
+        data["cycle_s"] = to_seconds(it->second.second - it->second.first);
+      out.push_back({h.name, handover_id(cell_, run_, wp), cell_.name, run_, wp, std::move(data)});
+    }
+  }
+  return out;
+}
+
+bool Supervisor::handover_acknowledged(const std::string& name, const std::string& id,
+                                       const std::string& by) {
+  for (const auto& h : cell_.handovers) {
+    if (!h.outgoing || h.name != name) continue;
+    auto& done = handed_over_[h.place];
+    for (int wp : place_workpieces_[h.place]) {
+      if (handover_id(cell_, run_, wp) != id) continue;
+      if (!done.insert(wp).second) return false;
+      publish("handover.acked", {{"handover", name},
+                                 {"id", id},
+                                 {"place", cell_.net.place(h.place).name},
+                                 {"workpiece", wp},
+                                 {"by", by}});
+      schedule_pump();  // Completing may be done now
+      return true;
+    }
+  }
+  return false;
+}
+
+bool Supervisor::waiting_for_handovers() const {
+  for (const auto& h : cell_.handovers) {
+    if (h.outgoing) continue;
+    petri::Tokens got = 0;
+    for (const auto& [id, at] : received_) got += at.first == h.name;
+    if (got < h.expect) return true;
+  }
+  return false;
+}
+
+HandInResult Supervisor::hand_in(const IncomingHandover& in) {
+  const HandoverSpec* spec = nullptr;
+  for (const auto& h : cell_.handovers)
+    if (!h.outgoing && h.name == in.name) spec = &h;
+  HandInResult r;
+  if (!spec) {
+    r.reason = "cell " + cell_.name + " receives no handover \"" + in.name + "\"";
+    return r;
+  }
+  if (auto it = received_.find(in.id); it != received_.end()) {
+    r.kind = HandInResult::Kind::duplicate;
+    r.workpiece = it->second.second;
+    return r;
+  }
+  if (!recording_error_.empty()) {
+    r.reason = unrecorded_refusal("receiving a workpiece");
+    return r;
+  }
+  const int wp = next_workpiece_++;
+  received_[in.id] = {in.name, wp};
+  net_->deposit(spec->place);
+  place_workpieces_[spec->place].push_back(wp);
+  const std::string& place = cell_.net.place(spec->place).name;
+  publish("handover.received",
+          {{"handover", in.name},
+           {"id", in.id},
+           {"place", place},
+           {"workpiece", wp},
+           {"from", {{"cell", in.cell}, {"run", in.run}, {"workpiece", in.workpiece}}},
+           {"data", in.data}});
+  if (!recording_error_.empty()) {
+    // Not in the journal, so not acknowledged; the cell holds and refuses every later one.
+    r.reason = unrecorded_refusal("receiving a workpiece");
+    return r;
+  }
+  spdlog::info("workpiece {} of {} (run {}) arrived in {} as workpiece {}", in.workpiece, in.cell,
+               in.run, place, wp);
+  watch_invariants("the arrival of a workpiece in " + place);
+  schedule_pump();
+  r.kind = HandInResult::Kind::accepted;
+  r.workpiece = wp;
+  return r;
 }
 
 CommandResult Supervisor::resolve(InstructionId id, Resolution outcome, const std::string& by) {

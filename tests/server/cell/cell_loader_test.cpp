@@ -467,3 +467,50 @@ TEST(CellLoader, ResetFaultTakesNoArguments) {
       "cells/test.json");
   EXPECT_TRUE(check_bindings(draft.cell, in).empty());
 }
+
+// A line's handovers: each names a workpiece place, outgoing places have no output arcs, one
+// handover per place and per name, and an incoming one says how many workpieces a run expects.
+TEST(CellLoader, HandoversNameWorkpiecePlacesAndTheirMistakesAreLocated) {
+  const std::string places = R"({"raw": {"tokens": "${n}", "kind": "workpiece"},
+      "done": {"kind": "workpiece"}, "in": {"kind": "workpiece"}, "counter": {}})";
+  auto cell = [&](const std::string& handovers, const std::string& more_transitions = "") {
+    return R"({"cell": "t", "parameters": {"n": {"default": 2}},
+      "devices": {"robotA": {"type": "sim_device"}}, "handovers": )" + handovers + R"(,
+      "net": {"places": )" + places + R"(, "transitions": {
+        "work": {"in": {"raw": 1}, "out": {"done": 1}, "do": {"device": "robotA", "instruction": "go"}},
+        "take": {"in": {"in": 1}, "out": {"counter": 1}} )" + more_transitions + R"(},
+      "final": [{"done": "${n}"}]}})";
+  };
+  const Cell c = parse_cell(cell(R"([{"place": "done", "to": "line/next/in"},
+                                     {"place": "in", "from": "line/prev/in", "expect": "${n}"}])"),
+                            "cells/t.json");
+  ASSERT_EQ(c.handovers.size(), 2u);
+  EXPECT_TRUE(c.handovers[0].outgoing);
+  EXPECT_EQ(c.handovers[0].name, "line/next/in");
+  EXPECT_EQ(c.net.place(c.handovers[0].place).name, "done");
+  EXPECT_FALSE(c.handovers[1].outgoing);
+  EXPECT_EQ(c.handovers[1].expect, 2u);  // the parameter's value
+  EXPECT_EQ(c.find_handover(c.handovers[1].place), &c.handovers[1]);
+  // The analysis feeds the incoming place from a place of its own, `expect` tokens.
+  const petri::Net analysed = analysed_net(c);
+  ASSERT_EQ(analysed.place_count(), c.net.place_count() + 1);
+  EXPECT_EQ(analysed.place(c.net.place_count()).name, "handover in");
+  EXPECT_EQ(analysed.place(c.net.place_count()).initial, 2u);
+  EXPECT_EQ(analysed.transition(c.net.transition_count()).name, "handover into in");
+
+  auto e = errors_of(cell(R"([{"place": "counter", "to": "line/next/in"}])"));
+  EXPECT_TRUE(has(e, "/handovers/0/place", "is not a workpiece place"));
+  e = errors_of(cell(R"([{"place": "dnoe", "to": "line/next/in"}])"));
+  EXPECT_TRUE(has(e, "/handovers/0/place", "did you mean \"done\""));
+  e = errors_of(cell(R"([{"place": "raw", "to": "line/next/in"}])"));
+  EXPECT_TRUE(has(e, "/handovers/0/place", "it is an input of \"work\""));
+  e = errors_of(cell(R"([{"place": "done", "to": "line/next/in"}, {"place": "done", "to": "line/x"}])"));
+  EXPECT_TRUE(has(e, "/handovers/1/place", "already has a handover"));
+  e = errors_of(cell(R"([{"place": "done", "to": "line/a"}, {"place": "in", "from": "line/a", "expect": 1}])"));
+  EXPECT_TRUE(has(e, "/handovers/1/from", "does not hand workpieces over to itself"));
+  // The schema: an incoming handover needs "expect", a name is a topic path.
+  e = errors_of(cell(R"([{"place": "in", "from": "line/prev/in"}])"));
+  EXPECT_FALSE(e.empty());
+  e = errors_of(cell(R"([{"place": "done", "to": "line//in"}])"));
+  EXPECT_FALSE(e.empty());
+}

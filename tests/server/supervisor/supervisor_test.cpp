@@ -795,3 +795,166 @@ TEST(Supervisor, AResumedRunReplaysARoutedFaultAsItHappened) {
       EXPECT_FALSE(second.sup->device_status_json("press").contains("recovering"));
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Handovers between two cells of a line, carried here by hand between two supervisors (the DDS
+// transport is cellvisord's, tested in tests/integration/line_test.cpp).
+namespace {
+
+std::string sending_cell() {
+  return line_cell().replace(line_cell().find(R"("devices")"), 0,
+                             R"("handovers": [{"place": "good", "to": "line/next/in"}], )");
+}
+
+std::string receiving_cell() {
+  return R"({
+    "cell": "next",
+    "handovers": [{"place": "in", "from": "line/next/in", "expect": 3}],
+    "devices": {"gauge": {"type": "sim_device", "instructions": {"measure": {"duration_s": 0.5}}}},
+    "net": {
+      "places": {"in": {"kind": "workpiece"}, "measured": {"kind": "workpiece"},
+                 "gauge.idle": {"tokens": 1, "kind": "resource"}},
+      "transitions": {
+        "measure": {"in": {"in": 1, "gauge.idle": 1}, "out": {"measured": 1, "gauge.idle": 1},
+                    "do": {"device": "gauge", "instruction": "measure"}}},
+      "final": [{"measured": 3}]
+    }
+  })";
+}
+
+IncomingHandover incoming(const OutgoingHandover& o) {
+  return {o.name, o.id, o.cell, o.run, o.workpiece, o.data};
+}
+
+}  // namespace
+
+TEST(Supervisor, HandoversCarryEachWorkpieceOnceAndTheSenderCompletesWhenAllAreAcknowledged) {
+  Harness a(sending_cell());
+  Harness b(receiving_cell());
+  ASSERT_TRUE(a.diagnostics.empty()) << a.diagnostics[0].to_string();
+  ASSERT_TRUE(b.diagnostics.empty()) << b.diagnostics[0].to_string();
+  start(a);
+  start(b);
+  // The receiver waits for workpieces without calling it a deadlock; the sender's batch is done
+  // but it stays Completing while the next cell has not acknowledged the workpieces.
+  EXPECT_FALSE(b.run_until_state(State::Held));
+  EXPECT_EQ(b.sup->state(), State::Execute);
+  EXPECT_FALSE(a.run_until_state(State::Complete));
+  EXPECT_EQ(a.sup->state(), State::Completing);
+  const auto pending = a.sup->pending_handovers();
+  ASSERT_EQ(pending.size(), 3u);
+  std::set<std::string> ids;
+  for (const auto& p : pending) {
+    EXPECT_EQ(p.name, "line/next/in");
+    EXPECT_EQ(p.id, "line/1/" + std::to_string(p.workpiece));
+    EXPECT_TRUE(p.data.contains("cycle_s")) << p.data.dump();
+    ids.insert(p.id);
+  }
+  EXPECT_EQ(ids.size(), 3u);
+  EXPECT_EQ(a.sup->state_json()["handovers"]["pending"], 3);
+
+  // Every workpiece sent twice (a resend that crossed the acknowledgement): received once.
+  std::set<int> here;
+  for (const auto& p : pending) {
+    const HandInResult first = b.sup->hand_in(incoming(p));
+    ASSERT_EQ(first.kind, HandInResult::Kind::accepted) << first.reason;
+    const HandInResult again = b.sup->hand_in(incoming(p));
+    EXPECT_EQ(again.kind, HandInResult::Kind::duplicate);
+    EXPECT_EQ(again.workpiece, first.workpiece);
+    here.insert(first.workpiece);
+    EXPECT_TRUE(a.sup->handover_acknowledged(p.name, p.id, "next"));
+    EXPECT_FALSE(a.sup->handover_acknowledged(p.name, p.id, "next"));
+  }
+  EXPECT_EQ(here.size(), 3u);
+  EXPECT_EQ(b.sup->hand_in({"line/other", "x/1/1", "x", 1, 1, Json::object()}).kind,
+            HandInResult::Kind::refused);
+  EXPECT_FALSE(a.sup->handover_acknowledged("line/next/in", "line/1/99", "next"));
+
+  ASSERT_TRUE(a.run_until_state(State::Complete)) << a.sup->state_reason();
+  EXPECT_TRUE(a.sup->pending_handovers().empty());
+  EXPECT_EQ(a.of_kind("handover.acked").size(), 3u);
+  ASSERT_TRUE(b.run_until_state(State::Complete)) << b.sup->state_reason();
+  EXPECT_EQ(b.count("step.complete", "measure"), 3);
+  const auto received = b.of_kind("handover.received");
+  ASSERT_EQ(received.size(), 3u);
+  for (const auto& e : received) {
+    EXPECT_EQ(e.data["place"], "in");
+    EXPECT_EQ(e.data["from"]["cell"], "line");
+    EXPECT_TRUE(ids.contains(e.data["id"].get<std::string>()));
+    EXPECT_TRUE(here.contains(e.data["workpiece"].get<int>()));
+  }
+}
+
+TEST(Supervisor, HandoversAreNeitherLostNorRepeatedWhenEitherCellResumesFromItsJournal) {
+  struct Recorded {
+    Event event;
+    std::optional<Json> snapshot;
+  };
+  // What a resume gets from a journal cut after its last event: the newest snapshot and the
+  // events after it.
+  auto resume = [](Harness& h, const std::vector<Recorded>& journal) {
+    std::optional<Json> snapshot;
+    std::size_t from = 0;
+    for (std::size_t i = 0; i < journal.size(); ++i)
+      if (journal[i].snapshot) snapshot = journal[i].snapshot, from = i + 1;
+    std::vector<Event> tail;
+    for (std::size_t i = from; i < journal.size(); ++i) tail.push_back(journal[i].event);
+    return h.sup->resume(snapshot ? &*snapshot : nullptr, tail, journal.back().event.seq);
+  };
+  for (std::uint64_t every : {std::uint64_t{1}, std::uint64_t{1000}}) {
+    SCOPED_TRACE("a snapshot every " + std::to_string(every) + " events");
+    SupervisorOptions options;
+    options.snapshot_every = every;
+    const std::string file = std::string(CELLVISOR_SOURCE_DIR) + "/tests/server/supervisor/cell.json";
+    std::vector<Recorded> ja, jb;
+    Harness a(sending_cell(), {}, file, options);
+    Harness b(receiving_cell(), {}, file, options);
+    a.sup->set_recorder([&](const Event& e, const Json* s) {
+      ja.push_back({e, s ? std::optional<Json>(*s) : std::nullopt});
+    });
+    b.sup->set_recorder([&](const Event& e, const Json* s) {
+      jb.push_back({e, s ? std::optional<Json>(*s) : std::nullopt});
+    });
+    start(a);
+    start(b);
+    // Each runs until nothing more can happen without the other: Completing, and waiting.
+    a.run_until([] { return false; });
+    b.run_until([] { return false; });
+    ASSERT_EQ(a.sup->state(), State::Completing);
+    ASSERT_EQ(b.sup->state(), State::Execute);
+    const auto pending = a.sup->pending_handovers();
+    ASSERT_EQ(pending.size(), 3u);
+    // Two arrive and are journalled; the first one's acknowledgement gets back before both
+    // cells stop, the second's is lost with them.
+    ASSERT_EQ(b.sup->hand_in(incoming(pending[0])).kind, HandInResult::Kind::accepted);
+    ASSERT_EQ(b.sup->hand_in(incoming(pending[1])).kind, HandInResult::Kind::accepted);
+    ASSERT_TRUE(a.sup->handover_acknowledged(pending[0].name, pending[0].id, "next"));
+
+    Harness a2(sending_cell(), {}, file, options);
+    Harness b2(receiving_cell(), {}, file, options);
+    EXPECT_EQ(resume(a2, ja).state, State::Completing);
+    resume(b2, jb);
+    // The sender sends again what was not acknowledged; the receiver knows what it has.
+    const auto again = a2.sup->pending_handovers();
+    ASSERT_EQ(again.size(), 2u);
+    EXPECT_EQ(again[0].id, pending[1].id);
+    EXPECT_EQ(again[1].id, pending[2].id);
+    EXPECT_EQ(b2.sup->hand_in(incoming(again[0])).kind, HandInResult::Kind::duplicate);
+    EXPECT_EQ(b2.sup->hand_in(incoming(pending[0])).kind, HandInResult::Kind::duplicate);
+    EXPECT_EQ(b2.sup->hand_in(incoming(again[1])).kind, HandInResult::Kind::accepted);
+    for (const auto& p : again) EXPECT_TRUE(a2.sup->handover_acknowledged(p.name, p.id, "next"));
+    ASSERT_TRUE(a2.run_until_state(State::Complete)) << a2.sup->state_reason();
+    ASSERT_EQ(b2.sup->state(), State::Held);  // it was producing: resumed Held
+    ASSERT_TRUE(b2.sup->command(Command::Unhold).ok);
+    ASSERT_TRUE(b2.run_until_state(State::Complete)) << b2.sup->state_reason();
+    EXPECT_EQ(b2.sup->marking_json()["places"]["measured"], 3);
+    // Three arrivals in all, over both lives of the receiver.
+    std::set<std::string> arrived;
+    for (const auto& r : jb) {
+      if (r.event.kind == "handover.received") arrived.insert(r.event.data["id"].get<std::string>());
+    }
+    for (const auto& e : b2.of_kind("handover.received")) arrived.insert(e.data["id"].get<std::string>());
+    EXPECT_EQ(arrived.size(), 3u);
+    EXPECT_EQ(b2.of_kind("handover.received").size(), 1u);
+  }
+}

@@ -107,6 +107,17 @@ struct DdsSettings {
   std::string partition;      // "": the default partition
 };
 
+// A workpiece place bound to a handover of a line of cells (the cell file's "handovers";
+// docs/distributed.md). Outgoing ("to"): a workpiece that arrives in the place is sent to the
+// cell that receives `name`, and kept there (the place has no output arcs) until that cell
+// acknowledges it. Incoming ("from"): workpieces sent to `name` arrive in the place, each once.
+struct HandoverSpec {
+  petri::PlaceId place = 0;
+  std::string name;          // "line/inspection/in"
+  bool outgoing = false;
+  petri::Tokens expect = 0;  // incoming: the workpieces a run receives (what the analysis feeds)
+};
+
 struct Cell {
   std::filesystem::path file;
   std::string name;
@@ -122,12 +133,15 @@ struct Cell {
   // Every event the net names or the cell gives a rule for; an event in neither is only
   // published (device.event) and journalled.
   std::vector<EventMeaning> events;
+  std::vector<HandoverSpec> handovers;  // in file order
   // The properties the cell states ("properties", then the exclusive "zones" as
   // "zone <name>"), in declaration order; each one's JSON pointer beside it.
   std::vector<petri::NamedFormula> properties;
   std::vector<std::string> property_pointers;
 
   const EventMeaning* find_event(std::string_view device, std::string_view event) const;
+  // The handover of a place, or null.
+  const HandoverSpec* find_handover(petri::PlaceId place) const;
 
   const DeviceSpec* find_device(std::string_view name) const;
   bool is_final(const petri::Marking& m) const;
@@ -147,8 +161,10 @@ std::filesystem::path resolve_named_file(const std::filesystem::path& folder,
 // with the fault's code into its task's route (only where it has one; otherwise the fault is not
 // routed and holds) and the fault's tokens appear; "t (done, then fault of d: code)": the step
 // completes and the device faults before its next step. For "*" the codes are those the task
-// routes and the device names no rule for, and any other (the task's fail arcs). Added after the
-// net's own transitions, so their ids stay as they are.
+// routes and the device names no rule for, and any other (the task's fail arcs). An incoming
+// handover is fed by a place of its own ("handover <place>", holding `expect` tokens) through a
+// transition "handover into <place>". Added after the net's own places and transitions, so their
+// ids stay as they are.
 petri::Net analysed_net(const Cell& cell);
 
 using ParameterOverrides = std::map<std::string, long long>;

@@ -23,6 +23,7 @@
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -38,7 +39,8 @@ struct Event {
   std::uint64_t seq = 0;
   TimePoint time{};
   std::string kind;  // state, mode, step.start, step.complete, step.fail, fire, device.event,
-                     // device.fault, device.state, estop, cell.reloaded
+                     // device.fault, device.state, estop, cell.reloaded, handover.received,
+                     // handover.acked
   Json data = Json::object();
 
   Json to_json() const;
@@ -121,6 +123,35 @@ struct ResumeSummary {
 class ResumeError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
+};
+
+// A workpiece handed over to another cell of a line (the cell's outgoing handovers): sent until
+// that cell acknowledges it. `id` is the same on every send: "<cell>/<run>/<workpiece>".
+struct OutgoingHandover {
+  std::string name;  // the handover ("line/inspection/in")
+  std::string id;
+  std::string cell;
+  std::int64_t run = 0;
+  int workpiece = 0;  // its identity in this cell
+  Json data;          // what goes with it: {"cycle_s": ...}
+};
+
+// A workpiece another cell hands over to this one.
+struct IncomingHandover {
+  std::string name;  // the handover it was sent to
+  std::string id;    // the sender's id, the same on every send
+  std::string cell;  // the sending cell
+  std::int64_t run = 0;
+  int workpiece = 0;  // its identity in the sending cell
+  Json data = Json::object();
+};
+
+// What Supervisor::hand_in did with it. accepted and duplicate are acknowledged to the sender
+// (the workpiece is in this cell and in its journal); refused is not (the sender sends it again).
+struct HandInResult {
+  enum class Kind { accepted, duplicate, refused } kind = Kind::refused;
+  std::string reason;  // refused: why
+  int workpiece = 0;   // accepted or duplicate: its identity in this cell
 };
 
 class Supervisor {
@@ -229,6 +260,20 @@ class Supervisor {
   std::uint64_t subscribe(Subscriber s);
   void unsubscribe(std::uint64_t id);
   std::uint64_t last_seq() const { return seq_; }
+
+  // Handovers of a line (docs/distributed.md). The workpieces in outgoing handover places that
+  // the receiving cell has not acknowledged yet, oldest first; a transport sends these (again
+  // and again until acknowledged). Completing waits for them.
+  std::vector<OutgoingHandover> pending_handovers() const;
+  // The receiving cell has the workpiece of `id` (sent on handover `name`): journalled as
+  // handover.acked, and no longer pending. An unknown or repeated id is ignored (false).
+  bool handover_acknowledged(const std::string& name, const std::string& id,
+                             const std::string& by);
+  // A workpiece arrives from another cell: journalled as handover.received and put into the
+  // incoming handover's place with an identity of this cell, once per id however often it is
+  // sent (a repeat is a duplicate: acknowledged again, not added). Refused for an unknown
+  // handover, or while the cell runs unrecorded.
+  HandInResult hand_in(const IncomingHandover& h);
 
   // The recorder (the journal) gets every event before any subscriber; it throws to say the
   // event could not be recorded. From then on nothing more is recorded, the cell holds and
@@ -351,6 +396,12 @@ class Supervisor {
   std::map<int, std::pair<TimePoint, TimePoint>> workpiece_times_;
   std::uint64_t steps_completed_ = 0, steps_failed_ = 0;
   std::map<std::pair<std::string, std::string>, std::uint64_t> dropped_events_;  // (device, event)
+  // Handovers: workpieces of outgoing places the receiver acknowledged, by place; the ids
+  // received on incoming handovers, with the identity each was given here.
+  std::map<petri::PlaceId, std::set<int>> handed_over_;
+  std::map<std::string, std::pair<std::string, int>> received_;  // id -> (handover, workpiece)
+  // Incoming handovers whose run has not received all it expects: the cell waits for them.
+  bool waiting_for_handovers() const;
 
   packml::State state_ = packml::State::Stopped;
   packml::Mode mode_ = packml::Mode::Production;

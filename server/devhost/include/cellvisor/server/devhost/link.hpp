@@ -13,6 +13,10 @@
 #include <stdexcept>
 #include <string>
 
+namespace eprosima::fastdds::dds {
+class DomainParticipantQos;
+}
+
 namespace cellvisor::server::devhost {
 
 using Json = nlohmann::json;
@@ -51,6 +55,13 @@ std::string check_host_name(const std::string& name);
 // sensors), and to the device hosts this process starts (FASTRTPS_DEFAULT_PROFILES_FILE). Throws
 // LinkError for a file that is missing, not a regular file, or that Fast DDS refuses.
 void use_dds_profile(const std::string& file);
+
+// The transports of a participant whose ends restart (device hosts, the cells of a line): UDPv4
+// only, unless a profile chose the transports. A process restarted after a crash takes the dead
+// one's participant id, and with it its shared-memory port, which Fast DDS 2.9's peers keep
+// using stale for seconds (messages to the new process were lost for 10 s and more); over
+// loopback UDP costs a few microseconds per message.
+void use_restart_safe_transports(eprosima::fastdds::dds::DomainParticipantQos& qos);
 // The topics of a host: "cellvisor/devhost/<name>/request" and ".../reply".
 std::string request_topic(const std::string& host);
 std::string reply_topic(const std::string& host);
