@@ -14,6 +14,7 @@
 
 #include "api_harness.hpp"
 #include "support/journal_file.hpp"
+#include "support/netns.hpp"
 #include "support/run.hpp"
 #include "support/scratch.hpp"
 
@@ -229,50 +230,9 @@ TEST(Line, FiftyWorkpiecesArriveOnceWhenEachSupervisorIsKilledOnceAtASeededMomen
   expect_each_once(acked, "light-machining/1/", kWorkpieces, "acknowledged");
 }
 
-namespace {
-
-// Two network namespaces joined by a veth pair, addresses only inside them and a multicast route
-// over the veth (DDS discovery): what two machines on one LAN segment are to each other. Made
-// with ip(8) as root; `why` says what failed when it could not be made.
-struct NamespacePair {
-  std::string a, b, veth_a, veth_b, why;
-  bool ok = false;
-  NamespacePair() {
-    const std::string id = std::to_string(::getpid() % 100000);
-    a = "cvline" + id + "a", b = "cvline" + id + "b", veth_a = "cvla" + id, veth_b = "cvlb" + id;
-    const std::vector<std::string> steps = {
-        "ip netns add " + a, "ip netns add " + b,
-        "ip link add " + veth_a + " netns " + a + " type veth peer name " + veth_b + " netns " + b,
-        "ip -n " + a + " addr add 10.211.0.1/24 dev " + veth_a,
-        "ip -n " + b + " addr add 10.211.0.2/24 dev " + veth_b,
-        "ip -n " + a + " link set lo up", "ip -n " + b + " link set lo up",
-        "ip -n " + a + " link set " + veth_a + " up", "ip -n " + b + " link set " + veth_b + " up",
-        "ip -n " + a + " route add 224.0.0.0/4 dev " + veth_a,
-        "ip -n " + b + " route add 224.0.0.0/4 dev " + veth_b};
-    for (const auto& step : steps)
-      if (std::system((step + " 2>/dev/null").c_str()) != 0) {
-        why = "\"" + step + "\" failed";
-        return;
-      }
-    ok = true;
-  }
-  ~NamespacePair() {
-    (void)std::system(("ip netns del " + a + " 2>/dev/null").c_str());
-    (void)std::system(("ip netns del " + b + " 2>/dev/null").c_str());
-  }
-  // Packets that crossed the veth into namespace b.
-  long received_by_b() const {
-    const auto r = cellvisor::test::run(
-        "ip netns exec " + b + " cat /sys/class/net/" + veth_b + "/statistics/rx_packets", "/tmp/cvline-rx");
-    return r.exit_code == 0 ? std::stol(r.out) : -1;
-  }
-};
-
-}  // namespace
-
 TEST(Line, TheTwoCellsRunInNetworkNamespacesOfTheirOwnJoinedOnlyByAVethPair) {
   if (::geteuid() != 0) GTEST_SKIP() << "skipped: network namespaces need root (ip netns)";
-  NamespacePair ns;
+  cellvisor::test::NamespacePair ns("cvline");
   if (!ns.ok) GTEST_SKIP() << "skipped: network namespaces cannot be made here: " << ns.why;
   cellvisor::test::Scratch scratch("cellvisor-line-netns");
   constexpr int kWorkpieces = 4;

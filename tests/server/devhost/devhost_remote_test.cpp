@@ -2,11 +2,14 @@
 // own ("host": "dds:<name>"), the real cellvisord drives the cell over its API. The cell runs
 // to Complete; a host killed with SIGKILL in the middle of a step faults the press with
 // host_lost and holds the cell; the host restarted, the operator's stop, reset and start finish
-// it, and the host's log shows no instruction started twice.
+// it, and the host's log shows no instruction started twice. Also across a real network
+// interface: cellvisord and the host each in a network namespace of its own, joined by a veth.
 #include <gtest/gtest.h>
 
 #include <api_harness.hpp>
 #include <support/devhost.hpp>
+#include <support/netns.hpp>
+#include <unistd.h>
 
 namespace {
 
@@ -138,6 +141,37 @@ TEST_F(DevhostRemoteTest, AKilledHostFaultsItsDeviceAndTheCellFinishesAfterReset
   }
   EXPECT_EQ(finished, 3);
   EXPECT_EQ(unfinished, 1);
+}
+
+TEST_F(DevhostRemoteTest, AcrossAVethPairAHostInANamespaceOfItsOwnServesTheCellToComplete) {
+  if (::geteuid() != 0) GTEST_SKIP() << "skipped: network namespaces need root (ip netns)";
+  cellvisor::test::NamespacePair ns("cvhost");
+  if (!ns.ok) GTEST_SKIP() << "skipped: network namespaces cannot be made here: " << ns.why;
+  // The host in namespace b, cellvisord in namespace a (without the API: its loopback is the
+  // namespace's own), the cell run by itself to its end.
+  const fs::path bin = fs::path(CELLVISOR_BINARY_DIR) / "bin";
+  const std::string host = "ip netns exec " + ns.b + " timeout 120 " +
+                           (bin / "cellvisor-devhost").string() + " --name " + host_name_ +
+                           " --domain " + std::to_string(kDomain) + " --plugin " +
+                           CELLVISOR_PLUGIN_DIR + "/cellvisor_sim_device.so --log " +
+                           log().string() + " 2>" + (dir_ / "host.err").string();
+  const std::string daemon = "ip netns exec " + ns.a + " timeout 120 " +
+                             (bin / "cellvisord").string() + " " + cell_file().string() +
+                             " --no-api --autostart --exit-when-complete --dds-domain " +
+                             std::to_string(kDomain) + " --set '/devices/press/host=\"dds:" +
+                             host_name_ + "\"' 2>" + (dir_ / "cellvisord.err").string();
+  const long before = ns.received_by_b();
+  const auto r = cellvisor::test::run(
+      host + " & h=$!; " + daemon + "; c=$?; kill $h; wait $h; echo $c", (dir_ / "run").string());
+  EXPECT_EQ(r.out, "0\n") << cellvisor::test::read_file((dir_ / "cellvisord.err").string())
+                          << cellvisor::test::read_file((dir_ / "host.err").string());
+  EXPECT_GT(ns.received_by_b(), before);
+  const auto hl = cellvisor::test::read_host_log(log());
+  EXPECT_EQ(hl.starts.size(), 3u);
+  for (const auto& [id, n] : hl.starts) {
+    EXPECT_EQ(n, 1) << "instruction " << id;
+    EXPECT_EQ(hl.ends.at(id)["ok"], true);
+  }
 }
 
 TEST_F(DevhostRemoteTest, AMissingHostIsALocatedErrorAtLoad) {
