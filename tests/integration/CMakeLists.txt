@@ -63,3 +63,6 @@ cellvisor_gtest(line_test SOURCES line_test.cpp
   LIBS cellvisor::api SQLite::SQLite3 TIMEOUT 300 LABELS integration journal dds)
 target_include_directories(line_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 add_dependencies(line_test ${API_IT_DEPS})
+# Fast DDS needs ASan's new_delete_type_mismatch check off (tests/sdk/dds).
+set_property(TEST line_test PROPERTY ENVIRONMENT_MODIFICATION
+             "ASAN_OPTIONS=string_append::new_delete_type_mismatch=0")
