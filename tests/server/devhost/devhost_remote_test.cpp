@@ -1,5 +1,6 @@
-// A remote device: the press of remote_cell.json runs in a cellvisor-devhost process of its
-// own ("host": "dds:<name>"), the real cellvisord drives the cell over its API. The cell runs
+// A remote device: the press of remote_cell.json, and Robot B of the light-machining cell (on its
+// real stack, and as a timer), run in a cellvisor-devhost process of their own ("host":
+// "dds:<name>"), the real cellvisord drives the cell over its API. The cell runs
 // to Complete; a host killed with SIGKILL in the middle of a step faults the press with
 // host_lost and holds the cell; the host restarted, the operator's stop, reset and start finish
 // it, and the host's log shows no instruction started twice. Also across a real network
@@ -36,17 +37,25 @@ class DevhostRemoteTest : public ::testing::Test {
     fs::remove_all(dir_, ec);
     cellvisor::test::clean_dds_shm();
   }
-  void start_host() {
+  // The host of `plugin` (a file of CELLVISOR_PLUGIN_DIR), or the same host again.
+  void start_host(const std::string& plugin = "cellvisor_sim_device.so") {
     if (!host_)
       host_ = std::make_unique<DevHostProcess>(
           fs::path(CELLVISOR_BINARY_DIR) / "bin/cellvisor-devhost",
           std::vector<std::string>{"--name", host_name_, "--domain", std::to_string(kDomain),
-                                   "--plugin",
-                                   std::string(CELLVISOR_PLUGIN_DIR) + "/cellvisor_sim_device.so",
+                                   "--plugin", std::string(CELLVISOR_PLUGIN_DIR) + "/" + plugin,
                                    "--log", log().string()},
           dir_ / "host.err");
     else
       host_->start();
+  }
+  // The light-machining cell (`cell` of cells/) with Robot B in the host.
+  std::unique_ptr<Daemon> light_machining(const std::string& cell, std::vector<std::string> more) {
+    std::vector<std::string> args = {"--dds-domain", std::to_string(kDomain), "--set",
+                                     "/devices/robotB/host=\"dds:" + host_name_ + "\""};
+    args.insert(args.end(), more.begin(), more.end());
+    return std::make_unique<Daemon>(args, true, true,
+                                    fs::path(CELLVISOR_SOURCE_DIR) / "cells" / cell);
   }
   std::unique_ptr<Daemon> daemon() {
     return std::make_unique<Daemon>(
@@ -140,6 +149,94 @@ TEST_F(DevhostRemoteTest, AKilledHostFaultsItsDeviceAndTheCellFinishesAfterReset
       ++unfinished;
   }
   EXPECT_EQ(finished, 3);
+  EXPECT_EQ(unfinished, 1);
+}
+
+// Robot B on its real stack in a host of its own: the 3-RRRS modular_robot with its simulated
+// CiA 402 drives on a virtual: bus, all in the cellvisor-devhost process, checked (its paths
+// against joint rates and efforts) and driven by cellvisord over DDS. One workpiece in real time,
+// the feeds raised to what the drives allow.
+TEST_F(DevhostRemoteTest, TheLightMachiningCellRunsToCompleteWithRobotBOnItsRealStackInAHost) {
+  start_host("cellvisor_modular_robot.so");
+  auto d = light_machining(
+      "light-machining-real.json",
+      {"--param", "workpieces=1", "--set", "/net/transitions/B_mill/do/args/feed_mm_s=250", "--set",
+       "/net/transitions/B_finish/do/args/feed_mm_s=250", "--set",
+       "/devices/robotB/linear_speed_mm_s=250"});
+  auto api = d->client(apitest::kOperatorToken);
+  json robot = device(api, "robotB");
+  EXPECT_EQ(robot["host"], "dds:" + host_name_) << robot.dump();
+  EXPECT_EQ(robot["type"], "modular_robot");
+  EXPECT_EQ(robot["state"], "active");
+  // Its status comes from the host: the 6 actuated joints of its three legs.
+  json status = api.call("device.status", {{"device", "robotB"}});
+  EXPECT_EQ(status["status"]["host"]["state"], "attached") << status.dump();
+  EXPECT_EQ(status["status"]["q"].size(), 6u) << status.dump();
+  api.call("cell.command", {{"command", "start"}});
+  json s = apitest::poll_state(api, "Complete", std::chrono::seconds(150));
+  ASSERT_EQ(s["state"], "Complete") << s.dump() << d->stderr_text() << host_->text();
+  // The rough and the finish pass, each started once and ended well, in the host.
+  const auto hl = cellvisor::test::read_host_log(log());
+  ASSERT_EQ(hl.starts.size(), 2u) << host_->text();
+  for (const auto& [id, n] : hl.starts) {
+    EXPECT_EQ(n, 1) << "instruction " << id;
+    EXPECT_EQ(hl.names.at(id), "mill_path");
+    EXPECT_EQ(hl.ends.at(id)["ok"], true) << hl.ends.at(id).dump();
+  }
+}
+
+// The light-machining cell with Robot B (a sim_device here, its durations scaled down) in a
+// host killed with SIGKILL while it mills: Robot B faults, the cell holds; the host restarted,
+// the operator's stop, reset and start finish the batch, and no instruction ran twice.
+TEST_F(DevhostRemoteTest, KillingRobotBsHostMidMillHoldsTheLightMachiningCellUntilItIsBack) {
+  start_host();
+  std::vector<std::string> scaled;
+  const std::pair<const char*, double> durations[] = {
+      {"/devices/robotA/instructions/pick/duration_s", 0.03},
+      {"/devices/robotA/instructions/place/duration_s", 0.03},
+      {"/devices/robotA/instructions/shift/duration_s", 0.05},
+      {"/devices/robotB/instructions/mill/duration_s", 0.5},
+      {"/devices/stage/instructions/move/duration_s", 0.03}};
+  for (const auto& [ptr, v] : durations) scaled.insert(scaled.end(), {"--set", std::string(ptr) + "=" + json(v).dump()});
+  auto d = light_machining("light-machining.json", scaled);
+  auto api = d->client(apitest::kOperatorToken);
+  api.call("cell.command", {{"command", "start"}});
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  bool milling = false;
+  while (!milling && std::chrono::steady_clock::now() < until) {
+    const auto hl = cellvisor::test::read_host_log(log());
+    for (const auto& [id, n] : hl.starts) milling |= !hl.ends.count(id);
+    if (!milling) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_TRUE(milling) << host_->text();
+  host_->kill();
+  json s = apitest::poll_state(api, "Held", std::chrono::seconds(60));
+  ASSERT_EQ(s["state"], "Held") << s.dump() << d->stderr_text();
+  EXPECT_NE(s.value("reason", "").find("robotB"), std::string::npos) << s.dump();
+  EXPECT_NE(s.value("reason", "").find("host_lost"), std::string::npos) << s.dump();
+  api.call("cell.command", {{"command", "stop"}});
+  ASSERT_EQ(apitest::poll_state(api, "Stopped", std::chrono::seconds(30))["state"], "Stopped");
+  cellvisor::test::clean_dds_shm();
+  start_host();
+  api.call("cell.command", {{"command", "reset"}});
+  ASSERT_EQ(apitest::poll_state(api, "Idle", std::chrono::seconds(60))["state"], "Idle")
+      << d->stderr_text();
+  api.call("cell.command", {{"command", "start"}});
+  s = apitest::poll_state(api, "Complete", std::chrono::seconds(90));
+  ASSERT_EQ(s["state"], "Complete") << s.dump() << d->stderr_text() << host_->text();
+  EXPECT_EQ(api.call("net.marking")["places"]["fixture.done"], 4);
+  // Every id once; the pass the kill cut off never ended and was sent again under a new id:
+  // a rough and a finish pass for each of the 4 workpieces finished.
+  const auto hl = cellvisor::test::read_host_log(log());
+  int finished = 0, unfinished = 0;
+  for (const auto& [id, n] : hl.starts) {
+    EXPECT_EQ(n, 1) << "instruction " << id << " started " << n << " times";
+    if (hl.ends.count(id) && hl.ends.at(id)["ok"] == true)
+      ++finished;
+    else
+      ++unfinished;
+  }
+  EXPECT_EQ(finished, 8);
   EXPECT_EQ(unfinished, 1);
 }
 
