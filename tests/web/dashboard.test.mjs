@@ -177,3 +177,64 @@ test("a cell's stated properties are listed with their verdicts", async () => {
   }
 });
 
+
+test("the history: the run's steps per device from the journal, utilisation, cycle times, and the journal in pages", async () => {
+  const journaled = await spawnDaemon(tmp.dir, path.join(source, "tests/integration/api_cell.json"),
+    ["--param", "workpieces=5", "--journal", path.join(tmp.dir, "history.db")]);
+  try {
+    const { page, errors } = await openDashboard(journaled.port);
+    await login(page, OPERATOR);
+    await stateIs(page, "Idle");
+    await page.click("#commands button:text-is('Start')");
+    await stateIs(page, "Complete");
+    // Live: a bar per step (5 workpieces: a pick and a place by the robot, a form by the press).
+    // (The chart is drawn at most five times a second: the last bar turns done shortly after.)
+    await page.waitForFunction(() => {
+      const h = window.cellvisor.history();
+      return h.bars.length === 15 && h.bars.every((b) => b.cls === "bar done");
+    });
+    const live = await page.evaluate(() => window.cellvisor.history());
+    const per = (h) => h.bars.reduce((m, b) => ({ ...m, [b.device]: (m[b.device] || 0) + 1 }), {});
+    assert.deepEqual(per(live), { robot: 10, press: 5 });
+    await shot(page, "history", "#history-panel");
+
+    // A page opened afterwards reads the same run from the journal.
+    const later = await openDashboard(journaled.port);
+    await login(later.page, OPERATOR);
+    await later.page.waitForFunction(() => window.cellvisor.history().source.startsWith("journal") &&
+      window.cellvisor.history().bars.length === 15);
+    const replayed = await later.page.evaluate(() => window.cellvisor.history());
+    assert.deepEqual(per(replayed), { robot: 10, press: 5 });
+    assert.equal(replayed.utilisation.robot.steps, 10);
+    assert.equal(replayed.utilisation.press.steps, 5);
+    assert.ok(replayed.utilisation.press.utilisation > 0 && replayed.utilisation.press.utilisation <= 1);
+    assert.deepEqual(Object.keys(replayed.cycles).sort(), ["1", "2", "3", "4", "5"]);
+    assert.ok(Object.values(replayed.cycles).every((c) => c > 0), JSON.stringify(replayed.cycles));
+    const rows = await later.page.$$eval("#utilisation tbody tr", (trs) => trs.map((r) => [r.dataset.device, r.cells[1].textContent]));
+    assert.deepEqual(rows.sort(), [["press", "5"], ["robot", "10"]]);
+
+    // The journal in pages of 25, newest first; older, then newer again; filtered by kind.
+    const seqs = () => later.page.$$eval("#journal tbody tr", (trs) => trs.map((r) => Number(r.dataset.seq)));
+    await later.page.waitForFunction(() => document.querySelectorAll("#journal tbody tr").length === 25);
+    const first = await seqs();
+    assert.deepEqual(first, [...first].sort((a, b) => b - a));
+    assert.equal(await later.page.isDisabled("#journal-older"), false);
+    await later.page.click("#journal-older");
+    await later.page.waitForFunction((top) => Number(document.querySelector("#journal tbody tr").dataset.seq) < top, first[24]);
+    const second = await seqs();
+    assert.ok(second.every((s) => s < Math.min(...first)), `${second} after ${first}`);
+    await later.page.click("#journal-newer");
+    await later.page.waitForFunction((top) => Number(document.querySelector("#journal tbody tr").dataset.seq) === top, first[0]);
+    assert.deepEqual(await seqs(), first);
+    await later.page.selectOption("#journal-kind", "state");
+    await later.page.waitForFunction(() => [...document.querySelectorAll("#journal tbody tr")].every((r) => /^state /.test(r.cells[2].textContent)));
+    const states = await later.page.$$eval("#journal tbody tr", (trs) => trs.map((r) => r.cells[2].textContent));
+    assert.ok(states.some((s) => /→ Complete/.test(s)), states.join("\n"));
+    assert.deepEqual(errors, []);
+    assert.deepEqual(later.errors, []);
+    await page.close();
+    await later.page.close();
+  } finally {
+    await stopped(journaled.proc);
+  }
+});

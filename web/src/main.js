@@ -6,6 +6,7 @@ import { Rpc } from "./rpc.js";
 import { CellScene } from "./scene.js";
 import { NetView } from "./net.js";
 import { DeviceCards } from "./devices.js";
+import { History } from "./history.js";
 
 const $ = (sel) => document.querySelector(sel);
 const MAX_EVENTS = 500;
@@ -62,6 +63,8 @@ const rpc = new Rpc({
 const scene = new CellScene($("#view3d"), $("#view3d-note"));
 const net = new NetView($("#net"), (t) => selectTransition(t));
 const cards = new DeviceCards($("#devices"));
+const history = new History({ gantt: $("#gantt"), stats: $("#history-stats"), journal: $("#journal-box"), plot: $("#joint-plot") },
+  rpc, (e) => describeEvent(e));
 
 function text(el, s) {
   el.textContent = s;
@@ -131,6 +134,7 @@ async function refresh(full) {
         : `${[...models.keys()].join(", ")} drawn from the models their devices describe; drag to orbit, right-drag to pan, wheel to zoom.`;
     showProperties(describe.properties || []);
     startPollers(devices);
+    history.reset(devices).catch((e) => { if (rpc.connected) showError(e); });
   }
   showState(state);
   showMarking(marking);
@@ -163,6 +167,7 @@ function startPollers(devices) {
         const s = await rpc.call("device.status", { device: d.name });
         cards.showStatus(s);
         scene.update(d.name, s.status);
+        if (view.models.has(d.name)) history.addStatus(d.name, s.status);
         if (view.models.has(d.name) && (s.running > 0 || view.running.has(d.name))) delay = MOVING_STATUS_MS;
       } catch (e) {
         if (!rpc.connected) return;
@@ -360,6 +365,8 @@ function describeEvent(d) {
     case "device.fault": return `FAULT ${d.device}: ${d.code} ${d.message}`;
     case "estop": return `E-STOP ${d.reason || ""}`;
     case "property.violated": return `VIOLATED property ${d.property} after ${d.after}: ${d.formula}`;
+    case "handover.received": return `handover ${d.place} ← ${d.from ? d.from.cell : ""}: workpiece ${d.workpiece}`;
+    case "handover.acked": return `handover ${d.place} → ${d.by}: workpiece ${d.workpiece} acknowledged`;
     default: return `${d.kind} ${JSON.stringify(d)}`;
   }
 }
@@ -384,6 +391,7 @@ function onEvent(e) {
   if (e.kind === "step.start") view.running.add(e.device);
   if (e.kind === "step.fail" && e.transition) net.stepFailed(e.transition);
   if (e.kind === "device.fault") cards.fault(e.device, { code: e.code, message: e.message });
+  history.onEvent(e);
   if (e.kind === "cell.reloaded" || e.kind === "run") {
     refresh(true).catch(showError);
   }
@@ -414,6 +422,7 @@ window.cellvisor = {
   scene: () => scene.snapshot(),
   fps: (ms = 2000) => scene.measure(ms),
   eventsSeen: () => view.eventsSeen,
+  history: () => history.snapshot(),
 };
 
 updateButtons();
