@@ -21,6 +21,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <regex>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -264,6 +265,17 @@ inline json poll_state(cellvisor::server::api::ApiClient& api, const std::string
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   } while (std::chrono::steady_clock::now() < until);
   return s;
+}
+
+// Waits until the cell is in one of `states` (or `limit` passes); returns the state it is in.
+inline std::string wait_state(cellvisor::server::api::ApiClient& c, const std::set<std::string>& states,
+                              std::chrono::milliseconds limit) {
+  const auto until = std::chrono::steady_clock::now() + limit;
+  for (;;) {
+    const std::string s = c.call("cell.state")["state"];
+    if (states.contains(s) || std::chrono::steady_clock::now() > until) return s;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
 }
 
 inline json rpc(int id, const std::string& method, json params = nullptr) {

@@ -58,17 +58,6 @@ std::vector<std::string> daemon_args(const fs::path& dir, bool logs = true,
   return a;
 }
 
-// Waits until the cell is in one of `states`; returns it.
-std::string wait_state(ApiClient& c, const std::set<std::string>& states,
-                       std::chrono::seconds limit) {
-  const auto until = std::chrono::steady_clock::now() + limit;
-  for (;;) {
-    const std::string s = c.call("cell.state")["state"];
-    if (states.contains(s) || std::chrono::steady_clock::now() > until) return s;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-}
-
 // What a device's own log says it finished: (instruction, args) -> how many, and every id once.
 std::map<std::string, int> device_done(const fs::path& log, std::vector<std::string>& problems) {
   std::map<std::uint64_t, json> started;

@@ -53,16 +53,6 @@ void expect_each_once(const std::vector<std::string>& ids, const std::string& pr
     EXPECT_EQ(seen[prefix + std::to_string(wp)], 1) << what << " " << prefix << wp;
 }
 
-std::string wait_state(ApiClient& c, const std::set<std::string>& states,
-                       std::chrono::seconds limit) {
-  const auto until = std::chrono::steady_clock::now() + limit;
-  for (;;) {
-    const std::string s = c.call("cell.state")["state"];
-    if (states.contains(s) || std::chrono::steady_clock::now() > until) return s;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-}
-
 // How many workpieces the inspection cell has received (its cell.state).
 int received(ApiClient& c) { return c.call("cell.state")["handovers"].value("received", 0); }
 

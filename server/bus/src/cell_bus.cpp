@@ -4,6 +4,7 @@
 
 #include <CellBus.h>
 #include <CellBusPubSubTypes.h>
+#include "stamp.hpp"
 #include <boost/asio/steady_timer.hpp>
 #include <cellvisor/server/supervisor.hpp>
 #include <chrono>
@@ -38,16 +39,6 @@ std::string ros_token(const std::string& name) {
 }
 
 namespace {
-
-builtin_interfaces::msg::Time wall_now() {
-  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                      std::chrono::system_clock::now().time_since_epoch())
-                      .count();
-  builtin_interfaces::msg::Time t;
-  t.sec(static_cast<std::int32_t>(ns / 1'000'000'000));
-  t.nanosec(static_cast<std::uint32_t>(ns % 1'000'000'000));
-  return t;
-}
 
 std::string text(const Json& j, const char* key) {
   auto it = j.find(key);

@@ -4,6 +4,7 @@
 
 #include <CellBus.h>
 #include <CellBusPubSubTypes.h>
+#include "stamp.hpp"
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <cellvisor/files.hpp>
@@ -32,16 +33,6 @@ namespace {
 
 constexpr const char* kHandoverType = "cellvisor::msg::dds_::Handover_";
 constexpr const char* kAckType = "cellvisor::msg::dds_::HandoverAck_";
-
-builtin_interfaces::msg::Time wall_now() {
-  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                      std::chrono::system_clock::now().time_since_epoch())
-                      .count();
-  builtin_interfaces::msg::Time t;
-  t.sec(static_cast<std::int32_t>(ns / 1'000'000'000));
-  t.nanosec(static_cast<std::uint32_t>(ns % 1'000'000'000));
-  return t;
-}
 
 // What a workpiece carries, read from another process: JSON text of bounded nesting, or an
 // empty object (the workpiece is still taken: refusing it would only make the sender repeat it).

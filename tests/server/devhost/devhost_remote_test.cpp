@@ -64,6 +64,31 @@ class DevhostRemoteTest : public ::testing::Test {
         true, true, cell_file());
   }
   fs::path log() const { return dir_ / "press.log"; }
+  // Waits until the host has started an instruction it has not ended (mid-step).
+  bool wait_mid_step() {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < until) {
+      const auto hl = cellvisor::test::read_host_log(log());
+      for (const auto& [id, n] : hl.starts)
+        if (!hl.ends.count(id)) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    return false;
+  }
+  // The host's log after a run with one kill: every id started once, and how many instructions
+  // ended well and how many never did.
+  std::pair<int, int> finished_and_unfinished() {
+    const auto hl = cellvisor::test::read_host_log(log());
+    int finished = 0, unfinished = 0;
+    for (const auto& [id, n] : hl.starts) {
+      EXPECT_EQ(n, 1) << "instruction " << id << " started " << n << " times";
+      if (hl.ends.count(id) && hl.ends.at(id)["ok"] == true)
+        ++finished;
+      else
+        ++unfinished;
+    }
+    return {finished, unfinished};
+  }
   json device(cellvisor::server::api::ApiClient& api, const std::string& name) {
     for (const auto& d : api.call("device.list"))
       if (d["name"] == name) return d;
@@ -103,14 +128,7 @@ TEST_F(DevhostRemoteTest, AKilledHostFaultsItsDeviceAndTheCellFinishesAfterReset
   auto api = d->client(apitest::kOperatorToken);
   api.call("cell.command", {{"command", "start"}});
   // Mid-step: the host has started a form it has not ended.
-  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-  bool running = false;
-  while (!running && std::chrono::steady_clock::now() < until) {
-    const auto hl = cellvisor::test::read_host_log(log());
-    for (const auto& [id, n] : hl.starts) running |= !hl.ends.count(id);
-    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
-  ASSERT_TRUE(running) << host_->text();
+  ASSERT_TRUE(wait_mid_step()) << host_->text();
   host_->kill();
 
   json s = apitest::poll_state(api, "Held", std::chrono::seconds(60));
@@ -139,15 +157,7 @@ TEST_F(DevhostRemoteTest, AKilledHostFaultsItsDeviceAndTheCellFinishesAfterReset
 
   // Nothing ran twice: every id started once; the one that the kill interrupted never ended,
   // its step was sent again under a new id; three forms finished.
-  const auto hl = cellvisor::test::read_host_log(log());
-  int finished = 0, unfinished = 0;
-  for (const auto& [id, n] : hl.starts) {
-    EXPECT_EQ(n, 1) << "instruction " << id << " started " << n << " times";
-    if (hl.ends.count(id) && hl.ends.at(id)["ok"] == true)
-      ++finished;
-    else
-      ++unfinished;
-  }
+  const auto [finished, unfinished] = finished_and_unfinished();
   EXPECT_EQ(finished, 3);
   EXPECT_EQ(unfinished, 1);
 }
@@ -201,14 +211,7 @@ TEST_F(DevhostRemoteTest, KillingRobotBsHostMidMillHoldsTheLightMachiningCellUnt
   auto d = light_machining("light-machining.json", scaled);
   auto api = d->client(apitest::kOperatorToken);
   api.call("cell.command", {{"command", "start"}});
-  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-  bool milling = false;
-  while (!milling && std::chrono::steady_clock::now() < until) {
-    const auto hl = cellvisor::test::read_host_log(log());
-    for (const auto& [id, n] : hl.starts) milling |= !hl.ends.count(id);
-    if (!milling) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-  }
-  ASSERT_TRUE(milling) << host_->text();
+  ASSERT_TRUE(wait_mid_step()) << host_->text();  // Robot B mills
   host_->kill();
   json s = apitest::poll_state(api, "Held", std::chrono::seconds(60));
   ASSERT_EQ(s["state"], "Held") << s.dump() << d->stderr_text();
@@ -227,15 +230,7 @@ TEST_F(DevhostRemoteTest, KillingRobotBsHostMidMillHoldsTheLightMachiningCellUnt
   EXPECT_EQ(api.call("net.marking")["places"]["fixture.done"], 4);
   // Every id once; the pass the kill cut off never ended and was sent again under a new id:
   // a rough and a finish pass for each of the 4 workpieces finished.
-  const auto hl = cellvisor::test::read_host_log(log());
-  int finished = 0, unfinished = 0;
-  for (const auto& [id, n] : hl.starts) {
-    EXPECT_EQ(n, 1) << "instruction " << id << " started " << n << " times";
-    if (hl.ends.count(id) && hl.ends.at(id)["ok"] == true)
-      ++finished;
-    else
-      ++unfinished;
-  }
+  const auto [finished, unfinished] = finished_and_unfinished();
   EXPECT_EQ(finished, 8);
   EXPECT_EQ(unfinished, 1);
 }
