@@ -238,3 +238,51 @@ test("the history: the run's steps per device from the journal, utilisation, cyc
     await stopped(journaled.proc);
   }
 });
+
+test("in Manual mode an operator runs an instruction from a form generated from its schema", async () => {
+  const own = await spawnDaemon(tmp.dir, path.join(source, "tests/integration/api_cell.json"), ["--param", "workpieces=1"]);
+  try {
+    const { page, errors } = await openDashboard(own.port);
+    await login(page, OPERATOR);
+    await stateIs(page, "Idle");
+    const card = "#devices .device-card[data-device='press']";
+    // The press's one instruction, form, with its schema's argument: a number of at least 0.
+    await page.click(`${card} details.manual summary`);
+    assert.deepEqual(await page.$$eval(`${card} select.instruction option`, (os) => os.map((o) => o.value)), ["form"]);
+    const force = `${card} input[name='force_kN']`;
+    assert.equal(await page.getAttribute(force, "type"), "number");
+    assert.equal(await page.getAttribute(force, "min"), "0");
+    // Production mode: the button is off and says why.
+    assert.equal(await page.isDisabled(`${card} button.run`), true);
+    assert.match(await page.getAttribute(`${card} button.run`, "title"), /needs Manual mode/);
+    // The robot's pick has a required string argument.
+    const robot = "#devices .device-card[data-device='robot']";
+    await page.click(`${robot} details.manual summary`);
+    await page.selectOption(`${robot} select.instruction`, "pick");
+    assert.match(await page.textContent(`${robot} form.args`), /at \*/);
+
+    await page.click("[data-mode='manual']");
+    await page.waitForFunction(() => document.querySelector("#mode").textContent === "Manual");
+    await page.waitForFunction((sel) => !document.querySelector(sel).disabled, `${card} button.run`);
+    // Below the schema's minimum: the browser holds the form back (the field carries the bound),
+    // nothing is sent.
+    await page.fill(force, "-3");
+    await page.click(`${card} button.run`);
+    assert.equal(await page.$eval(force, (i) => i.validity.rangeUnderflow), true);
+    assert.equal(await page.textContent(`${card} .outcome`), "");
+    // Without its required argument the daemon refuses the pick, and the card says where.
+    await page.click(`${robot} button.run`);
+    await page.waitForFunction((sel) => /refused/.test(document.querySelector(sel).textContent), `${robot} .outcome`);
+    assert.match(await page.textContent(`${robot} .outcome`), /\/params\/args/);
+    // A good one runs on the device: its result, and the manual step in the event log.
+    await page.fill(force, "12");
+    await page.click(`${card} button.run`);
+    await page.waitForFunction((sel) => /^done/.test(document.querySelector(sel).textContent), `${card} .outcome`);
+    await page.waitForFunction(() => [...document.querySelectorAll("#events li")].some((l) => /done {2}manual {2}press\.form/.test(l.textContent)));
+    await shot(page, "view-manual", card);
+    assert.deepEqual(errors, []);
+    await page.close();
+  } finally {
+    await stopped(own.proc);
+  }
+});

@@ -1,6 +1,7 @@
 // One card per device: its lifecycle state, what it runs, its last fault, and its status in a
 // readable form: a robot's joints as bars between their limits (from its model), a stage's
-// position along its stroke, any other figures as a list.
+// position along its stroke, any other figures as a list. In Manual mode an operator runs any of
+// its instructions from a form generated from the instruction's JSON Schema (device.execute).
 function make(tag, cls, text) {
   const e = document.createElement(tag);
   if (cls) e.className = cls;
@@ -30,9 +31,73 @@ function bar(name, value, lo, hi, unit) {
   return row;
 }
 
+// An input for one argument of an instruction, from its schema: a number field (with the
+// schema's bounds), a check box, a list for an enum, a text field, or JSON text for anything else.
+function field(name, schema, required) {
+  const label = make("label", "arg");
+  label.append(make("span", "arg-name", `${name}${required ? " *" : ""}`));
+  let input;
+  if (Array.isArray(schema.enum)) {
+    input = make("select");
+    if (!required) input.append(Object.assign(make("option", "", "—"), { value: "" }));
+    for (const v of schema.enum) input.append(Object.assign(make("option", "", String(v)), { value: JSON.stringify(v) }));
+    input.dataset.kind = "enum";
+  } else if (schema.type === "number" || schema.type === "integer") {
+    input = make("input");
+    input.type = "number";
+    input.step = schema.type === "integer" ? "1" : "any";
+    if (typeof schema.minimum === "number") input.min = schema.minimum;
+    if (typeof schema.maximum === "number") input.max = schema.maximum;
+    input.dataset.kind = "number";
+  } else if (schema.type === "boolean") {
+    input = make("input");
+    input.type = "checkbox";
+    input.dataset.kind = "boolean";
+  } else if (schema.type === "string") {
+    input = make("input");
+    input.type = "text";
+    input.dataset.kind = "string";
+  } else {
+    input = make("textarea");
+    input.rows = 2;
+    input.placeholder = "JSON";
+    input.dataset.kind = "json";
+  }
+  input.name = name;
+  if (schema.description) label.title = schema.description;
+  label.append(input);
+  return label;
+}
+
+// The args object a form's inputs say; throws with words for JSON that does not parse.
+function argsOf(form) {
+  const args = {};
+  for (const input of form.querySelectorAll("[data-kind]")) {
+    const kind = input.dataset.kind;
+    if (kind === "boolean") {
+      args[input.name] = input.checked;
+      continue;
+    }
+    if (input.value === "") continue;
+    if (kind === "number") args[input.name] = Number(input.value);
+    else if (kind === "string") args[input.name] = input.value;
+    else {
+      try {
+        args[input.name] = JSON.parse(input.value);
+      } catch (e) {
+        throw new Error(`${input.name}: not JSON (${e.message})`);
+      }
+    }
+  }
+  return args;
+}
+
 export class DeviceCards {
-  constructor(container) {
+  // `manual.execute(device, instruction, args)` runs one; `manual.allowed()` says whether the
+  // page may now ({ok, why}).
+  constructor(container, manual) {
     this.container = container;
+    this.manual = manual;
     this.cards = new Map();
     this.models = new Map();
     this.lastFault = new Map();
@@ -54,9 +119,70 @@ export class DeviceCards {
       const fault = make("p", "fault");
       const body = make("div", "status");
       card.append(running, body, fault);
+      const form = this.manualForm(d);
+      if (form) card.append(form);
       this.container.append(card);
-      this.cards.set(d.name, { card, state, running, fault, body });
+      this.cards.set(d.name, { card, state, running, fault, body, form });
       this.showListed(d);
+    }
+  }
+
+  // "Run by hand": the device's instructions, each with a form of its args.
+  manualForm(d) {
+    const list = (d.instructions || []).filter((i) => i.name);
+    if (!list.length || !this.manual) return null;
+    const box = make("details", "manual");
+    box.append(make("summary", "", "Run an instruction by hand"));
+    const pick = make("select", "instruction");
+    for (const i of list) pick.append(Object.assign(make("option", "", i.name), { value: i.name, title: i.description || "" }));
+    const form = make("form", "args");
+    const run = make("button", "run", "Run");
+    run.type = "submit";
+    const out = make("p", "outcome subtle");
+    const fill = () => {
+      const i = list.find((x) => x.name === pick.value);
+      const schema = (i && i.args_schema) || {};
+      const required = new Set(schema.required || []);
+      form.replaceChildren(...Object.entries(schema.properties || {}).map(([n, sch]) => field(n, sch || {}, required.has(n))), run);
+    };
+    pick.onchange = fill;
+    fill();
+    form.onsubmit = async (ev) => {
+      ev.preventDefault();
+      let args;
+      try {
+        args = argsOf(form);
+      } catch (e) {
+        out.textContent = e.message;
+        out.className = "outcome fault";
+        return;
+      }
+      out.textContent = `running ${pick.value}…`;
+      out.className = "outcome subtle";
+      try {
+        const r = await this.manual.execute(d.name, pick.value, args);
+        out.textContent = `done: ${JSON.stringify(r.result ?? {})}`;
+        out.className = "outcome ok";
+      } catch (e) {
+        const at = e.data && e.data.pointer ? ` (at ${e.data.pointer})` : "";
+        out.textContent = `refused: ${e.message}${at}`;
+        out.className = "outcome fault";
+      }
+    };
+    box.append(pick, form, out);
+    return box;
+  }
+
+  // Whether the Run buttons may be pressed now, and why not.
+  updateManual() {
+    if (!this.manual) return;
+    const { ok, why } = this.manual.allowed();
+    for (const c of this.cards.values()) {
+      if (!c.form) continue;
+      const run = c.form.querySelector("button.run");
+      if (!run) continue;
+      run.disabled = !ok;
+      run.title = ok ? "run this instruction on the device now" : why;
     }
   }
 

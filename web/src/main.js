@@ -62,7 +62,16 @@ const rpc = new Rpc({
 
 const scene = new CellScene($("#view3d"), $("#view3d-note"));
 const net = new NetView($("#net"), (t) => selectTransition(t));
-const cards = new DeviceCards($("#devices"));
+const cards = new DeviceCards($("#devices"), {
+  execute: (device, instruction, args) => rpc.call("device.execute", { device, instruction, args }),
+  allowed: () => {
+    if (!rpc.connected) return { ok: false, why: "not connected to cellvisord" };
+    if (!OPERATOR_ROLES.has(view.role)) return { ok: false, why: "needs the operator role" };
+    if (view.mode !== "Manual") return { ok: false, why: "running an instruction by hand needs Manual mode" };
+    if (view.state === "Execute") return { ok: false, why: "not while the cell is in Execute" };
+    return { ok: true, why: "" };
+  },
+});
 const history = new History({ gantt: $("#gantt"), stats: $("#history-stats"), journal: $("#journal-box"), plot: $("#joint-plot") },
   rpc, (e) => describeEvent(e));
 
@@ -127,6 +136,7 @@ async function refresh(full) {
     view.devices = devices;
     net.setNet(describe.net);
     cards.setDevices(devices, models);
+    cards.updateManual();
     scene.setCell(describe.frames, models);
     if (scene.available)
       $("#view3d-note").textContent = models.size === 0
@@ -192,6 +202,7 @@ function updateButtons() {
     b.title = current ? `already in ${view.mode} mode` : may ? `switch to ${b.dataset.mode} mode` : why;
   }
   $("#estop").disabled = false;  // an e-stop is always accepted, by any role
+  cards.updateManual();
   renderTransitionInfo();
 }
 
