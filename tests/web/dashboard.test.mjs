@@ -207,7 +207,7 @@ test("the history: the run's steps per device from the journal, utilisation, cyc
     assert.deepEqual(per(replayed), { robot: 10, press: 5 });
     assert.equal(replayed.utilisation.robot.steps, 10);
     assert.equal(replayed.utilisation.press.steps, 5);
-    assert.ok(replayed.utilisation.press.utilisation > 0 && replayed.utilisation.press.utilisation <= 1);
+    assert.ok(replayed.utilisation.press.utilisation > 0 && replayed.utilisation.press.utilisation <= 1, JSON.stringify(replayed));
     assert.deepEqual(Object.keys(replayed.cycles).sort(), ["1", "2", "3", "4", "5"]);
     assert.ok(Object.values(replayed.cycles).every((c) => c > 0), JSON.stringify(replayed.cycles));
     const rows = await later.page.$$eval("#utilisation tbody tr", (trs) => trs.map((r) => [r.dataset.device, r.cells[1].textContent]));

@@ -34,54 +34,72 @@ export class History {
     this.joints = new Map();  // device -> [{t, q}]
     this.plotted = "";
     this.journal = { until: null, pages: [], available: null };
+    this.generation = 0;
+    this.run = null;
     this.buildJournalControls();
   }
 
-  // A new cell or run: the steps are read again from the journal (all of this run), else they
-  // come from the events from now on.
+  // A new cell or run, or a new link: the steps are read again from the journal (all of this
+  // run), else they come from the events from now on. Read into a map of their own and swapped
+  // in whole, so a chart is never drawn half read; steps that came live meanwhile are kept, and
+  // only the newest of overlapping reads counts.
   async reset(devices) {
+    const generation = ++this.generation;
     this.devices = devices.map((d) => d.name);
-    this.steps.clear();
-    this.source = "live";
+    const loaded = new Map();
+    let source = "live", run = null, available = null;
     try {
       let since = 0;
       for (let page = 0; page < 20; ++page) {
         const r = await this.rpc.call("journal.query", { kinds: ["step"], since, limit: 5000 });
-        for (const e of r.events) this.onEvent(e, true);
-        this.source = `journal (run ${r.run.id})`;
+        for (const e of r.events) this.apply(loaded, e);
+        source = `journal (run ${r.run.id})`;
+        run = r.run.id;
         if (!r.more || r.events.length === 0) break;
         since = r.events[r.events.length - 1].seq;
       }
-      this.journal.available = true;
+      available = true;
     } catch (e) {
       if (e.code !== -32020 && e.code !== -32001) throw e;
-      this.journal.available = e.code === -32020 ? false : null;
+      available = e.code === -32020 ? false : null;
     }
+    if (generation !== this.generation) return;
+    if (run === null || run === this.run)
+      for (const [id, s] of this.steps) if (!loaded.has(id) || s.end !== null) loaded.set(id, s);
+    this.steps = loaded;
+    this.run = run;
+    this.source = source;
+    this.journal.available = available;
     this.render();
     await this.browse(null);
   }
 
-  onEvent(e, replay = false) {
+  // One step event applied to `steps`.
+  apply(steps, e) {
     if (typeof e.time === "number") this.now = Math.max(this.now, e.time);
     if (e.kind === "step.start") {
-      this.steps.set(e.id, { device: e.device, transition: e.transition || "manual", instruction: e.instruction,
+      steps.set(e.id, { device: e.device, transition: e.transition || "manual", instruction: e.instruction,
         workpiece: e.workpiece, start: e.time, end: null, failed: false });
     } else if (e.kind === "step.complete" || e.kind === "step.fail") {
-      const s = this.steps.get(e.id);
-      if (s) {
-        s.end = e.time;
-        s.failed = e.kind === "step.fail";
+      const st = steps.get(e.id);
+      if (st) {
+        st.end = e.time;
+        st.failed = e.kind === "step.fail";
       }
-    } else if (e.kind === "run" || e.kind === "cell.reloaded") {
+    }
+  }
+
+  onEvent(e) {
+    if (e.kind === "run" || e.kind === "cell.reloaded") {
       this.steps.clear();
+      this.run = null;
     }
-    if (!replay) {
-      this.renderSoon();
-      // The journal's newest page follows the events (a second at most behind).
-      if (this.journal.available && this.journal.pages.length === 1 && this.journal.pages[0] === null &&
-          !this.browseTimer)
-        this.browseTimer = setTimeout(() => { this.browseTimer = null; this.browse(null); }, 1000);
-    }
+    this.apply(this.steps, e);
+    this.renderSoon();
+    // The journal's newest page follows the events (a second at most behind).
+    if (this.journal.available && this.journal.pages.length === 1 && this.journal.pages[0] === null &&
+        !this.browseTimer)
+      this.browseTimer = setTimeout(() => { this.browseTimer = null; this.browse(null); }, 1000);
   }
 
   renderSoon() {
