@@ -64,6 +64,12 @@ test("the real-stack cell in 3D: robots move, steps light up, hold and unhold, C
     }, q0, { timeout: 60000 });
     await shot(page, "view-3d-moving", "#view3d-panel");
     await shot(page, "view-devices", "#devices-panel");
+    // The history's joint plot: a drawn robot's positions as they come, a line per joint.
+    await page.waitForFunction(() => {
+      const h = window.cellvisor.history();
+      const lines = document.querySelectorAll("#joint-plot polyline").length;
+      return h.samples > 5 && lines > 0 && h.plotted in window.cellvisor.scene().robots;
+    }, null, { timeout: 30000 });
 
     await page.click("#commands button:text-is('Hold')");
     await stateIs(page, "Held", 60000);
