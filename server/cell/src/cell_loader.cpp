@@ -269,10 +269,14 @@ petri::Net analysed_net(const Cell& cell) {
   for (const HandoverSpec& h : cell.handovers) {
     if (h.outgoing) continue;
     const std::string& place = cell.net.place(h.place).name;
+    // Names of their own: a prime more for each that the cell's net already uses.
+    std::string source = "handover " + place, arrival = "handover into " + place;
+    while (net.find_place(source)) source += "'";
+    while (net.find_transition(arrival)) arrival += "'";
     const petri::PlaceId upstream =
-        net.add_place(petri::Place{"handover " + place, h.expect, std::nullopt, false});
+        net.add_place(petri::Place{source, h.expect, std::nullopt, false});
     petri::Transition arrive;
-    arrive.name = "handover into " + place;
+    arrive.name = arrival;
     arrive.in = {{upstream, 1}};
     arrive.out = {{h.place, 1}};
     net.add_transition(std::move(arrive));

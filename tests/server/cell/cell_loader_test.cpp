@@ -497,6 +497,11 @@ TEST(CellLoader, HandoversNameWorkpiecePlacesAndTheirMistakesAreLocated) {
   EXPECT_EQ(analysed.place(c.net.place_count()).name, "handover in");
   EXPECT_EQ(analysed.place(c.net.place_count()).initial, 2u);
   EXPECT_EQ(analysed.transition(c.net.transition_count()).name, "handover into in");
+  // A net that already has those names: the analysis takes others.
+  std::string taken = cell(R"([{"place": "in", "from": "line/prev/in", "expect": 1}])");
+  taken.replace(taken.find(R"("counter": {})"), 13, R"("counter": {}, "handover in": {})");
+  const petri::Net again = analysed_net(parse_cell(taken, "cells/t.json"));
+  EXPECT_EQ(again.place(again.place_count() - 1).name, "handover in'");
 
   auto e = errors_of(cell(R"([{"place": "counter", "to": "line/next/in"}])"));
   EXPECT_TRUE(has(e, "/handovers/0/place", "is not a workpiece place"));
