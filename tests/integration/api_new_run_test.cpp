@@ -8,6 +8,7 @@
 #include <cellvisor/server/api/errors.hpp>
 
 #include "api_harness.hpp"
+#include "support/journal_file.hpp"
 #include "support/run.hpp"
 
 using namespace apitest;
@@ -50,34 +51,20 @@ struct StoredRun {
 };
 
 std::vector<StoredRun> read_runs(const fs::path& file, std::string& integrity) {
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(file.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
-    sqlite3_close(db);
-    throw std::runtime_error("cannot open " + file.string());
-  }
-  auto each = [&](const std::string& sql, const std::function<void(sqlite3_stmt*)>& row) {
-    sqlite3_stmt* s = nullptr;
-    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) != SQLITE_OK)
-      throw std::runtime_error(sql + ": " + sqlite3_errmsg(db));
-    while (sqlite3_step(s) == SQLITE_ROW) row(s);
-    sqlite3_finalize(s);
-  };
-  auto text = [](sqlite3_stmt* s, int i) {
-    return std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, i)));
-  };
+  using cellvisor::test::JournalDb;
+  JournalDb db(file);
   std::vector<StoredRun> runs;
-  each("SELECT id FROM runs ORDER BY id", [&](sqlite3_stmt* s) {
+  db.each("SELECT id FROM runs ORDER BY id", [&](sqlite3_stmt* s) {
     runs.push_back({sqlite3_column_int64(s, 0), {}});
   });
   for (auto& r : runs)
-    each("SELECT seq, kind, data FROM events WHERE run = " + std::to_string(r.id) + " ORDER BY seq",
-         [&](sqlite3_stmt* s) {
-           json e = json::parse(text(s, 2));
-           e["kind"] = text(s, 1);
-           r.events.emplace_back(sqlite3_column_int64(s, 0), std::move(e));
-         });
-  each("PRAGMA integrity_check", [&](sqlite3_stmt* s) { integrity = text(s, 0); });
-  sqlite3_close(db);
+    db.each("SELECT seq, kind, data FROM events WHERE run = " + std::to_string(r.id) + " ORDER BY seq",
+            [&](sqlite3_stmt* s) {
+              json e = json::parse(JournalDb::text(s, 2));
+              e["kind"] = JournalDb::text(s, 1);
+              r.events.emplace_back(sqlite3_column_int64(s, 0), std::move(e));
+            });
+  db.each("PRAGMA integrity_check", [&](sqlite3_stmt* s) { integrity = JournalDb::text(s, 0); });
   return runs;
 }
 

@@ -10,6 +10,7 @@
 #include <cellvisor/server/journal.hpp>
 
 #include "api_harness.hpp"
+#include "support/journal_file.hpp"
 #include "support/run.hpp"
 
 using namespace apitest;
@@ -36,35 +37,21 @@ struct Stored {
 };
 
 Stored read_journal(const fs::path& file, int run = 1) {
-  sqlite3* db = nullptr;
-  if (sqlite3_open_v2(file.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
-    sqlite3_close(db);
-    throw std::runtime_error("cannot open " + file.string());
-  }
+  using cellvisor::test::JournalDb;
+  JournalDb db(file);
   Stored out;
-  auto each = [&](const std::string& sql, const std::function<void(sqlite3_stmt*)>& row) {
-    sqlite3_stmt* s = nullptr;
-    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &s, nullptr) != SQLITE_OK)
-      throw std::runtime_error(sql + ": " + sqlite3_errmsg(db));
-    while (sqlite3_step(s) == SQLITE_ROW) row(s);
-    sqlite3_finalize(s);
-  };
-  auto text = [](sqlite3_stmt* s, int i) {
-    return std::string(reinterpret_cast<const char*>(sqlite3_column_text(s, i)));
-  };
-  each("SELECT seq, time_ns, kind, data FROM events WHERE run = " + std::to_string(run) +
-           " ORDER BY seq",
-       [&](sqlite3_stmt* s) {
-         json e = json::parse(text(s, 3));
-         e["seq"] = sqlite3_column_int64(s, 0);
-         e["time"] = static_cast<double>(sqlite3_column_int64(s, 1)) / 1e9;
-         e["kind"] = text(s, 2);
-         out.events.push_back(std::move(e));
-       });
-  each("PRAGMA integrity_check", [&](sqlite3_stmt* s) { out.integrity = text(s, 0); });
-  each("SELECT id || ' ' || cell FROM runs ORDER BY id",
-       [&](sqlite3_stmt* s) { out.runs.push_back(text(s, 0)); });
-  sqlite3_close(db);
+  db.each("SELECT seq, time_ns, kind, data FROM events WHERE run = " + std::to_string(run) +
+              " ORDER BY seq",
+          [&](sqlite3_stmt* s) {
+            json e = json::parse(JournalDb::text(s, 3));
+            e["seq"] = sqlite3_column_int64(s, 0);
+            e["time"] = static_cast<double>(sqlite3_column_int64(s, 1)) / 1e9;
+            e["kind"] = JournalDb::text(s, 2);
+            out.events.push_back(std::move(e));
+          });
+  db.each("PRAGMA integrity_check", [&](sqlite3_stmt* s) { out.integrity = JournalDb::text(s, 0); });
+  db.each("SELECT id || ' ' || cell FROM runs ORDER BY id",
+          [&](sqlite3_stmt* s) { out.runs.push_back(JournalDb::text(s, 0)); });
   return out;
 }
 
