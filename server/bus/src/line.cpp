@@ -95,6 +95,7 @@ struct LineLink::Impl : std::enable_shared_from_this<Impl> {
   boost::asio::steady_timer timer;
   std::uint64_t subscription = 0;
   bool stopped = false;
+  bool send_posted = false;
   fdds::DomainParticipant* participant = nullptr;
   fdds::Publisher* publisher = nullptr;
   fdds::Subscriber* subscriber = nullptr;
@@ -226,7 +227,20 @@ struct LineLink::Impl : std::enable_shared_from_this<Impl> {
     // A workpiece reaches an outgoing place when a step completes or a transition fires.
     if (e.kind == "step.complete" || e.kind == "step.fail" || e.kind == "fire" ||
         e.kind == "run.resumed")
-      send(false);
+      send_soon();
+  }
+
+  // Once the handler that moved the workpieces is done: a pump that fires a thousand
+  // transitions in one go asks for the pending workpieces once, not a thousand times.
+  void send_soon() {
+    if (send_posted) return;
+    send_posted = true;
+    boost::asio::post(io, [weak = weak_from_this()] {
+      auto self = weak.lock();
+      if (!self || self->stopped) return;
+      self->send_posted = false;
+      self->send(false);
+    });
   }
 
   // Writes the pending workpieces not written yet, or (stale) not within `resend`.

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <boost/asio/post.hpp>
 #include <boost/asio/strand.hpp>
 #include <cellvisor/clocks.hpp>
@@ -1235,10 +1236,13 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
   for (const auto& a : arcs) {
     if (cell_.places[a.place].kind != PlaceKind::workpiece) continue;
     if (&arcs == &t.out && is_read_arc(t, a.place)) continue;
+    const HandoverSpec* out = cell_.find_handover(a.place);
     for (petri::Tokens i = 0; i < a.weight; ++i) {
       int wp =
           next < workpieces.size() && workpieces[next] > 0 ? workpieces[next++] : next_workpiece_++;
       place_workpieces_[a.place].push_back(wp);
+      if (out && out->outgoing && !handed_over_[a.place].contains(wp))
+        unacknowledged_[a.place].insert(wp);
     }
   }
 }
@@ -1312,9 +1316,11 @@ void Supervisor::reset_net() {
   steps_completed_ = steps_failed_ = 0;
   dropped_events_.clear();
   handed_over_.clear();
+  unacknowledged_.clear();
   for (const auto& h : cell_.handovers)
-    if (h.outgoing) handed_over_[h.place];
+    if (h.outgoing) handed_over_[h.place], unacknowledged_[h.place];
   received_.clear();
+  received_count_.clear();
   run_started_.reset();
   run_ended_.reset();
   for (auto& d : devices_) {
@@ -1757,9 +1763,7 @@ Json Supervisor::state_json() const {
   if (!recording_error_.empty()) j["recording_error"] = recording_error_;
   if (!cell_.handovers.empty()) {
     std::size_t pending = 0;
-    for (const auto& h : cell_.handovers)
-      if (h.outgoing)
-        for (int wp : place_workpieces_[h.place]) pending += !handed_over_.at(h.place).contains(wp);
+    for (const auto& [p, wps] : unacknowledged_) pending += wps.size();
     j["handovers"] = {{"pending", pending}, {"received", received_.size()}};
   }
   return j;
@@ -2128,6 +2132,7 @@ void Supervisor::restore(const Json& s) {
     for (const auto& [id, at] : h->at("received").items())
       received_[id] = {at.at(0).get<std::string>(), at.at(1).get<int>()};
   }
+  count_received();
   if (s.contains("run_started_ns")) run_started_ = at_ns(s["run_started_ns"].get<std::int64_t>());
   if (s.contains("run_ended_ns")) run_ended_ = at_ns(s["run_ended_ns"].get<std::int64_t>());
 }
@@ -2243,13 +2248,15 @@ void Supervisor::replay(const Event& e) {
       throw ResumeError("it acknowledges a handover from \"" + d.value("place", "") +
                         "\", which hands nothing over in this cell");
     handed_over_[*p].insert(d.at("workpiece").get<int>());
+    unacknowledged_[*p].erase(d.at("workpiece").get<int>());
   } else if (e.kind == "handover.received") {
     auto p = cell_.net.find_place(d.value("place", ""));
     if (!p || !cell_.find_handover(*p) || cell_.find_handover(*p)->outgoing)
       throw ResumeError("it receives a workpiece into \"" + d.value("place", "") +
                         "\", which receives no handover in this cell");
     const int wp = d.at("workpiece").get<int>();
-    received_[d.at("id").get<std::string>()] = {d.value("handover", ""), wp};
+    if (received_.try_emplace(d.at("id").get<std::string>(), d.value("handover", ""), wp).second)
+      ++received_count_[d.value("handover", "")];
     net_->deposit(*p);
     place_workpieces_[*p].push_back(wp);
     next_workpiece_ = std::max(next_workpiece_, wp + 1);
@@ -2507,9 +2514,7 @@ std::vector<OutgoingHandover> Supervisor::pending_handovers() const {
   std::vector<OutgoingHandover> out;
   for (const auto& h : cell_.handovers) {
     if (!h.outgoing) continue;
-    const auto& done = handed_over_.at(h.place);
-    for (int wp : place_workpieces_[h.place]) {
-      if (done.contains(wp)) continue;
+    for (int wp : unacknowledged_.at(h.place)) {
       Json data = Json::object();
       if (auto it = workpiece_times_.find(wp); it != workpiece_times_.end())
         data["cycle_s"] = to_seconds(it->second.second - it->second.first);
@@ -2521,30 +2526,46 @@ std::vector<OutgoingHandover> Supervisor::pending_handovers() const {
 
 bool Supervisor::handover_acknowledged(const std::string& name, const std::string& id,
                                        const std::string& by) {
+  // The id ends in the workpiece's number: "<cell>/<run>/<workpiece>".
+  const auto slash = id.rfind('/');
+  int wp = 0;
+  if (slash == std::string::npos ||
+      std::from_chars(id.data() + slash + 1, id.data() + id.size(), wp).ptr != id.data() + id.size())
+    return false;
   for (const auto& h : cell_.handovers) {
     if (!h.outgoing || h.name != name) continue;
-    auto& done = handed_over_[h.place];
-    for (int wp : place_workpieces_[h.place]) {
-      if (handover_id(cell_, run_, wp) != id) continue;
-      if (!done.insert(wp).second) return false;
-      publish("handover.acked", {{"handover", name},
-                                 {"id", id},
-                                 {"place", cell_.net.place(h.place).name},
-                                 {"workpiece", wp},
-                                 {"by", by}});
-      schedule_pump();  // Completing may be done now
-      return true;
-    }
+    auto& waiting = unacknowledged_[h.place];
+    if (!waiting.contains(wp) || handover_id(cell_, run_, wp) != id) return false;
+    waiting.erase(wp);
+    handed_over_[h.place].insert(wp);
+    publish("handover.acked", {{"handover", name},
+                               {"id", id},
+                               {"place", cell_.net.place(h.place).name},
+                               {"workpiece", wp},
+                               {"by", by}});
+    schedule_pump();  // Completing may be done now
+    return true;
   }
   return false;
+}
+
+void Supervisor::count_received() {
+  received_count_.clear();
+  for (const auto& [id, at] : received_) ++received_count_[at.first];
+  for (const auto& h : cell_.handovers) {
+    if (!h.outgoing) continue;
+    auto& waiting = unacknowledged_[h.place];
+    waiting.clear();
+    for (int wp : place_workpieces_[h.place])
+      if (wp > 0 && !handed_over_[h.place].contains(wp)) waiting.insert(wp);
+  }
 }
 
 bool Supervisor::waiting_for_handovers() const {
   for (const auto& h : cell_.handovers) {
     if (h.outgoing) continue;
-    petri::Tokens got = 0;
-    for (const auto& [id, at] : received_) got += at.first == h.name;
-    if (got < h.expect) return true;
+    auto it = received_count_.find(h.name);
+    if ((it == received_count_.end() ? 0 : it->second) < h.expect) return true;
   }
   return false;
 }
@@ -2569,6 +2590,7 @@ HandInResult Supervisor::hand_in(const IncomingHandover& in) {
   }
   const int wp = next_workpiece_++;
   received_[in.id] = {in.name, wp};
+  ++received_count_[in.name];
   net_->deposit(spec->place);
   place_workpieces_[spec->place].push_back(wp);
   const std::string& place = cell_.net.place(spec->place).name;

@@ -1,9 +1,9 @@
 // Handovers per second between two cells of a line over Fast DDS (server/bus LineLink, over UDP
 // on loopback as cellvisord runs them): a sending cell with N finished workpieces in its outgoing
 // place and a receiving cell that takes them, each supervisor on an io_context thread of its own
-// in this process, each with its own DDS participant. The rate is timed at the sender, from its
-// first acknowledgement to its last: every workpiece written, received, put into the net and
-// acknowledged. No journal (what a journal costs per event is bench_journal's).
+// in this process, each with its own DDS participant. Timed end to end at the sender, from start
+// (discovery included) to its last acknowledgement: every workpiece written, received, put into
+// the net and acknowledged. No journal (what a journal costs per event is bench_journal's).
 //   bench_line [WORKPIECES] [ROUNDS]
 #include <spdlog/spdlog.h>
 
@@ -114,15 +114,15 @@ int main(int argc, char** argv) {
                    r, sender.count.load(), receiver.count.load());
       return 1;
     }
-    // From the first acknowledgement to the last: the line's steady rate, without discovery
-    // and the first resend that finds the receiver matched.
-    const double steady = std::chrono::duration<double>(sender.last - sender.first).count();
-    rates.push_back(static_cast<double>(n - 1) / steady);
-    std::printf("  round %d: %ld workpieces in %.3f s from start (discovery included), "
-                "%.0f /s from the first acknowledgement to the last\n", r, n, s, rates.back());
+    // End to end, discovery and the resend that finds the receiver matched included; and from
+    // the first acknowledgement to the last (a burst when the workpieces were waiting already).
+    const double burst = std::chrono::duration<double>(sender.last - sender.first).count();
+    rates.push_back(static_cast<double>(n) / s);
+    std::printf("  round %d: %ld workpieces handed over and acknowledged in %.3f s from start "
+                "(%.0f /s); the acknowledgements came within %.3f s\n", r, n, s, rates.back(), burst);
   }
   std::sort(rates.begin(), rates.end());
   std::printf("handovers between two cells over Fast DDS (UDP loopback), %ld workpieces x %d rounds:"
-              " median %.0f per second\n", n, rounds, rates[rates.size() / 2]);
+              " median %.0f per second end to end\n", n, rounds, rates[rates.size() / 2]);
   return 0;
 }

@@ -399,7 +399,10 @@ class Supervisor {
   // Handovers: workpieces of outgoing places the receiver acknowledged, by place; the ids
   // received on incoming handovers, with the identity each was given here.
   std::map<petri::PlaceId, std::set<int>> handed_over_;
+  std::map<petri::PlaceId, std::set<int>> unacknowledged_;  // in outgoing places, not yet
   std::map<std::string, std::pair<std::string, int>> received_;  // id -> (handover, workpiece)
+  std::map<std::string, petri::Tokens> received_count_;          // by handover
+  void count_received();  // received_count_ and unacknowledged_ from the rest (after a restore)
   // Incoming handovers whose run has not received all it expects: the cell waits for them.
   bool waiting_for_handovers() const;
 
