@@ -1241,8 +1241,7 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
       int wp =
           next < workpieces.size() && workpieces[next] > 0 ? workpieces[next++] : next_workpiece_++;
       place_workpieces_[a.place].push_back(wp);
-      if (out && out->outgoing && !handed_over_[a.place].contains(wp))
-        unacknowledged_[a.place].insert(wp);
+      if (out && out->outgoing) unacknowledged_[a.place].insert(wp);
     }
   }
 }
@@ -1315,10 +1314,9 @@ void Supervisor::reset_net() {
   workpiece_times_.clear();
   steps_completed_ = steps_failed_ = 0;
   dropped_events_.clear();
-  handed_over_.clear();
   unacknowledged_.clear();
   for (const auto& h : cell_.handovers)
-    if (h.outgoing) handed_over_[h.place], unacknowledged_[h.place];
+    if (h.outgoing) unacknowledged_[h.place];
   received_.clear();
   received_count_.clear();
   run_started_.reset();
@@ -2049,11 +2047,11 @@ Json Supervisor::snapshot_json() const {
   for (const auto& [key, n] : dropped_events_) dropped.push_back({key.first, key.second, n});
   j["dropped_events"] = std::move(dropped);
   if (!cell_.handovers.empty()) {
-    Json sent = Json::object(), received = Json::object();
-    for (const auto& [p, wps] : handed_over_)
-      if (!wps.empty()) sent[net.place(p).name] = std::vector<int>(wps.begin(), wps.end());
+    Json waiting = Json::object(), received = Json::object();
+    for (const auto& [p, wps] : unacknowledged_)
+      if (!wps.empty()) waiting[net.place(p).name] = std::vector<int>(wps.begin(), wps.end());
     for (const auto& [id, at] : received_) received[id] = {at.first, at.second};
-    j["handovers"] = {{"acknowledged", std::move(sent)}, {"received", std::move(received)}};
+    j["handovers"] = {{"unacknowledged", std::move(waiting)}, {"received", std::move(received)}};
   }
   if (run_started_) j["run_started_ns"] = ns_of(*run_started_);
   if (run_ended_) j["run_ended_ns"] = ns_of(*run_ended_);
@@ -2122,17 +2120,18 @@ void Supervisor::restore(const Json& s) {
     dropped_events_[{x.at(0).get<std::string>(), x.at(1).get<std::string>()}] =
         x.at(2).get<std::uint64_t>();
   if (auto h = s.find("handovers"); h != s.end()) {
-    for (const auto& [name, wps] : h->at("acknowledged").items()) {
+    for (const auto& [name, wps] : h->at("unacknowledged").items()) {
       const petri::PlaceId p = place(name);
       if (!cell_.find_handover(p) || !cell_.find_handover(p)->outgoing)
         throw ResumeError("the snapshot has handovers from \"" + name +
                           "\", which hands nothing over in this cell");
-      for (int wp : wps.get<std::vector<int>>()) handed_over_[p].insert(wp);
+      for (int wp : wps.get<std::vector<int>>()) unacknowledged_[p].insert(wp);
     }
-    for (const auto& [id, at] : h->at("received").items())
+    for (const auto& [id, at] : h->at("received").items()) {
       received_[id] = {at.at(0).get<std::string>(), at.at(1).get<int>()};
+      ++received_count_[at.at(0).get<std::string>()];
+    }
   }
-  count_received();
   if (s.contains("run_started_ns")) run_started_ = at_ns(s["run_started_ns"].get<std::int64_t>());
   if (s.contains("run_ended_ns")) run_ended_ = at_ns(s["run_ended_ns"].get<std::int64_t>());
 }
@@ -2247,7 +2246,6 @@ void Supervisor::replay(const Event& e) {
     if (!p || !cell_.find_handover(*p) || !cell_.find_handover(*p)->outgoing)
       throw ResumeError("it acknowledges a handover from \"" + d.value("place", "") +
                         "\", which hands nothing over in this cell");
-    handed_over_[*p].insert(d.at("workpiece").get<int>());
     unacknowledged_[*p].erase(d.at("workpiece").get<int>());
   } else if (e.kind == "handover.received") {
     auto p = cell_.net.find_place(d.value("place", ""));
@@ -2255,10 +2253,7 @@ void Supervisor::replay(const Event& e) {
       throw ResumeError("it receives a workpiece into \"" + d.value("place", "") +
                         "\", which receives no handover in this cell");
     const int wp = d.at("workpiece").get<int>();
-    if (received_.try_emplace(d.at("id").get<std::string>(), d.value("handover", ""), wp).second)
-      ++received_count_[d.value("handover", "")];
-    net_->deposit(*p);
-    place_workpieces_[*p].push_back(wp);
+    receive(*p, d.value("handover", ""), d.at("id").get<std::string>(), wp);
     next_workpiece_ = std::max(next_workpiece_, wp + 1);
   } else if (e.kind == "fire") {
     auto t = transition();
@@ -2537,7 +2532,6 @@ bool Supervisor::handover_acknowledged(const std::string& name, const std::strin
     auto& waiting = unacknowledged_[h.place];
     if (!waiting.contains(wp) || handover_id(cell_, run_, wp) != id) return false;
     waiting.erase(wp);
-    handed_over_[h.place].insert(wp);
     publish("handover.acked", {{"handover", name},
                                {"id", id},
                                {"place", cell_.net.place(h.place).name},
@@ -2549,16 +2543,12 @@ bool Supervisor::handover_acknowledged(const std::string& name, const std::strin
   return false;
 }
 
-void Supervisor::count_received() {
-  received_count_.clear();
-  for (const auto& [id, at] : received_) ++received_count_[at.first];
-  for (const auto& h : cell_.handovers) {
-    if (!h.outgoing) continue;
-    auto& waiting = unacknowledged_[h.place];
-    waiting.clear();
-    for (int wp : place_workpieces_[h.place])
-      if (wp > 0 && !handed_over_[h.place].contains(wp)) waiting.insert(wp);
-  }
+void Supervisor::receive(petri::PlaceId place, const std::string& handover, const std::string& id,
+                         int wp) {
+  received_[id] = {handover, wp};
+  ++received_count_[handover];
+  net_->deposit(place);
+  place_workpieces_[place].push_back(wp);
 }
 
 bool Supervisor::waiting_for_handovers() const {
@@ -2589,10 +2579,7 @@ HandInResult Supervisor::hand_in(const IncomingHandover& in) {
     return r;
   }
   const int wp = next_workpiece_++;
-  received_[in.id] = {in.name, wp};
-  ++received_count_[in.name];
-  net_->deposit(spec->place);
-  place_workpieces_[spec->place].push_back(wp);
+  receive(spec->place, in.name, in.id, wp);
   const std::string& place = cell_.net.place(spec->place).name;
   publish("handover.received",
           {{"handover", in.name},

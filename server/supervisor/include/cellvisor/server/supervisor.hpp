@@ -396,13 +396,15 @@ class Supervisor {
   std::map<int, std::pair<TimePoint, TimePoint>> workpiece_times_;
   std::uint64_t steps_completed_ = 0, steps_failed_ = 0;
   std::map<std::pair<std::string, std::string>, std::uint64_t> dropped_events_;  // (device, event)
-  // Handovers: workpieces of outgoing places the receiver acknowledged, by place; the ids
-  // received on incoming handovers, with the identity each was given here.
-  std::map<petri::PlaceId, std::set<int>> handed_over_;
-  std::map<petri::PlaceId, std::set<int>> unacknowledged_;  // in outgoing places, not yet
+  // Handovers: by outgoing place, its workpieces the receiver has not acknowledged yet; the ids
+  // received on incoming handovers, with the identity each was given here, and how many per
+  // handover.
+  std::map<petri::PlaceId, std::set<int>> unacknowledged_;
   std::map<std::string, std::pair<std::string, int>> received_;  // id -> (handover, workpiece)
-  std::map<std::string, petri::Tokens> received_count_;          // by handover
-  void count_received();  // received_count_ and unacknowledged_ from the rest (after a restore)
+  std::map<std::string, petri::Tokens> received_count_;
+  // A workpiece received (hand_in, and its replay): its id kept, a token with identity `wp`
+  // put into `place`.
+  void receive(petri::PlaceId place, const std::string& handover, const std::string& id, int wp);
   // Incoming handovers whose run has not received all it expects: the cell waits for them.
   bool waiting_for_handovers() const;
 
