@@ -208,6 +208,19 @@ IkResult IkSolver::solve(const Pose& target, const JointVector& seed) const {
   };
 
   if (options_.use_closed_form && closed_form_) {
+    // The closed form's solution nearest the seed, polished; all of them if that one cannot be.
+    JointVector near;
+    if (closed_form_->solve_near(target, seed, near, 1e-9)) {
+      int it = 0;
+      double pe = 0, re = 0;
+      bool ok = attempt(target, near, 3, it, pe, re);
+      best.iterations += it;
+      if (ok) {
+        consider(near, pe, re, true);
+        best.closed_form = true;
+        return best;
+      }
+    }
     ClosedFormSolutions sols;
     closed_form_->solve(target, sols, 1e-9);
     for (int k = 0; k < sols.count; ++k) {

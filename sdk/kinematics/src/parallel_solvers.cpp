@@ -35,16 +35,6 @@ std::string format(const char* fmt, double v) {
   return buf;
 }
 
-// Brings a revolute angle into [lower, upper] by whole turns if it can; false if not.
-bool wrap_into(double& q, const Joint& j) {
-  if (j.type != JointType::revolute) return j.within_limits(q, 1e-12);
-  double a = std::remainder(q, 2 * std::numbers::pi);
-  if (a < j.lower) a += 2 * std::numbers::pi;
-  if (a > j.upper) a -= 2 * std::numbers::pi;
-  q = a;
-  return j.within_limits(a, 1e-12);
-}
-
 double joint_distance(const JointVector& a, const JointVector& b) {
   return (a - b).squaredNorm();
 }
@@ -193,33 +183,44 @@ bool ParallelIk::solve_leg(int index, const Pose& platform, const JointVector* s
 
   JointVector best;
   double best_d = std::numeric_limits<double>::infinity();
+  auto within = [&](JointVector& q) {
+    for (int i = 0; i < n; ++i)
+      if (!wrap_into(q[i], c.joint(i), 1e-12)) return false;
+    return true;
+  };
+  auto reaches = [&](const JointVector& q) {
+    Pose T = forward_kinematics(c, q);
+    return position_error(T, platform) <= tol && orientation_error(T, platform) <= tol;
+  };
+  // What is minimised: the distance to the seed, or without one the smallest margin to a limit
+  // as a share of the range (centred).
+  auto score = [&](const JointVector& q) {
+    if (seed_all) return joint_distance(q, seed);
+    double d = 0;
+    for (int i = 0; i < n; ++i) {
+      const Joint& j = c.joint(i);
+      d = std::min(d, -std::min(q[i] - j.lower, j.upper - q[i]) / (j.upper - j.lower));
+    }
+    return 1.0 + d;
+  };
   // `verified`: the closed form has already wrapped the angles and checked the pose by FK.
   auto consider = [&](JointVector q, bool verified = false) {
-    if (!verified) {
-      for (int i = 0; i < n; ++i)
-        if (!wrap_into(q[i], c.joint(i))) return false;
-      Pose T = forward_kinematics(c, q);
-      if (position_error(T, platform) > tol || orientation_error(T, platform) > tol) return false;
-    }
-    double d = 0;
-    if (seed_all) {
-      d = joint_distance(q, seed);
-    } else {  // centred: the smallest margin to a limit, as a share of the range, counts
-      for (int i = 0; i < n; ++i) {
-        const Joint& j = c.joint(i);
-        d = std::min(d, -std::min(q[i] - j.lower, j.upper - q[i]) / (j.upper - j.lower));
-      }
-      d = 1.0 + d;
-    }
+    if (!verified && (!within(q) || !reaches(q))) return false;
+    double d = score(q);
     if (d < best_d) best_d = d, best = q;
     return true;
   };
 
   switch (s.kind) {
     case LegSolver::Kind::spherical6: {
-      ClosedFormSolutions sols;
-      s.closed->solve(platform, sols, tol);
-      for (int k = 0; k < sols.count; ++k) consider(sols.q[static_cast<std::size_t>(k)], true);
+      if (seed_all) {
+        JointVector q;
+        if (s.closed->solve_near(platform, seed, q, tol)) consider(q, true);
+      } else {
+        ClosedFormSolutions sols;
+        s.closed->solve(platform, sols, tol);
+        for (int k = 0; k < sols.count; ++k) consider(sols.q[static_cast<std::size_t>(k)], true);
+      }
       if (best_d == std::numeric_limits<double>::infinity())
         return fail(
             "the spherical joint's centre is out of reach, or every solution is beyond the joint "
@@ -230,17 +231,28 @@ bool ParallelIk::solve_leg(int index, const Pose& platform, const JointVector* s
       Pose g = platform * s.home_inverse;  // = e1 e2 e3
       Vector3 c3 = g * s.r3;
       double reach = (c3 - s.r1).norm();
-      int found = 0;
+      // The two elbows' solutions within the limits, the better one checked by FK first.
+      int found = 0, within_limits = 0;
+      std::array<JointVector, 2> q;
+      std::array<double, 2> d{};
       for (double t2 : subproblem3(s.w, s.r2, s.r3, s.r1, reach)) {
         Pose e2 = exp_se3(s.s2, t2);
         double t1 = subproblem1(s.w, s.r1, e2 * s.r3, c3);
         Pose e12 = exp_se3(s.s1, t1) * e2;
         double t3 = subproblem1(s.w, s.r3, s.off, e12.inverse() * (g * s.off));
-        JointVector q(3);
-        q << t1, t2, t3;
         ++found;
-        consider(q);
+        JointVector& k = q[static_cast<std::size_t>(within_limits)];
+        k.resize(3);
+        k << t1, t2, t3;
+        if (within(k)) d[static_cast<std::size_t>(within_limits++)] = score(k);
       }
+      if (within_limits == 2 && d[1] < d[0]) std::swap(q[0], q[1]), std::swap(d[0], d[1]);
+      for (int k = 0; k < within_limits; ++k)
+        if (reaches(q[static_cast<std::size_t>(k)])) {
+          best = q[static_cast<std::size_t>(k)];
+          best_d = d[static_cast<std::size_t>(k)];
+          break;
+        }
       if (best_d == std::numeric_limits<double>::infinity()) {
         double a = (s.r2 - s.r1).norm(), b = (s.r3 - s.r2).norm();
         if (found == 0)
@@ -405,7 +417,7 @@ ParallelFkResult forward_kinematics(const ParallelModel& m, const JointVector& a
     for (const auto& leg : m.legs()) {
       if (g < leg.offset || g >= leg.offset + leg.chain.dof()) continue;
       double& q = r.q[g];
-      if (!wrap_into(q, leg.chain.joint(g - leg.offset))) {
+      if (!wrap_into(q, leg.chain.joint(g - leg.offset), 1e-12)) {
         r.reason = "the loops close with passive joint \"" + m.joint_name(g) + "\" at " +
                    format("%.4f", q) + ", beyond its limits";
         return r;

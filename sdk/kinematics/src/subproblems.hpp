@@ -7,6 +7,7 @@
 #include <optional>
 #include <utility>
 
+#include "cellvisor/kinematics/model.hpp"
 #include "cellvisor/kinematics/pose.hpp"
 
 namespace cellvisor::kinematics::detail {
@@ -25,6 +26,18 @@ inline std::optional<Vector3> intersection(const Line& a, const Line& b, double 
   if (std::abs(d.dot(n)) / std::sqrt(nn) > tol) return std::nullopt;
   double t = d.cross(b.dir).dot(n) / nn;
   return a.point + t * a.dir;
+}
+
+// Brings a revolute angle into the joint's limits by whole turns if it can (the turn nearest
+// zero first); false if it cannot. A prismatic travel is only checked.
+inline bool wrap_into(double& q, const Joint& j, double tolerance = 0.0) {
+  if (j.type != JointType::revolute) return j.within_limits(q, tolerance);
+  constexpr double kHalfTurn = 3.14159265358979323846, kTurn = 2 * kHalfTurn;
+  double a = std::abs(q) <= kHalfTurn ? q : std::remainder(q, kTurn);  // the same, cheaper
+  if (a < j.lower) a += kTurn;
+  if (a > j.upper) a -= kTurn;
+  q = a;
+  return j.within_limits(a, tolerance);
 }
 
 inline double distance_to_line(const Vector3& p, const Line& l) {

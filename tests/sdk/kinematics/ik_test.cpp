@@ -103,6 +103,42 @@ TEST(ClosedFormIk, AllSolutionsAreVerifiedAndIncludeTheGeneratingConfiguration) 
   EXPECT_GT(static_cast<double>(total) / 2000, 2.0);
 }
 
+// solve_near cuts branches off by their bound before computing them; its answer must still be
+// the nearest of every solution solve() finds, for seeds near one branch (a path) and seeds
+// anywhere (a jump), and it finds none exactly when solve() finds none.
+TEST(ClosedFormIk, NearestSolutionIsTheNearestOfAllSolutions) {
+  RobotModel m = assembly_model("arm6");
+  auto ik = ClosedFormIk::detect(m);
+  ASSERT_NE(ik, nullptr);
+  std::mt19937_64 rng(41);
+  int compared = 0, none = 0;
+  for (int k = 0; k < 3000; ++k) {
+    JointVector qt = random_q(m, rng);
+    // Every third target out of reach of some branch or of all: far poses.
+    Pose target = forward_kinematics(m, qt);
+    if (k % 3 == 2) target.p *= 1.0 + 0.6 * std::uniform_real_distribution<double>(0, 1)(rng);
+    JointVector seed = k % 2 ? JointVector(qt + random_vec(m.dof(), rng, 0.05)) : random_q(m, rng);
+    auto sols = ik->solve(target);
+    JointVector near;
+    const bool found = ik->solve_near(target, seed, near);
+    ASSERT_EQ(found, !sols.empty()) << "case " << k;
+    if (!found) {
+      ++none;
+      continue;
+    }
+    double best = 1e300;
+    for (const auto& s : sols) best = std::min(best, (s - seed).squaredNorm());
+    EXPECT_NEAR((near - seed).squaredNorm(), best, 1e-12) << "case " << k;
+    Pose got = forward_kinematics(m, near);
+    EXPECT_LE(position_error(got, target), 1e-9);
+    EXPECT_LE(orientation_error(got, target), 1e-9);
+    EXPECT_EQ(m.first_violation(near, 0.0), -1);
+    ++compared;
+  }
+  EXPECT_GT(compared, 2000);
+  EXPECT_GT(none, 50);  // the far targets did test the "no solution" answer
+}
+
 TEST(IkSolver, NearestToSeedReturnsTheBranchOfTheSeed) {
   RobotModel m = assembly_model("serial7");
   IkOptions o;

@@ -93,13 +93,24 @@ class ClosedFormIk {
   std::vector<JointVector> solve(const Pose& target, double tolerance = 1e-9) const;
   // The same without allocating.
   void solve(const Pose& target, ClosedFormSolutions& out, double tolerance = 1e-9) const;
+  // The solution nearest `seed` (Euclidean in the joints), checked the same way; false if there
+  // is none. The same answer as the nearest of solve()'s, found by a branch-and-bound over the
+  // elbow, shoulder and wrist branches, nearest branch first: along a path, where the seed is
+  // the last sample's solution, the other branches are cut off before they are computed and
+  // one solution is checked by forward kinematics instead of eight.
+  bool solve_near(const Pose& target, const JointVector& seed, JointVector& q,
+                  double tolerance = 1e-9) const;
 
   ClosedFormIk(const RobotModel& model);
 
  private:
+  struct Search;
+  void search(Search& s) const;
+
   const RobotModel* model_;
-  std::array<Twist, 6> screws_;  // space-frame screws at q = 0
-  Pose home_;                    // T_{0,tool}(0)
+  std::array<Vector3, 6> axis_;   // space-frame joint axes at q = 0 (unit)
+  std::array<Vector3, 6> point_;  // a point on each axis
+  Pose home_inverse_;            // T_{0,tool}(0)^-1
   Vector3 shoulder_;             // intersection of axes 1 and 2
   Vector3 wrist_;                // intersection of axes 4, 5, 6
 };
