@@ -454,6 +454,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     std::vector<Segment> program;
     std::string code, message;  // a refusal
     Json target;                // for the result
+    kin::JointVector peak_effort;  // per actuator, over the tool paths followed (N m or N)
   };
 
   // The generated model as a viewer draws it (docs/api.md, device.model): every joint's frame
@@ -572,29 +573,29 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return j && j->max_velocity > 0 ? j->max_velocity : 1.0;
   }
 
-  // Why holding the tool still at a path sample (actuators q; every joint `all` of a parallel
-  // robot) needs more of an actuator than its rated effort, against gravity and `wrench` (the
-  // environment's on the tool, in the tool frame); empty if none does. Statics: the inertial
-  // terms of the feeds milled here are small beside gravity and cutting, and are not included.
+  // Why a path sample (actuators q moving at qd, accelerating at qdd; every joint `all` of a
+  // parallel robot) needs more of an actuator than its rated effort, against gravity, the
+  // robot's own inertia and `wrench` (the environment's on the tool, in the tool frame); empty
+  // if none does.
+  // The efforts are added to `peak` (the largest magnitude per actuator so far).
   std::string effort_problem(const kin::JointVector& q, const kin::JointVector& all,
-                             const kin::Wrench& wrench) const {
+                             const kin::JointVector& qd, const kin::JointVector& qdd,
+                             const kin::Wrench& wrench, kin::JointVector& peak) const {
     kin::JointVector tau;
     try {
-      if (parallel_) {
-        tau = kin::actuator_statics(*parallel_, all, wrench);
-      } else {
-        const kin::JointVector zero = kin::JointVector::Zero(model_.dof());
-        tau = kin::inverse_dynamics(model_, q, zero, zero, wrench);
-      }
+      tau = parallel_ ? kin::actuator_inverse_dynamics(*parallel_, all, qd, qdd, wrench)
+                      : kin::inverse_dynamics(model_, q, qd, qdd, wrench);
     } catch (const kin::KinematicsError& e) {
       return e.what();
     }
+    peak = peak.cwiseMax(tau.cwiseAbs());
     for (int i = 0; i < model_.dof(); ++i) {
       const double rated = rated_effort_[std::size_t(i)];
       if (rated > 0 && std::abs(tau[i]) > rated) {
         const char* unit = model_.joint(i).type == kin::JointType::prismatic ? " N" : " N m";
         return "joint " + model_.joint(i).name + " would need " + num(std::abs(tau[i])) + unit +
-               " against gravity and the tool force, more than its rated " + num(rated) + unit;
+               " against gravity, its acceleration and the tool force, more than its rated " +
+               num(rated) + unit;
       }
     }
     return {};
@@ -728,6 +729,11 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
         plan_tool_motion(name, args, q, from == &initial_q_, p);
       } catch (const Json::exception& e) {  // an argument of the wrong type
         return refuse("invalid_args", name + ": " + e.what());
+      }
+      if (p.code.empty() && p.peak_effort.size() == model_.dof()) {
+        Json peak = Json::object();
+        for (int i = 0; i < model_.dof(); ++i) peak[model_.joint(i).name] = p.peak_effort[i];
+        p.target["peak_effort"] = std::move(peak);
       }
       if (p.code.empty()) {
         if (plan_cache_.size() >= 8) plan_cache_.clear();
@@ -927,13 +933,15 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
 
   // A trajectory through tool poses (cell coordinates), one per SYNC: each solved by IK seeded
   // by the sample before (parallel robots: on the same branch, within the singularity bound),
-  // and the actuators' speed between samples within their limits. q (and all, for a parallel
-  // robot) are where it starts and, on success, where it ends.
+  // the actuators' speed between samples within their limits, and every sample's actuator
+  // efforts (gravity, inertia, `wrench`) within their ratings. The velocities and
+  // accelerations are central differences over the samples, the robot at rest before the first
+  // and after the last (paths start and end at rest). q (and all, for a parallel robot) are
+  // where it starts and, on success, where it ends.
   bool follow(const std::vector<kin::Pose>& poses, const std::string& what, kin::JointVector& q,
               kin::JointVector& all, Plan& plan, const kin::Wrench& wrench = {}) const {
     const double period = 1.0 / sync_hz_;
     kin::Trajectory t;
-    kin::JointVector prev = q;
     const auto n = poses.size();
     auto refuse = [&](std::size_t k, const std::string& why) {
       const auto& p = poses[k].p;
@@ -943,6 +951,18 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                      "; nothing moved";
       return false;
     };
+    // Sample k's rates and efforts are known once sample k + 1 is solved: `held` is sample k's
+    // every joint (parallel robots), `before` sample k - 1's actuators.
+    kin::JointVector before = q, held = all;
+    if (plan.peak_effort.size() != model_.dof()) plan.peak_effort = kin::JointVector::Zero(model_.dof());
+    auto settle = [&](std::size_t k, const kin::JointVector& after) {
+      kin::TrajectorySample& s = t.samples[k];
+      s.qd = (after - before) / (2 * period);
+      s.qdd = (after - 2 * s.q + before) / (period * period);
+      before = s.q;
+      return effort_problem(s.q, held, s.qd, s.qdd, wrench, plan.peak_effort);
+    };
+    kin::JointVector prev = q;
     for (std::size_t k = 0; k < n; ++k) {
       const kin::Pose in_base = base_.inverse() * poses[k];
       kin::JointVector qk;
@@ -967,17 +987,18 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                                  " (limit " + num(limits_.max_velocity[i]) +
                                  "); lower the speed or feed");
         }
-      // The efforts of every tenth sample and of the last (they change slowly along a path).
-      if (k % 10 == 0 || k + 1 == n)
-        if (auto why = effort_problem(qk, all, wrench); !why.empty()) return refuse(k, why);
+      if (k > 0) {
+        if (auto why = settle(k - 1, qk); !why.empty()) return refuse(k - 1, why);
+      }
+      held = all;
       kin::TrajectorySample s;
       s.t = double(k) * period;
       s.q = qk;
-      s.qd = kin::JointVector::Zero(model_.dof());
-      s.qdd = kin::JointVector::Zero(model_.dof());
       t.samples.push_back(std::move(s));
       prev = qk;
     }
+    if (n > 0)
+      if (auto why = settle(n - 1, prev); !why.empty()) return refuse(n - 1, why);
     t.ok = true;
     t.duration = t.samples.empty() ? 0 : t.samples.back().t;
     plan.program.push_back(Segment{what, std::move(t), false});
@@ -1084,7 +1105,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
         cutting.force = kin::Vector3(f[0].get<double>(), f[1].get<double>(), f[2].get<double>());
         plan.target["force_n"] = f;
       }
-      const auto samples = resample(*waypoints, feed, 1.0 / sync_hz_);
+      const auto samples = resample(*waypoints, feed, linear_acceleration_, 1.0 / sync_hz_);
       // Approach and retreat along the tool axis, away from the material.
       const auto away = [this](const kin::Pose& p) {
         kin::Pose a = p;

@@ -139,20 +139,22 @@ std::vector<kin::Pose> read_pose_csv(const std::filesystem::path& file) {
   return out;
 }
 
-std::vector<kin::Pose> resample(const std::vector<kin::Pose>& w, double feed, double period) {
+std::vector<kin::Pose> resample(const std::vector<kin::Pose>& w, double feed, double acceleration,
+                                double period) {
   std::vector<kin::Pose> out;
   if (w.empty()) return out;
   out.push_back(w.front());
-  const double step = feed * period;
-  double carried = 0;  // distance along the current piece where the next sample falls
-  for (std::size_t i = 1; i < w.size(); ++i) {
-    const double length = (w[i].p - w[i - 1].p).norm();
-    double at = step - carried;
-    while (at < length) {
-      out.push_back(interpolate(w[i - 1], w[i], at / length));
-      at += step;
-    }
-    carried = length - (at - step);
+  std::vector<double> at(w.size(), 0.0);  // length along the polyline at each waypoint
+  for (std::size_t i = 1; i < w.size(); ++i) at[i] = at[i - 1] + (w[i].p - w[i - 1].p).norm();
+  const double length = at.back();
+  const double total = trapezoid_time(length, feed, acceleration);
+  std::size_t piece = 1;
+  for (std::size_t k = 1; double(k) * period < total; ++k) {
+    const double s = length * trapezoid_fraction(double(k) * period, length, feed, acceleration);
+    while (piece + 1 < w.size() && at[piece] < s) ++piece;
+    const double span = at[piece] - at[piece - 1];
+    out.push_back(span > 0 ? interpolate(w[piece - 1], w[piece], (s - at[piece - 1]) / span)
+                           : w[piece]);
   }
   if ((out.back().p - w.back().p).norm() > 1e-12 || out.size() == 1) out.push_back(w.back());
   return out;

@@ -1,7 +1,8 @@
 // Tool paths of the modular robot: straight Cartesian lines under a trapezoidal time law, the
 // dome-shaped top of a cylinder as a milling spiral, a CSV file of poses, and the resampling of
-// a polyline of poses at a constant feed. Poses are tool poses in whatever frame the caller
-// gives them (the plugin uses the cell's); nothing here knows about robots.
+// a polyline of poses at a feed, ramped up from rest and down to it. Poses are tool poses in
+// whatever frame the caller gives them (the plugin uses the cell's); nothing here knows about
+// robots.
 #pragma once
 
 #include <cellvisor/kinematics/pose.hpp>
@@ -40,9 +41,11 @@ std::vector<kin::Pose> dome_path(const DomeSpec& dome);
 // file and line.
 std::vector<kin::Pose> read_pose_csv(const std::filesystem::path& file);
 
-// The polyline through `waypoints` resampled every feed * period along its length (positions
-// interpolated linearly, orientations by slerp), the last waypoint included exactly.
+// The polyline through `waypoints` sampled every `period` seconds under a trapezoidal law in
+// its length: from rest up to `feed_m_s` at `acceleration_m_s2`, on at the feed, and down to
+// rest at the last waypoint (included exactly); positions interpolated linearly, orientations
+// by slerp.
 std::vector<kin::Pose> resample(const std::vector<kin::Pose>& waypoints, double feed_m_s,
-                                double period);
+                                double acceleration_m_s2, double period);
 
 }  // namespace cellvisor::modular_robot

@@ -11,6 +11,9 @@ add_dependencies(linear_stage_test linear_stage sim_device)
 target_include_directories(linear_stage_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 
 if(TARGET modular_robot)
+  cellvisor_gtest(tool_path_test SOURCES tool_path_test.cpp
+    ${PROJECT_SOURCE_DIR}/plugins/modular_robot/tool_path.cpp LIBS cellvisor::kinematics)
+  target_include_directories(tool_path_test PRIVATE ${PROJECT_SOURCE_DIR}/plugins)
   cellvisor_gtest(modular_robot_test SOURCES modular_robot_test.cpp
     LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen cellvisor::kinematics)
   add_dependencies(modular_robot_test modular_robot sim_device)

@@ -176,6 +176,44 @@ TEST(ParallelRobot, MoveLinearKeepsTheToolOnTheStraightLine) {
   EXPECT_LT((tool.front().p - from).norm(), 1e-3) << tool.front().p.transpose();
 }
 
+// The efforts checked along a path include the robot's own inertia: the same line with a hard
+// acceleration needs many times the efforts of a gentle one (gravity alone would need the same),
+// the result reports the peak per actuator, and a harder one is refused before anything moves.
+TEST(ParallelRobot, PathEffortsIncludeTheRobotsInertia) {
+  const Json to = {{"pose", {{"xyz", {0.06, 0.04, 0.30}}, {"rpy", {kPi, 0, 0}}}}};
+  auto peaks = [&](const char* extra) {
+    RobotCell cell(extra);
+    auto out = cell.execute("robotB", "move_linear", to);
+    EXPECT_TRUE(out.ok) << extra << ": " << out.code << ": " << out.message;
+    std::map<std::string, double> p;
+    for (auto& [joint, v] : out.result["peak_effort"].items()) p[joint] = v.get<double>();
+    return p;
+  };
+  const auto gentle = peaks(R"(, "linear_speed_mm_s": 300)");
+  const auto hard = peaks(R"(, "linear_speed_mm_s": 300, "linear_acceleration_mm_s2": 100000)");
+  ASSERT_EQ(gentle.size(), std::size_t(kDrives));
+  ASSERT_EQ(hard.size(), std::size_t(kDrives));
+  double gentle_max = 0, ratio = 0;
+  for (const auto& [joint, e] : gentle) {
+    EXPECT_GT(e, 0) << joint;
+    gentle_max = std::max(gentle_max, e);
+    ratio = std::max(ratio, hard.at(joint) / e);
+  }
+  EXPECT_LT(gentle_max, 40);  // gravity and a slow ramp, well within the 80 N m rating
+  EXPECT_GT(ratio, 5);        // the hard ramp's inertia dominates some joint
+
+  RobotCell cell(R"(, "linear_speed_mm_s": 450, "linear_acceleration_mm_s2": 100000)");
+  cell.seen->clear();
+  auto out = cell.execute("robotB", "move_linear", to);
+  EXPECT_FALSE(out.ok);
+  EXPECT_EQ(out.code, "path_refused") << out.message;
+  EXPECT_TRUE(contains(out.message, "against gravity, its acceleration and the tool force, more "
+                                    "than its rated 80 N m; nothing moved"))
+      << out.message;
+  cell.run_for(300ms);
+  expect_no_motion(*cell.seen);
+}
+
 TEST(ParallelRobot, MillPathRunsTheDomeAndTheCsvPath) {
   RobotCell cell;
   cell.seen->clear();
@@ -221,6 +259,9 @@ TEST(ParallelRobot, MillPathRunsTheDomeAndTheCsvPath) {
   out = cell.execute("robotB", "mill_path", {{"at", "top"}, {"path", csv}, {"feed_mm_s", 40}});
   ASSERT_TRUE(out.ok) << out.code << ": " << out.message;
   EXPECT_NEAR(out.result["length_mm"].get<double>(), 160, 1e-6);
+  // Ramped from rest and back at the default 500 mm/s2: 160 mm / 40 mm/s + 40 / 500 s = 4.08 s
+  // of 100 Hz samples (4 s at a constant feed).
+  EXPECT_NEAR(out.result["samples"].get<double>(), 409, 1.5);
   const auto square = commanded_tool(*cell.seen);
   std::size_t corners = 0;
   for (const auto& p : square)

@@ -87,7 +87,7 @@ TEST(SlidingMachining, ACuttingForceBeyondTheSlidesRatingIsRefusedAtCheck) {
   EXPECT_NE(r.err.find("/net/transitions/rough/do/args: slider.mill_path can never be carried out"),
             std::string::npos)
       << r.err;
-  EXPECT_NE(r.err.find("against gravity and the tool force, more than its rated 400 N;"),
+  EXPECT_NE(r.err.find("against gravity, its acceleration and the tool force, more than its rated 400 N;"),
             std::string::npos)
       << r.err;
   EXPECT_NE(r.err.find("would need "), std::string::npos) << r.err;
