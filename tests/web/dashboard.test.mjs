@@ -9,8 +9,8 @@ import { test, after, before } from "node:test";
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import path from "node:path";
-import { OBSERVER, OPERATOR, launchBrowser, login, openDashboard as open, scratch, shot, source, spawnDaemon,
-  stateIs, stopped, tcpSubscriber } from "./harness.mjs";
+import { OBSERVER, OPERATOR, scratch, source, spawnDaemon, stopped, tcpSubscriber } from "./harness.mjs";
+import { launchBrowser, login, openDashboard as open, shot, stateIs } from "./chromium.mjs";
 
 let tmp, daemon, port, apiPort, browser;
 const openDashboard = (at = port, allow = []) => open(browser, at, allow);

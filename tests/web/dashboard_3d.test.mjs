@@ -11,8 +11,8 @@ import { test, after, before } from "node:test";
 import assert from "node:assert/strict";
 import { readFileSync } from "node:fs";
 import path from "node:path";
-import { OPERATOR, launchBrowser, login, openDashboard, scratch, shot, source, spawnDaemon, stateIs,
-  stopped } from "./harness.mjs";
+import { OPERATOR, scratch, source, spawnDaemon, stopped } from "./harness.mjs";
+import { launchBrowser, login, openDashboard, shot, stateIs } from "./chromium.mjs";
 
 let tmp, browser;
 

@@ -1,33 +1,20 @@
-// What the dashboard's browser tests share: the build tree, Debian's Chromium driven by
-// playwright-core (from web/'s npm packages), cellvisord started on a cell with the tests'
-// tokens, a page that collects every console error, screenshots under the build tree.
-// A test file that imports this exits 77 (skipped) when Chromium or playwright-core are not
-// installed, or the dashboard was not built.
+// What the dashboard's browser tests share, whatever the browser: the build tree, cellvisord
+// started on a cell with the tests' tokens, a plain TCP subscriber, screenshots under the build
+// tree. Each browser's launcher and page helpers are in its own module (chromium.mjs,
+// firefox.mjs), so that a test needs only its own browser's npm package.
+// A test file that imports this exits 77 (skipped) when the dashboard was not built.
 import { spawn } from "node:child_process";
 import net from "node:net";
 import { createHash } from "node:crypto";
 import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync, writeFileSync } from "node:fs";
-import { createRequire } from "node:module";
 import { tmpdir } from "node:os";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
 
 export const source = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "../..");
 export const build = path.resolve(process.env.CELLVISOR_BUILD_DIR || path.join(source, "build"));
-const chromiumPath = process.env.CELLVISOR_CHROMIUM || "/usr/bin/chromium";
 export const shots = path.join(build, "tests/web/screenshots");
 
-let chromium;
-try {
-  chromium = createRequire(path.join(source, "web/package.json"))("playwright-core").chromium;
-} catch {
-  console.log("skipped: playwright-core is not installed in web/ (scripts/setup.sh runs npm ci there)");
-  process.exit(77);
-}
-if (!existsSync(chromiumPath)) {
-  console.log(`skipped: no Chromium at ${chromiumPath} (apt-get install chromium)`);
-  process.exit(77);
-}
 const webIndex = path.join(build, "share/cellvisor/web/index.html");
 if (!existsSync(webIndex) || !/assets\/index-[^"]*\.js/.test(readFileSync(webIndex, "utf8"))) {
   console.log(`skipped: the dashboard was not built (${webIndex} is not the bundle; see scripts/setup.sh)`);
@@ -72,41 +59,6 @@ export const stopped = (proc) => new Promise((resolve) => {
   proc.once("exit", () => resolve());
   proc.kill("SIGTERM");
 });
-
-export function launchBrowser() {
-  return chromium.launch({
-    executablePath: chromiumPath,
-    // WebGL in software (SwiftShader): the 3D view renders without a GPU.
-    args: ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-      "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
-      "--disable-sync"],
-  });
-}
-
-// A page on the dashboard at `port`; `errors` collects uncaught exceptions and console errors
-// (but those matching `allow`).
-export async function openDashboard(browser, port, allow = []) {
-  const page = await browser.newPage({ viewport: { width: 1400, height: 1000 } });
-  const errors = [];
-  page.on("pageerror", (e) => errors.push(e.message));
-  page.on("console", (m) => {
-    if (m.type() === "error" && !allow.some((re) => re.test(m.text()))) errors.push(m.text());
-  });
-  await page.goto(`http://127.0.0.1:${port}/`);
-  await page.waitForFunction(() => document.querySelector("#link").textContent === "connected");
-  return { page, errors };
-}
-
-export async function login(page, token) {
-  await page.fill("#token", token);
-  await page.click("#login button[type=submit]");
-}
-
-export const stateIs = (page, s, timeout = 15000) =>
-  page.waitForFunction((want) => document.querySelector("#state").textContent === want, s, { timeout });
-
-export const shot = (page, name, selector) =>
-  (selector ? page.locator(selector) : page).screenshot({ path: path.join(shots, `${name}.png`) });
 
 // A plain JSON-RPC client over TCP (node's net, one object per line), subscribed to every event:
 // the anchor the page's figures are measured against. `arrivals` maps seq to Date.now().
