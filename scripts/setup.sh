@@ -39,12 +39,13 @@ command -v node >/dev/null && command -v npm >/dev/null || packages+=(nodejs npm
 # What the tests use: Google Test and Benchmark, KDL as an independent reference, python-can as
 # an independent CAN peer, QEMU for the real-SocketCAN test in a VM, Redis as the API's anchor
 # (and valgrind to count what a request costs it), fastdds-tools to clean Fast DDS shared memory,
-# Chromium for the dashboard's browser test (on Node.js with npm packages), clang and its
-# libFuzzer runtime for tests/fuzz/run.sh.
+# Chromium and Firefox ESR for the dashboard's browser tests (on Node.js with npm packages; Xvfb
+# gives Firefox the X display its WebGL probe needs), clang and its libFuzzer runtime for
+# tests/fuzz/run.sh.
 if [ "$tests" = 1 ]; then
   packages+=(libgtest-dev libgmock-dev libbenchmark-dev
     liborocos-kdl-dev python3-can socat qemu-system-x86 busybox-static cpio file xz-utils
-    openssl redis-server redis-tools valgrind chromium clang libclang-rt-dev fastdds-tools)
+    openssl redis-server redis-tools valgrind chromium firefox-esr xvfb clang libclang-rt-dev fastdds-tools)
 fi
 
 if [ "$(id -u)" -ne 0 ]; then sudo=sudo; else sudo=; fi
@@ -65,14 +66,14 @@ if [ "$tests" = 1 ] && [ -x tests/vm/setup-kernel.sh ]; then
 fi
 
 # The dashboard's npm packages (web/package-lock.json: Vite, three.js, dagre, and playwright-core
-# for its browser test), only when the lock file changed. Without them the build still succeeds
-# and says that the dashboard was not built.
+# and puppeteer-core for its browser tests), only when the lock file changed. Without them the
+# build still succeeds and says that the dashboard was not built.
 if [ -f web/package-lock.json ] && command -v npm >/dev/null; then
   if ! cmp -s web/package-lock.json web/node_modules/.cellvisor-installed-lock 2>/dev/null; then
     if (cd web && npm ci --no-audit --no-fund --loglevel=error); then
       cp web/package-lock.json web/node_modules/.cellvisor-installed-lock
     else
-      echo "setup: npm ci in web/ failed; the dashboard will not be built and its browser test is skipped" >&2
+      echo "setup: npm ci in web/ failed; the dashboard will not be built and its browser tests are skipped" >&2
     fi
   fi
 else
