@@ -10,6 +10,11 @@
 // sample by sample before anything moves, each sample within reach, within the singularity
 // bound and within the actuators' velocity limits (tool_path.hpp has the geometry).
 //
+// In real time a tool path is planned on a thread of its own (a long path takes seconds), so
+// the device's executor stays free for status, cancel and the emergency stop meanwhile; what
+// the plan needs from the cell (frames, path files) is read on the executor first. In virtual
+// time it is planned in place, taking no simulated time.
+//
 //   "robotA": { "type": "modular_robot", "assembly": "assemblies/serial7.json",
 //               "bus": "virtual:robotA", "node": 1, "base": {"xyz": [0, 0, 0], "rpy": [0, 0, 0]},
 //               "simulate": true, "sync_hz": 250 }
@@ -27,8 +32,10 @@
 #include "axis_device.hpp"
 #include "tool_path.hpp"
 
+#include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <future>
 #include <limits>
 #include <map>
 #include <optional>
@@ -191,8 +198,21 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return {{"type", "object"}, {"required", {"assembly", "bus"}}, {"properties", props}};
   }
 
+  ~ModularRobot() override { abandon_planning(); }
+
+  // Both end the instruction at once; a plan still being made for it is told to stop.
+  void cancel(cellvisor::InstructionId id) override {
+    if (abandon_ && running_ && running_->id == id) abandon_->store(true);
+    AxisDevice::cancel(id);
+  }
+  void emergency_stop() override {
+    if (abandon_) abandon_->store(true);
+    AxisDevice::emergency_stop();
+  }
+
   void configure(const Json& config, cellvisor::DeviceContext& ctx) override {
     ctx_ = &ctx;
+    name_ = ctx.name();
     load_model(config);
     cellvisor::axes::BusSettings bus;
     bus.uri = cellvisor::axes::read_bus_uri(config, ctx.clock());
@@ -455,7 +475,24 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     std::string code, message;  // a refusal
     Json target;                // for the result
     kin::JointVector peak_effort;  // per actuator, over the tool paths followed (N m or N)
+    const std::atomic<bool>* abandon = nullptr;  // set: stop planning, the plan is not wanted
   };
+
+  // What a tool motion (move_pose, move_linear, mill_path) takes from the cell and the device's
+  // state, read on the executor; planning it from there reads only the model and settings.
+  struct ToolMotion {
+    std::string name;
+    Json args;
+    std::vector<kin::Pose> waypoints;  // mill_path: in the cell
+    kin::Pose target;                  // move_pose, move_linear: in the cell
+    double feed = 0, length = 0;       // mill_path
+    kin::Wrench cutting;               // mill_path: on the tool, in the tool frame
+    kin::JointVector q, all;           // where it starts (all: every joint of a parallel robot)
+    std::string cache_key;
+  };
+  static bool is_tool_motion(const std::string& name) {
+    return name == "move_pose" || name == "move_linear" || name == "mill_path";
+  }
 
   // The generated model as a viewer draws it (docs/api.md, device.model): every joint's frame
   // at q = 0 relative to its parent, its axis and limits; the catalog's bodies on the links they
@@ -653,12 +690,12 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
 
   // IK to a pose given in cell coordinates; false (with the refusal in plan) when out of reach.
   bool solve(const kin::Pose& in_cell, const kin::JointVector& seed, const std::string& what, kin::JointVector& q,
-             Plan& plan) {
+             Plan& plan) const {
     const auto r = ik_->solve(base_.inverse() * in_cell, seed);
     if (!r.converged) {
       plan.code = "out_of_reach";
       plan.message = what + " at [" + num(in_cell.p.x()) + ", " + num(in_cell.p.y()) + ", " + num(in_cell.p.z()) +
-                     "] m is out of reach of " + ctx_->name() + " (best " + num(r.position_error * 1000) + " mm, " +
+                     "] m is out of reach of " + name_ + " (best " + num(r.position_error * 1000) + " mm, " +
                      num(r.orientation_error) + " rad away, within the joint limits); nothing moved";
       return false;
     }
@@ -666,7 +703,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return true;
   }
 
-  bool move(const kin::JointVector& from, const kin::JointVector& to, const std::string& what, Plan& plan) {
+  bool move(const kin::JointVector& from, const kin::JointVector& to, const std::string& what, Plan& plan) const {
     auto t = kin::plan_joint_move(model_, from, to, limits_, kin::Profile::trapezoidal, 1.0 / sync_hz_);
     if (!t.ok) {
       plan.code = "trajectory_refused";
@@ -713,32 +750,15 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
       p.message = std::move(message);
       return p;
     };
-    if (name == "move_pose" || name == "move_linear" || name == "mill_path") {
-      // A tool path takes thousands of IK solutions to plan, on the supervisor's thread; a cell
-      // repeats the same passes from the same place (check() plans the first from the initial
-      // joints), so a plan is kept for the next time the same instruction starts at the same
-      // drive increments.
-      std::string key = name + args.dump();
-      for (int i = 0; i < model_.dof(); ++i)
-        key += " " + std::to_string(std::lround(q[i] * counts_per_unit(i)));
-      if (const auto hit = plan_cache_.find(key); hit != plan_cache_.end()) {
+    if (is_tool_motion(name)) {
+      ToolMotion m;
+      if (!prepare_tool_motion(name, args, q, from == &initial_q_, m, p)) return p;
+      if (const auto hit = plan_cache_.find(m.cache_key); hit != plan_cache_.end()) {
         ctx_->logger().debug(name + ": the plan made before for this start is reused");
         return hit->second;
       }
-      try {
-        plan_tool_motion(name, args, q, from == &initial_q_, p);
-      } catch (const Json::exception& e) {  // an argument of the wrong type
-        return refuse("invalid_args", name + ": " + e.what());
-      }
-      if (p.code.empty() && p.peak_effort.size() == model_.dof()) {
-        Json peak = Json::object();
-        for (int i = 0; i < model_.dof(); ++i) peak[model_.joint(i).name] = p.peak_effort[i];
-        p.target["peak_effort"] = std::move(peak);
-      }
-      if (p.code.empty()) {
-        if (plan_cache_.size() >= 8) plan_cache_.clear();
-        plan_cache_.emplace(std::move(key), p);
-      }
+      plan_tool_motion(m, p);
+      keep_plan(m, p);
       return p;
     }
     if (name == "move_joints") {
@@ -964,6 +984,11 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     };
     kin::JointVector prev = q;
     for (std::size_t k = 0; k < n; ++k) {
+      if (plan.abandon && k % 64 == 0 && plan.abandon->load(std::memory_order_relaxed)) {
+        plan.code = "cancelled";
+        plan.message = what + ": planning abandoned";
+        return false;
+      }
       const kin::Pose in_base = base_.inverse() * poses[k];
       kin::JointVector qk;
       if (parallel_) {
@@ -974,7 +999,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
       } else {
         const auto r = ik_->solve(in_base, prev);
         if (!r.converged)
-          return refuse(k, "out of reach of " + ctx_->name() + " (best " +
+          return refuse(k, "out of reach of " + name_ + " (best " +
                                num(r.position_error * 1000) + " mm, " + num(r.orientation_error) +
                                " rad away, within the joint limits)");
         qk = r.q;
@@ -1069,43 +1094,78 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return local;
   }
 
-  // move_pose, move_linear and mill_path, planned from joints q.
-  void plan_tool_motion(const std::string& name, const Json& args, kin::JointVector q, bool initial,
-                        Plan& plan) {
-    kin::JointVector all = parallel_ ? assembled_seed(q, initial) : kin::JointVector();
-    auto refuse_all = [&plan] { plan.program.clear(); };
-    if (name == "mill_path") {
-      const auto waypoints = mill_waypoints(args, plan);
-      if (!waypoints) return refuse_all();
-      const double feed = args.value("feed_mm_s", 50.0) / 1000.0;
-      if (!(feed > 0)) {
-        plan.code = "invalid_args";
-        plan.message = "mill_path: feed_mm_s must be positive";
-        return refuse_all();
+  // A tool path takes thousands of IK solutions to plan; a cell repeats the same passes from
+  // the same place (check() plans the first from the initial joints), so a plan is kept for the
+  // next time the same instruction starts at the same drive increments.
+  void keep_plan(const ToolMotion& m, const Plan& p) {
+    if (!p.code.empty()) return;
+    if (plan_cache_.size() >= 8) plan_cache_.clear();
+    plan_cache_.emplace(m.cache_key, p);
+  }
+
+  // move_pose, move_linear and mill_path from joints q: their targets or waypoints in the cell
+  // and their arguments checked, into m; false with the refusal in plan.
+  bool prepare_tool_motion(const std::string& name, const Json& args, const kin::JointVector& q,
+                           bool initial, ToolMotion& m, Plan& plan) {
+    auto refuse = [&plan](std::string why) {
+      plan.program.clear();
+      plan.code = "invalid_args";
+      plan.message = std::move(why);
+      return false;
+    };
+    m.name = name;
+    m.args = args;
+    m.q = q;
+    m.all = parallel_ ? assembled_seed(q, initial) : kin::JointVector();
+    m.cache_key = name + args.dump();
+    for (int i = 0; i < model_.dof(); ++i)
+      m.cache_key += " " + std::to_string(std::lround(q[i] * counts_per_unit(i)));
+    try {
+      if (name != "mill_path") {
+        const auto target = target_pose(name, args, plan);
+        if (!target) return false;
+        m.target = *target;
+        if (name == "move_linear")
+          m.feed = args.value("speed_mm_s", linear_speed_ * 1000) / 1000.0;
+        return true;
       }
-      double length = 0;
-      for (std::size_t i = 1; i < waypoints->size(); ++i)
-        length += ((*waypoints)[i].p - (*waypoints)[i - 1].p).norm();
-      if (!(length / feed * sync_hz_ <= kMaxPathSamples)) {
-        plan.code = "invalid_args";
-        plan.message = "mill_path: the path (" + num(length * 1000) + " mm at " + num(feed * 1000) +
-                       " mm/s) would take more than " + num(kMaxPathSamples) + " samples at " +
-                       num(sync_hz_) + " Hz";
-        return refuse_all();
-      }
-      kin::Wrench cutting;
+      auto waypoints = mill_waypoints(args, plan);
+      if (!waypoints) return false;
+      m.waypoints = std::move(*waypoints);
+      m.feed = args.value("feed_mm_s", 50.0) / 1000.0;
+      if (!(m.feed > 0)) return refuse("mill_path: feed_mm_s must be positive");
+      for (std::size_t i = 1; i < m.waypoints.size(); ++i)
+        m.length += (m.waypoints[i].p - m.waypoints[i - 1].p).norm();
+      if (!(m.length / m.feed * sync_hz_ <= kMaxPathSamples))
+        return refuse("mill_path: the path (" + num(m.length * 1000) + " mm at " +
+                      num(m.feed * 1000) + " mm/s) would take more than " +
+                      num(kMaxPathSamples) + " samples at " + num(sync_hz_) + " Hz");
       if (args.contains("force_n")) {
         const Json& f = args["force_n"];
         if (!f.is_array() || f.size() != 3 || !f[0].is_number() || !f[1].is_number() ||
-            !f[2].is_number()) {
-          plan.code = "invalid_args";
-          plan.message = "mill_path: force_n is [fx, fy, fz] in newtons, in the tool frame";
-          return refuse_all();
-        }
-        cutting.force = kin::Vector3(f[0].get<double>(), f[1].get<double>(), f[2].get<double>());
+            !f[2].is_number())
+          return refuse("mill_path: force_n is [fx, fy, fz] in newtons, in the tool frame");
+        m.cutting.force =
+            kin::Vector3(f[0].get<double>(), f[1].get<double>(), f[2].get<double>());
         plan.target["force_n"] = f;
       }
-      const auto samples = resample(*waypoints, feed, linear_acceleration_, 1.0 / sync_hz_);
+      if (args.contains("program")) plan.target["program"] = args["program"];
+      if (args.contains("at")) plan.target["at"] = args["at"];
+      plan.target["length_mm"] = m.length * 1000;
+      plan.target["feed_mm_s"] = m.feed * 1000;
+      return true;
+    } catch (const Json::exception& e) {  // an argument of the wrong type
+      return refuse(name + ": " + e.what());
+    }
+  }
+
+  // Plans a prepared tool motion: reads the model and the settings only (no context, no
+  // drive), so it may run off the executor.
+  void plan_tool_motion(const ToolMotion& m, Plan& plan) const {
+    kin::JointVector q = m.q, all = m.all;
+    auto refuse_all = [&plan] { plan.program.clear(); };
+    if (m.name == "mill_path") {
+      const auto samples = resample(m.waypoints, m.feed, linear_acceleration_, 1.0 / sync_hz_);
       // Approach and retreat along the tool axis, away from the material.
       const auto away = [this](const kin::Pose& p) {
         kin::Pose a = p;
@@ -1116,42 +1176,38 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
                    "mill_path: the approach above the path's start", q, all, plan) ||
           !line_to(samples.front(), linear_speed_, "mill_path: the plunge to the path's start", q,
                    all, plan) ||
-          !follow(samples, "mill_path", q, all, plan, cutting) ||
+          !follow(samples, "mill_path", q, all, plan, m.cutting) ||
           !line_to(away(samples.back()), linear_speed_,
                    "mill_path: the retreat from the path's end", q, all, plan))
         return refuse_all();
-      if (args.contains("program")) plan.target["program"] = args["program"];
-      if (args.contains("at")) plan.target["at"] = args["at"];
       plan.target["samples"] = samples.size();
-      plan.target["length_mm"] = length * 1000;
-      plan.target["feed_mm_s"] = feed * 1000;
-      return;
-    }
-    const auto target = target_pose(name, args, plan);
-    if (!target) return refuse_all();
-    if (name == "move_linear") {
-      const double speed = args.value("speed_mm_s", linear_speed_ * 1000) / 1000.0;
-      if (!line_to(*target, speed, "move_linear", q, all, plan)) return refuse_all();
-      return;
-    }
-    // move_pose: IK at the target, a joint-space trajectory; a parallel robot's checked for
-    // staying assembled all the way.
-    kin::JointVector goal;
-    if (parallel_) {
-      const auto r = parallel_ik_->solve(base_.inverse() * *target, all);
-      if (!r.ok) {
-        plan.code = "out_of_reach";
-        plan.message = "move_pose: the target at [" + num(target->p.x()) + ", " +
-                       num(target->p.y()) + ", " + num(target->p.z()) +
-                       "] m cannot be taken: " + r.reason + "; nothing moved";
+    } else if (m.name == "move_linear") {
+      if (!line_to(m.target, m.feed, "move_linear", q, all, plan)) return refuse_all();
+    } else {
+      // move_pose: IK at the target, a joint-space trajectory; a parallel robot's checked for
+      // staying assembled all the way.
+      kin::JointVector goal;
+      if (parallel_) {
+        const auto r = parallel_ik_->solve(base_.inverse() * m.target, all);
+        if (!r.ok) {
+          plan.code = "out_of_reach";
+          plan.message = "move_pose: the target at [" + num(m.target.p.x()) + ", " +
+                         num(m.target.p.y()) + ", " + num(m.target.p.z()) +
+                         "] m cannot be taken: " + r.reason + "; nothing moved";
+          return refuse_all();
+        }
+        goal = parallel_->actuated(r.q);
+      } else if (!solve(m.target, q, "move_pose target", goal, plan)) {
         return refuse_all();
       }
-      goal = parallel_->actuated(r.q);
-    } else if (!solve(*target, q, "move_pose target", goal, plan)) {
-      return refuse_all();
+      if (!move(q, goal, "move_pose", plan)) return refuse_all();
+      if (parallel_ && !stays_assembled(plan.program.back(), all, plan)) return refuse_all();
     }
-    if (!move(q, goal, "move_pose", plan)) return refuse_all();
-    if (parallel_ && !stays_assembled(plan.program.back(), all, plan)) return refuse_all();
+    if (plan.peak_effort.size() == model_.dof()) {
+      Json peak = Json::object();
+      for (int i = 0; i < model_.dof(); ++i) peak[model_.joint(i).name] = plan.peak_effort[i];
+      plan.target["peak_effort"] = std::move(peak);
+    }
   }
 
   cia402::Mode mode() const override { return cia402::Mode::cyclic_sync_position; }
@@ -1228,9 +1284,55 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return std::nullopt;
   }
 
-  // Plans from where the joints stand, once the drives are up and enabled.
-  void begin(std::uint64_t) override {
-    Plan p = plan(running_->name, running_->args);
+  // Plans from where the joints stand, once the drives are up and enabled: a tool motion in real
+  // time on the planning thread, polled from the executor (nothing but the finished plan crosses
+  // back); anything else, and everything in virtual time, at once.
+  void begin(std::uint64_t gen) override {
+    const std::string& name = running_->name;
+    if (!is_tool_motion(name) || ctx_->clock().is_virtual())
+      return start_program(plan(name, running_->args));
+    abandon_planning();
+    Plan p;
+    auto m = std::make_shared<ToolMotion>();
+    kin::JointVector q = measured();
+    for (int i = 0; i < model_.dof(); ++i) q[i] = std::clamp(q[i], model_.joint(i).lower, model_.joint(i).upper);
+    if (!prepare_tool_motion(name, running_->args, q, false, *m, p)) return start_program(std::move(p));
+    if (const auto hit = plan_cache_.find(m->cache_key); hit != plan_cache_.end()) {
+      ctx_->logger().debug(name + ": the plan made before for this start is reused");
+      return start_program(hit->second);
+    }
+    abandon_ = std::make_shared<std::atomic<bool>>(false);
+    p.abandon = abandon_.get();
+    planning_ = std::async(std::launch::async, [this, m, p = std::move(p), abandon = abandon_]() mutable {
+      plan_tool_motion(*m, p);
+      p.abandon = nullptr;
+      return std::make_pair(std::move(*m), std::move(p));
+    });
+    await_plan(gen);
+  }
+
+  void await_plan(std::uint64_t gen) {
+    running_->timer = std::make_unique<cellvisor::Timer>(ctx_->clock(), ctx_->executor());
+    running_->timer->start_after(std::chrono::milliseconds(2), [this, gen] {
+      if (!current(gen)) return;
+      if (planning_.wait_for(std::chrono::seconds(0)) != std::future_status::ready)
+        return await_plan(gen);
+      auto [m, p] = planning_.get();
+      keep_plan(m, p);
+      start_program(std::move(p));
+    });
+  }
+
+  // A plan that is still being made for an instruction that has ended: told to stop, and
+  // waited for (it stops within 64 path samples).
+  void abandon_planning() {
+    if (!planning_.valid()) return;
+    if (abandon_) abandon_->store(true);
+    planning_.wait();
+    planning_ = {};
+  }
+
+  void start_program(Plan p) {
     if (!p.code.empty()) return finish(p.code, p.message);
     running_->program = std::move(p.program);
     running_->args = {{"target", p.target}};
@@ -1340,6 +1442,10 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   kin::JointVector initial_all_;
   mutable kin::JointVector last_all_;
   std::map<std::string, Plan> plan_cache_;  // tool paths planned before, by instruction and start
+  // Real time: the tool motion being planned off the executor, and its flag to stop.
+  std::future<std::pair<ToolMotion, Plan>> planning_;
+  std::shared_ptr<std::atomic<bool>> abandon_;
+  std::string name_;  // the device's, for what the planning thread writes
   double max_condition_ = 40, linear_speed_ = 0.1, linear_acceleration_ = 0.5, angular_speed_ = 0.5;
   kin::JointLimits limits_;
   std::vector<double> rated_effort_;  // per actuated joint, N m or N; 0: not rated

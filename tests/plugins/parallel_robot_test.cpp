@@ -5,6 +5,7 @@
 // instruction says); refused paths send no new set-point.
 #include <cellvisor/kinematics/ik.hpp>
 #include <cellvisor/kinematics/parallel.hpp>
+#include <chrono>
 #include <cmath>
 #include <fstream>
 #include <map>
@@ -88,8 +89,9 @@ kin::Pose pose_of(const Json& j) {
 
 struct RobotCell : PluginCell {
   std::vector<SeenFrame>* seen = nullptr;
-  explicit RobotCell(const std::string& extra = "")
-      : PluginCell(robot_cell(unique_bus("robotB"), extra)) {
+  explicit RobotCell(const std::string& extra = "", bool real_time = false)
+      : PluginCell(robot_cell(unique_bus("robotB"), extra),
+                   std::string(CELLVISOR_SOURCE_DIR) + "/cells/test.json", real_time) {
     EXPECT_TRUE(diagnostics.empty()) << diagnostics[0].pointer << ": " << diagnostics[0].message;
     seen = &listen(unique_bus("robotB"));
     bring_up_manual();
@@ -328,4 +330,46 @@ TEST(ParallelRobot, PathsOutOfTheWorkspaceOrThroughASingularityAreRefusedBeforeA
     EXPECT_EQ(s.frame.data[1], 0x64);
     EXPECT_EQ(s.frame.data[2], 0x60);
   }
+}
+
+// In real time a tool path is planned off the device's executor: an emergency stop that comes
+// while a long path is being planned is answered at once, long before the plan could have been
+// finished, and nothing moves. The plan's own time is measured first, on the same path.
+TEST(ParallelRobot, InRealTimeAnEmergencyStopDoesNotWaitForThePlanBeingMade) {
+  using WallClock = std::chrono::steady_clock;
+  const Json slow_dome = {{"at", "top"}, {"dome", {{"pass", "finish"}}}, {"feed_mm_s", 5}};
+  auto moving = [](const std::vector<SeenFrame>& seen) {
+    for (auto& [node, values] : setpoints(seen))
+      for (auto v : values)
+        if (v != values.front()) return true;
+    return false;
+  };
+  double plan_s = 0;
+  {
+    RobotCell cell("", true);
+    cell.seen->clear();
+    const auto t0 = WallClock::now();
+    auto out = cell.start("robotB", "mill_path", slow_dome);
+    ASSERT_TRUE(cell.run_until([&] { return moving(*cell.seen) || out->has_value(); }, 120s));
+    ASSERT_FALSE(out->has_value()) << (*out)->code << ": " << (*out)->message;
+    plan_s = std::chrono::duration<double>(WallClock::now() - t0).count();
+    cell.sup->estop("end of the measurement");
+    ASSERT_TRUE(cell.run_until([&] { return out->has_value(); }, 10s));
+  }
+  std::printf("planning the slow dome took %.2f s\n", plan_s);
+  ASSERT_GT(plan_s, 0.3) << "the path is too short to tell planning from the stop";
+
+  RobotCell cell("", true);
+  cell.seen->clear();
+  auto out = cell.start("robotB", "mill_path", slow_dome);
+  cell.run_for(std::chrono::milliseconds(100));
+  ASSERT_FALSE(out->has_value());
+  const auto t1 = WallClock::now();
+  cell.sup->estop("stop while planning");
+  ASSERT_TRUE(cell.run_until([&] { return out->has_value(); }, 120s));
+  const double answered_s = std::chrono::duration<double>(WallClock::now() - t1).count();
+  EXPECT_EQ((*out)->code, "emergency_stop") << (*out)->message;
+  EXPECT_LT(answered_s, plan_s / 3) << "the stop waited for the plan";
+  cell.run_for(std::chrono::milliseconds(200));
+  EXPECT_FALSE(moving(*cell.seen));
 }
