@@ -166,8 +166,25 @@ ClosureResidue closure_residue(const ParallelModel& m, const std::vector<JointVe
   return out;
 }
 
+double rms_tool_error(const ParallelModel& m, const std::vector<ClosureToolMeasurement>& tool) {
+  if (tool.empty()) return 0.0;
+  double sum = 0;
+  for (const auto& t : tool) {
+    const Pose T0 = forward_kinematics(m.legs()[0].chain, m.leg_joints(t.q, 0));
+    sum += ((T0 * m.tool()).p - t.tool).squaredNorm();
+  }
+  return std::sqrt(sum / static_cast<double>(tool.size()));
+}
+
 ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
                                            const std::vector<JointVector>& readings,
+                                           const CalibrationOptions& options) {
+  return calibrate_closure(nominal, readings, {}, options);
+}
+
+ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
+                                           const std::vector<JointVector>& readings,
+                                           const std::vector<ClosureToolMeasurement>& tool,
                                            const CalibrationOptions& options) {
   const auto& legs = nominal.legs();
   const int loops = static_cast<int>(legs.size()) - 1;
@@ -176,6 +193,12 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
     if (readings[k].size() != nominal.joint_count())
       throw KinematicsError("calibration reading " + std::to_string(k),
                             "has " + std::to_string(readings[k].size()) +
+                                " joint readings, the model " +
+                                std::to_string(nominal.joint_count()));
+  for (std::size_t k = 0; k < tool.size(); ++k)
+    if (tool[k].q.size() != nominal.joint_count())
+      throw KinematicsError("tool measurement " + std::to_string(k),
+                            "has " + std::to_string(tool[k].q.size()) +
                                 " joint readings, the model " +
                                 std::to_string(nominal.joint_count()));
   // Columns: per leg, 6 per joint then 6 for its platform frame.
@@ -187,7 +210,8 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
   }
   const Eigen::MatrixXd& select = nominal.closure_rows();  // independent rows per loop
   const Eigen::Index rows_per = select.rows();
-  const auto rows = static_cast<Eigen::Index>(readings.size()) * rows_per;
+  const auto closure_rows = static_cast<Eigen::Index>(readings.size()) * rows_per;
+  const auto rows = closure_rows + 3 * static_cast<Eigen::Index>(tool.size());
   if (rows < cols / 4)
     throw KinematicsError(nominal.name(), "too few readings (" + std::to_string(readings.size()) +
                                               ") for " + std::to_string(cols) + " parameters");
@@ -197,6 +221,7 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
   result.rms_before = before.rms;
   result.max_before = before.max;
   result.rms_angle_before = before.rms_angle;
+  result.tool_rms_before = rms_tool_error(nominal, tool);
   std::vector<RobotModel> chains;
   for (const auto& leg : legs) chains.push_back(leg.chain);
 
@@ -235,6 +260,26 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
       const auto row = static_cast<Eigen::Index>(s) * rows_per;
       if (A) A->middleRows(row, rows_per) = select * J;
       r.segment(row, rows_per) = -(select * e);
+    }
+    // Tool rows: the tool point through leg 0 against the measured one. A space twist (w; v) of
+    // leg 0's platform moves the point p by v + w x p.
+    const RobotModel& chain = model[0];
+    for (std::size_t s = 0; s < tool.size(); ++s) {
+      LinkFrames frames;
+      const Pose T0 = forward_kinematics(chain, nominal.leg_joints(tool[s].q, 0), frames);
+      const Vector3 p = (T0 * nominal.tool()).p;
+      const auto row = closure_rows + 3 * static_cast<Eigen::Index>(s);
+      r.segment<3>(row) = tool[s].tool - p;
+      if (!A) continue;
+      Eigen::Matrix<double, 3, 6> point;
+      point << -skew(p), Matrix3::Identity();
+      A->middleRows(row, 3).setZero();
+      for (int i = 0; i < chain.dof(); ++i) {
+        const Joint& j = chain.joint(i);
+        Pose F = (j.parent < 0 ? Pose{} : frames[j.parent]) * j.origin;
+        A->block<3, 6>(row, first[0] + 6 * i) = point * F.adjoint();
+      }
+      A->block<3, 6>(row, first[0] + 6 * chain.dof()) = point * T0.adjoint();
     }
   };
   auto stepped = [&](const std::vector<RobotModel>& model, const Eigen::VectorXd& step) {
@@ -331,6 +376,7 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
   result.rms_after = after.rms;
   result.max_after = after.max;
   result.rms_angle_after = after.rms_angle;
+  result.tool_rms_after = rms_tool_error(result.corrected, tool);
   return result;
 }
 

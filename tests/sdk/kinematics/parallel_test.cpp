@@ -813,7 +813,7 @@ TEST_P(ParallelRobots, InverseDynamicsBalancesTheActuatorsPowerAgainstTheRateOfE
 
 // ---- self-calibration ---------------------------------------------------------------------------
 
-TEST_P(ParallelRobots, SelfCalibrationFromThePassiveJointsReducesTheClosureResidueTenfoldOnFreshPoses) {
+TEST_P(ParallelRobots, SelfCalibrationClosesTheLoopsTenfoldAndToolMeasurementsPlaceTheToolTenfoldCloser) {
   ParallelModel nominal = load(GetParam());
   // The robot as built: every joint's initial pose and every leg's platform frame off by up to
   // 1 mm and 0.2 degrees, in random directions (a planar robot's within its plane: about the
@@ -840,6 +840,7 @@ TEST_P(ParallelRobots, SelfCalibrationFromThePassiveJointsReducesTheClosureResid
   // 4e-5 rad (0.02 mm at half a metre).
   ParallelIk ik(nominal);
   std::normal_distribution<double> noise(0, 4e-5);
+  std::vector<Vector3>* tool_seen = nullptr;  // where the real tool was, when set
   auto readings = [&](std::uint64_t seed, int count) {
     std::mt19937_64 poses(seed);
     std::vector<JointVector> out;
@@ -855,6 +856,7 @@ TEST_P(ParallelRobots, SelfCalibrationFromThePassiveJointsReducesTheClosureResid
       JointVector q = f.q;
       for (int j = 0; j < q.size(); ++j) q[j] += noise(rng);
       out.push_back(q);
+      if (tool_seen) tool_seen->push_back(f.tool.p);
     }
     return out;
   };
@@ -875,24 +877,26 @@ TEST_P(ParallelRobots, SelfCalibrationFromThePassiveJointsReducesTheClosureResid
     for (const auto& d : leg) largest_shift = std::max(largest_shift, d.tail<3>().norm());
   for (const auto& d : r.platform_parameters)
     largest_shift = std::max(largest_shift, d.tail<3>().norm());
-  double tool_nominal = 0, tool_calibrated = 0;
-  int placed = 0;
-  std::mt19937_64 poses(303);
-  for (int k = 0; k < 30; ++k) {
-    auto s = ik.solve_centred(random_pose(nominal, poses));
-    if (!s.ok) continue;
-    JointVector qa = nominal.actuated(s.q);
-    auto real = forward_kinematics(truth, qa, s.q, tight());
-    auto fn = forward_kinematics(nominal, qa, s.q, tight());
-    auto fc = forward_kinematics(r.corrected, qa, s.q, tight());
-    if (!real.converged || !fn.converged || !fc.converged) continue;
-    tool_nominal += (real.tool.p - fn.tool.p).squaredNorm();
-    tool_calibrated += (real.tool.p - fc.tool.p).squaredNorm();
-    ++placed;
-  }
-  ASSERT_GE(placed, 20);
-  tool_nominal = std::sqrt(tool_nominal / placed);
-  tool_calibrated = std::sqrt(tool_calibrated / placed);
+  // RMS distance on fresh poses between where the real robot puts the tool and where `model`
+  // says it is, both from the actuators.
+  auto tool_off = [&](const ParallelModel& model) {
+    double sum = 0;
+    int placed = 0;
+    std::mt19937_64 poses(303);
+    for (int k = 0; k < 30; ++k) {
+      auto s = ik.solve_centred(random_pose(nominal, poses));
+      if (!s.ok) continue;
+      JointVector qa = nominal.actuated(s.q);
+      auto real = forward_kinematics(truth, qa, s.q, tight());
+      auto f = forward_kinematics(model, qa, s.q, tight());
+      if (!real.converged || !f.converged) continue;
+      sum += (real.tool.p - f.tool.p).squaredNorm();
+      ++placed;
+    }
+    EXPECT_GE(placed, 20);
+    return std::sqrt(sum / std::max(placed, 1));
+  };
+  const double tool_nominal = tool_off(nominal), tool_calibrated = tool_off(r.corrected);
   std::printf("%s: tool position from the actuators %.3f mm -> %.3f mm off the real robot's; "
               "largest parameter shift %.2f mm\n",
               GetParam().c_str(), tool_nominal * 1e3, tool_calibrated * 1e3, largest_shift * 1e3);
@@ -908,6 +912,28 @@ TEST_P(ParallelRobots, SelfCalibrationFromThePassiveJointsReducesTheClosureResid
   EXPECT_LE(after.rms, before.rms / 10);
   EXPECT_LE(after.rms_angle, before.rms_angle / 10);
   EXPECT_LT(r.rms_after, r.rms_before / 10);  // on the identification data too
+
+  // With the tool measured from outside at 30 of the poses (0.02 mm of noise per axis), what the
+  // loops cannot see is pinned too: the tool comes where the actuators put it, tenfold closer.
+  std::vector<Vector3> seen;
+  tool_seen = &seen;
+  std::vector<JointVector> at_tool = readings(404, 30);
+  tool_seen = nullptr;
+  std::normal_distribution<double> probe(0, 2e-5);
+  std::vector<ClosureToolMeasurement> tool;
+  for (std::size_t k = 0; k < at_tool.size(); ++k)
+    tool.push_back({at_tool[k], seen[k] + Vector3(probe(rng), probe(rng), probe(rng))});
+  ClosureCalibrationResult t = calibrate_closure(nominal, data, tool);
+  const double tool_measured = tool_off(t.corrected);
+  const ClosureResidue closed = closure_residue(t.corrected, fresh);
+  std::printf("%s: with 30 tool measurements: tool position from the actuators %.3f mm -> %.3f mm "
+              "(closure alone %.3f mm); tool residue %.3f -> %.3f mm; closure on fresh poses "
+              "%.4f mm\n",
+              GetParam().c_str(), tool_nominal * 1e3, tool_measured * 1e3, tool_calibrated * 1e3,
+              t.tool_rms_before * 1e3, t.tool_rms_after * 1e3, closed.rms * 1e3);
+  EXPECT_LE(tool_measured, tool_nominal / 10);
+  EXPECT_LE(closed.rms, before.rms / 10);  // and the loops still close
+  EXPECT_LT(t.tool_rms_after, t.tool_rms_before / 10);
 }
 
 TEST(ParallelCalibration, ReadingsOfTheWrongSizeAndTooFewReadingsAreRefused) {

@@ -64,6 +64,8 @@ struct ClosureCalibrationResult {
   // reach (m) and the angle between their platform frames (rad), RMS and largest.
   double rms_before = 0.0, rms_after = 0.0, max_before = 0.0, max_after = 0.0;
   double rms_angle_before = 0.0, rms_angle_after = 0.0;
+  // With tool measurements: |p_measured - p_model| over them (m), RMS before and after.
+  double tool_rms_before = 0.0, tool_rms_after = 0.0;
   int iterations = 0;
   int rank = 0;
 };
@@ -72,6 +74,25 @@ struct ClosureCalibrationResult {
 ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
                                            const std::vector<JointVector>& readings,
                                            const CalibrationOptions& options = {});
+
+// A tool position measured from outside (a laser tracker, a touch probe on a reference) in the
+// robot's base frame, with every joint read there.
+struct ClosureToolMeasurement {
+  JointVector q;  // every joint, ParallelModel's order
+  Vector3 tool;   // the tool centre point, measured
+};
+
+// The same, with tool measurements added to the closure data: they pin what the loops cannot
+// see (every platform frame moved together, which is where the tool sits on the platform; and,
+// where the passive joints do not fix the platform, how the legs place it), so the tool comes
+// where the actuators put it. Their rows are weighted as the closure's position rows (m).
+ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
+                                           const std::vector<JointVector>& readings,
+                                           const std::vector<ClosureToolMeasurement>& tool,
+                                           const CalibrationOptions& options = {});
+
+// RMS of |p_measured - p_model| over tool measurements, the tool placed through the first leg.
+double rms_tool_error(const ParallelModel& model, const std::vector<ClosureToolMeasurement>& tool);
 
 // RMS and largest loop-closure residue (m) and RMS angle (rad) of `model` over `readings`; for
 // a planar robot, in its plane of motion (what its loop-closure equations constrain).
