@@ -15,21 +15,6 @@ using namespace detail;
 
 namespace {
 
-// exp([S] t) of a revolute screw (unit axis w through r): the rotation by t about w, and the
-// translation (I - R) r that keeps the axis in place.
-Pose turn(const Vector3& w, const Vector3& r, double t) {
-  double s, c;
-  sin_cos(t, s, c);
-  const double v = 1.0 - c;
-  const double xs = w.x() * s, ys = w.y() * s, zs = w.z() * s;
-  const double xv = w.x() * v, yv = w.y() * v, zv = w.z() * v;
-  Matrix3 R;
-  R << w.x() * xv + c, w.y() * xv - zs, w.z() * xv + ys,  //
-      w.x() * yv + zs, w.y() * yv + c, w.z() * yv - xs,    //
-      w.x() * zv - ys, w.y() * zv + xs, w.z() * zv + c;
-  return {R, r - R * r};
-}
-
 constexpr double kNone = std::numeric_limits<double>::infinity();
 
 }  // namespace
@@ -48,11 +33,13 @@ struct ClosedFormIk::Search {
 
 ClosedFormIk::ClosedFormIk(const RobotModel& model) : model_(&model) {
   LinkFrames f;
-  home_inverse_ = forward_kinematics(model, JointVector::Zero(model.dof()), f).inverse();
+  home_ = forward_kinematics(model, JointVector::Zero(model.dof()), f);
+  home_inverse_ = home_.inverse();
   for (int i = 0; i < 6; ++i) {
     const auto k = static_cast<std::size_t>(i);
     axis_[k] = (f[i].R * model.joint(i).axis).normalized();
     point_[k] = f[i].p;
+    screw_[k] = RevoluteScrew(axis_[k], point_[k]);
   }
 }
 
@@ -120,15 +107,21 @@ void ClosedFormIk::search(Search& s) const {
   const Vector3 off = wrist_ + axis_[5].unitOrthogonal();  // a point off axis 6 fixes its angle
 
   JointVector q(6);
+  std::array<Angle, 6> at;  // each joint's angle as solved, with its sine and cosine
   // Joint i at angle a (wrapped into its limits) on top of the partial distance d; the new
   // partial distance, or kNone when the branch is outside the limits or cannot win.
-  auto fix = [&](int i, double a, double d) {
-    if (!wrap_into(a, m.joint(i))) return kNone;
-    q[i] = a;
+  auto fix = [&](int i, Angle a, double d) {
+    if (!wrap_into(a.t, m.joint(i))) return kNone;  // whole turns: the same sine and cosine
+    q[i] = a.t;
+    at[static_cast<std::size_t>(i)] = a;
     if (!s.seed) return 0.0;
-    const double e = a - (*s.seed)[i];
+    const double e = a.t - (*s.seed)[i];
     const double dd = d + e * e;
     return dd < s.best_d ? dd : kNone;
+  };
+  auto turn = [&](int i) {
+    const Angle& a = at[static_cast<std::size_t>(i)];
+    return screw_[static_cast<std::size_t>(i)].exp(a.s, a.c);
   };
   // Two branches in the order of their bounds (kNone last, and not taken).
   auto order = [](std::array<double, 2>& d, std::array<int, 2>& idx, int count) {
@@ -136,9 +129,16 @@ void ClosedFormIk::search(Search& s) const {
     if (count == 2 && d[1] < d[0]) idx = {1, 0};
   };
 
-  auto leaf = [&](double d) {
-    const Pose T = forward_kinematics(m, q);
-    if (position_error(T, target) > s.tolerance || orientation_error(T, target) > s.tolerance)
+  // The rotation angle between R and R_target is within tol exactly when
+  // |R - R_target|_F^2 = 8 sin^2(angle / 2) is within 8 sin^2(tol / 2): no logarithm needed.
+  const double half = 0.5 * s.tolerance, rotation_bound = 8 * half * half;  // sin x = x here
+  // A candidate is checked by the product of exponentials it was solved from, T = e1 ... e6 M
+  // (equal to the Local POE forward kinematics to rounding): the subproblems return the nearest
+  // angles also where no exact answer exists (a clamped cosine, a point off the sphere), and
+  // then T misses the target.
+  auto leaf = [&](double d, const Pose& T) {
+    if (position_error(T, target) > s.tolerance ||
+        (T.R - target.R).squaredNorm() > rotation_bound)
       return;
     if (s.all) {
       for (int k = 0; k < s.all->count; ++k)
@@ -149,66 +149,63 @@ void ClosedFormIk::search(Search& s) const {
     if (d < s.best_d) s.best_d = d, s.best = q;
   };
 
-  // Wrist: (t4, t5) by subproblem 2 on g2 = e4 e5 e6, then t6.
-  auto wrist = [&](const Pose& e123, double d) {
-    const Pose g2 = e123.inverse() * g1;
-    const auto t45 = subproblem2(axis_[3], axis_[4], wrist_, p6, g2 * p6);
+  // A pair of joints (first, first + 1) from subproblem 2's branches, the nearer first: calls
+  // next(d) with the pair fixed, for every branch that can still win.
+  auto pairs = [&](int first, const Two<std::pair<Angle, Angle>>& branches, double d,
+                   const auto& next) {
     std::array<double, 2> dd{kNone, kNone};
-    std::array<Eigen::Vector2d, 2> t{};
-    for (int b = 0; b < t45.count; ++b) {
-      const auto [t4, t5] = t45.v[static_cast<std::size_t>(b)];
-      double x = fix(3, t4, d);
-      if (x != kNone) x = fix(4, t5, x);
+    std::array<std::pair<Angle, Angle>, 2> fixed{};
+    for (int b = 0; b < branches.count; ++b) {
+      const auto& [a, c] = branches.v[static_cast<std::size_t>(b)];
+      double x = fix(first, a, d);
+      if (x != kNone) x = fix(first + 1, c, x);
       dd[static_cast<std::size_t>(b)] = x;
-      t[static_cast<std::size_t>(b)] = {q[3], q[4]};
+      fixed[static_cast<std::size_t>(b)] = {at[static_cast<std::size_t>(first)],
+                                            at[static_cast<std::size_t>(first + 1)]};
     }
     std::array<int, 2> idx;
-    order(dd, idx, t45.count);
+    order(dd, idx, branches.count);
     for (int b : idx) {
-      if (b >= t45.count || !(dd[static_cast<std::size_t>(b)] < s.best_d)) continue;
-      q[3] = t[static_cast<std::size_t>(b)][0];
-      q[4] = t[static_cast<std::size_t>(b)][1];
-      const Pose e45 = turn(axis_[3], point_[3], q[3]) * turn(axis_[4], point_[4], q[4]);
-      const double t6 = subproblem1(axis_[5], wrist_, off, e45.inverse() * (g2 * off));
-      const double x = fix(5, t6, dd[static_cast<std::size_t>(b)]);
-      if (x != kNone) leaf(x);
+      if (b >= branches.count || !(dd[static_cast<std::size_t>(b)] < s.best_d)) continue;
+      const auto& [a, c] = fixed[static_cast<std::size_t>(b)];
+      at[static_cast<std::size_t>(first)] = a;
+      at[static_cast<std::size_t>(first + 1)] = c;
+      q[first] = a.t;
+      q[first + 1] = c.t;
+      next(dd[static_cast<std::size_t>(b)]);
     }
   };
 
   // Elbow: t3 by subproblem 3 (the wrist centre's distance from the shoulder), then the
-  // shoulder's (t1, t2) by subproblem 2.
-  const auto t3s = subproblem3(axis_[2], point_[2], wrist_, shoulder_, (pw_target - shoulder_).norm());
+  // shoulder's (t1, t2) by subproblem 2, the wrist's (t4, t5) by subproblem 2 on
+  // g2 = e4 e5 e6, and t6 by subproblem 1.
+  const auto t3s =
+      subproblem3_angles(axis_[2], point_[2], wrist_, shoulder_, (pw_target - shoulder_).norm());
   std::array<double, 2> d3{kNone, kNone};
-  std::array<double, 2> a3{};
+  std::array<Angle, 2> a3{};
   for (int b = 0; b < t3s.count; ++b) {
     d3[static_cast<std::size_t>(b)] = fix(2, t3s.v[static_cast<std::size_t>(b)], 0.0);
-    a3[static_cast<std::size_t>(b)] = q[2];
+    a3[static_cast<std::size_t>(b)] = at[2];
   }
   std::array<int, 2> i3;
   order(d3, i3, t3s.count);
   for (int b3 : i3) {
     if (b3 >= t3s.count || !(d3[static_cast<std::size_t>(b3)] < s.best_d)) continue;
-    q[2] = a3[static_cast<std::size_t>(b3)];
-    const Pose e3 = turn(axis_[2], point_[2], q[2]);
+    at[2] = a3[static_cast<std::size_t>(b3)];
+    q[2] = at[2].t;
+    const Pose e3 = turn(2);
     const auto t12 = subproblem2(axis_[0], axis_[1], shoulder_, e3 * wrist_, pw_target);
-    std::array<double, 2> d12{kNone, kNone};
-    std::array<Eigen::Vector2d, 2> t{};
-    for (int b = 0; b < t12.count; ++b) {
-      const auto [t1, t2] = t12.v[static_cast<std::size_t>(b)];
-      double x = fix(0, t1, d3[static_cast<std::size_t>(b3)]);
-      if (x != kNone) x = fix(1, t2, x);
-      d12[static_cast<std::size_t>(b)] = x;
-      t[static_cast<std::size_t>(b)] = {q[0], q[1]};
-    }
-    std::array<int, 2> i12;
-    order(d12, i12, t12.count);
-    for (int b : i12) {
-      if (b >= t12.count || !(d12[static_cast<std::size_t>(b)] < s.best_d)) continue;
-      q[0] = t[static_cast<std::size_t>(b)][0];
-      q[1] = t[static_cast<std::size_t>(b)][1];
-      wrist(turn(axis_[0], point_[0], q[0]) * turn(axis_[1], point_[1], q[1]) * e3,
-            d12[static_cast<std::size_t>(b)]);
-    }
+    pairs(0, t12, d3[static_cast<std::size_t>(b3)], [&](double d12) {
+      const Pose e123 = turn(0) * turn(1) * e3;
+      const Pose g2 = e123.inverse() * g1;
+      const auto t45 = subproblem2(axis_[3], axis_[4], wrist_, p6, g2 * p6);
+      pairs(3, t45, d12, [&](double d45) {
+        const Pose e45 = turn(3) * turn(4);
+        const Angle t6 = subproblem1_angle(axis_[5], wrist_, off, e45.inverse() * (g2 * off));
+        const double d6 = fix(5, t6, d45);
+        if (d6 != kNone) leaf(d6, e123 * e45 * turn(5) * home_);
+      });
+    });
   }
 }
 

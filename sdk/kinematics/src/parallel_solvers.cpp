@@ -119,7 +119,7 @@ struct ParallelIk::LegSolver {
   std::unique_ptr<IkSolver> numeric;
   // planar3: the common axis w, a point on every axis, the screws and the home platform frame.
   Vector3 w, r1, r2, r3, off;
-  Twist s1, s2, s3;
+  RevoluteScrew e1, e2;
   Pose home_inverse;
 };
 
@@ -147,9 +147,8 @@ ParallelIk::ParallelIk(const ParallelModel& model, ParallelOptions options)
         s.r2 = f[1].p;
         s.r3 = f[2].p;
         s.off = s.r3 + w.unitOrthogonal();
-        s.s1 = f[0].transform(c.joint(0).screw());
-        s.s2 = f[1].transform(c.joint(1).screw());
-        s.s3 = f[2].transform(c.joint(2).screw());
+        s.e1 = RevoluteScrew(w, s.r1);
+        s.e2 = RevoluteScrew(w, s.r2);
         s.home_inverse = H.inverse();
       }
     }
@@ -235,15 +234,15 @@ bool ParallelIk::solve_leg(int index, const Pose& platform, const JointVector* s
       int found = 0, within_limits = 0;
       std::array<JointVector, 2> q;
       std::array<double, 2> d{};
-      for (double t2 : subproblem3(s.w, s.r2, s.r3, s.r1, reach)) {
-        Pose e2 = exp_se3(s.s2, t2);
-        double t1 = subproblem1(s.w, s.r1, e2 * s.r3, c3);
-        Pose e12 = exp_se3(s.s1, t1) * e2;
+      for (const Angle& t2 : subproblem3_angles(s.w, s.r2, s.r3, s.r1, reach)) {
+        Pose e2 = s.e2.exp(t2.s, t2.c);
+        const Angle t1 = subproblem1_angle(s.w, s.r1, e2 * s.r3, c3);
+        Pose e12 = s.e1.exp(t1.s, t1.c) * e2;
         double t3 = subproblem1(s.w, s.r3, s.off, e12.inverse() * (g * s.off));
         ++found;
         JointVector& k = q[static_cast<std::size_t>(within_limits)];
         k.resize(3);
-        k << t1, t2, t3;
+        k << t1.t, t2.t, t3;
         if (within(k)) d[static_cast<std::size_t>(within_limits++)] = score(k);
       }
       if (within_limits == 2 && d[1] < d[0]) std::swap(q[0], q[1]), std::swap(d[0], d[1]);

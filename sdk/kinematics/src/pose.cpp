@@ -114,6 +114,16 @@ Pose exp_se3(const Twist& s, double theta) {
 
 Pose exp_se3(const Vector6& xi) { return exp_se3(Twist::from_vector(xi), 1.0); }
 
+RevoluteScrew::RevoluteScrew(const Vector3& w, const Vector3& r)
+    : K(skew(w)), K2(K * K), Kr(K * r), K2r(K2 * r) {}
+
+Pose RevoluteScrew::exp(double s, double c) const {
+  const double v = 1.0 - c;
+  return {Matrix3::Identity() + s * K + v * K2, -(s * Kr + v * K2r)};
+}
+
+Pose RevoluteScrew::exp(double t) const { return exp(std::sin(t), std::cos(t)); }
+
 Vector6 log_se3(const Pose& T) {
   Vector3 w = log_so3(T.R);
   double th = w.norm();

@@ -33,7 +33,12 @@ inline std::optional<Vector3> intersection(const Line& a, const Line& b, double 
 inline bool wrap_into(double& q, const Joint& j, double tolerance = 0.0) {
   if (j.type != JointType::revolute) return j.within_limits(q, tolerance);
   constexpr double kHalfTurn = 3.14159265358979323846, kTurn = 2 * kHalfTurn;
-  double a = std::abs(q) <= kHalfTurn ? q : std::remainder(q, kTurn);  // the same, cheaper
+  // remainder(q, 2 pi), cheaper for the angles the subproblems return (|q| < 3 pi): there one
+  // exact subtraction of the turn gives the same.
+  double a = q;
+  if (a > kHalfTurn) a -= kTurn;
+  else if (a < -kHalfTurn) a += kTurn;
+  if (std::abs(a) > kHalfTurn) a = std::remainder(q, kTurn);
   if (a < j.lower) a += kTurn;
   if (a > j.upper) a -= kTurn;
   q = a;
@@ -44,11 +49,28 @@ inline double distance_to_line(const Vector3& p, const Line& l) {
   return (p - l.point).cross(l.dir).norm();
 }
 
+// An angle with its sine and cosine, which the subproblems know without computing them from
+// the angle (a rotation by it then needs no trigonometry).
+struct Angle {
+  double t = 0.0, s = 0.0, c = 1.0;
+};
+
+// The angle of the vector (x, y).
+inline Angle angle_of(double x, double y) {
+  const double h = std::sqrt(x * x + y * y);
+  if (!(h > 0)) return {};
+  return {std::atan2(y, x), y / h, x / h};
+}
+
 // Subproblem 1: the angle that turns p onto q about the axis (w through r).
-inline double subproblem1(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q) {
+inline Angle subproblem1_angle(const Vector3& w, const Vector3& r, const Vector3& p,
+                               const Vector3& q) {
   Vector3 u = p - r, v = q - r;
   Vector3 up = u - w * w.dot(u), vp = v - w * w.dot(v);
-  return std::atan2(w.dot(up.cross(vp)), up.dot(vp));
+  return angle_of(up.dot(vp), w.dot(up.cross(vp)));
+}
+inline double subproblem1(const Vector3& w, const Vector3& r, const Vector3& p, const Vector3& q) {
+  return subproblem1_angle(w, r, p, q).t;
 }
 
 // Up to two answers of a subproblem, on the stack.
@@ -62,7 +84,7 @@ struct Two {
 };
 
 // Subproblem 2: exp(w1 t1) exp(w2 t2) p = q, axes meeting at r. Up to two (t1, t2).
-inline Two<std::pair<double, double>> subproblem2(const Vector3& w1, const Vector3& w2,
+inline Two<std::pair<Angle, Angle>> subproblem2(const Vector3& w1, const Vector3& w2,
                                                   const Vector3& r, const Vector3& p,
                                                   const Vector3& q) {
   Vector3 u = p - r, v = q - r;
@@ -73,33 +95,42 @@ inline Two<std::pair<double, double>> subproblem2(const Vector3& w1, const Vecto
   Vector3 cr = w1.cross(w2);
   double g2 =
       (u.squaredNorm() - alpha * alpha - beta * beta - 2 * alpha * beta * c) / cr.squaredNorm();
-  Two<std::pair<double, double>> out;
+  Two<std::pair<Angle, Angle>> out;
   if (g2 < -1e-9 * std::max(1.0, u.squaredNorm())) return out;
   double g = std::sqrt(std::max(g2, 0.0));
   for (double sign : {1.0, -1.0}) {
     Vector3 z = alpha * w1 + beta * w2 + sign * g * cr;
     Vector3 cpt = z + r;
-    out.push({subproblem1(w1, r, cpt, q), subproblem1(w2, r, p, cpt)});
+    out.push({subproblem1_angle(w1, r, cpt, q), subproblem1_angle(w2, r, p, cpt)});
     if (g == 0.0) break;
   }
   return out;
 }
 
 // Subproblem 3: |exp(w t) p - q| = delta. Up to two t.
-inline Two<double> subproblem3(const Vector3& w, const Vector3& r, const Vector3& p,
-                               const Vector3& q, double delta) {
+inline Two<Angle> subproblem3_angles(const Vector3& w, const Vector3& r, const Vector3& p,
+                                     const Vector3& q, double delta) {
   Vector3 u = p - r, v = q - r;
   Vector3 up = u - w * w.dot(u), vp = v - w * w.dot(v);
   double d2 = delta * delta - std::pow(w.dot(p - q), 2);
   double nu = up.norm(), nv = vp.norm();
-  Two<double> out;
+  Two<Angle> out;
   if (nu < 1e-12 || nv < 1e-12) return out;
-  double theta0 = std::atan2(w.dot(up.cross(vp)), up.dot(vp));
+  const Angle theta0 = angle_of(up.dot(vp), w.dot(up.cross(vp)));
   double arg = (nu * nu + nv * nv - d2) / (2 * nu * nv);
   if (arg > 1.0 + 1e-9 || arg < -1.0 - 1e-9) return out;
-  double phi = std::acos(std::clamp(arg, -1.0, 1.0));
-  out.push(theta0 + phi);
-  if (phi > 1e-12) out.push(theta0 - phi);
+  const double cp = std::clamp(arg, -1.0, 1.0), sp = std::sqrt(1.0 - cp * cp);
+  const double phi = std::acos(cp);
+  // theta0 +- phi, its sine and cosine by the sum formulas.
+  out.push({theta0.t + phi, theta0.s * cp + theta0.c * sp, theta0.c * cp - theta0.s * sp});
+  if (phi > 1e-12)
+    out.push({theta0.t - phi, theta0.s * cp - theta0.c * sp, theta0.c * cp + theta0.s * sp});
+  return out;
+}
+inline Two<double> subproblem3(const Vector3& w, const Vector3& r, const Vector3& p,
+                               const Vector3& q, double delta) {
+  Two<double> out;
+  for (const Angle& a : subproblem3_angles(w, r, p, q, delta)) out.push(a.t);
   return out;
 }
 

@@ -89,7 +89,8 @@ class ClosedFormIk {
   // nullptr when the structure does not allow closed-form solutions; `why` says what is missing.
   static std::unique_ptr<ClosedFormIk> detect(const RobotModel& model, std::string* why = nullptr);
   // All solutions within the joint limits (revolute angles shifted by 2 pi into the limits when
-  // possible), each checked by forward kinematics to `tolerance`.
+  // possible), each checked to reach the target within `tolerance` by the product of
+  // exponentials it was solved from (the forward kinematics, to rounding).
   std::vector<JointVector> solve(const Pose& target, double tolerance = 1e-9) const;
   // The same without allocating.
   void solve(const Pose& target, ClosedFormSolutions& out, double tolerance = 1e-9) const;
@@ -110,7 +111,8 @@ class ClosedFormIk {
   const RobotModel* model_;
   std::array<Vector3, 6> axis_;   // space-frame joint axes at q = 0 (unit)
   std::array<Vector3, 6> point_;  // a point on each axis
-  Pose home_inverse_;            // T_{0,tool}(0)^-1
+  std::array<RevoluteScrew, 6> screw_;  // each joint's, in the space frame at q = 0
+  Pose home_, home_inverse_;     // T_{0,tool}(0) and its inverse
   Vector3 shoulder_;             // intersection of axes 1 and 2
   Vector3 wrist_;                // intersection of axes 4, 5, 6
 };

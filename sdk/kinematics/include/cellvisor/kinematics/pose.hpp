@@ -77,6 +77,20 @@ Vector3 log_so3(const Matrix3& R);
 Pose exp_se3(const Twist& screw, double theta);
 // exp of a twist as a 6-vector (w; v).
 Pose exp_se3(const Vector6& xi);
+
+// exp([S] t) of one revolute screw (unit axis w through the point r) for many angles, by terms
+// made once (Rodrigues' formula: R = I + sin t K + (1 - cos t) K^2 with K = [w]x, and the
+// translation (I - R) r that keeps the axis in place). Given sin t and cos t, as a solver that
+// found the angle from them has them, it takes no trigonometry.
+struct RevoluteScrew {
+  RevoluteScrew() = default;
+  RevoluteScrew(const Vector3& w, const Vector3& r);
+  Pose exp(double sin_t, double cos_t) const;
+  Pose exp(double t) const;
+
+  Matrix3 K = Matrix3::Zero(), K2 = Matrix3::Zero();
+  Vector3 Kr = Vector3::Zero(), K2r = Vector3::Zero();
+};
 // The twist xi with exp(xi) = T.
 Vector6 log_se3(const Pose& T);
 // Rotation about a unit axis by angle, faster than exp_so3 when the axis is known to be unit.
