@@ -98,7 +98,7 @@ class ClosedFormIk {
   // is none. The same answer as the nearest of solve()'s, found by a branch-and-bound over the
   // elbow, shoulder and wrist branches, nearest branch first: along a path, where the seed is
   // the last sample's solution, the other branches are cut off before they are computed and
-  // one solution is checked by forward kinematics instead of eight.
+  // one solution is checked instead of eight.
   bool solve_near(const Pose& target, const JointVector& seed, JointVector& q,
                   double tolerance = 1e-9) const;
 
