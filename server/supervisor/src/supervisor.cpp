@@ -1246,6 +1246,21 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
   }
 }
 
+std::string Supervisor::broken_invariant() const {
+  if (watched_.empty()) return {};
+  std::vector<std::uint32_t> in_flight;
+  if (watch_running_)
+    for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t)
+      in_flight.push_back(net_->in_flight(t));
+  for (std::size_t i : watched_) {
+    const petri::NamedFormula& p = cell_.properties[i];
+    if (!p.formula.args[0].holds(cell_.net, net_->marking(), in_flight))
+      return "property \"" + p.name + "\" is violated: " +
+             p.formula.args[0].to_string(cell_.net) + " does not hold";
+  }
+  return {};
+}
+
 void Supervisor::watch_invariants(const std::string& after) {
   if (watched_.empty()) return;
   std::vector<std::uint32_t> in_flight;
@@ -1629,6 +1644,13 @@ CommandResult Supervisor::command(Command c) {
             std::string("command ") + packml::to_string(c) + " is not valid in state " +
                 packml::to_string(state_),
             state_};
+  // A stated invariant the marking breaks (found while running, or while Held or Suspended,
+  // when there was nothing to hold) keeps the cell where it is until the marking is put right
+  // (in Manual mode) or the run is stopped or aborted.
+  if (c == Command::Unhold || c == Command::Unsuspend)
+    if (auto broken = broken_invariant(); !broken.empty())
+      return {false, std::string("command ") + packml::to_string(c) + " refused: " + broken,
+              state_};
   enter(*to, std::string("command ") + packml::to_string(c));
   return {true, {}, state_};
 }

@@ -414,6 +414,47 @@ TEST(Supervisor, AnEventThatBreaksAStatedInvariantHoldsTheCellNamingIt) {
   EXPECT_EQ(h.count("fire", "take"), 2);
 }
 
+// Held by the operator before the eye's arrivals break the invariant: nothing more to hold, the
+// violation is journalled, and Unhold is refused naming the property while the marking breaks
+// it; the run can still be stopped.
+TEST(Supervisor, UnholdIsRefusedWhileAStatedInvariantIsBroken) {
+  std::string text = five_events_cell("buffer");
+  text.insert(
+      text.rfind('}'),
+      R"(, "properties": {"one_part_waiting": {"invariant": {"<=": ["events.eye.part_arrived", 1]}}})");
+  Harness h(text);
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until([&] { return h.count("fire", "take") == 1; }));
+  ASSERT_TRUE(h.sup->command(Command::Hold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Held)) << h.sup->state_reason();
+  ASSERT_TRUE(h.run_until([&] { return !h.of_kind("property.violated").empty(); }));
+  EXPECT_EQ(h.sup->state(), State::Held);
+  const auto r = h.sup->command(Command::Unhold);
+  EXPECT_FALSE(r.ok);
+  EXPECT_NE(r.error.find("command Unhold refused: property \"one_part_waiting\" is violated: "),
+            std::string::npos)
+      << r.error;
+  EXPECT_EQ(h.sup->state(), State::Held);
+  ASSERT_TRUE(h.sup->command(Command::Stop).ok);
+  ASSERT_TRUE(h.run_until_state(State::Stopped)) << h.sup->state_reason();
+}
+
+// Invariants that hold do not stand in the way of Unhold.
+TEST(Supervisor, UnholdGoesOnWhileTheInvariantsHold) {
+  std::string text = five_events_cell("buffer");
+  text.insert(text.rfind('}'),
+              R"(, "properties": {"arm_once": {"invariant": {"<=": ["arm.idle", 1]}}})");
+  Harness h(text);
+  ASSERT_TRUE(h.diagnostics.empty());
+  start(h);
+  ASSERT_TRUE(h.run_until([&] { return h.count("fire", "take") == 1; }));
+  ASSERT_TRUE(h.sup->command(Command::Hold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Held));
+  EXPECT_TRUE(h.sup->command(Command::Unhold).ok);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+}
+
 // The same invariant while it holds: the cell runs to Complete and nothing is reported.
 TEST(Supervisor, AnInvariantThatHoldsIsWatchedSilently) {
   std::string text = five_events_cell("drop");
