@@ -1102,6 +1102,49 @@ void places_read(const Formula& f, std::vector<PlaceId>& out) {
   for (const Formula& a : f.args) places_read(a, out);
 }
 
+// Whether f reads token counts only (no enabled() or running(), whose truth depends on the
+// places around a transition).
+bool reads_counts_only(const Formula& f) {
+  if (f.op == Op::enabled || f.op == Op::running) return false;
+  return std::all_of(f.args.begin(), f.args.end(), reads_counts_only);
+}
+
+// AG p or EF p, p over token counts, on the orbit representatives of the symmetries that fix
+// every place p reads: the verdicts that need no firing sequence (AG p holds, EF p is
+// violated), or nothing.
+std::optional<PropertyAnswer> decide_by_symmetry(const detail::CompiledNet& compiled,
+                                                 detail::Budget& budget, const Net& model,
+                                                 const Formula& f) {
+  std::vector<PlaceId> read;
+  places_read(f, read);
+  std::sort(read.begin(), read.end());
+  read.erase(std::unique(read.begin(), read.end()), read.end());
+  PartialMarking fixed;  // a value of its own per read place: no symmetry may move one
+  for (std::size_t k = 0; k < read.size(); ++k)
+    fixed.tokens.push_back({read[k], static_cast<Tokens>(k + 1)});
+  const detail::Symmetries sym = detail::find_symmetries(compiled, {fixed});
+  if (!sym.any()) return std::nullopt;
+  const StateGraph g = detail::explore(compiled, budget, false, nullptr, &sym);
+  if (!g.complete) return std::nullopt;
+  Graph gr;
+  gr.c = &compiled;
+  gr.g = &g;
+  Evaluator ev{gr, model};
+  const Labels p = ev.atom(f.args[0]);
+  const bool want = f.op == Op::ef;  // EF: some representative satisfies p; AG: one fails it
+  if (std::any_of(p.begin(), p.end(), [&](char v) { return (v != 0) == want; }))
+    return std::nullopt;  // the verdict needs a firing sequence, which this graph has not
+  PropertyAnswer out;
+  out.states = gr.n();
+  out.answer.verdict = want ? Verdict::violated : Verdict::holds;
+  out.answer.method = "reachability graph up to symmetry (" +
+                      std::to_string(sym.generators.size()) +
+                      " generators, fixing the places it reads)";
+  out.answer.detail =
+      want ? "no reachable marking satisfies it" : "every reachable marking satisfies it";
+  return out;
+}
+
 }  // namespace
 
 std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<Formula>& formulas,
@@ -1173,6 +1216,13 @@ std::vector<PropertyAnswer> check_properties(const Net& net, const std::vector<F
         if (a.answer.verdict != Verdict::unknown) {
           a.answer.method += std::string(", stubborn sets guided by the question") + phases;
           out[i] = std::move(a);
+          continue;
+        }
+      }
+      if (options.property_symmetry && reducible(f) && reads_counts_only(f.args[0])) {
+        if (auto a = decide_by_symmetry(x->compiled, *x->budget, x->model.net, f)) {
+          a->answer.method += phases;
+          out[i] = std::move(*a);
           continue;
         }
       }

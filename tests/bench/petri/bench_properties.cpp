@@ -1,8 +1,9 @@
 // Time and memory per stated property on the light-machining cell (cells/light-machining.json)
 // at 10, 100 and 1000 workpieces, each property decided alone on its own graph, with the
-// question-guided stubborn sets (where they apply: AG and EF of a state predicate) and without
-// any reduction, and the time to answer the contest models' whole property files, both ways
-// (tests/server/petri/mcc). Peak resident memory
+// question-guided stubborn sets (where they apply: AG and EF of a state predicate), with the
+// symmetries that fix the places it reads (AG and EF of a predicate over token counts) and
+// without any reduction, and the time to answer the contest models' whole property files with
+// and without reductions (tests/server/petri/mcc). Peak resident memory
 // is the process's (getrusage), so it only grows from one line to the next.
 #include <sys/resource.h>
 
@@ -19,6 +20,25 @@
 using namespace cellvisor;
 
 namespace {
+
+// Each property decided three ways: with the question-guided stubborn sets, with the
+// symmetries that fix the places it reads, and on the full graph.
+enum class Reduction { stubborn, symmetry, none };
+constexpr Reduction kReductions[] = {Reduction::stubborn, Reduction::symmetry, Reduction::none};
+
+petri::AnalysisOptions options(Reduction r) {
+  petri::AnalysisOptions o;
+  o.property_reduction = r == Reduction::stubborn;
+  o.property_symmetry = r == Reduction::symmetry;
+  return o;
+}
+
+// Which reduction decided the answer.
+const char* used(const petri::PropertyAnswer& a) {
+  if (a.answer.method.find("stubborn") != std::string::npos) return "stubborn";
+  if (a.answer.method.find("symmetry") != std::string::npos) return "symmetry";
+  return "none";
+}
 
 double now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -69,16 +89,14 @@ int main(int argc, char** argv) {
     const server::Cell c =
         server::load_cell(src + "/cells/light-machining.json", {{"workpieces", n}});
     for (const auto& p : c.properties) {
-      for (const bool reduce : {true, false}) {
-        petri::AnalysisOptions o;
+      for (const Reduction r : kReductions) {
+        petri::AnalysisOptions o = options(r);
         o.max_seconds = 600;
-        o.property_reduction = reduce;
         const double t0 = now_s();
         const auto a = petri::check_properties(c.net, {p.formula}, o).at(0);
         const double dt = now_s() - t0;
-        const bool used = a.answer.method.find("stubborn") != std::string::npos;
         std::printf("%-12ld %-26s %-10s %-9s %10zu %10.2f %12.1f\n", n, p.name.c_str(),
-                    used ? "stubborn" : "none",
+                    used(a),
                     std::string(petri::to_string(a.answer.verdict)).c_str(), a.states, dt * 1e3,
                     static_cast<double>(peak_rss_kib()) / 1024.0);
       }
@@ -94,13 +112,11 @@ int main(int argc, char** argv) {
         {"invariant busy0 + busy1 <= 2",
          {{"invariant", {{"<=", {nlohmann::json{{"sum", {"busy0", "busy1"}}}, 2}}}}}}};
     for (const auto& [label, j] : props) {
-      for (const bool reduce : {true, false}) {
-        petri::AnalysisOptions o;
-        o.property_reduction = reduce;
+      for (const Reduction r : kReductions) {
+        const petri::AnalysisOptions o = options(r);
         const double t0 = now_s();
         const auto a = petri::check_properties(net, {petri::parse_formula(net, j, "")}, o).at(0);
-        std::printf("%-24s %-34s %-10s %-9s %10zu %10.2f\n", name.c_str(), label,
-                    reduce ? "stubborn" : "none",
+        std::printf("%-24s %-34s %-10s %-9s %10zu %10.2f\n", name.c_str(), label, used(a),
                     std::string(petri::to_string(a.answer.verdict)).c_str(), a.states,
                     (now_s() - t0) * 1e3);
       }
@@ -118,7 +134,7 @@ int main(int argc, char** argv) {
       std::size_t count = 0;
       for (const bool reduce : {true, false}) {
         petri::AnalysisOptions o;
-        o.property_reduction = reduce;
+        o.property_reduction = o.property_symmetry = reduce;
         const double t0 = now_s();
         count = petri::mcc_answers(net, props, o).size();
         ms[reduce ? 0 : 1] = (now_s() - t0) * 1e3;

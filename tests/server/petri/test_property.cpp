@@ -354,10 +354,53 @@ Net toggles_and_a_chain() {
   return net;
 }
 
+// Ten identical toggles: a property that reads toggles 0 and 1 is the same on every marking
+// that permutes the other eight, so the graph up to those symmetries decides what needs no
+// firing sequence (an invariant that holds, a "possibly" that does not) on 4 x 9 x 4 = 144
+// orbit representatives instead of 4,096 markings, with the full graph's answers; the verdicts
+// that need a sequence are found on a graph whose sequences are real.
+TEST(Property, SymmetriesFixingTheReadPlacesGiveTheSameAnswersOnFewerStates) {
+  const Net net = toggles_and_a_chain();
+  AnalysisOptions symmetry;
+  symmetry.property_reduction = false;
+  AnalysisOptions full = symmetry;
+  full.property_symmetry = false;
+  const json at_most_two = {{"invariant", {{"<=", {json{{"sum", {"q0", "q1"}}}, 2}}}}};
+  const json three_of_two = {{"possibly", {{">=", {json{{"sum", {"q0", "q1"}}}, 3}}}}};
+  for (const json& f : {at_most_two, three_of_two}) {
+    const PropertyAnswer r = check(net, f, symmetry);
+    const PropertyAnswer u = check(net, f, full);
+    EXPECT_EQ(r.answer.verdict, u.answer.verdict) << f.dump();
+    EXPECT_EQ(u.states, 4096u) << f.dump();
+    EXPECT_EQ(r.states, 144u) << f.dump();
+    EXPECT_NE(r.answer.method.find("up to symmetry"), std::string::npos) << r.answer.method;
+  }
+  EXPECT_EQ(check(net, at_most_two, symmetry).answer.verdict, Verdict::holds);
+  EXPECT_EQ(check(net, three_of_two, symmetry).answer.verdict, Verdict::violated);
+  // A violated invariant and a possibility that holds need their sequence: the full graph's,
+  // real and shortest, replayed on the engine.
+  const json never_both = {{"invariant", {{"<=", {json{{"sum", {"q0", "q1"}}}, 1}}}}};
+  const json bad_reached = {{"possibly", {{">=", {"bad", 1}}}}};
+  for (const json& f : {never_both, bad_reached}) {
+    const PropertyAnswer r = check(net, f, symmetry);
+    const PropertyAnswer u = check(net, f, full);
+    EXPECT_EQ(r.answer.verdict, u.answer.verdict) << f.dump();
+    EXPECT_EQ(r.answer.counterexample, u.answer.counterexample) << f.dump();
+    EXPECT_EQ(r.answer.method.find("symmetry"), std::string::npos) << r.answer.method;
+    const Formula p = parse_formula(net, f.begin().value(), "");
+    const Replayed end = replay(net, r.answer.counterexample);
+    EXPECT_EQ(p.holds(net, end.marking, end.in_flight), r.witness) << f.dump();
+  }
+  // enabled() reads the places around a transition: not reduced by symmetry.
+  const json off_enabled = {{"invariant", {{"not", {{"enabled", "off3"}}}}}};
+  EXPECT_EQ(check(net, off_enabled, symmetry).states, 4096u);
+}
+
 TEST(Property, StubbornSetsKeepingTheReadPlacesGiveTheSameAnswersOnFewerStates) {
   const Net net = toggles_and_a_chain();
   AnalysisOptions full;
   full.property_reduction = false;
+  full.property_symmetry = false;
   const json never_bad = {{"invariant", {{"==", {"bad", 0}}}}};
   const json both_on_then_bad = {
       {"possibly", {{"and", {json{{">=", {"q0", 1}}}, json{{">=", {"q1", 1}}},
@@ -438,6 +481,7 @@ TEST(Property, TheReductionAgreesWithTheFullGraphOnRandomNets) {
     lim.max_states = 5000;
     AnalysisOptions full = lim;
     full.property_reduction = false;
+    full.property_symmetry = false;
     const PropertyAnswer r = check(net, f, lim);
     const PropertyAnswer u = check(net, f, full);
     if (u.answer.verdict == Verdict::unknown || r.answer.verdict == Verdict::unknown) continue;

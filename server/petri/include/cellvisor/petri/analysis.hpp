@@ -113,6 +113,11 @@ struct AnalysisOptions {
   // (AG), is found if and only if one is reachable. Their firing sequences are then real ones,
   // but not always the shortest.
   bool property_reduction = true;
+  // Decide AG p and EF p (p over token counts only) on orbit representatives under the net's
+  // symmetries that fix every place p reads, so p is the same on every marking of an orbit:
+  // AG p that holds and EF p that is violated are proved there (they need no firing sequence);
+  // the other two verdicts are found again on a graph whose sequences are real ones.
+  bool property_symmetry = true;
 };
 
 enum class Verdict { holds, violated, unknown, not_applicable };
