@@ -1246,48 +1246,48 @@ void Supervisor::put_workpieces(const petri::Transition& t, const std::vector<pe
   }
 }
 
-std::string Supervisor::broken_invariant() const {
-  if (watched_.empty()) return {};
+std::optional<std::size_t> Supervisor::first_broken_invariant() const {
+  if (watched_.empty()) return std::nullopt;
   std::vector<std::uint32_t> in_flight;
   if (watch_running_)
     for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t)
       in_flight.push_back(net_->in_flight(t));
-  for (std::size_t i : watched_) {
-    const petri::NamedFormula& p = cell_.properties[i];
-    if (!p.formula.args[0].holds(cell_.net, net_->marking(), in_flight))
-      return "property \"" + p.name + "\" is violated: " +
-             p.formula.args[0].to_string(cell_.net) + " does not hold";
-  }
-  return {};
+  for (std::size_t i : watched_)
+    if (!cell_.properties[i].formula.args[0].holds(cell_.net, net_->marking(), in_flight))
+      return i;
+  return std::nullopt;
+}
+
+std::string Supervisor::broken_invariant() const {
+  const auto i = first_broken_invariant();
+  if (!i) return {};
+  const petri::NamedFormula& p = cell_.properties[*i];
+  return "property \"" + p.name + "\" is violated: " + p.formula.args[0].to_string(cell_.net) +
+         " does not hold";
 }
 
 void Supervisor::watch_invariants(const std::string& after) {
-  if (watched_.empty()) return;
-  std::vector<std::uint32_t> in_flight;
-  if (watch_running_)
-    for (petri::TransitionId t = 0; t < cell_.net.transition_count(); ++t)
-      in_flight.push_back(net_->in_flight(t));
-  for (std::size_t i : watched_) {
-    const petri::NamedFormula& p = cell_.properties[i];
-    if (p.formula.args[0].holds(cell_.net, net_->marking(), in_flight)) continue;
-    if (violated_ == p.name) return;  // already held for it
-    violated_ = p.name;
-    const std::string why = "property \"" + p.name + "\" violated after " + after + ": " +
-                            p.formula.args[0].to_string(cell_.net) + " no longer holds";
-    spdlog::error("{}", why);
-    Json marking = Json::object();
-    for (petri::PlaceId q = 0; q < cell_.net.place_count(); ++q)
-      if (net_->tokens(q) > 0) marking[cell_.net.place(q).name] = net_->tokens(q);
-    publish("property.violated", {{"property", p.name},
-                                  {"formula", p.formula.to_string(cell_.net)},
-                                  {"after", after},
-                                  {"marking", std::move(marking)}});
-    if (state_ == State::Execute || state_ == State::Starting || state_ == State::Unholding ||
-        state_ == State::Unsuspending)
-      enter(State::Holding, why);
+  const auto broken = first_broken_invariant();
+  if (!broken) {
+    violated_.clear();
     return;
   }
-  violated_.clear();
+  const petri::NamedFormula& p = cell_.properties[*broken];
+  if (violated_ == p.name) return;  // already held for it
+  violated_ = p.name;
+  const std::string why = "property \"" + p.name + "\" violated after " + after + ": " +
+                          p.formula.args[0].to_string(cell_.net) + " no longer holds";
+  spdlog::error("{}", why);
+  Json marking = Json::object();
+  for (petri::PlaceId q = 0; q < cell_.net.place_count(); ++q)
+    if (net_->tokens(q) > 0) marking[cell_.net.place(q).name] = net_->tokens(q);
+  publish("property.violated", {{"property", p.name},
+                                {"formula", p.formula.to_string(cell_.net)},
+                                {"after", after},
+                                {"marking", std::move(marking)}});
+  if (state_ == State::Execute || state_ == State::Starting || state_ == State::Unholding ||
+      state_ == State::Unsuspending)
+    enter(State::Holding, why);
 }
 
 bool Supervisor::route_failure(petri::TransitionId t, const std::string& code,

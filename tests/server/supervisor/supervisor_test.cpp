@@ -357,6 +357,16 @@ std::string five_events_cell(const std::string& rule) {
             "final": [{"packed": 2}]}})";
 }
 
+// The same cell stating `properties` (a JSON object's members).
+std::string five_events_cell(const std::string& rule, const std::string& properties) {
+  std::string text = five_events_cell(rule);
+  text.insert(text.rfind('}'), R"(, "properties": {)" + properties + "}");
+  return text;
+}
+constexpr const char* kOnePartWaiting =
+    R"("one_part_waiting": {"invariant": {"<=": ["events.eye.part_arrived", 1]}})";
+constexpr const char* kArmOnce = R"("arm_once": {"invariant": {"<=": ["arm.idle", 1]}})";
+
 std::vector<Event> outcomes(const Harness& h, const std::string& outcome) {
   std::vector<Event> out;
   for (const auto& e : h.of_kind("device.event"))
@@ -386,11 +396,7 @@ TEST(Supervisor, BufferedEventsAreKeptAsTokensInTheirEventPlace) {
 // takes, so the buffered arrivals break the invariant: the cell holds at once, naming it, and
 // the violation is journalled before anyone hears of it.
 TEST(Supervisor, AnEventThatBreaksAStatedInvariantHoldsTheCellNamingIt) {
-  std::string text = five_events_cell("buffer");
-  text.insert(
-      text.rfind('}'),
-      R"(, "properties": {"one_part_waiting": {"invariant": {"<=": ["events.eye.part_arrived", 1]}}})");
-  Harness h(text);
+  Harness h(five_events_cell("buffer", kOnePartWaiting));
   ASSERT_TRUE(h.diagnostics.empty());
   std::vector<std::string> recorded;
   h.sup->set_recorder([&](const Event& e, const Json*) { recorded.push_back(e.kind); });
@@ -418,11 +424,7 @@ TEST(Supervisor, AnEventThatBreaksAStatedInvariantHoldsTheCellNamingIt) {
 // violation is journalled, and Unhold is refused naming the property while the marking breaks
 // it; the run can still be stopped.
 TEST(Supervisor, UnholdIsRefusedWhileAStatedInvariantIsBroken) {
-  std::string text = five_events_cell("buffer");
-  text.insert(
-      text.rfind('}'),
-      R"(, "properties": {"one_part_waiting": {"invariant": {"<=": ["events.eye.part_arrived", 1]}}})");
-  Harness h(text);
+  Harness h(five_events_cell("buffer", kOnePartWaiting));
   ASSERT_TRUE(h.diagnostics.empty());
   start(h);
   ASSERT_TRUE(h.run_until([&] { return h.count("fire", "take") == 1; }));
@@ -442,10 +444,7 @@ TEST(Supervisor, UnholdIsRefusedWhileAStatedInvariantIsBroken) {
 
 // Invariants that hold do not stand in the way of Unhold.
 TEST(Supervisor, UnholdGoesOnWhileTheInvariantsHold) {
-  std::string text = five_events_cell("buffer");
-  text.insert(text.rfind('}'),
-              R"(, "properties": {"arm_once": {"invariant": {"<=": ["arm.idle", 1]}}})");
-  Harness h(text);
+  Harness h(five_events_cell("buffer", kArmOnce));
   ASSERT_TRUE(h.diagnostics.empty());
   start(h);
   ASSERT_TRUE(h.run_until([&] { return h.count("fire", "take") == 1; }));
@@ -457,10 +456,7 @@ TEST(Supervisor, UnholdGoesOnWhileTheInvariantsHold) {
 
 // The same invariant while it holds: the cell runs to Complete and nothing is reported.
 TEST(Supervisor, AnInvariantThatHoldsIsWatchedSilently) {
-  std::string text = five_events_cell("drop");
-  text.insert(text.rfind('}'),
-              R"(, "properties": {"arm_once": {"invariant": {"<=": ["arm.idle", 1]}}})");
-  Harness h(text);
+  Harness h(five_events_cell("drop", kArmOnce));
   ASSERT_TRUE(h.diagnostics.empty());
   start(h);
   ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();

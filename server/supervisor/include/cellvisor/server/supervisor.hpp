@@ -360,7 +360,9 @@ class Supervisor {
   // the marking; a violation holds the cell at once, naming the property, and is journalled
   // ("property.violated"). `after` says what changed it.
   void watch_invariants(const std::string& after);
-  // The first watched invariant the marking breaks now, in words; empty if none.
+  // The first watched invariant the marking breaks now: its index in the cell's properties,
+  // and in words (empty if none).
+  std::optional<std::size_t> first_broken_invariant() const;
   std::string broken_invariant() const;
   DeviceSlot* find_slot(const std::string& name);
   const DeviceSlot* find_slot(const std::string& name) const;
