@@ -336,6 +336,11 @@ TEST(ParallelRobot, PathsOutOfTheWorkspaceOrThroughASingularityAreRefusedBeforeA
 // while a long path is being planned is answered at once, long before the plan could have been
 // finished, and nothing moves. The plan's own time is measured first, on the same path.
 TEST(ParallelRobot, InRealTimeAnEmergencyStopDoesNotWaitForThePlanBeingMade) {
+#if defined(__SANITIZE_ADDRESS__)
+  // Instrumented, the simulated drives miss their real-time SDO deadlines beside the plan
+  // (activation was seen to fail on SDO timeouts, even at 5 s); the plain build runs it.
+  GTEST_SKIP() << "real-time drives beside an instrumented plan: run in the plain build";
+#endif
   using WallClock = std::chrono::steady_clock;
   const Json slow_dome = {{"at", "top"}, {"dome", {{"pass", "finish"}}}, {"feed_mm_s", 5}};
   auto moving = [](const std::vector<SeenFrame>& seen) {
