@@ -202,11 +202,11 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
 
   // Both end the instruction at once; a plan still being made for it is told to stop.
   void cancel(cellvisor::InstructionId id) override {
-    if (abandon_ && running_ && running_->id == id) abandon_->store(true);
+    if (running_ && running_->id == id) abandon_ = true;
     AxisDevice::cancel(id);
   }
   void emergency_stop() override {
-    if (abandon_) abandon_->store(true);
+    abandon_ = true;
     AxisDevice::emergency_stop();
   }
 
@@ -482,7 +482,6 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   // state, read on the executor; planning it from there reads only the model and settings.
   struct ToolMotion {
     std::string name;
-    Json args;
     std::vector<kin::Pose> waypoints;  // mill_path: in the cell
     kin::Pose target;                  // move_pose, move_linear: in the cell
     double feed = 0, length = 0;       // mill_path
@@ -738,12 +737,18 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return true;
   }
 
+  // `from`, or where the joints stand (a reading a count beyond a limit is still the limit).
+  kin::JointVector start_joints(const kin::JointVector* from) const {
+    kin::JointVector q = from ? *from : measured();
+    for (int i = 0; i < model_.dof(); ++i)
+      q[i] = std::clamp(q[i], model_.joint(i).lower, model_.joint(i).upper);
+    return q;
+  }
+
   // Plans from `from`, or from where the joints stand.
   Plan plan(const std::string& name, const Json& args, const kin::JointVector* from = nullptr) {
     Plan p;
-    kin::JointVector q = from ? *from : measured();
-    for (int i = 0; i < model_.dof(); ++i)  // a reading a count beyond a limit is still the limit
-      q[i] = std::clamp(q[i], model_.joint(i).lower, model_.joint(i).upper);
+    kin::JointVector q = start_joints(from);
     auto refuse = [&p](std::string code, std::string message) {
       p.program.clear();
       p.code = std::move(code);
@@ -752,13 +757,10 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     };
     if (is_tool_motion(name)) {
       ToolMotion m;
-      if (!prepare_tool_motion(name, args, q, from == &initial_q_, m, p)) return p;
-      if (const auto hit = plan_cache_.find(m.cache_key); hit != plan_cache_.end()) {
-        ctx_->logger().debug(name + ": the plan made before for this start is reused");
-        return hit->second;
+      if (!tool_plan_settled(name, args, q, from == &initial_q_, m, p)) {
+        plan_tool_motion(m, p);
+        keep_plan(m, p);
       }
-      plan_tool_motion(m, p);
-      keep_plan(m, p);
       return p;
     }
     if (name == "move_joints") {
@@ -1094,6 +1096,19 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
     return local;
   }
 
+  // A tool motion's plan up to the part that takes time: true with `p` final when the motion
+  // is refused or was planned before from this start (p is then that plan); false with `m`
+  // ready for plan_tool_motion(m, p).
+  bool tool_plan_settled(const std::string& name, const Json& args, const kin::JointVector& q,
+                         bool initial, ToolMotion& m, Plan& p) {
+    if (!prepare_tool_motion(name, args, q, initial, m, p)) return true;
+    const auto hit = plan_cache_.find(m.cache_key);
+    if (hit == plan_cache_.end()) return false;
+    ctx_->logger().debug(name + ": the plan made before for this start is reused");
+    p = hit->second;
+    return true;
+  }
+
   // A tool path takes thousands of IK solutions to plan; a cell repeats the same passes from
   // the same place (check() plans the first from the initial joints), so a plan is kept for the
   // next time the same instruction starts at the same drive increments.
@@ -1114,7 +1129,6 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
       return false;
     };
     m.name = name;
-    m.args = args;
     m.q = q;
     m.all = parallel_ ? assembled_seed(q, initial) : kin::JointVector();
     m.cache_key = name + args.dump();
@@ -1293,20 +1307,15 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
       return start_program(plan(name, running_->args));
     abandon_planning();
     Plan p;
-    auto m = std::make_shared<ToolMotion>();
-    kin::JointVector q = measured();
-    for (int i = 0; i < model_.dof(); ++i) q[i] = std::clamp(q[i], model_.joint(i).lower, model_.joint(i).upper);
-    if (!prepare_tool_motion(name, running_->args, q, false, *m, p)) return start_program(std::move(p));
-    if (const auto hit = plan_cache_.find(m->cache_key); hit != plan_cache_.end()) {
-      ctx_->logger().debug(name + ": the plan made before for this start is reused");
-      return start_program(hit->second);
-    }
-    abandon_ = std::make_shared<std::atomic<bool>>(false);
-    p.abandon = abandon_.get();
-    planning_ = std::async(std::launch::async, [this, m, p = std::move(p), abandon = abandon_]() mutable {
-      plan_tool_motion(*m, p);
+    ToolMotion m;
+    if (tool_plan_settled(name, running_->args, start_joints(nullptr), false, m, p))
+      return start_program(std::move(p));
+    abandon_ = false;
+    p.abandon = &abandon_;
+    planning_ = std::async(std::launch::async, [this, m = std::move(m), p = std::move(p)]() mutable {
+      plan_tool_motion(m, p);
       p.abandon = nullptr;
-      return std::make_pair(std::move(*m), std::move(p));
+      return std::make_pair(std::move(m), std::move(p));
     });
     await_plan(gen);
   }
@@ -1327,7 +1336,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   // waited for (it stops within 64 path samples).
   void abandon_planning() {
     if (!planning_.valid()) return;
-    if (abandon_) abandon_->store(true);
+    abandon_ = true;
     planning_.wait();
     planning_ = {};
   }
@@ -1444,7 +1453,7 @@ class ModularRobot final : public cellvisor::axes::AxisDevice<Motion> {
   std::map<std::string, Plan> plan_cache_;  // tool paths planned before, by instruction and start
   // Real time: the tool motion being planned off the executor, and its flag to stop.
   std::future<std::pair<ToolMotion, Plan>> planning_;
-  std::shared_ptr<std::atomic<bool>> abandon_;
+  std::atomic<bool> abandon_{false};
   std::string name_;  // the device's, for what the planning thread writes
   double max_condition_ = 40, linear_speed_ = 0.1, linear_acceleration_ = 0.5, angular_speed_ = 0.5;
   kin::JointLimits limits_;

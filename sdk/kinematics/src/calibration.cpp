@@ -32,6 +32,20 @@ double rms_position_error(const RobotModel& model,
 
 namespace {
 
+// F_i = T_{0,parent} T_{parent,i}(0): where joint i's error d_i acts, before the joint moves
+// (`frames` from forward kinematics at the reading).
+Pose error_frame(const RobotModel& model, const LinkFrames& frames, int i) {
+  const Joint& j = model.joint(i);
+  return (j.parent < 0 ? Pose{} : frames[j.parent]) * j.origin;
+}
+
+// Refuses joint readings of another length than the model's joints.
+void check_reading(const ParallelModel& model, const JointVector& q, const std::string& what) {
+  if (q.size() != model.joint_count())
+    throw KinematicsError(what, "has " + std::to_string(q.size()) + " joint readings, the model " +
+                                    std::to_string(model.joint_count()));
+}
+
 // The least-squares step for A step = r, damped on the SVD: sigma / (sigma^2 + lambda^2) instead
 // of 1 / sigma. A direction the data barely sees (the last joint's own rotation while the tool
 // point is nearly on its axis) would otherwise take a step of noise over a tiny sigma, far
@@ -95,8 +109,7 @@ CalibrationResult calibrate(const RobotModel& nominal,
       Pose tool = forward_kinematics(model, q, frames);
       // The error d_i acts at F_i = T_{0,parent} T_{parent,i}(0), before the joint moves.
       for (int i = 0; i < n; ++i) {
-        const Joint& j = model.joint(i);
-        Pose F = (j.parent < 0 ? Pose{} : frames[j.parent]) * j.origin;
+        const Pose F = error_frame(model, frames, i);
         bool moves_tool = false;
         for (int a = model.tool_parent(); a >= 0; a = model.joint(a).parent)
           moves_tool = moves_tool || a == i;
@@ -190,17 +203,9 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
   const int loops = static_cast<int>(legs.size()) - 1;
   if (loops < 1) throw KinematicsError(nominal.name(), "a closed chain needs two legs or more");
   for (std::size_t k = 0; k < readings.size(); ++k)
-    if (readings[k].size() != nominal.joint_count())
-      throw KinematicsError("calibration reading " + std::to_string(k),
-                            "has " + std::to_string(readings[k].size()) +
-                                " joint readings, the model " +
-                                std::to_string(nominal.joint_count()));
+    check_reading(nominal, readings[k], "calibration reading " + std::to_string(k));
   for (std::size_t k = 0; k < tool.size(); ++k)
-    if (tool[k].q.size() != nominal.joint_count())
-      throw KinematicsError("tool measurement " + std::to_string(k),
-                            "has " + std::to_string(tool[k].q.size()) +
-                                " joint readings, the model " +
-                                std::to_string(nominal.joint_count()));
+    check_reading(nominal, tool[k].q, "tool measurement " + std::to_string(k));
   // Columns: per leg, 6 per joint then 6 for its platform frame.
   std::vector<Eigen::Index> first(legs.size());
   Eigen::Index cols = 0;
@@ -247,11 +252,8 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
           if (l != 0 && static_cast<int>(l) != k) continue;
           const double sign = l == 0 ? -1.0 : 1.0;
           auto block = [&](Eigen::Index c) { return J.block<6, 6>(6 * (k - 1), c); };
-          for (int i = 0; i < chain.dof(); ++i) {
-            const Joint& j = chain.joint(i);
-            Pose F = (j.parent < 0 ? Pose{} : frames[j.parent]) * j.origin;
-            block(first[l] + 6 * i) += sign * F.adjoint();
-          }
+          for (int i = 0; i < chain.dof(); ++i)
+            block(first[l] + 6 * i) += sign * error_frame(chain, frames, i).adjoint();
           block(first[l] + 6 * chain.dof()) += sign * T[l].adjoint();
         }
       }
@@ -274,11 +276,8 @@ ClosureCalibrationResult calibrate_closure(const ParallelModel& nominal,
       Eigen::Matrix<double, 3, 6> point;
       point << -skew(p), Matrix3::Identity();
       A->middleRows(row, 3).setZero();
-      for (int i = 0; i < chain.dof(); ++i) {
-        const Joint& j = chain.joint(i);
-        Pose F = (j.parent < 0 ? Pose{} : frames[j.parent]) * j.origin;
-        A->block<3, 6>(row, first[0] + 6 * i) = point * F.adjoint();
-      }
+      for (int i = 0; i < chain.dof(); ++i)
+        A->block<3, 6>(row, first[0] + 6 * i) = point * error_frame(chain, frames, i).adjoint();
       A->block<3, 6>(row, first[0] + 6 * chain.dof()) = point * T0.adjoint();
     }
   };

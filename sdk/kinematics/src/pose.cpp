@@ -122,8 +122,6 @@ Pose RevoluteScrew::exp(double s, double c) const {
   return {Matrix3::Identity() + s * K + v * K2, -(s * Kr + v * K2r)};
 }
 
-Pose RevoluteScrew::exp(double t) const { return exp(std::sin(t), std::cos(t)); }
-
 Vector6 log_se3(const Pose& T) {
   Vector3 w = log_so3(T.R);
   double th = w.norm();

@@ -85,8 +85,8 @@ struct Two {
 
 // Subproblem 2: exp(w1 t1) exp(w2 t2) p = q, axes meeting at r. Up to two (t1, t2).
 inline Two<std::pair<Angle, Angle>> subproblem2(const Vector3& w1, const Vector3& w2,
-                                                  const Vector3& r, const Vector3& p,
-                                                  const Vector3& q) {
+                                                const Vector3& r, const Vector3& p,
+                                                const Vector3& q) {
   Vector3 u = p - r, v = q - r;
   double c = w1.dot(w2);
   double den = c * c - 1.0;
@@ -107,7 +107,7 @@ inline Two<std::pair<Angle, Angle>> subproblem2(const Vector3& w1, const Vector3
   return out;
 }
 
-// Subproblem 3: |exp(w t) p - q| = delta. Up to two t.
+// Subproblem 3: |exp(w t) p - q| = delta. Up to two t, with their sines and cosines.
 inline Two<Angle> subproblem3_angles(const Vector3& w, const Vector3& r, const Vector3& p,
                                      const Vector3& q, double delta) {
   Vector3 u = p - r, v = q - r;
@@ -125,12 +125,6 @@ inline Two<Angle> subproblem3_angles(const Vector3& w, const Vector3& r, const V
   out.push({theta0.t + phi, theta0.s * cp + theta0.c * sp, theta0.c * cp - theta0.s * sp});
   if (phi > 1e-12)
     out.push({theta0.t - phi, theta0.s * cp - theta0.c * sp, theta0.c * cp + theta0.s * sp});
-  return out;
-}
-inline Two<double> subproblem3(const Vector3& w, const Vector3& r, const Vector3& p,
-                               const Vector3& q, double delta) {
-  Two<double> out;
-  for (const Angle& a : subproblem3_angles(w, r, p, q, delta)) out.push(a.t);
   return out;
 }
 

@@ -86,7 +86,6 @@ struct RevoluteScrew {
   RevoluteScrew() = default;
   RevoluteScrew(const Vector3& w, const Vector3& r);
   Pose exp(double sin_t, double cos_t) const;
-  Pose exp(double t) const;
 
   Matrix3 K = Matrix3::Zero(), K2 = Matrix3::Zero();
   Vector3 Kr = Vector3::Zero(), K2r = Vector3::Zero();
