@@ -5,6 +5,7 @@
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/ssl.hpp>
 #include <boost/asio/steady_timer.hpp>
+#include <boost/asio/post.hpp>
 #include <boost/asio/write.hpp>
 #include <cellvisor/server/api/errors.hpp>
 #include <cellvisor/server/api/server.hpp>
@@ -190,7 +191,12 @@ class ConnectionBase : public Session, public std::enable_shared_from_this<Conne
     pending_bytes_ += text->size();
     if (event) ++queued_events_;
     queue_.push_back({std::move(text), event});
-    flush();
+    if (writing_ || flush_posted_) return;
+    flush_posted_ = true;
+    asio::post(timer_.get_executor(), [self = shared_from_this()] {
+      self->flush_posted_ = false;
+      self->flush();
+    });
   }
 
   void read() {
@@ -440,6 +446,7 @@ class ConnectionBase : public Session, public std::enable_shared_from_this<Conne
   std::deque<Item> queue_;
   std::vector<asio::const_buffer> wbufs_;
   std::size_t inflight_ = 0, queued_events_ = 0, pending_bytes_ = 0;
+  bool flush_posted_ = false;
   bool writing_ = false, paused_ = false, closing_ = false, closed_ = false, lagged_ = false;
 
   friend struct ApiServer::Impl;
