@@ -58,7 +58,10 @@ std::string reply_with_id_text(std::string_view id_text, const Result& r) {
   s += id_text;
   if (r.ok) {
     s += ",\"result\":";
-    s += dump(r.value);
+    if (r.text.empty())
+      s += dump(r.value);
+    else
+      s += r.text;
   } else {
     Json e = {{"code", r.code}, {"message", r.message}};
     if (!r.data.is_null()) e["data"] = r.data;
@@ -184,7 +187,6 @@ std::vector<std::string> raw_numeric_ids(std::string_view text) {
 Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins,
                        const ApiOptions& options, bool tls)
     : sup_(supervisor), plugins_(plugins), options_(options), tls_(tls) {
-  auto state_result = [this] { return Result::success(sup_.state_json()); };
 
   add("server.info", Role::None, strict_object(), [this](Session& s, const Json&, Reply reply) {
     reply(Result::success({{"server", "cellvisord"},
@@ -229,7 +231,7 @@ Dispatcher::Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins,
   });
 
   add("cell.state", Role::Observer, strict_object(),
-      [state_result](Session&, const Json&, Reply reply) { reply(state_result()); });
+      [this](Session&, const Json&, Reply reply) { reply(Result::success_text(sup_.state_text())); });
 
   add("cell.command", Role::Operator,
       strict_object({{"command", {{"type", "string"}}}, {"mode", {{"type", "string"}}}}),
@@ -744,18 +746,41 @@ bool Dispatcher::is_login(std::string_view line) {
   }
 }
 
+// One line's reply, or one request's of a batch: it goes out once, whoever answers first (a
+// handler, or the catch of what it threw), to its place among the connection's replies, straight
+// out (a line that holds a device.execute), or to its batch.
+struct Dispatcher::Call {
+  std::weak_ptr<Session> session;
+  std::optional<std::uint64_t> place;       // the line's reply place; none once unordered
+  std::function<void(std::string)> batch;   // set for a request of a batch
+  std::string id_text = "null";
+  bool notification = false;
+  bool sent = false;
+
+  void send(std::string text) {
+    if (std::exchange(sent, true)) return;
+    if (batch) return batch(std::move(text));
+    auto s = session.lock();
+    if (!s) return;
+    if (place)
+      s->fill_reply_place(*place, std::move(text));
+    else if (!text.empty() && s->open())
+      s->send_reply(std::move(text));
+  }
+  void answer(const Result& r) {
+    if (!sent) send(notification ? std::string() : reply_with_id_text(id_text, r));
+  }
+};
+
+void Dispatcher::Reply::operator()(const Result& r) const { call_->answer(r); }
+
 void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::string_view line) {
-  std::weak_ptr<Session> weak = session;
   // In request order, unless the line is or holds a device.execute (see handle_document).
-  auto ordered = [weak, place = session->take_reply_place()](std::string r) {
-    if (auto s = weak.lock()) s->fill_reply_place(place, std::move(r));
-  };
-  auto once = std::make_shared<bool>(false);
-  std::function<void(std::string)> out = [ordered, once](std::string r) {
-    if (!std::exchange(*once, true)) ordered(std::move(r));
-  };
+  auto call = std::make_shared<Call>();
+  call->session = session;
+  call->place = session->take_reply_place();
   auto fail = [&](int code, std::string message, Json data = {}) {
-    out(reply_text(nullptr, Result::failure(code, std::move(message), std::move(data))));
+    call->send(reply_text(nullptr, Result::failure(code, std::move(message), std::move(data))));
   };
   if (json_nesting_depth(line) > kMaxJsonNesting)
     return fail(code::kParseError, "parse error: the request " + too_deeply_nested());
@@ -774,7 +799,7 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
                 std::string("internal error reading the request: ") + e.what());
   }
   try {
-    handle_document(session, doc, line, out);
+    handle_document(session, doc, line, call);
   } catch (const std::exception& e) {
     spdlog::error("api: {}: request failed: {}", session->peer, e.what());
     fail(code::kInternalError, std::string("internal error: ") + e.what());
@@ -782,8 +807,7 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
 }
 
 void Dispatcher::handle_document(const std::shared_ptr<Session>& session, const Json& doc,
-                                 std::string_view line,
-                                 const std::function<void(std::string)>& ordered) {
+                                 std::string_view line, const std::shared_ptr<Call>& call) {
   // device.execute is answered when the device finishes, possibly minutes later: its reply (or
   // its batch's) does not hold up the replies to later requests, which keep their order.
   auto executes = [](const Json& r) {
@@ -794,75 +818,67 @@ void Dispatcher::handle_document(const std::shared_ptr<Session>& session, const 
   bool unordered = executes(doc);
   if (doc.is_array())
     for (const auto& r : doc) unordered = unordered || executes(r);
-  std::function<void(std::string)> out = ordered;
-  if (unordered) {
-    ordered({});  // gives its place up at once
-    std::weak_ptr<Session> weak = session;
-    out = [weak](std::string r) {
-      if (auto s = weak.lock(); s && !r.empty() && s->open()) s->send_reply(std::move(r));
-    };
+  if (unordered && call->place) {
+    session->fill_reply_place(*call->place, {});  // gives its place up at once
+    call->place.reset();
   }
   const std::vector<std::string> ids = raw_numeric_ids(line);
   if (!doc.is_array()) {
-    process(session, doc, ids.size() == 1 ? std::string_view(ids[0]) : std::string_view(), out);
+    process(session, doc, ids.size() == 1 ? std::string_view(ids[0]) : std::string_view(), call);
     return;
   }
   if (doc.empty()) {
-    out(reply_text(nullptr,
-                   Result::failure(code::kInvalidRequest, "invalid request: an empty batch")));
+    call->send(reply_text(nullptr,
+                          Result::failure(code::kInvalidRequest, "invalid request: an empty batch")));
     return;
   }
   struct Batch {
     std::vector<std::string> replies;
     std::size_t pending;
-    std::function<void(std::string)> out;
+    std::shared_ptr<Call> line;
   };
-  auto batch = std::make_shared<Batch>(Batch{{}, doc.size(), out});
+  auto batch = std::make_shared<Batch>(Batch{{}, doc.size(), call});
   for (std::size_t i = 0; i < doc.size(); ++i) {
+    auto request = std::make_shared<Call>();
+    request->batch = [batch](std::string r) {
+      if (!r.empty()) batch->replies.push_back(std::move(r));
+      if (--batch->pending > 0) return;
+      std::string text;
+      if (!batch->replies.empty()) {
+        text = "[";
+        for (std::size_t j = 0; j < batch->replies.size(); ++j) {
+          if (j) text += ',';
+          text += batch->replies[j];
+        }
+        text += ']';
+      }
+      batch->line->send(std::move(text));
+    };
     process(session, doc[i],
-            ids.size() == doc.size() ? std::string_view(ids[i]) : std::string_view(),
-            [batch](std::string r) {
-              if (!r.empty()) batch->replies.push_back(std::move(r));
-              if (--batch->pending > 0) return;
-              std::string text;
-              if (!batch->replies.empty()) {
-                text = "[";
-                for (std::size_t j = 0; j < batch->replies.size(); ++j) {
-                  if (j) text += ',';
-                  text += batch->replies[j];
-                }
-                text += ']';
-              }
-              batch->out(std::move(text));
-            });
+            ids.size() == doc.size() ? std::string_view(ids[i]) : std::string_view(), request);
   }
 }
 
 void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& req,
-                         std::string_view raw_id, std::function<void(std::string)> done_once) {
-  // Exactly one answer per request, whatever throws where.
-  auto answered = std::make_shared<bool>(false);
-  std::function<void(std::string)> done = [done_once, answered](std::string r) {
-    if (!std::exchange(*answered, true)) done_once(std::move(r));
-  };
+                         std::string_view raw_id, const std::shared_ptr<Call>& call) {
+  // Exactly one answer per request, whatever throws where (Call::send goes once).
   try {
-    process_checked(session, req, raw_id, done);
+    process_checked(session, req, raw_id, call);
   } catch (const Json::exception& e) {
     spdlog::warn("api: {}: a request's params could not be read: {}", session->peer, e.what());
-    done(reply_text(nullptr, Result::failure(code::kInvalidParams,
-                                             std::string("invalid params: ") + e.what())));
+    call->send(reply_text(nullptr, Result::failure(code::kInvalidParams,
+                                                   std::string("invalid params: ") + e.what())));
   } catch (const std::exception& e) {
     spdlog::error("api: {}: request failed: {}", session->peer, e.what());
-    done(reply_text(nullptr, Result::failure(code::kInternalError,
-                                             std::string("internal error: ") + e.what())));
+    call->send(reply_text(nullptr, Result::failure(code::kInternalError,
+                                                   std::string("internal error: ") + e.what())));
   }
 }
 
 void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const Json& req,
-                                 std::string_view raw_id,
-                                 const std::function<void(std::string)>& done) {
+                                 std::string_view raw_id, const std::shared_ptr<Call>& call) {
   auto invalid = [&](std::string_view id, std::string why) {
-    done(reply_with_id_text(
+    call->send(reply_with_id_text(
         id, Result::failure(code::kInvalidRequest, "invalid request: " + std::move(why))));
   };
   if (!req.is_object()) return invalid("null", "a request is a JSON object");
@@ -887,22 +903,21 @@ void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const 
   const Json* params = &kNoParams;
   if (auto p = req.find("params"); p != req.end()) {
     if (p->is_array()) {
-      if (!notification)
-        done(reply_with_id_text(id_text,
-                                Result::failure(code::kInvalidParams,
-                                                "invalid params at /params: cellvisor methods take "
-                                                "named params (an object)",
-                                                {{"pointer", "/params"}})));
-      else
-        done({});
+      call->send(notification
+                     ? std::string()
+                     : reply_with_id_text(id_text, Result::failure(
+                                                       code::kInvalidParams,
+                                                       "invalid params at /params: cellvisor "
+                                                       "methods take named params (an object)",
+                                                       {{"pointer", "/params"}})));
       return;
     }
     if (!p->is_object()) return invalid(id_text, "\"params\" must be an object or an array");
     params = &*p;
   }
-  auto finish = [done, id_text, notification](Result r) {
-    done(notification ? std::string() : reply_with_id_text(id_text, r));
-  };
+  call->id_text = id_text;
+  call->notification = notification;
+  auto finish = [&call](const Result& r) { call->answer(r); };
   const std::string& name = m->get_ref<const std::string&>();
   auto it = methods_.find(name);
   if (it == methods_.end())
@@ -910,11 +925,7 @@ void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const 
                                   {{"method", name}}));
   if (auto denied = check_access(name, it->second, *session)) return finish(std::move(*denied));
   if (auto bad = check_params(it->second, *params)) return finish(std::move(*bad));
-  auto once = std::make_shared<bool>(false);
-  Reply reply = [finish, once](Result r) {
-    if (std::exchange(*once, true)) return;
-    finish(std::move(r));
-  };
+  const Reply reply(call);
   try {
     it->second.handler(*session, *params, reply);
   } catch (const Json::exception& e) {

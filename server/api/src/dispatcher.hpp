@@ -20,10 +20,12 @@ struct Result {
   int code = 0;
   std::string message;
   Json data;
+  std::string text;  // a success's value already as JSON text, sent instead of `value`
 
-  static Result success(Json v) { return {true, std::move(v), 0, {}, {}}; }
+  static Result success(Json v) { return {true, std::move(v), 0, {}, {}, {}}; }
+  static Result success_text(std::string json) { return {true, {}, 0, {}, {}, std::move(json)}; }
   static Result failure(int code, std::string message, Json data = {}) {
-    return {false, {}, code, std::move(message), std::move(data)};
+    return {false, {}, code, std::move(message), std::move(data), {}};
   }
 };
 
@@ -38,8 +40,18 @@ std::string reply_with_id_text(std::string_view id_text, const Result& r);
 std::vector<std::string> raw_numeric_ids(std::string_view text);
 
 class Dispatcher {
+  struct Call;
+
  public:
-  using Reply = std::function<void(Result)>;
+  // What a method handler answers through, now or later; only its first answer counts.
+  class Reply {
+   public:
+    explicit Reply(std::shared_ptr<Call> call) : call_(std::move(call)) {}
+    void operator()(const Result& r) const;
+
+   private:
+    std::shared_ptr<Call> call_;
+  };
 
   Dispatcher(Supervisor& supervisor, const PluginRegistry& plugins, const ApiOptions& options,
              bool tls);
@@ -63,11 +75,11 @@ class Dispatcher {
 
   void add(const std::string& name, Role role, Json schema, Handler h, bool any_token = false);
   void handle_document(const std::shared_ptr<Session>& session, const Json& doc,
-                       std::string_view line, const std::function<void(std::string)>& out);
+                       std::string_view line, const std::shared_ptr<Call>& call);
   void process(const std::shared_ptr<Session>& session, const Json& request,
-               std::string_view raw_id, std::function<void(std::string)> done);
+               std::string_view raw_id, const std::shared_ptr<Call>& call);
   void process_checked(const std::shared_ptr<Session>& session, const Json& request,
-                       std::string_view raw_id, const std::function<void(std::string)>& done);
+                       std::string_view raw_id, const std::shared_ptr<Call>& call);
   std::optional<Result> check_access(const std::string& name, const Method& m,
                                      const Session& s) const;
   std::optional<Result> check_params(const Method& m, const Json& params) const;

@@ -1761,33 +1761,100 @@ const Supervisor::DeviceSlot* Supervisor::find_slot(const std::string& name) con
   return nullptr;
 }
 
-Json Supervisor::state_json() const {
-  // Built member by member: cell.state is the API's most frequent call, and an initializer
-  // list copies every member once more.
-  Json j = Json::object();
-  j["state"] = packml::to_string(state_);
-  j["mode"] = packml::to_string(mode_);
-  Json& avail = j["commands"] = Json::array();
-  for (auto c : packml::available_commands(state_)) avail.push_back(packml::to_string(c));
-  j["time"] = to_seconds(clock_.now());
-  j["virtual_time"] = clock_.is_virtual();
-  j["steps_running"] = steps_.size();
-  j["steps_to_retry"] = retries_.size();
-  j["run"] = run_;
-  if (!interrupted_.empty()) {
-    Json list = Json::array();
-    for (const auto& [id, st] : interrupted_) list.push_back(interrupted_json(st));
-    j["steps_interrupted"] = std::move(list);
+namespace {
+
+// The "commands" member's value for each state, written once.
+const std::string& commands_text(packml::State state) {
+  static const auto texts = [] {
+    std::array<std::string, packml::kStateCount> t;
+    for (auto st : packml::all_states()) {
+      std::string& s = t[static_cast<std::size_t>(st)];
+      s = "[";
+      for (auto c : packml::available_commands(st)) {
+        if (s.size() > 1) s += ',';
+        s += '"';
+        s += packml::to_string(c);
+        s += '"';
+      }
+      s += ']';
+    }
+    return t;
+  }();
+  return texts[static_cast<std::size_t>(state)];
+}
+
+void append_number(std::string& s, std::uint64_t v) {
+  char buf[24];
+  s.append(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);
+}
+
+// The shortest text that reads back as `v`, with ".0" on an integral value so that it stays a
+// floating-point number to a reader (as nlohmann-json writes it).
+void append_number(std::string& s, double v) {
+  char buf[32];
+  char* end = std::to_chars(buf, buf + sizeof buf, v).ptr;
+  if (std::find_if(buf, end, [](char c) { return c == '.' || c == 'e' || c == 'n' || c == 'i'; }) ==
+      end) {
+    *end++ = '.';
+    *end++ = '0';
   }
-  if (!reason_.empty()) j["reason"] = reason_;
-  if (!recording_error_.empty()) j["recording_error"] = recording_error_;
+  s.append(buf, end);
+}
+
+}  // namespace
+
+std::string Supervisor::state_text() const {
+  // Written as text, members in the sorted order of a JSON object here: cell.state is the API's
+  // most frequent call, and a document built and then dumped costs it most of its time.
+  auto text = [](const std::string& v) {
+    return Json(v).dump(-1, ' ', false, Json::error_handler_t::replace);
+  };
+  std::string s;
+  s.reserve(256);
+  s += "{\"commands\":";
+  s += commands_text(state_);
   if (!cell_.handovers.empty()) {
     std::size_t pending = 0;
     for (const auto& [p, wps] : unacknowledged_) pending += wps.size();
-    j["handovers"] = {{"pending", pending}, {"received", received_.size()}};
+    s += ",\"handovers\":{\"pending\":";
+    append_number(s, pending);
+    s += ",\"received\":";
+    append_number(s, received_.size());
+    s += '}';
   }
-  return j;
+  s += ",\"mode\":\"";
+  s += packml::to_string(mode_);
+  s += '"';
+  if (!reason_.empty()) {
+    s += ",\"reason\":";
+    s += text(reason_);
+  }
+  if (!recording_error_.empty()) {
+    s += ",\"recording_error\":";
+    s += text(recording_error_);
+  }
+  s += ",\"run\":";
+  s += std::to_string(run_);
+  s += ",\"state\":\"";
+  s += packml::to_string(state_);
+  s += '"';
+  if (!interrupted_.empty()) {
+    Json list = Json::array();
+    for (const auto& [id, st] : interrupted_) list.push_back(interrupted_json(st));
+    s += ",\"steps_interrupted\":";
+    s += list.dump(-1, ' ', false, Json::error_handler_t::replace);
+  }
+  s += ",\"steps_running\":";
+  append_number(s, steps_.size());
+  s += ",\"steps_to_retry\":";
+  append_number(s, retries_.size());
+  s += ",\"time\":";
+  append_number(s, to_seconds(clock_.now()));
+  s += clock_.is_virtual() ? ",\"virtual_time\":true}" : ",\"virtual_time\":false}";
+  return s;
 }
+
+Json Supervisor::state_json() const { return Json::parse(state_text()); }
 
 Json Supervisor::marking_json() const {
   Json places = Json::object();

@@ -547,6 +547,28 @@ TEST(Supervisor, RefusesCellsWhoseBindingsDoNotMatchTheDevices) {
   EXPECT_EQ(h.diagnostics[0].file, "cells/bad.json");
 }
 
+// cell.state sends state_text() as written: it must be the JSON a JSON library would write for
+// the same state, members in order, and the cell time a floating-point number even when whole.
+TEST(Supervisor, TheStateTextIsWhatAJsonWriterWritesForTheState) {
+  Harness h(line_cell());
+  const Json before = Json::parse(h.sup->state_text());  // at time 0, before bring-up
+  EXPECT_EQ(h.sup->state_text(), before.dump());
+  EXPECT_TRUE(before["time"].is_number_float()) << h.sup->state_text();
+  EXPECT_EQ(before["state"], "Stopped");
+  Json commands = Json::array();
+  for (auto c : packml::available_commands(State::Stopped)) commands.push_back(packml::to_string(c));
+  EXPECT_EQ(before["commands"], commands);
+  EXPECT_EQ(before["virtual_time"], true);
+  start(h);
+  ASSERT_TRUE(h.run_until_state(State::Complete)) << h.sup->state_reason();
+  const Json done = Json::parse(h.sup->state_text());
+  EXPECT_EQ(h.sup->state_text(), done.dump());
+  EXPECT_GT(done["time"].get<double>(), 0.0);
+  EXPECT_DOUBLE_EQ(done["time"].get<double>(), to_seconds(h.clock.now()));
+  EXPECT_EQ(done["state"], "Complete");
+  EXPECT_EQ(done["run"], h.sup->run());
+}
+
 TEST(Supervisor, TheRecorderGetsEveryEventBeforeAnySubscriber) {
   Harness h(line_cell());
   std::vector<std::uint64_t> recorded;
@@ -577,6 +599,7 @@ TEST(Supervisor, ACellWhoseEventsCannotBeRecordedHoldsAndDoesNotRunAgain) {
   EXPECT_EQ(reason.rfind("journal j.db: cannot append event ", 0), 0u) << reason;
   EXPECT_NE(reason.find(": disk full"), std::string::npos) << reason;
   EXPECT_EQ(h.sup->state_json()["recording_error"], reason);
+  EXPECT_EQ(h.sup->state_text(), h.sup->state_json().dump());  // the reason escaped as JSON
   // The recorder kept a gap-free prefix and was given nothing after the event it refused.
   ASSERT_FALSE(recorded.empty());
   for (std::size_t i = 0; i < recorded.size(); ++i) EXPECT_EQ(recorded[i], h.events[i].seq);

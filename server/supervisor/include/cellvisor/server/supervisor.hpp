@@ -238,6 +238,8 @@ class Supervisor {
   void set_analysis(Json report) { analysis_ = std::move(report); }
 
   Json state_json() const;
+  // The same as JSON text, as cell.state sends it.
+  std::string state_text() const;
   Json marking_json() const;
   Json describe_json() const;
   Json devices_json() const;
