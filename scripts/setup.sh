@@ -30,7 +30,7 @@ done
 packages=(
   build-essential cmake ninja-build ccache pkg-config
   libboost-dev libboost-system-dev nlohmann-json3-dev libvalijson-dev libspdlog-dev libfmt-dev
-  libcli11-dev libeigen3-dev libsqlite3-dev libssl-dev libpugixml-dev libfastrtps-dev libfastcdr-dev
+  libcli11-dev libeigen3-dev libsimdjson-dev libsqlite3-dev libssl-dev libpugixml-dev libfastrtps-dev libfastcdr-dev
   fastddsgen default-jre-headless
   libopenmpi-dev openmpi-bin
 )

@@ -1,5 +1,7 @@
 #include "dispatcher.hpp"
 
+#include "request_json.hpp"
+
 #include <spdlog/spdlog.h>
 
 #include <cellvisor/files.hpp>
@@ -788,7 +790,7 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
   // Every exception of the JSON library is the client's input, never the end of the server:
   // a syntax error, and just as well a number out of range (1e400) or bad UTF-8.
   try {
-    doc = Json::parse(line);
+    doc = parse_request(line);
   } catch (const Json::parse_error& e) {
     return fail(code::kParseError, std::string("parse error: ") + e.what(), {{"byte", e.byte}});
   } catch (const Json::exception& e) {

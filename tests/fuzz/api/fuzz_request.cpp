@@ -2,6 +2,7 @@
 // over the API test cell, on one session, as a connection's lines would. Nothing may throw out
 // of it, and every reply must be a well-formed JSON-RPC reply (or batch of them) whose numeric
 // id is the client's text.
+#include <cellvisor/files.hpp>
 #include <cellvisor/server/api/errors.hpp>
 #include <cstdint>
 #include <cstdlib>
@@ -10,6 +11,7 @@
 #include <vector>
 
 #include "dispatcher.hpp"
+#include "request_json.hpp"
 #include "fuzz_cell.hpp"
 
 namespace {
@@ -89,13 +91,24 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         check_reply(reply, text);
       }
     }
-    // A request's numeric id comes back byte for byte.
+    // The request reader reads a line as the JSON library does, or refuses it as it does.
+    const bool readable = cellvisor::json_nesting_depth(line) <= cellvisor::kMaxJsonNesting;
     Json doc;
     try {
       doc = Json::parse(line);
     } catch (const Json::exception&) {
+      if (readable) {
+        try {
+          const Json ours = parse_request(line);
+          fail("the request reader read a line the JSON library refuses", line);
+        } catch (const Json::exception&) {
+        }
+      }
       continue;
     }
+    if (readable && parse_request(line).dump() != doc.dump())
+      fail("the request reader read a line otherwise than the JSON library", line);
+    // A request's numeric id comes back byte for byte.
     const auto ids = raw_numeric_ids(line);
     const std::size_t requests = doc.is_array() ? doc.size() : 1;
     if (doc.is_object() || doc.is_array()) {

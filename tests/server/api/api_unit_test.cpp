@@ -7,6 +7,7 @@
 #include <cellvisor/files.hpp>
 
 #include "dispatcher.hpp"
+#include "request_json.hpp"
 
 using namespace cellvisor::server::api;
 using cellvisor::Json;
@@ -125,4 +126,44 @@ TEST(ApiReply, ReplyWithIdTextKeepsTheIdAsGiven) {
   EXPECT_EQ(reply_with_id_text("1.50", Result::success(true)), R"({"jsonrpc":"2.0","id":1.50,"result":true})");
   EXPECT_EQ(reply_text(nullptr, Result::failure(-32700, "parse error")),
             R"({"jsonrpc":"2.0","id":null,"error":{"code":-32700,"message":"parse error"}})");
+}
+
+// The request reader gives what nlohmann-json's parser gives, types included (dump() tells an
+// unsigned 1 from a signed one or from 1.0), and for a line that is not JSON its exception.
+TEST(ApiRequest, TheFastReaderReadsAsTheJsonLibraryDoes) {
+  const char* same[] = {
+      R"({"jsonrpc":"2.0","id":1,"method":"cell.state"})",
+      R"({"jsonrpc":"2.0","id":-7,"method":"m","params":{"a":[1,-2,3.5,1e2,-0,0.0,-0.0,true,null]}})",
+      R"({"id":18446744073709551615,"big":18446744073709551616,"neg":-9223372036854775809})",
+      R"({"a":1,"a":2,"b":{"c":"x\u0000y\ud83d\ude00\n"}})",
+      "\xef\xbb\xbf{\"bom\":1}",
+      R"(  [ {"x" : "\u00e9t\u00e9"} , "\/" ] )",
+      "\"caf\xc3\xa9\"",
+      R"(12345678901234567890123)",
+      R"(1.7976931348623157e308)",
+  };
+  for (const char* text : same) {
+    EXPECT_EQ(parse_request(text).dump(), Json::parse(text).dump()) << text;
+  }
+  const char* refused[] = {
+      R"({"a":1,})",   R"({} x)", R"("\ud800")",    "\"\x01\"", "\"\xff\"", R"(1e400)",
+      R"([1,])",       R"(tru)",  R"({"a" 1})",     R"(01)",       "",       R"({"a":"b)",
+  };
+  for (const char* text : refused) {
+    std::string ours, theirs;
+    try {
+      const Json unused = parse_request(text);
+      ADD_FAILURE() << text << " read as " << unused.dump();
+    } catch (const Json::exception& e) {
+      ours = e.what();
+    }
+    try {
+      const Json unused = Json::parse(text);
+      ADD_FAILURE() << text << " parsed as " << unused.dump();
+    } catch (const Json::exception& e) {
+      theirs = e.what();
+    }
+    EXPECT_FALSE(theirs.empty()) << text;
+    EXPECT_EQ(ours, theirs) << text;
+  }
 }

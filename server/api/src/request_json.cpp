@@ -1,0 +1,59 @@
+#include "request_json.hpp"
+
+#include <simdjson.h>
+
+#include <string>
+
+namespace cellvisor::server::api {
+namespace {
+
+namespace dom = simdjson::dom;
+
+// nlohmann-json's types for what simdjson read: a non-negative integer is unsigned, a negative
+// one signed, everything else as it is.
+Json to_json(dom::element e) {
+  switch (e.type()) {
+    case dom::element_type::OBJECT: {
+      Json o = Json::object();
+      // A repeated key keeps its last value, as nlohmann-json's parser does.
+      for (const dom::key_value_pair kv : dom::object(e)) o[std::string(kv.key)] = to_json(kv.value);
+      return o;
+    }
+    case dom::element_type::ARRAY: {
+      Json a = Json::array();
+      for (const dom::element v : dom::array(e)) a.push_back(to_json(v));
+      return a;
+    }
+    case dom::element_type::STRING:
+      return Json(std::string(std::string_view(e)));
+    case dom::element_type::INT64: {
+      const std::int64_t v = std::int64_t(e);
+      return v >= 0 ? Json(static_cast<std::uint64_t>(v)) : Json(v);
+    }
+    case dom::element_type::UINT64:
+      return Json(std::uint64_t(e));
+    case dom::element_type::DOUBLE:
+      return Json(double(e));
+    case dom::element_type::BOOL:
+      return Json(bool(e));
+    case dom::element_type::NULL_VALUE:
+      break;
+  }
+  return Json(nullptr);
+}
+
+}  // namespace
+
+Json parse_request(std::string_view line) {
+  // One parser and one padded copy of the line per thread, reused from line to line.
+  thread_local dom::parser parser;
+  thread_local std::string padded;
+  padded.assign(line);
+  padded.resize(line.size() + simdjson::SIMDJSON_PADDING);
+  dom::element doc;
+  if (parser.parse(padded.data(), line.size(), false).get(doc) != simdjson::SUCCESS)
+    return Json::parse(line);
+  return to_json(doc);
+}
+
+}  // namespace cellvisor::server::api
