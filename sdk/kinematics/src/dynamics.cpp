@@ -149,6 +149,13 @@ JointMatrix crba(const RobotModel& model, const Links& L) {
 
 JointVector inverse_dynamics(const RobotModel& model, const JointVector& q, const JointVector& qd,
                              const JointVector& qdd, const Wrench& tool_wrench) {
+  // The rates are read only after the link transforms: fetched now, a caller going through a
+  // long trajectory does not wait for them twice.
+  const int last = model.dof() - 1;
+  for (const JointVector* v : {&q, &qd, &qdd}) {
+    __builtin_prefetch(v->data());
+    __builtin_prefetch(v->data() + last);
+  }
   Links L;
   link_transforms(model, q, L);
   return rnea(model, L, &qd, &qdd, -model.gravity(), &tool_wrench);
