@@ -260,9 +260,10 @@ inline void PetriNet::RankSet::erase(std::uint32_t r) {
 inline std::uint32_t PetriNet::RankSet::first() const {
   const std::uint64_t top = words_[level_begin_[levels_ - 1]];
   if (top == 0) return npos;
-  std::uint32_t idx = static_cast<std::uint32_t>(std::countr_zero(top));
+  // Below a set bit the word is never zero: the count of trailing zeros needs no case for it.
+  std::uint32_t idx = static_cast<std::uint32_t>(__builtin_ctzll(top));
   for (std::uint32_t l = levels_ - 1; l-- > 0;) {
-    idx = (idx << 6) | static_cast<std::uint32_t>(std::countr_zero(words_[level_begin_[l] + idx]));
+    idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words_[level_begin_[l] + idx]));
   }
   return idx;
 }
@@ -277,7 +278,7 @@ inline void PetriNet::changed(const Cond& c, bool now_met) {
   }
 }
 
-inline void PetriNet::set_marking(PlaceId p, Tokens m) {
+[[gnu::always_inline]] inline void PetriNet::set_marking(PlaceId p, Tokens m) {
   const std::uint64_t m0 = marking_[p];
   marking_[p] = m;
   const Cond* c = conds_.data() + cond_begin_[p];
