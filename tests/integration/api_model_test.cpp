@@ -200,3 +200,15 @@ TEST_F(ApiModel, AStageIsOneSlideAlongItsStrokeAndAnUnknownDeviceIsRefused) {
   auto anonymous = daemon_->client();
   EXPECT_EQ(anonymous.request("device.model", {{"device", "robotA"}})["error"]["code"], code::kNotAuthenticated);
 }
+
+// Told to stop, the daemon of the demo's cell (every drive on a virtual CAN bus, made by the
+// plugins it loaded) exits cleanly: nothing of an unloaded plugin is left for the exit.
+TEST(ApiModelDaemon, TheDemoCellsDaemonExitsCleanlyWhenTold) {
+  Daemon d({"--virtual-time"}, true, true, kCell);
+  auto c = d.client(kObserverToken);
+  EXPECT_TRUE(c.call("device.list", json::object()).is_array());
+  ASSERT_EQ(::kill(d.pid(), SIGTERM), 0);
+  const auto code = d.wait_exit(std::chrono::seconds(20));
+  ASSERT_TRUE(code.has_value()) << "still running 20 s after SIGTERM";
+  EXPECT_EQ(*code, 0) << d.stderr_text();
+}

@@ -90,6 +90,10 @@ if(TARGET modular_robot)
   add_dependencies(axes_resume_test linear_stage modular_robot sim_device)
   target_include_directories(axes_resume_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   # modular_robot on a closed-chain assembly (Robot B), in process, in virtual time.
+  cellvisor_gtest(demo_cell_unload_test SOURCES demo_cell_unload_test.cpp
+    LIBS cellvisor::supervisor TIMEOUT 60)
+  add_dependencies(demo_cell_unload_test modular_robot linear_stage)
+  target_include_directories(demo_cell_unload_test PRIVATE ${PROJECT_SOURCE_DIR}/tests)
   cellvisor_gtest(parallel_robot_test SOURCES parallel_robot_test.cpp
     LIBS cellvisor::supervisor cellvisor::plugin_host cellvisor::canopen cellvisor::kinematics TIMEOUT 600)
   add_dependencies(parallel_robot_test modular_robot)

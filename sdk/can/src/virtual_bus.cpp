@@ -55,7 +55,19 @@ std::shared_ptr<Wire> join_wire(const std::string& name) {
   if (auto it = registry.wires.find(name); it != registry.wires.end()) {
     if (auto w = it->second.lock()) return std::static_pointer_cast<Wire>(w);
   }
-  auto w = std::make_shared<Wire>();
+  // The last reference gone, the wire takes its entry out of the registry. The entry's control
+  // block belongs to the copy of this library that made the wire, and that copy may be a plugin
+  // unloaded before the registry is destroyed at exit: no entry may outlive its wire.
+  std::shared_ptr<Wire> w(new Wire, [](Wire* dead) {
+    {
+      auto& r = virtual_wire_registry();
+      std::lock_guard guard(r.mutex);
+      // A wire of the same name made since (the entry replaced) stays.
+      if (auto it = r.wires.find(dead->name); it != r.wires.end() && it->second.expired())
+        r.wires.erase(it);
+    }
+    delete dead;
+  });
   w->name = name;
   registry.wires[name] = w;
   return w;
