@@ -657,6 +657,7 @@ void Dispatcher::add(const std::string& name, Role role, Json schema, Handler h,
   Method m;
   m.role = role;
   m.any_token = any_token;
+  m.requires_params = schema.contains("required");
   m.validator = std::make_unique<JsonSchema>(schema);
   m.schema = std::move(schema);
   m.handler = std::move(h);
@@ -685,7 +686,7 @@ std::optional<Result> Dispatcher::check_access(const std::string& name, const Me
 }
 
 std::optional<Result> Dispatcher::check_params(const Method& m, const Json& params) const {
-  if (params.empty() && !m.schema.contains("required")) return std::nullopt;
+  if (params.empty() && !m.requires_params) return std::nullopt;
   if (auto props = m.schema.find("properties");
       props != m.schema.end() && m.schema.value("additionalProperties", true) == false) {
     for (const auto& [k, v] : params.items())

@@ -68,6 +68,7 @@ class Dispatcher {
   struct Method {
     Role role = Role::Observer;
     bool any_token = false;  // cell.estop: any authenticated connection
+    bool requires_params = false;  // the schema names required members
     Json schema;
     std::unique_ptr<JsonSchema> validator;
     Handler handler;

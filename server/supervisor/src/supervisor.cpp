@@ -1788,6 +1788,11 @@ void append_number(std::string& s, std::uint64_t v) {
   s.append(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);
 }
 
+void append_number(std::string& s, std::int64_t v) {
+  char buf[24];
+  s.append(buf, std::to_chars(buf, buf + sizeof buf, v).ptr);
+}
+
 // The shortest text that reads back as `v`, with ".0" on an integral value so that it stays a
 // floating-point number to a reader (as nlohmann-json writes it).
 void append_number(std::string& s, double v) {
@@ -1809,48 +1814,49 @@ std::string Supervisor::state_text() const {
   auto text = [](const std::string& v) {
     return Json(v).dump(-1, ' ', false, Json::error_handler_t::replace);
   };
+  using namespace std::string_view_literals;
   std::string s;
   s.reserve(256);
-  s += "{\"commands\":";
+  s += "{\"commands\":"sv;
   s += commands_text(state_);
   if (!cell_.handovers.empty()) {
     std::size_t pending = 0;
     for (const auto& [p, wps] : unacknowledged_) pending += wps.size();
-    s += ",\"handovers\":{\"pending\":";
+    s += ",\"handovers\":{\"pending\":"sv;
     append_number(s, pending);
-    s += ",\"received\":";
+    s += ",\"received\":"sv;
     append_number(s, received_.size());
     s += '}';
   }
-  s += ",\"mode\":\"";
+  s += ",\"mode\":\""sv;
   s += packml::to_string(mode_);
   s += '"';
   if (!reason_.empty()) {
-    s += ",\"reason\":";
+    s += ",\"reason\":"sv;
     s += text(reason_);
   }
   if (!recording_error_.empty()) {
-    s += ",\"recording_error\":";
+    s += ",\"recording_error\":"sv;
     s += text(recording_error_);
   }
-  s += ",\"run\":";
-  s += std::to_string(run_);
-  s += ",\"state\":\"";
+  s += ",\"run\":"sv;
+  append_number(s, run_);
+  s += ",\"state\":\""sv;
   s += packml::to_string(state_);
   s += '"';
   if (!interrupted_.empty()) {
     Json list = Json::array();
     for (const auto& [id, st] : interrupted_) list.push_back(interrupted_json(st));
-    s += ",\"steps_interrupted\":";
+    s += ",\"steps_interrupted\":"sv;
     s += list.dump(-1, ' ', false, Json::error_handler_t::replace);
   }
-  s += ",\"steps_running\":";
+  s += ",\"steps_running\":"sv;
   append_number(s, steps_.size());
-  s += ",\"steps_to_retry\":";
+  s += ",\"steps_to_retry\":"sv;
   append_number(s, retries_.size());
-  s += ",\"time\":";
+  s += ",\"time\":"sv;
   append_number(s, to_seconds(clock_.now()));
-  s += clock_.is_virtual() ? ",\"virtual_time\":true}" : ",\"virtual_time\":false}";
+  s += clock_.is_virtual() ? ",\"virtual_time\":true}"sv : ",\"virtual_time\":false}"sv;
   return s;
 }
 
