@@ -1,7 +1,5 @@
 #include "dispatcher.hpp"
 
-#include "request_json.hpp"
-
 #include <spdlog/spdlog.h>
 
 #include <cellvisor/files.hpp>
@@ -787,11 +785,15 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
   };
   if (json_nesting_depth(line) > kMaxJsonNesting)
     return fail(code::kParseError, "parse error: the request " + too_deeply_nested());
+  // A line that is one request object is read straight into its members; any other line
+  // (a batch, or one simdjson refuses) becomes a document first.
+  std::optional<RequestMembers> request;
   Json doc;
   // Every exception of the JSON library is the client's input, never the end of the server:
   // a syntax error, and just as well a number out of range (1e400) or bad UTF-8.
   try {
-    doc = parse_request(line);
+    request = read_request_object(line);
+    if (!request) doc = parse_request(line);
   } catch (const Json::parse_error& e) {
     return fail(code::kParseError, std::string("parse error: ") + e.what(), {{"byte", e.byte}});
   } catch (const Json::exception& e) {
@@ -802,46 +804,61 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
                 std::string("internal error reading the request: ") + e.what());
   }
   try {
-    handle_document(session, doc, line, call);
+    if (request)
+      handle_request(session, *request, line, call);
+    else
+      handle_document(session, doc, line, call);
   } catch (const std::exception& e) {
     spdlog::error("api: {}: request failed: {}", session->peer, e.what());
     fail(code::kInternalError, std::string("internal error: ") + e.what());
   }
 }
 
+namespace {
+
+// device.execute is answered when the device finishes, possibly minutes later: its reply (or
+// its batch's) does not hold up the replies to later requests, which keep their order.
+bool executes(const RequestMembers& r) {
+  return r.method && r.method->is_string() &&
+         r.method->get_ref<const std::string&>() == "device.execute";
+}
+
+}  // namespace
+
+void Dispatcher::give_place_up(Session& session, Call& call) {
+  if (!call.place) return;
+  session.fill_reply_place(*call.place, {});
+  call.place.reset();
+}
+
+void Dispatcher::handle_request(const std::shared_ptr<Session>& session,
+                                const RequestMembers& request, std::string_view line,
+                                const std::shared_ptr<Call>& call) {
+  if (executes(request)) give_place_up(*session, *call);
+  const std::vector<std::string> ids = raw_numeric_ids(line);
+  process(session, request, ids.size() == 1 ? std::string_view(ids[0]) : std::string_view(), call);
+}
+
 void Dispatcher::handle_document(const std::shared_ptr<Session>& session, const Json& doc,
                                  std::string_view line, const std::shared_ptr<Call>& call) {
-  // device.execute is answered when the device finishes, possibly minutes later: its reply (or
-  // its batch's) does not hold up the replies to later requests, which keep their order.
-  auto executes = [](const Json& r) {
-    const auto m = r.is_object() ? r.find("method") : r.end();
-    return r.is_object() && m != r.end() && m->is_string() &&
-           m->get_ref<const std::string&>() == "device.execute";
-  };
-  bool unordered = executes(doc);
-  if (doc.is_array())
-    for (const auto& r : doc) unordered = unordered || executes(r);
-  if (unordered && call->place) {
-    session->fill_reply_place(*call->place, {});  // gives its place up at once
-    call->place.reset();
-  }
-  const std::vector<std::string> ids = raw_numeric_ids(line);
-  if (!doc.is_array()) {
-    process(session, doc, ids.size() == 1 ? std::string_view(ids[0]) : std::string_view(), call);
-    return;
-  }
+  if (!doc.is_array()) return handle_request(session, request_members(doc), line, call);
   if (doc.empty()) {
     call->send(reply_text(nullptr,
                           Result::failure(code::kInvalidRequest, "invalid request: an empty batch")));
     return;
   }
+  std::vector<RequestMembers> requests;
+  for (const auto& r : doc) requests.push_back(request_members(r));
+  for (const auto& r : requests)
+    if (executes(r)) give_place_up(*session, *call);
+  const std::vector<std::string> ids = raw_numeric_ids(line);
   struct Batch {
     std::vector<std::string> replies;
     std::size_t pending;
     std::shared_ptr<Call> line;
   };
-  auto batch = std::make_shared<Batch>(Batch{{}, doc.size(), call});
-  for (std::size_t i = 0; i < doc.size(); ++i) {
+  auto batch = std::make_shared<Batch>(Batch{{}, requests.size(), call});
+  for (std::size_t i = 0; i < requests.size(); ++i) {
     auto request = std::make_shared<Call>();
     request->batch = [batch](std::string r) {
       if (!r.empty()) batch->replies.push_back(std::move(r));
@@ -857,12 +874,12 @@ void Dispatcher::handle_document(const std::shared_ptr<Session>& session, const 
       }
       batch->line->send(std::move(text));
     };
-    process(session, doc[i],
-            ids.size() == doc.size() ? std::string_view(ids[i]) : std::string_view(), request);
+    process(session, requests[i],
+            ids.size() == requests.size() ? std::string_view(ids[i]) : std::string_view(), request);
   }
 }
 
-void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& req,
+void Dispatcher::process(const std::shared_ptr<Session>& session, const RequestMembers& req,
                          std::string_view raw_id, const std::shared_ptr<Call>& call) {
   // Exactly one answer per request, whatever throws where (Call::send goes once).
   try {
@@ -878,33 +895,28 @@ void Dispatcher::process(const std::shared_ptr<Session>& session, const Json& re
   }
 }
 
-void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const Json& req,
+void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const RequestMembers& req,
                                  std::string_view raw_id, const std::shared_ptr<Call>& call) {
   auto invalid = [&](std::string_view id, std::string why) {
     call->send(reply_with_id_text(
         id, Result::failure(code::kInvalidRequest, "invalid request: " + std::move(why))));
   };
-  if (!req.is_object()) return invalid("null", "a request is a JSON object");
-  const auto id_it = req.find("id");
-  const bool notification = id_it == req.end();
-  Json id = nullptr;
-  if (!notification) {
-    if (!id_it->is_string() && !id_it->is_number() && !id_it->is_null())
-      return invalid("null", "\"id\" must be a string, a number or null");
-    id = *id_it;
-  }
+  if (!req.object) return invalid("null", "a request is a JSON object");
+  const bool notification = !req.id;
+  static const Json kNull = nullptr;
+  const Json& id = notification ? kNull : *req.id;
+  if (!id.is_string() && !id.is_number() && !id.is_null())
+    return invalid("null", "\"id\" must be a string, a number or null");
   const std::string id_text = id.is_number() && !raw_id.empty() ? std::string(raw_id) : dump(id);
-  const auto v = req.find("jsonrpc");
-  if (v == req.end() || !v->is_string() || v->get_ref<const std::string&>() != "2.0")
+  if (!req.jsonrpc || !req.jsonrpc->is_string() ||
+      req.jsonrpc->get_ref<const std::string&>() != "2.0")
     return invalid(id_text, "\"jsonrpc\" must be \"2.0\"");
-  const auto m = req.find("method");
-  if (m == req.end() || !m->is_string()) return invalid(id_text, "\"method\" must be a string");
-  for (const auto& [k, val] : req.items())
-    if (k != "jsonrpc" && k != "method" && k != "params" && k != "id")
-      return invalid(id_text, "unknown member \"" + k + "\"");
+  if (!req.method || !req.method->is_string())
+    return invalid(id_text, "\"method\" must be a string");
+  if (req.unknown) return invalid(id_text, "unknown member \"" + *req.unknown + "\"");
   static const Json kNoParams = Json::object();
   const Json* params = &kNoParams;
-  if (auto p = req.find("params"); p != req.end()) {
+  if (const auto& p = req.params) {
     if (p->is_array()) {
       call->send(notification
                      ? std::string()
@@ -921,7 +933,7 @@ void Dispatcher::process_checked(const std::shared_ptr<Session>& session, const 
   call->id_text = id_text;
   call->notification = notification;
   auto finish = [&call](const Result& r) { call->answer(r); };
-  const std::string& name = m->get_ref<const std::string&>();
+  const std::string& name = req.method->get_ref<const std::string&>();
   auto it = methods_.find(name);
   if (it == methods_.end())
     return finish(Result::failure(code::kMethodNotFound, "method not found: \"" + name + "\"",

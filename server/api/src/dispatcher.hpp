@@ -10,6 +10,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "request_json.hpp"
 #include "session.hpp"
 
 namespace cellvisor::server::api {
@@ -77,9 +78,13 @@ class Dispatcher {
   void add(const std::string& name, Role role, Json schema, Handler h, bool any_token = false);
   void handle_document(const std::shared_ptr<Session>& session, const Json& doc,
                        std::string_view line, const std::shared_ptr<Call>& call);
-  void process(const std::shared_ptr<Session>& session, const Json& request,
+  void handle_request(const std::shared_ptr<Session>& session, const RequestMembers& request,
+                      std::string_view line, const std::shared_ptr<Call>& call);
+  // A line holding a device.execute: its reply place is given up at once.
+  static void give_place_up(Session& session, Call& call);
+  void process(const std::shared_ptr<Session>& session, const RequestMembers& request,
                std::string_view raw_id, const std::shared_ptr<Call>& call);
-  void process_checked(const std::shared_ptr<Session>& session, const Json& request,
+  void process_checked(const std::shared_ptr<Session>& session, const RequestMembers& request,
                        std::string_view raw_id, const std::shared_ptr<Call>& call);
   std::optional<Result> check_access(const std::string& name, const Method& m,
                                      const Session& s) const;

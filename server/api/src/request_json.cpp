@@ -42,18 +42,53 @@ Json to_json(dom::element e) {
   return Json(nullptr);
 }
 
-}  // namespace
+// Files a member under its name; a repeated name keeps its last value, as in a document.
+void add_member(RequestMembers& r, std::string_view key, Json value) {
+  if (key == "id")
+    r.id = std::move(value);
+  else if (key == "jsonrpc")
+    r.jsonrpc = std::move(value);
+  else if (key == "method")
+    r.method = std::move(value);
+  else if (key == "params")
+    r.params = std::move(value);
+  else if (!r.unknown || key < *r.unknown)
+    r.unknown = std::string(key);
+}
 
-Json parse_request(std::string_view line) {
-  // One parser and one padded copy of the line per thread, reused from line to line.
+// The line read by simdjson, or false; the parser and the padded copy are per thread and
+// reused from line to line.
+bool simd_read(std::string_view line, dom::element& doc) {
   thread_local dom::parser parser;
   thread_local std::string padded;
   padded.assign(line);
   padded.resize(line.size() + simdjson::SIMDJSON_PADDING);
+  return parser.parse(padded.data(), line.size(), false).get(doc) == simdjson::SUCCESS;
+}
+
+}  // namespace
+
+Json parse_request(std::string_view line) {
   dom::element doc;
-  if (parser.parse(padded.data(), line.size(), false).get(doc) != simdjson::SUCCESS)
-    return Json::parse(line);
+  if (!simd_read(line, doc)) return Json::parse(line);
   return to_json(doc);
+}
+
+RequestMembers request_members(const Json& request) {
+  RequestMembers r;
+  r.object = request.is_object();
+  if (r.object)
+    for (const auto& [key, value] : request.items()) add_member(r, key, value);
+  return r;
+}
+
+std::optional<RequestMembers> read_request_object(std::string_view line) {
+  dom::element doc;
+  if (!simd_read(line, doc) || doc.type() != dom::element_type::OBJECT) return std::nullopt;
+  RequestMembers r;
+  r.object = true;
+  for (const dom::key_value_pair kv : dom::object(doc)) add_member(r, kv.key, to_json(kv.value));
+  return r;
 }
 
 }  // namespace cellvisor::server::api

@@ -2,6 +2,8 @@
 #pragma once
 
 #include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
 #include <string_view>
 
 namespace cellvisor::server::api {
@@ -14,5 +16,19 @@ using Json = nlohmann::json;
 // nlohmann-json reads as a double) goes to Json::parse, so what is refused, and how, is
 // nlohmann-json's alone. The line's nesting must already be within kMaxJsonNesting.
 Json parse_request(std::string_view line);
+
+// The members of one JSON-RPC request, as the dispatcher checks them: each one present, with
+// its value, and the name of another member if there is one (the first in key order).
+struct RequestMembers {
+  bool object = false;  // false: the request is not a JSON object
+  std::optional<Json> id, jsonrpc, method, params;
+  std::optional<std::string> unknown;
+};
+RequestMembers request_members(const Json& request);
+// A line that is one request object, read straight into its members: no document of the
+// request is built, only the values of its members. Nothing for any other line (an array, a
+// scalar, or a line simdjson refuses): parse_request reads it then. The members are those
+// request_members(Json::parse(line)) gives, and the nesting must be within kMaxJsonNesting.
+std::optional<RequestMembers> read_request_object(std::string_view line);
 
 }  // namespace cellvisor::server::api

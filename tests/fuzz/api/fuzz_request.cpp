@@ -46,6 +46,14 @@ void check_reply(const Json& r, std::string_view text) {
     fail("an id that is neither null, a string nor a number", text);
 }
 
+bool same_members(const RequestMembers& a, const RequestMembers& b) {
+  auto same = [](const std::optional<Json>& x, const std::optional<Json>& y) {
+    return x.has_value() == y.has_value() && (!x || x->dump() == y->dump());
+  };
+  return a.object == b.object && same(a.id, b.id) && same(a.jsonrpc, b.jsonrpc) &&
+         same(a.method, b.method) && same(a.params, b.params) && a.unknown == b.unknown;
+}
+
 struct Target {
   cellvisor::fuzz::ApiWorld world;
   ApiOptions options;
@@ -108,6 +116,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
     if (readable && parse_request(line).dump() != doc.dump())
       fail("the request reader read a line otherwise than the JSON library", line);
+    if (readable) {
+      if (const auto direct = read_request_object(line)) {
+        if (!doc.is_object()) fail("a line read as one request object is not one", line);
+        if (!same_members(*direct, request_members(doc)))
+          fail("a request object's members read otherwise than from its document", line);
+      }
+    }
     // A request's numeric id comes back byte for byte.
     const auto ids = raw_numeric_ids(line);
     const std::size_t requests = doc.is_array() ? doc.size() : 1;

@@ -167,3 +167,33 @@ TEST(ApiRequest, TheFastReaderReadsAsTheJsonLibraryDoes) {
     EXPECT_EQ(ours, theirs) << text;
   }
 }
+
+// A request object read straight into its members has the members its document has: values
+// (types included), a repeated member's last value, and the first other member in key order.
+TEST(ApiRequest, ARequestObjectsMembersAreItsDocumentsMembers) {
+  const char* lines[] = {
+      R"({"jsonrpc":"2.0","id":1,"method":"cell.state"})",
+      R"({"method":"m","id":"a","jsonrpc":"2.0","params":{"x":[1,-1,1.5,null]}})",
+      R"({"id":1,"id":{"a":2},"jsonrpc":1,"method":["x"],"zeta":0,"beta":1})",
+      R"({"params":[1,2]})",
+      R"({})",
+  };
+  auto text = [](const std::optional<Json>& j) { return j ? j->dump() : std::string("(none)"); };
+  for (const char* line : lines) {
+    const auto direct = read_request_object(line);
+    ASSERT_TRUE(direct.has_value()) << line;
+    const RequestMembers from_doc = request_members(Json::parse(line));
+    EXPECT_TRUE(direct->object) << line;
+    EXPECT_EQ(text(direct->id), text(from_doc.id)) << line;
+    EXPECT_EQ(text(direct->jsonrpc), text(from_doc.jsonrpc)) << line;
+    EXPECT_EQ(text(direct->method), text(from_doc.method)) << line;
+    EXPECT_EQ(text(direct->params), text(from_doc.params)) << line;
+    EXPECT_EQ(direct->unknown, from_doc.unknown) << line;
+  }
+  EXPECT_EQ(read_request_object(R"({"id":1,"id":{"a":2}})")->id->dump(), R"({"a":2})");
+  EXPECT_EQ(read_request_object(R"({"zeta":0,"beta":1})")->unknown, "beta");
+  // Anything but one object is left to the document reader.
+  for (const char* line : {"[{}]", "5", "\"x\"", "{\"a\":1e400}", "{\"a\":", "{} x"})
+    EXPECT_FALSE(read_request_object(line).has_value()) << line;
+  EXPECT_FALSE(request_members(Json::parse("[1]")).object);
+}
