@@ -787,13 +787,11 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
     return fail(code::kParseError, "parse error: the request " + too_deeply_nested());
   // A line that is one request object is read straight into its members; any other line
   // (a batch, or one simdjson refuses) becomes a document first.
-  std::optional<RequestMembers> request;
-  Json doc;
+  std::variant<RequestMembers, Json> read;
   // Every exception of the JSON library is the client's input, never the end of the server:
   // a syntax error, and just as well a number out of range (1e400) or bad UTF-8.
   try {
-    request = read_request_object(line);
-    if (!request) doc = parse_request(line);
+    read = read_request(line);
   } catch (const Json::parse_error& e) {
     return fail(code::kParseError, std::string("parse error: ") + e.what(), {{"byte", e.byte}});
   } catch (const Json::exception& e) {
@@ -804,10 +802,10 @@ void Dispatcher::handle_line(const std::shared_ptr<Session>& session, std::strin
                 std::string("internal error reading the request: ") + e.what());
   }
   try {
-    if (request)
+    if (const auto* request = std::get_if<RequestMembers>(&read))
       handle_request(session, *request, line, call);
     else
-      handle_document(session, doc, line, call);
+      handle_document(session, std::get<Json>(read), line, call);
   } catch (const std::exception& e) {
     spdlog::error("api: {}: request failed: {}", session->peer, e.what());
     fail(code::kInternalError, std::string("internal error: ") + e.what());

@@ -66,6 +66,14 @@ bool simd_read(std::string_view line, dom::element& doc) {
   return parser.parse(padded.data(), line.size(), false).get(doc) == simdjson::SUCCESS;
 }
 
+// The members of a request object simdjson read.
+RequestMembers object_members(dom::element object) {
+  RequestMembers r;
+  r.object = true;
+  for (const dom::key_value_pair kv : dom::object(object)) add_member(r, kv.key, to_json(kv.value));
+  return r;
+}
+
 }  // namespace
 
 Json parse_request(std::string_view line) {
@@ -85,10 +93,14 @@ RequestMembers request_members(const Json& request) {
 std::optional<RequestMembers> read_request_object(std::string_view line) {
   dom::element doc;
   if (!simd_read(line, doc) || doc.type() != dom::element_type::OBJECT) return std::nullopt;
-  RequestMembers r;
-  r.object = true;
-  for (const dom::key_value_pair kv : dom::object(doc)) add_member(r, kv.key, to_json(kv.value));
-  return r;
+  return object_members(doc);
+}
+
+std::variant<RequestMembers, Json> read_request(std::string_view line) {
+  dom::element doc;
+  if (!simd_read(line, doc)) return Json::parse(line);
+  if (doc.type() == dom::element_type::OBJECT) return object_members(doc);
+  return to_json(doc);
 }
 
 }  // namespace cellvisor::server::api

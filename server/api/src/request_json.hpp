@@ -5,6 +5,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <variant>
 
 namespace cellvisor::server::api {
 
@@ -30,5 +31,9 @@ RequestMembers request_members(const Json& request);
 // scalar, or a line simdjson refuses): parse_request reads it then. The members are those
 // request_members(Json::parse(line)) gives, and the nesting must be within kMaxJsonNesting.
 std::optional<RequestMembers> read_request_object(std::string_view line);
+// What the dispatcher reads of a line, read once: the members of a line that is one request
+// object (as read_request_object gives them), else the line's document (as parse_request gives
+// it, with its exceptions).
+std::variant<RequestMembers, Json> read_request(std::string_view line);
 
 }  // namespace cellvisor::server::api

@@ -1811,9 +1811,7 @@ void append_number(std::string& s, double v) {
 std::string Supervisor::state_text() const {
   // Written as text, members in the sorted order of a JSON object here: cell.state is the API's
   // most frequent call, and a document built and then dumped costs it most of its time.
-  auto text = [](const std::string& v) {
-    return Json(v).dump(-1, ' ', false, Json::error_handler_t::replace);
-  };
+  auto text = [](const Json& v) { return v.dump(-1, ' ', false, Json::error_handler_t::replace); };
   using namespace std::string_view_literals;
   std::string s;
   s.reserve(256);
@@ -1848,7 +1846,7 @@ std::string Supervisor::state_text() const {
     Json list = Json::array();
     for (const auto& [id, st] : interrupted_) list.push_back(interrupted_json(st));
     s += ",\"steps_interrupted\":"sv;
-    s += list.dump(-1, ' ', false, Json::error_handler_t::replace);
+    s += text(list);
   }
   s += ",\"steps_running\":"sv;
   append_number(s, steps_.size());

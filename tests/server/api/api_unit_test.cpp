@@ -196,4 +196,12 @@ TEST(ApiRequest, ARequestObjectsMembersAreItsDocumentsMembers) {
   for (const char* line : {"[{}]", "5", "\"x\"", "{\"a\":1e400}", "{\"a\":", "{} x"})
     EXPECT_FALSE(read_request_object(line).has_value()) << line;
   EXPECT_FALSE(request_members(Json::parse("[1]")).object);
+  // The dispatcher's one read: the members of one object, else the document, else the error.
+  EXPECT_TRUE(std::holds_alternative<RequestMembers>(read_request(lines[0])));
+  const auto batch = read_request(R"([{"id":1},2])");
+  ASSERT_TRUE(std::holds_alternative<Json>(batch));
+  EXPECT_EQ(std::get<Json>(batch).dump(), Json::parse(R"([{"id":1},2])").dump());
+  EXPECT_EQ(std::get<Json>(read_request(R"({"a":18446744073709551616})")).dump(),
+            Json::parse(R"({"a":18446744073709551616})").dump());
+  EXPECT_THROW(read_request(R"({"a":)"), Json::parse_error);
 }
