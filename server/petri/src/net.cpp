@@ -190,6 +190,8 @@ const std::vector<TransitionId>& Net::dependents(PlaceId p) const {
 
 void PetriNet::RankSet::reset(std::size_t n) {
   words_.clear();
+  first_ = npos;
+  stale_ = false;
   levels_ = 0;
   std::size_t words = std::max<std::size_t>(1, (n + 63) / 64);
   for (;;) {
@@ -202,28 +204,30 @@ void PetriNet::RankSet::reset(std::size_t n) {
 }
 
 std::uint32_t PetriNet::RankSet::next(std::uint32_t after) const {
-  // Walk up until a level has a set bit right of the current position, then down to the leaf.
-  std::uint32_t pos = after + 1;
-  std::uint32_t l = 0;
-  for (;;) {
-    const std::size_t size = level_begin_[l + 1] - level_begin_[l];
-    const std::size_t wi = pos >> 6;
-    if (wi < size) {
-      const std::uint64_t w = words_[level_begin_[l] + wi] & (~std::uint64_t{0} << (pos & 63));
-      if (w != 0) {
-        std::uint32_t idx =
-            static_cast<std::uint32_t>(wi << 6) + static_cast<std::uint32_t>(std::countr_zero(w));
-        while (l-- > 0) {
-          idx = (idx << 6) |
-                static_cast<std::uint32_t>(std::countr_zero(words_[level_begin_[l] + idx]));
-        }
-        return idx;
+  return after == npos ? npos : at_or_after(after + 1);
+}
+
+std::uint32_t PetriNet::RankSet::at_or_after(std::uint32_t pos) const {
+  // Up from pos's word until a word has a bit at or after the position, then down its bits.
+  for (std::uint32_t l = 0; l < levels_; ++l) {
+    const std::uint32_t wi = pos >> 6;
+    if (wi >= level_begin_[l + 1] - level_begin_[l]) return npos;
+    const std::uint64_t w = words_[level_begin_[l] + wi] & (~std::uint64_t{0} << (pos & 63));
+    if (w != 0) {
+      std::uint32_t idx = (wi << 6) | static_cast<std::uint32_t>(__builtin_ctzll(w));
+      while (l-- > 0) {
+        idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words_[level_begin_[l] + idx]));
       }
+      return idx;
     }
-    if (l + 1 == levels_) return npos;
-    pos = static_cast<std::uint32_t>(wi + 1);
-    ++l;
+    pos = wi + 1;
   }
+  return npos;
+}
+
+void PetriNet::RankSet::search() {
+  first_ = at_or_after(first_);
+  stale_ = false;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -252,7 +256,7 @@ PetriNet::PetriNet(const Net& net, Marking marking) : net_(&net), marking_(std::
   fire_.resize(nt);
   for (TransitionId t = 0; t < nt; ++t) {
     const Net::Code& c = net.code_[t];
-    fire_[t] = {c.take_begin, c.give_begin, c.effect_end, c.task ? 1u : 0u};
+    fire_[rank_[t]] = {c.take_begin, c.give_begin, c.effect_end, c.task ? kTask : 0u};
     (c.task ? has_tasks_ : has_plain_) = true;
   }
   cond_begin_.reserve(np + 1);
@@ -275,6 +279,18 @@ PetriNet::PetriNet(const Net& net, Marking marking) : net_(&net), marking_(std::
     }
     cond_begin_.push_back(static_cast<std::uint32_t>(conds_.size()));
   }
+  for (TransitionId t = 0; t < nt; ++t) {
+    const Net::Code& c = net.code_[t];
+    for (std::uint32_t i = c.take_begin; i < c.effect_end; ++i) {
+      const PlaceId p = net.effects_[i].place;
+      for (std::uint32_t k = cond_begin_[p]; k < cond_begin_[p + 1]; ++k) {
+        if ((conds_[k].flags & (kInvert | kUsesReserved)) != 0) fire_[rank_[t]].flags |= kGeneral;
+      }
+    }
+  }
+  effects_.reserve(net.effects_.size());
+  for (const Net::Effect& e : net.effects_)
+    effects_.push_back({e.place, e.amount, cond_begin_[e.place], cond_begin_[e.place + 1]});
   unmet_.resize(nt);
   for (TransitionId t = 0; t < nt; ++t) unmet_[rank_[t]] = net.code_[t].never;
   for (PlaceId p = 0; p < np; ++p) {
@@ -320,6 +336,7 @@ void PetriNet::deposit(PlaceId p, Tokens n) {
                    std::to_string(std::uint64_t{marking_[p]} + n) + " tokens (at most 4294967295)");
   }
   set_marking(p, marking_[p] + n);
+  settle();
 }
 
 const char* PetriNet::name_of(TransitionId t) const {
@@ -354,7 +371,7 @@ std::optional<TransitionId> PetriNet::next_enabled(bool want_task) const {
 
 void PetriNet::fire_error(TransitionId t, std::uint32_t effect) const {
   if (t >= fire_.size()) throw NetError("fire: unknown transition id " + std::to_string(t));
-  if (fire_[t].task) {
+  if (fire_[rank_[t]].flags & kTask) {
     throw NetError(std::string("fire: transition \"") + name_of(t) +
                    "\" is a task; use start() and then complete() or fail()");
   }
@@ -365,6 +382,28 @@ void PetriNet::fire_error(TransitionId t, std::uint32_t effect) const {
   throw NetError(std::string("fire: transition \"") + name_of(t) + "\" would put " +
                  std::to_string(std::uint64_t{marking_[e.place]} + e.amount) +
                  " tokens on place \"" + net_->places_[e.place].name + "\" (at most 4294967295)");
+}
+
+void PetriNet::fire_general(TransitionId t, std::uint32_t rank) {
+  const FireCode code = fire_[rank];
+  if ((code.flags & kTask) != 0 || unmet_[rank] != 0) fire_error(t, 0);
+  const FireEffect* e = effects_.data();
+  for (std::uint32_t i = code.give_begin; i < code.end; ++i) {
+    if (marking_[e[i].place] > 0xffffffffu - e[i].amount) fire_error(t, i);
+  }
+  for (std::uint32_t i = code.take_begin; i < code.give_begin; ++i) {
+    update(e[i], marking_[e[i].place] - e[i].amount);
+  }
+  for (std::uint32_t i = code.give_begin; i < code.end; ++i) {
+    update(e[i], marking_[e[i].place] + e[i].amount);
+  }
+  settle();
+}
+
+void PetriNet::give_back(TransitionId t, const FireEffect* begin, const FireEffect* at) {
+  for (const FireEffect* e = begin; e != at; ++e) update(*e, marking_[e->place] - e->amount);
+  settle();
+  fire_error(t, static_cast<std::uint32_t>(at - effects_.data()));
 }
 
 void PetriNet::start(TransitionId t) {
@@ -390,6 +429,7 @@ void PetriNet::start(TransitionId t) {
   }
   ++in_flight_[t];
   ++total_in_flight_;
+  settle();
 }
 
 void PetriNet::resume_in_flight(TransitionId t) {
@@ -405,6 +445,7 @@ void PetriNet::resume_in_flight(TransitionId t) {
   }
   ++in_flight_[t];
   ++total_in_flight_;
+  settle();
 }
 
 void PetriNet::complete(TransitionId t) {
@@ -431,6 +472,7 @@ void PetriNet::complete(TransitionId t) {
     const PlaceId p = arcs[i].place;
     set_marking(p, marking_[p] + arcs[i].weight);
   }
+  settle();
 }
 
 FailRoute PetriNet::fail(TransitionId t, std::string_view code) {
@@ -453,8 +495,12 @@ FailRoute PetriNet::fail(TransitionId t, std::string_view code) {
   for (const Net::CapacityCheck& c : net_->capacity_checks_[t]) {
     set_reserved(c.place, reserved_[c.place] - c.out);
   }
-  if (arcs.empty()) return FailRoute::fault;
+  if (arcs.empty()) {
+    settle();
+    return FailRoute::fault;
+  }
   for (const Arc& a : arcs) set_marking(a.place, marking_[a.place] + a.weight);
+  settle();
   return FailRoute::fail_arcs;
 }
 

@@ -578,6 +578,115 @@ TEST(PetriNetProperty, IncrementalEnabledSetEqualsRecomputation) {
   }
 }
 
+// Nets past one word of ranks (64) and past two levels of them (4,096), run as a dispatch loop
+// runs them: mostly the first enabled transition, sometimes another enabled one, sometimes a
+// deposit from outside. The first enabled transition, which the engine keeps as it goes, must be
+// the first of the recomputed set at every step, and so must the whole set.
+TEST(PetriNetProperty, TheFirstEnabledOfALargeNetIsTheFirstOfTheRecomputedSet) {
+  std::mt19937 rng(20261224);
+  for (const std::uint32_t size : {100u, 700u, 5000u}) {
+    for (int round = 0; round < (size > 1000 ? 2 : 6); ++round) {
+      Net n;
+      const std::uint32_t np = size;
+      const std::uint32_t nt = size;
+      for (std::uint32_t p = 0; p < np; ++p) {
+        std::optional<Tokens> cap;
+        Tokens initial = rng() % 3 == 0 ? 1 + rng() % 2 : 0;
+        if (rng() % 10 == 0) {
+          cap = 2 + rng() % 3;
+          initial = std::min(initial, *cap);
+        }
+        place(n, "p" + std::to_string(p), initial, cap);
+      }
+      // Arcs near the transition's own place, so tokens flow along and the enabled set moves
+      // across the words of ranks.
+      auto arcs = [&](std::uint32_t centre, std::uint32_t max_count) {
+        std::vector<Arc> v;
+        const std::uint32_t k = 1 + rng() % max_count;
+        for (std::uint32_t i = 0; i < k; ++i) {
+          const PlaceId p = (centre + rng() % 5) % np;
+          if (std::any_of(v.begin(), v.end(), [&](const Arc& a) { return a.place == p; })) continue;
+          v.push_back({p, 1 + static_cast<Tokens>(rng() % 2)});
+        }
+        return v;
+      };
+      for (std::uint32_t t = 0; t < nt; ++t) {
+        Transition tr;
+        tr.name = "t" + std::to_string(t);
+        tr.in = arcs(t, 2);
+        tr.out = arcs(t + 1, 2);
+        if (rng() % 8 == 0) tr.inhibit = arcs(t + 2, 1);
+        tr.priority = static_cast<int>(rng() % 4) - 1;
+        tr.task = rng() % 10 == 0;
+        n.add_transition(std::move(tr));
+      }
+      PetriNet pn(n);
+      std::vector<std::uint32_t> in_flight(nt, 0);
+      const int steps = size > 1000 ? 400 : 1500;
+      for (int step = 0; step < steps; ++step) {
+        const auto expected = enabled_from_scratch(n, pn.marking(), in_flight);
+        ASSERT_EQ(pn.next_enabled(),
+                  expected.empty() ? std::nullopt : std::optional<TransitionId>(expected.front()))
+            << "size " << size << " round " << round << " step " << step;
+        if (step % 50 == 0) {
+          ASSERT_EQ(pn.enabled(), expected);
+        }
+        std::optional<TransitionId> first_task;
+        std::optional<TransitionId> first_plain;
+        for (TransitionId t : expected) {
+          auto& first = n.transition(t).task ? first_task : first_plain;
+          if (!first) first = t;
+        }
+        ASSERT_EQ(pn.next_enabled(true), first_task);
+        ASSERT_EQ(pn.next_enabled(false), first_plain);
+        std::vector<TransitionId> running;
+        for (TransitionId t = 0; t < nt; ++t) {
+          if (in_flight[t] > 0) running.push_back(t);
+        }
+        const std::uint32_t pick = rng() % 10;
+        if (!running.empty() && (expected.empty() || pick == 0)) {
+          const TransitionId t = running[rng() % running.size()];
+          pn.complete(t);
+          --in_flight[t];
+        } else if (expected.empty() || pick == 1) {
+          pn.deposit(rng() % np, 1);
+        } else {
+          // The dispatch loop's choice, and now and then another enabled transition.
+          const TransitionId t = pick == 2 ? expected[rng() % expected.size()] : expected.front();
+          if (n.transition(t).task) {
+            pn.start(t);
+            ++in_flight[t];
+          } else {
+            pn.fire(t);
+          }
+        }
+      }
+    }
+  }
+}
+
+// A firing with two gives whose second would overflow: the first, already given (and with it a
+// transition it enabled), is taken back, so the marking and the enabled set are as before.
+TEST(PetriNetOverflow, ASecondGiveThatWouldOverflowTakesTheFirstBack) {
+  Net net;
+  const PlaceId src = place(net, "src", 1);
+  const PlaceId a = place(net, "a", 0);
+  const PlaceId full = place(net, "full", 4294967295u);
+  trans(net, "add", {{src, 1}}, {{a, 1}, {full, 1}}, 2);
+  const TransitionId use_a = trans(net, "use_a", {{a, 1}}, {}, 1);
+  const TransitionId idle = trans(net, "idle", {{full, 1}}, {{full, 1}}, 0);
+  PetriNet pn(net);
+  const auto before = pn.enabled();
+  ASSERT_EQ(before, (std::vector<TransitionId>{0, idle}));
+  EXPECT_EQ(error_of([&] { pn.fire(0); }),
+            "fire: transition \"add\" would put 4294967296 tokens on place \"full\" (at most "
+            "4294967295)");
+  EXPECT_EQ(pn.marking(), (Marking{1, 0, 4294967295u}));
+  EXPECT_EQ(pn.enabled(), before);
+  EXPECT_FALSE(pn.is_enabled(use_a));
+  EXPECT_EQ(pn.next_enabled(), std::optional<TransitionId>(0));
+}
+
 TEST(PetriNetOverflow, AFiringPast32BitsIsRefusedWithWordsAndChangesNothing) {
   Net net;
   Place full;

@@ -176,18 +176,30 @@ class PetriNet {
  private:
   // A set of ranks (positions in conflict-resolution order) with find-first in O(log64 n):
   // each level keeps one bit per non-empty word of the level below; all levels in one array.
+  // The smallest rank is kept beside the words: insert() lowers it, and erase() of it looks
+  // for the next one in the same word, else leaves a bound below every rank for settle() to
+  // search from, once the inserts and erases of one step are done.
   class RankSet {
    public:
     void reset(std::size_t n);
     void insert(std::uint32_t r);
     void erase(std::uint32_t r);
-    // The smallest rank, or npos.
-    std::uint32_t first() const;
+    void settle() {
+      if (stale_) [[unlikely]]
+        search();
+    }
+    // The smallest rank, or npos (after settle()).
+    std::uint32_t first() const { return first_; }
     std::uint32_t next(std::uint32_t after) const;  // smallest rank > after, or npos
     static constexpr std::uint32_t npos = 0xffffffffu;
 
    private:
-    std::vector<std::uint64_t> words_;
+    std::uint32_t at_or_after(std::uint32_t pos) const;  // smallest rank >= pos, or npos
+    void search();
+
+    std::uint32_t first_ = npos;  // the smallest rank; while stale_, a bound below every rank
+    bool stale_ = false;
+    std::vector<std::uint64_t> words_;   // level 0 first
     std::uint32_t level_begin_[7] = {};  // level l is words_[level_begin_[l], level_begin_[l+1])
     std::uint32_t levels_ = 0;
   };
@@ -199,21 +211,42 @@ class PetriNet {
     std::uint32_t rank;   // of the transition it belongs to
     std::uint32_t flags;  // kInvert | kUsesReserved | kTask
   };
-  // What fire() reads of a transition: its effects' range in Net::effects_.
+  // Net::Effect with the range of its place's conditions in conds_, so a firing reaches the
+  // conditions without a look-up per place.
+  struct FireEffect {
+    PlaceId place;
+    Tokens amount;
+    std::uint32_t cond_begin, cond_end;
+  };
+  // What fire() reads of a transition, by rank: its effects' range in effects_ (the same as in
+  // Net::effects_).
   struct FireCode {
     std::uint32_t take_begin, give_begin, end;
-    std::uint32_t task;
+    std::uint32_t flags;  // kTask; kGeneral: a place of its effects has more than input arcs
   };
   static constexpr std::uint32_t kInvert = 1;
   static constexpr std::uint32_t kUsesReserved = 2;
   static constexpr std::uint32_t kTask = 4;
+  static constexpr std::uint32_t kGeneral = 8;
 
   // Set the count (or the reservation) of place p and update the conditions on it.
   void set_marking(PlaceId p, Tokens m);
+  void update(const FireEffect& e, Tokens m);  // set_marking(e.place, m)
   void set_reserved(PlaceId p, Tokens r);
   void changed(const Cond& c, bool now_met);
+  // After the conditions of one step are updated: the enabled sets know their first ranks.
+  void settle() {
+    enabled_plain_.settle();
+    enabled_tasks_.settle();
+  }
   void add_tokens(PlaceId p, Tokens w, const char* op, TransitionId t);
   [[noreturn]] void fire_error(TransitionId t, std::uint32_t effect) const;
+  // fire() of a transition that is not enabled, is a task, or touches a place with an
+  // inhibitor arc or a capacity: checks, then updates every kind of condition.
+  void fire_general(TransitionId t, std::uint32_t rank);
+  // A give of fire() that would overflow: the gives in [begin, at) are taken back, then
+  // fire_error.
+  [[noreturn]] void give_back(TransitionId t, const FireEffect* begin, const FireEffect* at);
   const char* name_of(TransitionId t) const;
 
   const Net* net_;
@@ -224,7 +257,8 @@ class PetriNet {
   std::vector<std::uint32_t> in_flight_;
   std::uint32_t total_in_flight_ = 0;
   std::vector<std::uint32_t> unmet_;       // per rank: conditions that fail; enabled at 0
-  std::vector<FireCode> fire_;             // per transition
+  std::vector<FireCode> fire_;             // per rank
+  std::vector<FireEffect> effects_;
   std::vector<std::uint32_t> cond_begin_;  // per place, into conds_ (its conditions, flat)
   std::vector<Cond> conds_;
   std::vector<TransitionId> order_;  // all transitions sorted by (priority desc, id)
@@ -239,6 +273,10 @@ class PetriNet {
 // The firing path, inline: next_enabled() and fire() are what a dispatch loop calls per step.
 
 inline void PetriNet::RankSet::insert(std::uint32_t r) {
+  if (r < first_) {
+    first_ = r;
+    stale_ = false;
+  }
   for (std::uint32_t l = 0; l < levels_; ++l) {
     std::uint64_t& w = words_[level_begin_[l] + (r >> 6)];
     const bool was_empty = w == 0;
@@ -249,26 +287,31 @@ inline void PetriNet::RankSet::insert(std::uint32_t r) {
 }
 
 inline void PetriNet::RankSet::erase(std::uint32_t r) {
-  for (std::uint32_t l = 0; l < levels_; ++l) {
-    std::uint64_t& w = words_[level_begin_[l] + (r >> 6)];
-    w &= ~(std::uint64_t{1} << (r & 63));
-    if (w != 0) return;
-    r >>= 6;
+  std::uint64_t& w0 = words_[r >> 6];
+  w0 &= ~(std::uint64_t{1} << (r & 63));
+  const std::uint64_t rest = w0;
+  if (rest == 0) {
+    std::uint32_t up = r >> 6;
+    for (std::uint32_t l = 1; l < levels_; ++l) {
+      std::uint64_t& w = words_[level_begin_[l] + (up >> 6)];
+      w &= ~(std::uint64_t{1} << (up & 63));
+      if (w != 0) break;
+      up >>= 6;
+    }
+  }
+  if (r == first_ && !stale_) {
+    // The next smallest is most often in the same word, above r; else it is past this word.
+    const std::uint64_t above = rest & (~std::uint64_t{0} << (r & 63));
+    if (above != 0) {
+      first_ = (r & ~63u) | static_cast<std::uint32_t>(__builtin_ctzll(above));
+    } else {
+      first_ = (r | 63u) + 1;
+      stale_ = true;
+    }
   }
 }
 
-inline std::uint32_t PetriNet::RankSet::first() const {
-  const std::uint64_t top = words_[level_begin_[levels_ - 1]];
-  if (top == 0) return npos;
-  // Below a set bit the word is never zero: the count of trailing zeros needs no case for it.
-  std::uint32_t idx = static_cast<std::uint32_t>(__builtin_ctzll(top));
-  for (std::uint32_t l = levels_ - 1; l-- > 0;) {
-    idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words_[level_begin_[l] + idx]));
-  }
-  return idx;
-}
-
-inline void PetriNet::changed(const Cond& c, bool now_met) {
+[[gnu::always_inline]] inline void PetriNet::changed(const Cond& c, bool now_met) {
   std::uint32_t& u = unmet_[c.rank];
   RankSet& set = (c.flags & kTask) ? enabled_tasks_ : enabled_plain_;
   if (now_met) {
@@ -279,10 +322,15 @@ inline void PetriNet::changed(const Cond& c, bool now_met) {
 }
 
 [[gnu::always_inline]] inline void PetriNet::set_marking(PlaceId p, Tokens m) {
+  update({p, 0, cond_begin_[p], cond_begin_[p + 1]}, m);
+}
+
+[[gnu::always_inline]] inline void PetriNet::update(const FireEffect& e, Tokens m) {
+  const PlaceId p = e.place;
   const std::uint64_t m0 = marking_[p];
   marking_[p] = m;
-  const Cond* c = conds_.data() + cond_begin_[p];
-  const Cond* end = conds_.data() + cond_begin_[p + 1];
+  const Cond* c = conds_.data() + e.cond_begin;
+  const Cond* end = conds_.data() + e.cond_end;
   for (; c != end; ++c) {
     const std::uint64_t r = (c->flags & kUsesReserved) ? reserved_[p] : 0;
     const bool before = m0 + r >= c->threshold;
@@ -300,23 +348,47 @@ inline std::optional<TransitionId> PetriNet::next_enabled() const {
 }
 
 inline void PetriNet::fire(TransitionId t) {
-  if (t >= fire_.size()) [[unlikely]]
-    fire_error(t, 0);
-  const FireCode code = fire_[t];
-  if (code.task || unmet_[rank_[t]] != 0) [[unlikely]]
-    fire_error(t, 0);
-  const Net::Effect* e = net_->effects_.data();
-  // Gives are checked before anything moves, so an overflow leaves the marking as it was.
-  for (std::uint32_t i = code.give_begin; i < code.end; ++i) {
-    if (marking_[e[i].place] > 0xffffffffu - e[i].amount) [[unlikely]]
-      fire_error(t, i);
+  // A dispatch loop fires the first enabled transition: its rank is at hand, without a look-up
+  // that would wait for t.
+  std::uint32_t r = enabled_plain_.first();
+  if (r >= order_.size() || order_[r] != t) [[unlikely]] {
+    if (t >= rank_.size()) [[unlikely]]
+      fire_error(t, 0);
+    r = rank_[t];
   }
-  for (std::uint32_t i = code.take_begin; i < code.give_begin; ++i) {
-    set_marking(e[i].place, marking_[e[i].place] - e[i].amount);
+  const FireCode code = fire_[r];
+  if ((code.flags | unmet_[r]) != 0) [[unlikely]] {
+    fire_general(t, r);
+    return;
   }
-  for (std::uint32_t i = code.give_begin; i < code.end; ++i) {
-    set_marking(e[i].place, marking_[e[i].place] + e[i].amount);
+  // Every condition on these places is an input arc's (met iff M >= weight): a take can only
+  // break one, a give only meet one.
+  const FireEffect* const takes = effects_.data() + code.take_begin;
+  const FireEffect* const gives = effects_.data() + code.give_begin;
+  const FireEffect* const end = effects_.data() + code.end;
+  Tokens* const marking = marking_.data();
+  const Cond* const conds = conds_.data();
+  // Gives first: one that would overflow takes back the gives before it, so the marking is
+  // left as it was.
+  for (const FireEffect* e = gives; e != end; ++e) {
+    const std::uint64_t m0 = marking[e->place];
+    const std::uint64_t m = m0 + e->amount;
+    if (m > 0xffffffffu) [[unlikely]]
+      give_back(t, gives, e);
+    marking[e->place] = static_cast<Tokens>(m);
+    for (const Cond *c = conds + e->cond_begin, *ce = conds + e->cond_end; c != ce; ++c) {
+      if (m >= c->threshold && m0 < c->threshold) changed(*c, true);
+    }
   }
+  for (const FireEffect* e = takes; e != gives; ++e) {
+    const std::uint64_t m0 = marking[e->place];
+    const std::uint64_t m = m0 - e->amount;
+    marking[e->place] = static_cast<Tokens>(m);
+    for (const Cond *c = conds + e->cond_begin, *ce = conds + e->cond_end; c != ce; ++c) {
+      if (m < c->threshold && m0 >= c->threshold) changed(*c, false);
+    }
+  }
+  settle();
 }
 
 }  // namespace cellvisor::petri
