@@ -82,12 +82,7 @@ fi
 
 [ "$do_build" = 1 ] || exit 0
 
-launcher=()
-if command -v ccache >/dev/null; then
-  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-  # Paths relative to the checkout, so another clone (CI's) reuses the cache.
-  export CCACHE_BASEDIR="$PWD" CCACHE_NOHASHDIR=1
-fi
+. scripts/ccache-env.sh
 sanitize_args=()
 [ "$sanitize" = ON ] && sanitize_args=(-DCELLVISOR_BUILD_BENCH=OFF)
 if [ "$tests" = 1 ]; then

@@ -23,11 +23,7 @@ if ! command -v clang++ >/dev/null; then
   exit 2
 fi
 
-launcher=()
-if command -v ccache >/dev/null; then
-  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-  export CCACHE_BASEDIR="$PWD" CCACHE_NOHASHDIR=1
-fi
+. scripts/ccache-env.sh
 # Configured each time, also over an existing folder: targets added to the tree since are then
 # known, and a folder configured otherwise gets the options a fuzzing build needs.
 # Every library gets coverage instrumentation (fuzzer-no-link), so the fuzzer sees into
