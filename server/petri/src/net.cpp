@@ -226,8 +226,27 @@ std::uint32_t PetriNet::RankSet::at_or_after(std::uint32_t pos) const {
 }
 
 void PetriNet::RankSet::search() {
-  first_ = at_or_after(first_);
   stale_ = false;
+  // The bound is below every rank: the next word may hold the first, else it is the first of
+  // the whole set, found from the top level down without a mask.
+  const std::uint32_t wi = first_ >> 6;
+  if (wi < level_begin_[1]) {
+    const std::uint64_t w = words_[wi] & (~std::uint64_t{0} << (first_ & 63));
+    if (w != 0) {
+      first_ = (wi << 6) | static_cast<std::uint32_t>(__builtin_ctzll(w));
+      return;
+    }
+  }
+  const std::uint64_t top = words_[level_begin_[levels_ - 1]];
+  if (top == 0) {
+    first_ = npos;
+    return;
+  }
+  std::uint32_t idx = static_cast<std::uint32_t>(__builtin_ctzll(top));
+  for (std::uint32_t l = levels_ - 1; l-- > 0;) {
+    idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words_[level_begin_[l] + idx]));
+  }
+  first_ = idx;
 }
 
 // ---------------------------------------------------------------------------------------------
