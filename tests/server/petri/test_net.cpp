@@ -83,6 +83,20 @@ std::vector<TransitionId> enabled_from_scratch(const Net& net, const Marking& m,
   return out;
 }
 
+// Up to `count` arcs, each to a place drawn by `draw_place` (one drawn again is skipped) with a
+// weight from 1 to max_weight.
+template <class DrawPlace>
+std::vector<Arc> random_arcs(std::mt19937& rng, std::uint32_t count, Tokens max_weight,
+                             DrawPlace draw_place) {
+  std::vector<Arc> v;
+  for (std::uint32_t i = 0; i < count; ++i) {
+    const PlaceId p = draw_place();
+    if (std::any_of(v.begin(), v.end(), [&](const Arc& a) { return a.place == p; })) continue;
+    v.push_back({p, 1 + static_cast<Tokens>(rng() % max_weight)});
+  }
+  return v;
+}
+
 }  // namespace
 
 TEST(PetriNetValidation, RejectsBadPlacesNamingThem) {
@@ -507,14 +521,8 @@ TEST(PetriNetProperty, IncrementalEnabledSetEqualsRecomputation) {
       place(n, "p" + std::to_string(p), initial, cap);
     }
     auto arcs = [&](std::uint32_t max_count) {
-      std::vector<Arc> v;
-      const std::uint32_t k = rng() % (max_count + 1);
-      for (std::uint32_t i = 0; i < k; ++i) {
-        const PlaceId p = rng() % np;
-        if (std::any_of(v.begin(), v.end(), [&](const Arc& a) { return a.place == p; })) continue;
-        v.push_back({p, 1 + static_cast<Tokens>(rng() % 3)});
-      }
-      return v;
+      const std::uint32_t count = rng() % (max_count + 1);
+      return random_arcs(rng, count, 3, [&] { return static_cast<PlaceId>(rng() % np); });
     };
     for (std::uint32_t t = 0; t < nt; ++t) {
       Transition tr;
@@ -601,14 +609,9 @@ TEST(PetriNetProperty, TheFirstEnabledOfALargeNetIsTheFirstOfTheRecomputedSet) {
       // Arcs near the transition's own place, so tokens flow along and the enabled set moves
       // across the words of ranks.
       auto arcs = [&](std::uint32_t centre, std::uint32_t max_count) {
-        std::vector<Arc> v;
-        const std::uint32_t k = 1 + rng() % max_count;
-        for (std::uint32_t i = 0; i < k; ++i) {
-          const PlaceId p = (centre + rng() % 5) % np;
-          if (std::any_of(v.begin(), v.end(), [&](const Arc& a) { return a.place == p; })) continue;
-          v.push_back({p, 1 + static_cast<Tokens>(rng() % 2)});
-        }
-        return v;
+        const std::uint32_t count = 1 + rng() % max_count;
+        return random_arcs(rng, count, 2,
+                           [&] { return static_cast<PlaceId>((centre + rng() % 5) % np); });
       };
       for (std::uint32_t t = 0; t < nt; ++t) {
         Transition tr;
