@@ -90,12 +90,6 @@ RequestMembers request_members(const Json& request) {
   return r;
 }
 
-std::optional<RequestMembers> read_request_object(std::string_view line) {
-  dom::element doc;
-  if (!simd_read(line, doc) || doc.type() != dom::element_type::OBJECT) return std::nullopt;
-  return object_members(doc);
-}
-
 std::variant<RequestMembers, Json> read_request(std::string_view line) {
   dom::element doc;
   if (!simd_read(line, doc)) return Json::parse(line);

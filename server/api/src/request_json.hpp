@@ -26,14 +26,11 @@ struct RequestMembers {
   std::optional<std::string> unknown;
 };
 RequestMembers request_members(const Json& request);
-// A line that is one request object, read straight into its members: no document of the
-// request is built, only the values of its members. Nothing for any other line (an array, a
-// scalar, or a line simdjson refuses): parse_request reads it then. The members are those
-// request_members(Json::parse(line)) gives, and the nesting must be within kMaxJsonNesting.
-std::optional<RequestMembers> read_request_object(std::string_view line);
-// What the dispatcher reads of a line, read once: the members of a line that is one request
-// object (as read_request_object gives them), else the line's document (as parse_request gives
-// it, with its exceptions).
+// What the dispatcher reads of a line, read once. A line that simdjson reads as one request
+// object gives its members straight away (no document of the request is built, only the values
+// of its members): those request_members(Json::parse(line)) gives. Any other line (an array, a
+// scalar, or a line simdjson refuses) gives its document, as parse_request gives it, with its
+// exceptions. The nesting must be within kMaxJsonNesting.
 std::variant<RequestMembers, Json> read_request(std::string_view line);
 
 }  // namespace cellvisor::server::api

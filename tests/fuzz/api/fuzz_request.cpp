@@ -117,7 +117,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (readable && parse_request(line).dump() != doc.dump())
       fail("the request reader read a line otherwise than the JSON library", line);
     if (readable) {
-      if (const auto direct = read_request_object(line)) {
+      const auto read = read_request(line);
+      if (const auto* direct = std::get_if<RequestMembers>(&read)) {
         if (!doc.is_object()) fail("a line read as one request object is not one", line);
         if (!same_members(*direct, request_members(doc)))
           fail("a request object's members read otherwise than from its document", line);

@@ -168,6 +168,21 @@ TEST(ApiRequest, TheFastReaderReadsAsTheJsonLibraryDoes) {
   }
 }
 
+namespace {
+
+// The members read_request gives a line straight away, if it does (none for a line it gives
+// as a document or refuses).
+std::optional<RequestMembers> members_read_directly(std::string_view line) {
+  try {
+    auto read = read_request(line);
+    if (auto* members = std::get_if<RequestMembers>(&read)) return std::move(*members);
+  } catch (const Json::exception&) {
+  }
+  return std::nullopt;
+}
+
+}  // namespace
+
 // A request object read straight into its members has the members its document has: values
 // (types included), a repeated member's last value, and the first other member in key order.
 TEST(ApiRequest, ARequestObjectsMembersAreItsDocumentsMembers) {
@@ -180,7 +195,7 @@ TEST(ApiRequest, ARequestObjectsMembersAreItsDocumentsMembers) {
   };
   auto text = [](const std::optional<Json>& j) { return j ? j->dump() : std::string("(none)"); };
   for (const char* line : lines) {
-    const auto direct = read_request_object(line);
+    const auto direct = members_read_directly(line);
     ASSERT_TRUE(direct.has_value()) << line;
     const RequestMembers from_doc = request_members(Json::parse(line));
     EXPECT_TRUE(direct->object) << line;
@@ -190,11 +205,11 @@ TEST(ApiRequest, ARequestObjectsMembersAreItsDocumentsMembers) {
     EXPECT_EQ(text(direct->params), text(from_doc.params)) << line;
     EXPECT_EQ(direct->unknown, from_doc.unknown) << line;
   }
-  EXPECT_EQ(read_request_object(R"({"id":1,"id":{"a":2}})")->id->dump(), R"({"a":2})");
-  EXPECT_EQ(read_request_object(R"({"zeta":0,"beta":1})")->unknown, "beta");
+  EXPECT_EQ(members_read_directly(R"({"id":1,"id":{"a":2}})")->id->dump(), R"({"a":2})");
+  EXPECT_EQ(members_read_directly(R"({"zeta":0,"beta":1})")->unknown, "beta");
   // Anything but one object is left to the document reader.
   for (const char* line : {"[{}]", "5", "\"x\"", "{\"a\":1e400}", "{\"a\":", "{} x"})
-    EXPECT_FALSE(read_request_object(line).has_value()) << line;
+    EXPECT_FALSE(members_read_directly(line).has_value()) << line;
   EXPECT_FALSE(request_members(Json::parse("[1]")).object);
   // The dispatcher's one read: the members of one object, else the document, else the error.
   EXPECT_TRUE(std::holds_alternative<RequestMembers>(read_request(lines[0])));
