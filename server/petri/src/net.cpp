@@ -203,6 +203,19 @@ void PetriNet::RankSet::reset(std::size_t n) {
   level_begin_[levels_] = static_cast<std::uint32_t>(words_.size());
 }
 
+namespace {
+
+// From bit idx of level l of a rank set down to the rank it leads to: below a set bit a word is
+// never zero, so each step is the first set bit of the word below.
+std::uint32_t down(const std::uint64_t* words, const std::uint32_t* level_begin, std::uint32_t l,
+                   std::uint32_t idx) {
+  while (l-- > 0)
+    idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words[level_begin[l] + idx]));
+  return idx;
+}
+
+}  // namespace
+
 std::uint32_t PetriNet::RankSet::next(std::uint32_t after) const {
   return after == npos ? npos : at_or_after(after + 1);
 }
@@ -213,13 +226,9 @@ std::uint32_t PetriNet::RankSet::at_or_after(std::uint32_t pos) const {
     const std::uint32_t wi = pos >> 6;
     if (wi >= level_begin_[l + 1] - level_begin_[l]) return npos;
     const std::uint64_t w = words_[level_begin_[l] + wi] & (~std::uint64_t{0} << (pos & 63));
-    if (w != 0) {
-      std::uint32_t idx = (wi << 6) | static_cast<std::uint32_t>(__builtin_ctzll(w));
-      while (l-- > 0) {
-        idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words_[level_begin_[l] + idx]));
-      }
-      return idx;
-    }
+    if (w != 0)
+      return down(words_.data(), level_begin_, l,
+                  (wi << 6) | static_cast<std::uint32_t>(__builtin_ctzll(w)));
     pos = wi + 1;
   }
   return npos;
@@ -242,11 +251,8 @@ void PetriNet::RankSet::search() {
     first_ = npos;
     return;
   }
-  std::uint32_t idx = static_cast<std::uint32_t>(__builtin_ctzll(top));
-  for (std::uint32_t l = levels_ - 1; l-- > 0;) {
-    idx = (idx << 6) | static_cast<std::uint32_t>(__builtin_ctzll(words_[level_begin_[l] + idx]));
-  }
-  first_ = idx;
+  first_ = down(words_.data(), level_begin_, levels_ - 1,
+                static_cast<std::uint32_t>(__builtin_ctzll(top)));
 }
 
 // ---------------------------------------------------------------------------------------------
